@@ -1,0 +1,51 @@
+"""Early, explicit input checks shared by every module.
+
+Each check names the offending parameter and the allowed range, so a bad preset or a NaN
+coming out of a simulator fails where it enters, not ten calls later.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+
+def as_finite(name: str, value: ArrayLike) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite (got {value!r})")
+    return arr
+
+
+def as_positive(name: str, value: ArrayLike) -> np.ndarray:
+    arr = as_finite(name, value)
+    if np.any(arr <= 0):
+        raise ValueError(f"{name} must be > 0 (got {value!r})")
+    return arr
+
+
+def as_nonnegative(name: str, value: ArrayLike) -> np.ndarray:
+    arr = as_finite(name, value)
+    if np.any(arr < 0):
+        raise ValueError(f"{name} must be >= 0 (got {value!r})")
+    return arr
+
+
+def check_in_range(
+    name: str, value: float, low: float, high: float, *, low_open: bool = False,
+    high_open: bool = False,
+) -> float:
+    value = float(value)
+    lo_ok = value > low if low_open else value >= low
+    hi_ok = value < high if high_open else value <= high
+    if not (np.isfinite(value) and lo_ok and hi_ok):
+        lb = "(" if low_open else "["
+        rb = ")" if high_open else "]"
+        raise ValueError(f"{name} must be in {lb}{low}, {high}{rb} (got {value!r})")
+    return value
+
+
+def check_choice(name: str, value: object, choices) -> object:
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {sorted(choices)} (got {value!r})")
+    return value

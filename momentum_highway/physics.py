@@ -1,0 +1,113 @@
+"""Momentum physics of a perfectly inelastic, one-dimensional rear-end collision.
+
+Paper Sec. III-A: vehicle i (mass m_i, speed v_i) closes on vehicle j (m_j, v_j). After the
+collision both share the speed (m_i v_i + m_j v_j) / (m_i + m_j), so
+
+    dv_i = m_j / (m_i + m_j) |v_i - v_j|        (risk to self)
+    dv_j = m_i / (m_i + m_j) |v_i - v_j|        (risk to the other)
+
+Every function broadcasts over numpy arrays and returns floats for scalar input.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from momentum_highway._validation import as_finite, as_nonnegative, as_positive
+
+
+def _out(x: np.ndarray):
+    return float(x) if np.ndim(x) == 0 else x
+
+
+def delta_v(m_i: ArrayLike, m_j: ArrayLike, v_i: ArrayLike, v_j: ArrayLike):
+    """Speed change (dv_i, dv_j) in m/s of the striking vehicle i and the struck vehicle j."""
+    m_i = as_positive("m_i", m_i)
+    m_j = as_positive("m_j", m_j)
+    closing = np.abs(as_finite("v_i", v_i) - as_finite("v_j", v_j))
+    total = m_i + m_j
+    return _out(m_j / total * closing), _out(m_i / total * closing)
+
+
+def closing_speed_cap(
+    m_i: ArrayLike, m_j: ArrayLike, dv_self_max: ArrayLike, dv_other_max: ArrayLike
+):
+    """Largest closing speed r_ij (m/s) that keeps dv_i <= dv_self_max and dv_j <= dv_other_max.
+
+    r_ij = min((m_i + m_j) / m_j * dv_self_max, (m_i + m_j) / m_i * dv_other_max).
+    """
+    m_i = as_positive("m_i", m_i)
+    m_j = as_positive("m_j", m_j)
+    dv_self_max = as_positive("dv_self_max", dv_self_max)
+    dv_other_max = as_positive("dv_other_max", dv_other_max)
+    total = m_i + m_j
+    return _out(np.minimum(total / m_j * dv_self_max, total / m_i * dv_other_max))
+
+
+def reference_speed(
+    v_j: ArrayLike,
+    m_i: ArrayLike,
+    m_j: ArrayLike,
+    v_min: ArrayLike,
+    v_max: ArrayLike,
+    dv_self_max: ArrayLike,
+    dv_other_max: ArrayLike,
+):
+    """Paper eq. (v_i^*): v* = max(v_min, min(v_max, v_j + r_ij)) for one slower vehicle j ahead.
+
+    With several vehicles in S_i the reference is the minimum over them of ``v_j + r_ij``
+    (see :class:`momentum_highway.controllers.MomentumSpeedController`); pass ``v_j = inf``
+    (and any mass) when S_i is empty to get ``v_max``.
+    """
+    v_j = np.asarray(v_j, dtype=float)
+    if np.any(np.isnan(v_j)):
+        raise ValueError(f"v_j must not be NaN (got {v_j!r})")
+    v_min = as_nonnegative("v_min", v_min)
+    v_max = as_positive("v_max", v_max)
+    if np.any(v_min > v_max):
+        raise ValueError(f"v_min must be <= v_max (got v_min={v_min}, v_max={v_max})")
+    cap = closing_speed_cap(m_i, m_j, dv_self_max, dv_other_max)
+    return _out(np.maximum(v_min, np.minimum(v_max, v_j + cap)))
+
+
+def max_momentum(mass: ArrayLike, v_vehicle_max: ArrayLike, v_road_max: ArrayLike):
+    """rho_max = m * min(v_vehicle_max, v_road_max) in kg m/s (paper eq. 1)."""
+    mass = as_positive("mass", mass)
+    v_vehicle_max = as_positive("v_vehicle_max", v_vehicle_max)
+    v_road_max = as_positive("v_road_max", v_road_max)
+    return _out(mass * np.minimum(v_vehicle_max, v_road_max))
+
+
+class MomentumClasses:
+    """Momentum classes from increasing boundaries (kg m/s).
+
+    Class I is rho <= boundaries[0], class II is boundaries[0] < rho <= boundaries[1], and so
+    on, as in the paper; ``classify`` returns 0 for class I, 1 for class II, ...
+    """
+
+    def __init__(self, boundaries: Sequence[float]):
+        b = as_positive("boundaries", boundaries).ravel()
+        if b.size == 0 or np.any(np.diff(b) <= 0):
+            raise ValueError(f"boundaries must be non-empty and strictly increasing (got {boundaries!r})")
+        self.boundaries = b
+
+    @property
+    def n_classes(self) -> int:
+        return self.boundaries.size + 1
+
+    @property
+    def names(self) -> list[str]:
+        roman = ["I", "II", "III", "IV", "V", "VI", "VII", "VIII", "IX", "X"]
+        return [roman[k] if k < len(roman) else str(k + 1) for k in range(self.n_classes)]
+
+    def classify(self, rho: ArrayLike):
+        rho = as_nonnegative("rho", rho)
+        # side="left": a momentum equal to a boundary belongs to the lower class (<=).
+        cls = np.searchsorted(self.boundaries, rho, side="left")
+        return int(cls) if np.ndim(cls) == 0 else cls.astype(np.int64)
+
+    def __repr__(self) -> str:
+        return f"MomentumClasses({self.boundaries.tolist()})"

@@ -1,0 +1,142 @@
+"""Vehicle kinds (mass, maximum speed, footprint, colour) and the fleets of the paper's studies.
+
+Kinds are plain data and know nothing of any simulator; the highway-env vehicle that carries
+a kind is :class:`momentum_highway.envs.vehicle.MomentumVehicle`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from momentum_highway._validation import as_nonnegative, as_positive
+from momentum_highway.units import kmh
+
+
+@dataclass(frozen=True)
+class VehicleKind:
+    """One kind of vehicle. SI units: kg, m/s, m."""
+
+    name: str
+    mass: float
+    v_max: float
+    length: float
+    width: float
+    color: tuple[int, int, int]
+
+    def __post_init__(self) -> None:
+        as_positive("mass", self.mass)
+        as_nonnegative("v_max", self.v_max)
+        as_positive("length", self.length)
+        as_positive("width", self.width)
+
+    def with_(self, **changes) -> VehicleKind:
+        return replace(self, **changes)
+
+
+# Colours follow the momentum order: light = warm, heavy = dark.
+MOTORCYCLE_COLOR = (255, 140, 0)
+CAR_COLOR = (40, 120, 230)
+HGV_COLOR = (130, 40, 150)
+STRANDED_COLOR = (120, 120, 120)
+
+MOTORCYCLE = VehicleKind("motorcycle", 300.0, kmh(144), 2.2, 0.8, MOTORCYCLE_COLOR)
+CAR = VehicleKind("car", 2500.0, kmh(144), 4.8, 1.9, CAR_COLOR)
+HGV = VehicleKind("hgv", 20000.0, kmh(130), 16.5, 2.55, HGV_COLOR)
+STRANDED_CAR = VehicleKind("stranded", 2500.0, 0.0, 4.8, 1.9, STRANDED_COLOR)
+
+KINDS: Mapping[str, VehicleKind] = {
+    k.name: k for k in (MOTORCYCLE, CAR, HGV, STRANDED_CAR)
+}
+# "passenger vehicle" is the paper's name for a car.
+KIND_ALIASES = {"pv": "car", "passenger": "car", "truck": "hgv", "motorbike": "motorcycle"}
+
+
+def get_kind(name: str) -> VehicleKind:
+    key = KIND_ALIASES.get(name.lower(), name.lower())
+    if key not in KINDS:
+        raise ValueError(f"unknown vehicle kind {name!r}; allowed: {sorted(KINDS)}")
+    return KINDS[key]
+
+
+@dataclass(frozen=True)
+class Fleet:
+    """A mix of vehicle kinds with the probability that an arriving vehicle is of each kind."""
+
+    kinds: tuple[VehicleKind, ...]
+    shares: tuple[float, ...]
+    name: str = "fleet"
+    _cum: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        shares = as_nonnegative("shares", self.shares)
+        if len(self.kinds) != shares.size or shares.size == 0:
+            raise ValueError("kinds and shares must have the same, non-zero length")
+        if not np.isclose(shares.sum(), 1.0):
+            raise ValueError(f"shares must sum to 1 (got {shares.sum():.6g})")
+        object.__setattr__(self, "_cum", np.cumsum(shares / shares.sum()))
+
+    def sample(self, rng: np.random.Generator, size: int | None = None):
+        """Index (or indices) into ``kinds`` drawn with ``shares``."""
+        u = rng.random(size)
+        idx = np.minimum(np.searchsorted(self._cum, u, side="right"), len(self.kinds) - 1)
+        return int(idx) if size is None else idx
+
+    @property
+    def masses(self) -> np.ndarray:
+        return np.array([k.mass for k in self.kinds])
+
+    @property
+    def v_max(self) -> np.ndarray:
+        return np.array([k.v_max for k in self.kinds])
+
+
+def equal_fleet(kinds, name: str = "fleet") -> Fleet:
+    kinds = tuple(kinds)
+    return Fleet(kinds, tuple([1.0 / len(kinds)] * len(kinds)), name)
+
+
+# Access study (paper Sec. II-D): motorcycle 200 kg / 144 km/h, car 2 t / 144 km/h,
+# truck 20 t / 72 km/h, equal shares.
+ACCESS_FLEET = equal_fleet(
+    (
+        MOTORCYCLE.with_(mass=200.0, v_max=kmh(144)),
+        CAR.with_(mass=2000.0, v_max=kmh(144)),
+        HGV.with_(v_max=kmh(72)),
+    ),
+    name="access",
+)
+
+# Overtake study (paper Sec. III-C): masses 300 / 2500 / 20000 kg; every follower can reach
+# the 130 km/h limit, so the road limit, not the vehicle, is the binding maximum.
+OVERTAKE_FOLLOWERS: Mapping[str, VehicleKind] = {
+    "motorcycle": MOTORCYCLE,
+    "car": CAR,
+    "hgv": HGV,
+}
+OVERTAKE_LEADERS: Mapping[str, tuple[VehicleKind, float]] = {
+    # kind, speed (m/s)
+    "hgv": (HGV.with_(v_max=kmh(60)), kmh(60)),
+    "motorcycle": (MOTORCYCLE.with_(v_max=kmh(60)), kmh(60)),
+    "stranded": (STRANDED_CAR, 0.0),
+}
+
+# Combined study (paper Sec. IV): equal class shares, 30 % of HGVs limited to 60 km/h.
+SLOW_HGV = HGV.with_(name="hgv_slow", v_max=kmh(60))
+COMBINED_FLEET = Fleet(
+    (MOTORCYCLE, CAR, HGV, SLOW_HGV),
+    (1 / 3, 1 / 3, 0.7 / 3, 0.3 / 3),
+    name="combined",
+)
+
+
+def __getattr__(name: str):
+    # The highway-env vehicle lives with the env code; re-exported lazily to keep this
+    # module importable without pulling in pygame.
+    if name == "MomentumVehicle":
+        from momentum_highway.envs.vehicle import MomentumVehicle
+
+        return MomentumVehicle
+    raise AttributeError(name)
