@@ -1,0 +1,610 @@
+"""Ergodic, feedback-driven access control (paper Sec. II).
+
+The loop of the paper's Fig. "interconnection", one sample per control period (1 s):
+
+    arrivals --classify--> class c --p_c(pi)--> admitted? --count--> y --F--> yhat
+        ^                                                                      |
+        +------------------------- pi <--C-- e = r - yhat <--------------------+
+
+* ``C`` is any *stable* LTI SISO controller (:class:`LTIController`); the paper uses a lag
+  controller (:class:`LagController`) because the PI pole at z = 1 breaks the ergodicity result
+  the design rests on (Fioravanti et al. 2019, Theorem 12).
+* ``F`` is any stable LTI filter; the paper uses a causal 20-sample moving average in veh/min
+  (:class:`MovingAverageFilter`).
+* ``p_c`` is a per-class logistic admission probability (:class:`LogisticAdmission`).
+
+Everything here is engine-agnostic numpy: nothing imports a simulator, so highway-env, the fast
+batched engine and SUMO drive the same code. Every stateful block carries an optional leading
+``batch_shape`` so that a Monte Carlo batch of independent runs advances in one vectorised call.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from momentum_highway._validation import as_finite, as_positive, check_in_range
+from momentum_highway.physics import MomentumClasses
+from momentum_highway.scenarios import AccessControlConfig, LogisticParams
+
+__all__ = [
+    "LTIController",
+    "LagController",
+    "FIRFilter",
+    "MovingAverageFilter",
+    "LogisticAdmission",
+    "ErgodicAccessController",
+]
+
+
+def _batch_shape(batch_shape: Sequence[int] | int) -> tuple[int, ...]:
+    shape = (batch_shape,) if isinstance(batch_shape, (int, np.integer)) else tuple(batch_shape)
+    if any(not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1 for n in shape):
+        raise ValueError(f"batch_shape must be a tuple of ints >= 1 (got {batch_shape!r})")
+    return tuple(int(n) for n in shape)
+
+
+def _coefficients(name: str, value: ArrayLike) -> np.ndarray:
+    arr = as_finite(name, value)
+    if arr.ndim > 1 or arr.size == 0:
+        raise ValueError(f"{name} must be a non-empty 1-D sequence of coefficients (got {value!r})")
+    return arr.ravel()
+
+
+def _out(x: np.ndarray):
+    return float(x) if np.ndim(x) == 0 else x
+
+
+@runtime_checkable
+class SISOSystem(Protocol):
+    """What :class:`ErgodicAccessController` needs from its controller and its filter."""
+
+    batch_shape: tuple[int, ...]
+
+    def step(self, u: ArrayLike): ...
+
+    def reset(self) -> None: ...
+
+
+class _DiscreteLTI:
+    """Shared state machine of every causal LTI block here: transposed direct form II.
+
+    Transposed direct form II keeps max(len(b), len(a)) - 1 state values per run and computes
+    exactly the difference equation a0 y[k] + a1 y[k-1] + ... = b0 u[k] + b1 u[k-1] + ...
+    with zero initial conditions (u[k] = y[k] = 0 for k < 0), which is what the paper's
+    recurrences assume when they start at k = 0.
+    """
+
+    def __init__(self, b: np.ndarray, a: np.ndarray, batch_shape: Sequence[int] | int):
+        n = max(b.size, a.size)
+        self._b = np.pad(b, (0, n - b.size)) / a[0]
+        self._a = np.pad(a, (0, n - a.size)) / a[0]
+        self.batch_shape = _batch_shape(batch_shape)
+        self._z = np.zeros((*self.batch_shape, n - 1))
+
+    @property
+    def b(self) -> np.ndarray:
+        """Numerator coefficients, normalised by a0 and padded to the order of the system."""
+        return self._b.copy()
+
+    @property
+    def a(self) -> np.ndarray:
+        """Denominator coefficients, normalised so that a[0] == 1."""
+        return self._a.copy()
+
+    @property
+    def order(self) -> int:
+        return self._z.shape[-1]
+
+    def reset(self) -> None:
+        """Back to zero initial conditions (every run of the batch)."""
+        self._z[...] = 0.0
+
+    def _input(self, name: str, u: ArrayLike) -> np.ndarray:
+        u = as_finite(name, u)
+        try:
+            return np.broadcast_to(u, self.batch_shape)
+        except ValueError:
+            raise ValueError(
+                f"{name} must have shape batch_shape={self.batch_shape} (got shape {u.shape})"
+            ) from None
+
+    def _advance(self, u: np.ndarray, where: np.ndarray | None = None) -> np.ndarray:
+        """One sample for every run; runs with ``where == False`` keep their state untouched.
+
+        ``where`` lets one run of a batch advance on its own (see
+        :meth:`ErgodicAccessController.step` with ``run_index``).
+        """
+        b, a, z = self._b, self._a, self._z
+        y = np.asarray(b[0] * u + (z[..., 0] if self.order else 0.0), dtype=float)
+        if self.order:
+            new = u[..., None] * b[1:] - y[..., None] * a[1:]
+            new[..., :-1] += z[..., 1:]
+            if where is None:
+                self._z = new
+            else:
+                self._z = np.where(np.asarray(where)[..., None], new, z)
+        return y
+
+
+class LTIController(_DiscreteLTI):
+    """Stable discrete-time SISO controller C(z) = (b0 + b1 z^-1 + ...) / (a0 + a1 z^-1 + ...).
+
+    The ergodicity guarantee behind the access gate (paper Sec. II-C) needs C to be stable, so a
+    controller whose denominator has a root on or outside the unit circle (a PI integrator, an
+    unstable pole) is refused at construction, not discovered as drift in a long run.
+    """
+
+    def __init__(self, b: ArrayLike, a: ArrayLike, batch_shape: Sequence[int] | int = ()):
+        b = _coefficients("b", b)
+        a = _coefficients("a", a)
+        if a[0] == 0:
+            raise ValueError(f"a[0] must be nonzero, the controller must be causal (got a={a.tolist()})")
+        # Poles are the roots of a0 z^N + a1 z^(N-1) + ... + aN (C(z) multiplied by z^N).
+        poles = np.roots(a) if a.size > 1 else np.empty(0)
+        mags = np.abs(poles)
+        if np.any(mags >= 1.0):
+            bad = ", ".join(f"{m:.6g}" for m in mags[mags >= 1.0])
+            raise ValueError(
+                f"a: every pole of C(z) must be strictly inside the unit circle (|p| < 1) for the "
+                f"ergodic access loop; got a={a.tolist()} with pole magnitudes {bad}"
+            )
+        super().__init__(b, a, batch_shape)
+        self.poles = poles
+
+    def step(self, e: ArrayLike):
+        """Feed the error e[k] (scalar or shape ``batch_shape``) and return pi[k]."""
+        return _out(self._advance(self._input("e", e)))
+
+    def __repr__(self) -> str:
+        return (f"{type(self).__name__}(b={self._b.tolist()}, a={self._a.tolist()}, "
+                f"batch_shape={self.batch_shape})")
+
+
+class LagController(LTIController):
+    """The paper's lag controller pi[k] = beta pi[k-1] + kappa (e[k] - alpha e[k-1]).
+
+    C(z) = kappa (1 - alpha z^-1) / (1 - beta z^-1): one pole at z = beta, so |beta| < 1 is the
+    stability condition; beta = 1 is exactly the PI controller the paper warns against. Its DC
+    gain kappa (1 - alpha) / (1 - beta) (10 with the paper's 0.9 / 0.99 / 1) sets how small the
+    steady-state flow error is, since unlike a PI it does not drive the error to zero.
+    """
+
+    def __init__(
+        self, alpha: float, beta: float, kappa: float, batch_shape: Sequence[int] | int = ()
+    ):
+        alpha = float(as_finite("alpha", alpha))
+        beta = float(as_finite("beta", beta))
+        kappa = float(as_finite("kappa", kappa))
+        if abs(beta) >= 1.0:
+            why = " (beta = 1 is the PI pole at z = 1)" if beta == 1.0 else ""
+            raise ValueError(
+                f"beta must satisfy |beta| < 1 so the controller pole z = beta is strictly inside "
+                f"the unit circle{why}; got beta={beta!r}"
+            )
+        self.alpha, self.beta, self.kappa = alpha, beta, kappa
+        super().__init__([kappa, -kappa * alpha], [1.0, -beta], batch_shape)
+
+    def __repr__(self) -> str:
+        return (f"LagController(alpha={self.alpha}, beta={self.beta}, kappa={self.kappa}, "
+                f"batch_shape={self.batch_shape})")
+
+
+class FIRFilter(_DiscreteLTI):
+    """Causal FIR filter yhat[k] = sum_j taps[j] x[k-j]; always stable, so always admissible."""
+
+    def __init__(self, taps: ArrayLike, batch_shape: Sequence[int] | int = ()):
+        taps = _coefficients("taps", taps)
+        super().__init__(taps, np.ones(1), batch_shape)
+
+    @property
+    def taps(self) -> np.ndarray:
+        return self._b.copy()
+
+    def step(self, x: ArrayLike):
+        """Feed x[k] (scalar or shape ``batch_shape``) and return the filtered value."""
+        return _out(self._advance(self._input("x", x)))
+
+    def __repr__(self) -> str:
+        return f"FIRFilter(taps={self._b.tolist()}, batch_shape={self.batch_shape})"
+
+
+class MovingAverageFilter(FIRFilter):
+    """The paper's measurement filter yhat[k] = scale / H * sum_{j=k-H+1..k} y[j].
+
+    With y the admissions per 1 s step, scale = 60 turns the window mean into veh/min, the unit of
+    the reference r. The history before k = 0 counts as zero, so yhat ramps up over the first H
+    samples (y = [1, 0, 1] with H = 20 gives 3, 3, 6 veh/min).
+    """
+
+    def __init__(
+        self, window: int = 20, batch_shape: Sequence[int] | int = (), scale: float = 60.0
+    ):
+        if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1:
+            raise ValueError(f"window must be an int >= 1 (got {window!r})")
+        self.window = int(window)
+        self.scale = float(as_positive("scale", scale))
+        super().__init__(np.full(self.window, self.scale / self.window), batch_shape)
+
+    def __repr__(self) -> str:
+        return (f"MovingAverageFilter(window={self.window}, batch_shape={self.batch_shape}, "
+                f"scale={self.scale})")
+
+
+def _sigmoid(z: np.ndarray) -> np.ndarray:
+    """1 / (1 + exp(-z)) without overflow: exp only ever sees -|z| <= 0."""
+    with np.errstate(under="ignore"):  # exp(-800) -> 0 is the right answer, not an error
+        ez = np.exp(-np.abs(z))
+    return np.where(z >= 0, 1.0 / (1.0 + ez), ez / (1.0 + ez))
+
+
+class LogisticAdmission:
+    """Admission probability p(pi) = delta_l + delta_u / (1 + exp(-lam (pi - pi0))).
+
+    p ranges over [delta_l, delta_l + delta_u]; both ends must be probabilities. delta_l > 0
+    keeps every class admissible now and then (the paper's stochastic fairness), pi0 shifts the
+    class along the pi axis (a smaller pi0 means priority), lam > 0 makes p increase with pi, so
+    a positive error (too little flow) raises every class's chance.
+    """
+
+    def __init__(self, delta_l: float, delta_u: float, lam: float, pi0: float):
+        self.delta_l = check_in_range("delta_l", delta_l, 0.0, 1.0)
+        self.delta_u = check_in_range("delta_u", delta_u, 0.0, 1.0)
+        if self.delta_l + self.delta_u > 1.0 + 1e-12:
+            raise ValueError(
+                f"delta_l + delta_u must be <= 1: the probability range [delta_l, delta_l + "
+                f"delta_u] must lie in [0, 1] (got delta_l={self.delta_l}, delta_u={self.delta_u},"
+                f" delta_l + delta_u={self.delta_l + self.delta_u})"
+            )
+        self.lam = float(as_positive("lam", lam))
+        self.pi0 = float(as_finite("pi0", pi0))
+
+    @classmethod
+    def from_params(cls, params: LogisticParams) -> LogisticAdmission:
+        return cls(params.delta_l, params.delta_u, params.lam, params.pi0)
+
+    @property
+    def bounds(self) -> tuple[float, float]:
+        """(infimum, supremum) of p over pi."""
+        return self.delta_l, self.delta_l + self.delta_u
+
+    def probability(self, pi: ArrayLike):
+        """p(pi), broadcasting over ``pi``; +-inf are allowed (they give the bounds), NaN is not."""
+        pi = np.asarray(pi, dtype=float)
+        if np.any(np.isnan(pi)):
+            raise ValueError(f"pi must not be NaN (got {pi!r})")
+        with np.errstate(over="ignore", invalid="ignore"):
+            z = self.lam * (pi - self.pi0)
+        return _out(self.delta_l + self.delta_u * _sigmoid(z))
+
+    def __repr__(self) -> str:
+        return (f"LogisticAdmission(delta_l={self.delta_l}, delta_u={self.delta_u}, "
+                f"lam={self.lam}, pi0={self.pi0})")
+
+
+def _drive(block: SISOSystem, u: np.ndarray, active: np.ndarray | None) -> np.ndarray:
+    """Advance a controller or filter; blocks from this module also support masked runs."""
+    if isinstance(block, _DiscreteLTI):
+        return block._advance(u, active)
+    if active is not None:
+        raise ValueError(
+            f"{type(block).__name__} cannot advance a single run of a batch; use step_batch or "
+            f"a block from momentum_highway.controllers.access"
+        )
+    return np.asarray(block.step(u), dtype=float)
+
+
+class _History:
+    """Growable per-run record; each run has its own step counter so runs may advance alone."""
+
+    def __init__(self, n_runs: int, n_classes: int):
+        self.n_runs, self.n_classes = n_runs, n_classes
+        self.reset()
+
+    def reset(self) -> None:
+        cap = 256
+        n, c = self.n_runs, self.n_classes
+        self.count = np.zeros(self.n_runs, dtype=np.int64)
+        self.data = {
+            "e": np.zeros((cap, n)), "pi": np.zeros((cap, n)),
+            "y": np.zeros((cap, n)), "yhat": np.zeros((cap, n)),
+            "requested_per_class": np.zeros((cap, n, c), dtype=np.int64),
+            "admitted_per_class": np.zeros((cap, n, c), dtype=np.int64),
+        }
+
+    def record(self, active: np.ndarray, **values: np.ndarray) -> None:
+        """Append ``values`` (flattened to (n_runs, ...)) for the runs where ``active``."""
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            return
+        cap = next(iter(self.data.values())).shape[0]
+        if self.count[idx].max() >= cap:
+            for key, arr in self.data.items():
+                grown = np.zeros((2 * cap, *arr.shape[1:]), dtype=arr.dtype)
+                grown[:cap] = arr
+                self.data[key] = grown
+        rows = self.count[idx]
+        for key, val in values.items():
+            self.data[key][rows, idx] = val[idx]
+        self.count[idx] += 1
+
+    def get(self, key: str, batch_shape: tuple[int, ...]) -> np.ndarray:
+        if np.any(self.count != self.count[0]):
+            raise ValueError(
+                f"runs have taken different numbers of steps ({self.count.min()}..."
+                f"{self.count.max()}); use run_history(run_index) for a single run"
+            )
+        steps = int(self.count[0])
+        arr = self.data[key][:steps]
+        return arr.reshape(steps, *batch_shape, *arr.shape[2:]).copy()
+
+    def get_run(self, key: str, run: int) -> np.ndarray:
+        return self.data[key][: self.count[run], run].copy()
+
+
+class ErgodicAccessController:
+    """The paper's access gate (Sec. II-B, algorithm steps 1-5) around a controller and a filter.
+
+    Per control step k:
+
+    1. every vehicle reaching the gate is classified by its rho_max and admitted with probability
+       ``admissions[class].probability(pi)``, where pi is the controller output of the *previous*
+       step (0 before the first step) - the loop is causal, no algebraic loop;
+    2. y[k] = number admitted; yhat[k] = F{y}[k] (veh/min); e[k] = r - yhat[k];
+    3. pi[k] = C{e}[k] becomes the pi of step k + 1.
+
+    In the paper's indexing a vehicle decided with pi[k] appears in y[k+1]; here it is counted in
+    the y of the step that decided it, and pi[k] acts at step k+1. The loop is the same (one
+    sample of delay from pi to the pi it causes), only the label of y moves by one.
+
+    ``batch_shape`` runs independent copies in lockstep (:meth:`step_batch`); one vectorised
+    function serves the batched and the single-run :meth:`step`.
+    """
+
+    def __init__(
+        self,
+        reference: float,
+        controller: SISOSystem,
+        filter: SISOSystem,  # the paper's name for F; shadows the builtin only here
+        classes: MomentumClasses,
+        admissions: Sequence[LogisticAdmission],
+        batch_shape: Sequence[int] | int = (),
+    ):
+        self.reference = float(as_positive("reference", reference))
+        self.batch_shape = _batch_shape(batch_shape)
+        admissions = tuple(admissions)
+        if len(admissions) != classes.n_classes:
+            raise ValueError(
+                f"admissions must have one LogisticAdmission per momentum class "
+                f"({classes.n_classes}), got {len(admissions)}"
+            )
+        for name, block in (("controller", controller), ("filter", filter)):
+            shape = tuple(getattr(block, "batch_shape", self.batch_shape))
+            if shape != self.batch_shape:
+                raise ValueError(
+                    f"{name}.batch_shape {shape} must equal batch_shape {self.batch_shape}"
+                )
+        self.controller = controller
+        self.filter = filter
+        self.classes = classes
+        self.admissions = admissions
+        self.n_runs = math.prod(self.batch_shape)
+        self._history = _History(self.n_runs, classes.n_classes)
+        self._pi_now = np.zeros(self.batch_shape)
+
+    @classmethod
+    def from_config(
+        cls, cfg: AccessControlConfig, batch_shape: Sequence[int] | int = ()
+    ) -> ErgodicAccessController:
+        """Lag controller + moving average + momentum classes + logistics from a preset.
+
+        The filter scale is 60 / cfg.period so that yhat stays in veh/min (the unit of r) for
+        any control period, and equals the paper's 60 / H for 1 s steps.
+        """
+        return cls(
+            reference=cfg.reference_veh_per_min,
+            controller=LagController(cfg.alpha, cfg.beta, cfg.kappa, batch_shape),
+            filter=MovingAverageFilter(cfg.filter_window, batch_shape, 60.0 / cfg.period),
+            classes=MomentumClasses(cfg.class_boundaries),
+            admissions=[LogisticAdmission.from_params(p) for p in cfg.logistics],
+            batch_shape=batch_shape,
+        )
+
+    @property
+    def n_classes(self) -> int:
+        return self.classes.n_classes
+
+    @property
+    def current_pi(self):
+        """The pi the next step will use to admit (0 before the first step)."""
+        return _out(self._pi_now.copy())
+
+    def probabilities(self, pi: ArrayLike) -> np.ndarray:
+        """Admission probability of every class at ``pi``: shape (*pi.shape, n_classes)."""
+        pi = np.asarray(pi, dtype=float)
+        return np.stack([adm.probability(pi) for adm in self.admissions], axis=-1)
+
+    def reset(self) -> None:
+        """Zero the controller, filter, pi and the history (the paper's initial condition)."""
+        self.controller.reset()
+        self.filter.reset()
+        self._pi_now = np.zeros(self.batch_shape)
+        self._history.reset()
+
+    # ----------------------------------------------------------------- the one code path
+    def _advance(
+        self, rho: np.ndarray, valid: np.ndarray, u: np.ndarray, active: np.ndarray | None
+    ) -> np.ndarray:
+        """One control step for all runs; arrays are (*batch_shape, max_arrivals)."""
+        probs = self.probabilities(self._pi_now)  # (*batch, n_classes)
+        cls = np.asarray(self.classes.classify(np.where(valid, rho, 0.0)), dtype=np.int64)
+        p = np.take_along_axis(probs, cls, axis=-1)
+        admitted = valid & (u < p)
+        onehot = cls[..., None] == np.arange(self.n_classes)  # (*batch, m, n_classes)
+        requested_pc = np.sum(onehot & valid[..., None], axis=-2)
+        admitted_pc = np.sum(onehot & admitted[..., None], axis=-2)
+        y = admitted.sum(axis=-1).astype(float)
+        yhat = _drive(self.filter, y, active)
+        e = self.reference - yhat
+        pi = _drive(self.controller, e, active)
+        self._pi_now = pi if active is None else np.where(active, pi, self._pi_now)
+        flat = active.ravel() if active is not None else np.ones(self.n_runs, dtype=bool)
+        n, c = self.n_runs, self.n_classes
+        self._history.record(
+            flat,
+            e=e.reshape(n), pi=pi.reshape(n), y=y.reshape(n), yhat=yhat.reshape(n),
+            requested_per_class=requested_pc.reshape(n, c),
+            admitted_per_class=admitted_pc.reshape(n, c),
+        )
+        return admitted
+
+    def step_batch(
+        self, rho_max: ArrayLike, valid: ArrayLike, rng_uniforms: ArrayLike
+    ) -> np.ndarray:
+        """Advance every run one step with pre-drawn uniforms.
+
+        ``rho_max``, ``valid`` and ``rng_uniforms`` have shape (*batch_shape, max_arrivals);
+        vehicle j of a run is admitted iff valid[..., j] and u[..., j] < p(class, pi). Entries
+        where ``valid`` is False are ignored (their rho_max may be anything, even NaN). Pre-drawn
+        uniforms make a batch reproducible against unbatched runs fed the same numbers.
+        """
+        rho = np.asarray(rho_max, dtype=float)
+        valid = np.asarray(valid, dtype=bool)
+        u = np.asarray(rng_uniforms, dtype=float)
+        want = (*self.batch_shape, rho.shape[-1] if rho.ndim else -1)
+        for name, arr in (("rho_max", rho), ("valid", valid), ("rng_uniforms", u)):
+            if arr.ndim != len(self.batch_shape) + 1 or arr.shape != rho.shape \
+                    or arr.shape[:-1] != self.batch_shape:
+                raise ValueError(
+                    f"{name} must have shape (*batch_shape, max_arrivals) = {want}, all three "
+                    f"alike (got {arr.shape})"
+                )
+        if np.any(valid & ~np.isfinite(rho)) or np.any(valid & (rho < 0)):
+            raise ValueError("rho_max must be finite and >= 0 where valid")
+        return self._advance(rho, valid, u, None)
+
+    def step(
+        self,
+        rho_max: ArrayLike | Sequence[ArrayLike],
+        rng: np.random.Generator | Sequence[np.random.Generator],
+        run_index: int | tuple[int, ...] | None = None,
+    ):
+        """Advance one step, drawing exactly one uniform per vehicle from ``rng``, in order.
+
+        * unbatched (``batch_shape == ()``): ``rho_max`` is the 1-D array of the rho_max of the
+          vehicles at the gate this step (possibly empty); returns a bool array of that length.
+        * batched, ``run_index=None``: ``rho_max`` is a sequence with one 1-D array per run (runs
+          in C order of ``batch_shape``), ``rng`` one Generator (drawn run after run) or one per
+          run; returns a list of bool arrays. All runs advance.
+        * batched, ``run_index=i`` (int, or tuple into ``batch_shape``): only run i advances, with
+          the arrivals ``rho_max`` and its own ``rng``; the other runs keep their state. This lets
+          e.g. one simulator per run share a single batched controller; read per-run history
+          with :meth:`run_history` while the runs are out of step.
+        """
+        if not self.batch_shape:
+            if run_index is not None:
+                raise ValueError("run_index must be None for an unbatched controller")
+            rho = self._arrivals(rho_max)
+            return self._advance(rho, np.ones(rho.shape, bool), rng.random(rho.size), None)
+
+        n = self.n_runs
+        if run_index is not None:
+            idx = run_index if isinstance(run_index, tuple) else (run_index,)
+            flat_i = (int(np.ravel_multi_index(idx, self.batch_shape)) if len(idx) > 1
+                      else int(np.arange(n)[idx[0]]))
+            per_run = [np.empty(0)] * n
+            per_run[flat_i] = self._arrivals(rho_max)
+            draws = [np.empty(0)] * n
+            draws[flat_i] = rng.random(per_run[flat_i].size)
+            active = np.zeros(n, dtype=bool)
+            active[flat_i] = True
+        else:
+            per_run = [self._arrivals(r) for r in rho_max]
+            if len(per_run) != n:
+                raise ValueError(f"rho_max must hold one array per run ({n}), got {len(per_run)}")
+            rngs = [rng] * n if isinstance(rng, np.random.Generator) else list(rng)
+            if len(rngs) != n:
+                raise ValueError(f"rng must be one Generator or one per run ({n}), got {len(rngs)}")
+            draws = [g.random(r.size) for g, r in zip(rngs, per_run, strict=True)]
+            active = None
+        m = max(r.size for r in per_run)
+        rho = np.zeros((n, m))
+        u = np.ones((n, m))
+        valid = np.zeros((n, m), dtype=bool)
+        for j, (r, d) in enumerate(zip(per_run, draws, strict=True)):
+            rho[j, : r.size], u[j, : r.size], valid[j, : r.size] = r, d, True
+        shp = (*self.batch_shape, m)
+        act = None if active is None else active.reshape(self.batch_shape)
+        admitted = self._advance(rho.reshape(shp), valid.reshape(shp), u.reshape(shp), act)
+        flat = admitted.reshape(n, m)
+        if run_index is not None:
+            return flat[flat_i, : per_run[flat_i].size].copy()
+        return [flat[j, : r.size].copy() for j, r in enumerate(per_run)]
+
+    @staticmethod
+    def _arrivals(rho_max: ArrayLike) -> np.ndarray:
+        rho = np.asarray(rho_max, dtype=float)
+        if rho.ndim > 1:
+            raise ValueError(f"rho_max of one run must be 1-D (got shape {rho.shape})")
+        rho = rho.reshape(-1)
+        if np.any(~np.isfinite(rho)) or np.any(rho < 0):
+            raise ValueError(f"rho_max must be finite and >= 0 (got {rho!r})")
+        return rho
+
+    # ----------------------------------------------------------------- history
+    @property
+    def steps(self) -> int:
+        """Number of steps taken (all runs, which must be in step)."""
+        return int(self._history.get("y", self.batch_shape).shape[0])
+
+    @property
+    def e(self) -> np.ndarray:
+        """Error r - yhat[k], veh/min; shape (steps, *batch_shape)."""
+        return self._history.get("e", self.batch_shape)
+
+    @property
+    def pi(self) -> np.ndarray:
+        """Controller output pi[k] computed at step k (it acts at step k + 1)."""
+        return self._history.get("pi", self.batch_shape)
+
+    @property
+    def y(self) -> np.ndarray:
+        """Vehicles admitted at step k."""
+        return self._history.get("y", self.batch_shape)
+
+    @property
+    def yhat(self) -> np.ndarray:
+        """Filtered admitted flow, veh/min."""
+        return self._history.get("yhat", self.batch_shape)
+
+    @property
+    def requested_per_class(self) -> np.ndarray:
+        """Vehicles of each class at the gate per step: (steps, *batch_shape, n_classes)."""
+        return self._history.get("requested_per_class", self.batch_shape)
+
+    @property
+    def admitted_per_class(self) -> np.ndarray:
+        """Vehicles of each class admitted per step: (steps, *batch_shape, n_classes)."""
+        return self._history.get("admitted_per_class", self.batch_shape)
+
+    def run_history(self, run_index: int | tuple[int, ...]) -> dict[str, np.ndarray]:
+        """History of one run (works when runs were advanced separately with ``run_index``)."""
+        idx = run_index if isinstance(run_index, tuple) else (run_index,)
+        if not self.batch_shape:
+            if idx not in ((), (0,)):
+                raise ValueError("an unbatched controller has only run 0")
+            flat_i = 0
+        elif len(idx) > 1:
+            flat_i = int(np.ravel_multi_index(idx, self.batch_shape))
+        else:
+            flat_i = int(np.arange(self.n_runs)[idx[0]])
+        return {key: self._history.get_run(key, flat_i) for key in self._history.data}
+
+    def __repr__(self) -> str:
+        return (f"ErgodicAccessController(reference={self.reference}, controller={self.controller!r},"
+                f" filter={self.filter!r}, classes={self.classes!r}, "
+                f"admissions={list(self.admissions)!r}, batch_shape={self.batch_shape})")

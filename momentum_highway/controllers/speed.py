@@ -1,0 +1,101 @@
+"""Momentum-based speed control (paper Sec. III-B).
+
+Each vehicle i gets the reference speed
+
+    v_i* = max(v_min_i, min(v_max_i, min_{j in S_i} (v_j + r_ij)))
+
+with r_ij the closing-speed cap of :func:`momentum_highway.physics.closing_speed_cap` and S_i
+the vehicles ahead of i on the same road (any lane), not faster than i, within ``radius``.
+Arrays may carry leading batch axes (independent runs): the last axis indexes vehicles and
+pairs are only formed within one batch entry; ``valid`` masks padding.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from momentum_highway._validation import as_finite, as_nonnegative, as_positive
+
+
+def ahead_set(
+    position: ArrayLike,
+    road: ArrayLike,
+    speed: ArrayLike,
+    radius: float,
+    valid: ArrayLike | None = None,
+) -> np.ndarray:
+    """Boolean matrix ``S[..., i, j]``: j is in S_i.
+
+    j is in S_i when it is on the same road as i, ahead of i by longitudinal position
+    (0 < x_j - x_i <= radius) and not faster than i. The authors' code uses "not faster"
+    (v_j <= v_i); a vehicle at equal speed closes at zero, so it only caps i at v_j + r_ij.
+    """
+    x = as_finite("position", position)
+    v = as_finite("speed", speed)
+    road = np.asarray(road)
+    gap = x[..., None, :] - x[..., :, None]  # [i, j] = x_j - x_i
+    mask = (
+        (road[..., None, :] == road[..., :, None])
+        & (gap > 0)
+        & (gap <= radius)
+        & (v[..., None, :] <= v[..., :, None])
+    )
+    if valid is not None:
+        valid = np.asarray(valid, dtype=bool)
+        mask &= valid[..., None, :] & valid[..., :, None]
+    return mask
+
+
+class MomentumSpeedController:
+    """Reference speeds v* for arrays of vehicles; engine-agnostic and vectorised.
+
+    Parameters are SI: thresholds in m/s, radius in m, period in s (the engines call
+    :meth:`reference_speeds` once per ``period``).
+    """
+
+    def __init__(
+        self,
+        dv_self_max: float,
+        dv_other_max: float,
+        radius: float = 300.0,
+        period: float = 1.0,
+    ) -> None:
+        self.dv_self_max = float(as_positive("dv_self_max", dv_self_max))
+        self.dv_other_max = float(as_positive("dv_other_max", dv_other_max))
+        self.radius = float(as_positive("radius", radius))
+        self.period = float(as_positive("period", period))
+
+    @classmethod
+    def from_config(cls, cfg) -> MomentumSpeedController:
+        return cls(cfg.dv_self_max, cfg.dv_other_max, cfg.radius, cfg.period)
+
+    def closing_caps(self, mass: ArrayLike) -> np.ndarray:
+        """``r[..., i, j]``: largest closing speed of i on j under both thresholds."""
+        m = as_positive("mass", mass)
+        m_i = m[..., :, None]
+        m_j = m[..., None, :]
+        total = m_i + m_j
+        return np.minimum(total / m_j * self.dv_self_max, total / m_i * self.dv_other_max)
+
+    def reference_speeds(
+        self,
+        position: ArrayLike,
+        road: ArrayLike,
+        speed: ArrayLike,
+        mass: ArrayLike,
+        v_max: ArrayLike,
+        v_min: ArrayLike = 0.0,
+        valid: ArrayLike | None = None,
+    ) -> np.ndarray:
+        """v* for every vehicle (same shape as ``speed``)."""
+        speed = as_finite("speed", speed)
+        if valid is not None:
+            # Padding may hold any placeholder; give it a harmless mass before validation.
+            mass = np.where(np.asarray(valid, dtype=bool), mass, 1.0)
+        v_max = np.broadcast_to(as_nonnegative("v_max", v_max), speed.shape)
+        v_min = np.broadcast_to(as_nonnegative("v_min", v_min), speed.shape)
+        in_set = ahead_set(position, road, speed, self.radius, valid)
+        bound = np.where(in_set, speed[..., None, :] + self.closing_caps(mass), np.inf)
+        cap = bound.min(axis=-1, initial=np.inf)
+        return np.maximum(v_min, np.minimum(v_max, cap))

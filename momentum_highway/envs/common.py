@@ -1,0 +1,226 @@
+"""Base env: the control clock, momentum speed control and exposure bookkeeping.
+
+The controllers run on their own clock (``control_period``, 1 s by default) whatever the
+highway-env ``simulation_frequency`` and ``policy_frequency`` are; the agent, if any, acts at
+``policy_frequency`` as in any highway-env task.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from highway_env import utils
+from highway_env.envs.common.abstract import AbstractEnv
+
+from momentum_highway.controllers.speed import MomentumSpeedController
+from momentum_highway.envs.observation import make_observation
+from momentum_highway.envs.rendering import MomentumViewer
+from momentum_highway.envs.vehicle import MomentumVehicle
+from momentum_highway.metrics import ExposureTracker, exposure
+from momentum_highway.scenarios import DV_OTHER_MAX_PAPER, DV_SELF_MAX_PAPER
+
+
+class MomentumEnv(AbstractEnv):
+    """A highway-env env whose vehicles carry masses, under momentum-based speed control.
+
+    Subclasses build the road and vehicles (``_reset``) and name the controlled roads
+    (``controlled_roads``); this class runs the control clock, writes the reference speeds
+    into the IDM target speeds and accumulates dv exposure and risk on the controlled roads.
+    """
+
+    def __init__(self, config: dict | None = None, render_mode: str | None = None) -> None:
+        # Called after every simulation frame; video recorders hook in here.
+        self.frame_hooks: list = []
+        super().__init__(config, render_mode)
+
+    @classmethod
+    def default_config(cls) -> dict:
+        config = super().default_config()
+        utils.update_config(config, {
+            "speed_control": True,
+            "dv_self_max": DV_SELF_MAX_PAPER,  # m/s
+            "dv_other_max": DV_OTHER_MAX_PAPER,  # m/s
+            "radius": 300.0,  # m
+            "control_period": 1.0,  # s
+            "v_min": 0.0,  # m/s, floor of the reference speed on controlled roads
+            "simulation_frequency": 15,
+            "policy_frequency": 1,
+            "duration": 60.0,  # s
+            "agent": False,  # True: the tracked vehicle follows the agent's actions
+            "overlay": True,
+            "crash_removal_delay": 5.0,  # s a crashed vehicle stays before it is cleared
+            # Look for leaders across lane ends (highway-env >= 1.12): without it a vehicle
+            # at the end of the approach does not see the one just past the split.
+            "neighbour_vehicles_connected_lanes": True,
+        })
+        return config
+
+    # --- spaces -----------------------------------------------------------------------------
+    def define_spaces(self) -> None:
+        self.observation_type = make_observation(self, self.config["observation"])
+        from highway_env.envs.common.action import action_factory
+
+        self.action_type = action_factory(self, self.config["action"])
+        self.observation_space = self.observation_type.space()
+        self.action_space = self.action_type.space()
+
+    # --- scene --------------------------------------------------------------------------------
+    controlled_roads: tuple[tuple[str, str], ...] = ()
+
+    def _reset_control(self) -> None:
+        period = float(self.config["control_period"])
+        frames = period * self.config["simulation_frequency"]
+        if period <= 0 or abs(frames - round(frames)) > 1e-9:
+            raise ValueError(
+                "control_period * simulation_frequency must be a positive integer "
+                f"(got {period} s * {self.config['simulation_frequency']} Hz)"
+            )
+        self._frames_per_tick = int(round(frames))
+        self._frame = 0
+        self.time = 0.0
+        self.speed_controller = MomentumSpeedController(
+            self.config["dv_self_max"], self.config["dv_other_max"], self.config["radius"],
+            period,
+        )
+        self.tracker = ExposureTracker(self.config["dv_self_max"], self.config["dv_other_max"])
+        self.crashes = 0
+        self._crash_times: dict[int, float] = {}
+        self._step_risk = 0.0
+        self.vehicle_ids: dict[int, int] = {}  # id(vehicle) -> running vehicle number
+        self._next_vid = 0
+
+    def register_vehicle(self, vehicle, route_name: str = "", momentum_class: int = -1) -> int:
+        vid = self._next_vid
+        self._next_vid += 1
+        self.vehicle_ids[id(vehicle)] = vid
+        vehicle.vid = vid
+        vehicle.dv_self = 0.0
+        vehicle.dv_other = 0.0
+        vehicle.reference_speed = getattr(vehicle, "reference_speed", vehicle.target_speed)
+        self.tracker.register(vid, vehicle.kind, vehicle.mass, momentum_class, route_name)
+        return vid
+
+    def controlled_road_code(self, vehicle) -> int | None:
+        """Index of the controlled road ``vehicle`` drives on, or None."""
+        try:
+            return self.controlled_roads.index(vehicle.lane_index[:2])
+        except ValueError:
+            return None
+
+    def view_center(self) -> np.ndarray:
+        return self.vehicle.position if self.vehicle is not None else np.zeros(2)
+
+    # --- stepping -------------------------------------------------------------------------------
+    def step(self, action):
+        if self.road is None:
+            raise RuntimeError("reset() must be called before step()")
+        self._step_risk = 0.0
+        self._simulate(action)
+        obs = self.observation_type.observe()
+        reward = self._reward(action)
+        terminated = self._is_terminated()
+        truncated = self._is_truncated()
+        info = self._info(obs, action)
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, terminated, truncated, info
+
+    def _simulate(self, action=None) -> None:
+        frames = int(self.config["simulation_frequency"] // self.config["policy_frequency"])
+        dt = 1.0 / self.config["simulation_frequency"]
+        for frame in range(frames):
+            if (action is not None and self.config["agent"] and self.vehicle is not None
+                    and frame == 0):
+                self.action_type.act(action)
+            self.road.act()
+            self.road.step(dt)
+            self._frame += 1
+            self.steps += 1
+            self.time = self._frame * dt
+            self._after_frame()
+            if self._frame % self._frames_per_tick == 0:
+                self._control_tick()
+            for hook in self.frame_hooks:
+                hook()
+
+    def _control_tick(self) -> None:
+        """Once per control period (the first at reset): scene events, speed control, exposure.
+
+        Subclasses call it at the end of ``_reset`` so the reference speeds hold from t = 0.
+        """
+        self._on_control_tick()
+        self._apply_speed_control()
+        self._record_exposure()
+
+    def _on_control_tick(self) -> None:
+        """Hook for spawning and gating."""
+
+    def _after_frame(self) -> None:
+        """Hook after each simulation frame; counts and clears crashed vehicles."""
+        for v in list(self.road.vehicles):
+            if v.crashed and id(v) not in self._crash_times:
+                self._crash_times[id(v)] = self.time
+                self.crashes += 1
+
+    # --- speed control --------------------------------------------------------------------------
+    def _controlled_arrays(self):
+        """Vehicles on the controlled roads and their (x, road, v, m, v_max) arrays."""
+        vehicles, x, road, v, m, vmax = [], [], [], [], [], []
+        for veh in self.road.vehicles:
+            code = self.controlled_road_code(veh)
+            if code is None:
+                continue
+            vehicles.append(veh)
+            x.append(veh.lane.local_coordinates(veh.position)[0])
+            road.append(code)
+            v.append(veh.speed)
+            m.append(veh.mass)
+            limit = veh.lane.speed_limit if veh.lane.speed_limit is not None else np.inf
+            vmax.append(min(veh.v_max, limit))
+        return vehicles, np.array(x), np.array(road), np.array(v), np.array(m), np.array(vmax)
+
+    def _apply_speed_control(self) -> None:
+        vehicles, x, road, v, m, vmax = self._controlled_arrays()
+        if not vehicles:
+            return
+        v_ref = self.speed_controller.reference_speeds(x, road, v, m, vmax, self.config["v_min"])
+        for veh, ref, top in zip(vehicles, v_ref, vmax, strict=True):
+            veh.reference_speed = float(ref) if self.config["speed_control"] else float(top)
+            if isinstance(veh, MomentumVehicle) and not (self.config["agent"] and veh is self.vehicle):
+                veh.target_speed = veh.reference_speed
+
+    def _record_exposure(self) -> None:
+        vehicles, x, road, v, m, _ = self._controlled_arrays()
+        if not vehicles:
+            return
+        dv_self, dv_other = exposure(x, road, v, m, self.config["radius"])
+        for veh, ds, do in zip(vehicles, dv_self, dv_other, strict=True):
+            veh.dv_self, veh.dv_other = float(ds), float(do)
+        ids = [veh.vid for veh in vehicles]
+        period = self.speed_controller.period
+        self.tracker.update(self.time, period, ids, np.ones(len(ids), bool), dv_self, dv_other)
+        self._step_risk += float(
+            np.maximum(0, dv_self - self.config["dv_self_max"]).sum()
+            + np.maximum(0, dv_other - self.config["dv_other_max"]).sum()
+        ) * period
+
+    # --- gym API ----------------------------------------------------------------------------
+    def _reward(self, action) -> float:
+        # Throughput minus the risk accrued this step; an RL baseline, not part of the paper.
+        if self.vehicle is None:
+            return -self._step_risk
+        return float(self.vehicle.speed / max(self.config.get("v_max", 36.1), 1e-6)
+                     - self._step_risk)
+
+    def _is_terminated(self) -> bool:
+        return bool(self.vehicle is not None and self.vehicle.crashed)
+
+    def _is_truncated(self) -> bool:
+        return self.time >= self.config["duration"] - 1e-9
+
+    def _info(self, obs, action=None) -> dict:
+        return {"time": self.time, "crashes": self.crashes, "step_risk": self._step_risk}
+
+    def render(self):
+        if self.viewer is None and self.render_mode is not None:
+            self.viewer = MomentumViewer(self)
+        return super().render()

@@ -1,0 +1,169 @@
+"""``momentum-overtake-v0``: the paper's overtake case study (Sec. III-C).
+
+A fast follower (motorcycle, car or HGV) closes on a slow leader (a 60 km/h HGV or
+motorcycle, or a stranded car) on a two-lane 130 km/h highway with a 60 km/h minimum speed,
+and overtakes it. The follower starts far enough behind to be at 130 km/h when the leader
+enters the 300 m radius.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from highway_env import utils
+from highway_env.road.road import Road
+
+from momentum_highway._validation import check_choice
+from momentum_highway.envs.common import MomentumEnv
+from momentum_highway.envs.rendering import draw_text_box, speed_lines
+from momentum_highway.envs.roads import highway
+from momentum_highway.envs.vehicle import MomentumVehicle, attach_kind
+from momentum_highway.units import kmh, to_kmh
+from momentum_highway.vehicles import OVERTAKE_FOLLOWERS, OVERTAKE_LEADERS
+
+
+class OvertakeEnv(MomentumEnv):
+    """Config keys beyond highway-env's: ``leader``, ``follower``, ``speed_control``,
+    ``dv_self_max``/``dv_other_max`` (m/s), ``radius`` (m), ``v_max``/``v_min`` (m/s),
+    ``lanes``, ``road_length`` (m), ``initial_gap`` (m, follower behind leader; default: so
+    that the leader enters the radius ``approach_time`` s after the start)."""
+
+    controlled_roads = (("a", "b"),)
+
+    @classmethod
+    def default_config(cls) -> dict:
+        config = super().default_config()
+        utils.update_config(config, {
+            "leader": "hgv",
+            "follower": "car",
+            "v_max": kmh(130),
+            "v_min": kmh(60),
+            "lanes": 2,
+            "road_length": 4000.0,
+            "approach_time": 5.0,
+            # The follower starts in the passing lane so the IDM's own look-ahead does not
+            # brake it before the leader enters the radius; "right" starts it behind the leader.
+            "follower_lane": "left",
+            # MOBIL's incentive threshold (m/s2); highway-env's 0.2 makes the follower leave
+            # the right lane 400 m before the leader, 1.0 keeps right until it closes in.
+            "lane_change_min_acc_gain": 1.0,  # s at full speed before the leader enters the radius
+            "initial_gap": None,
+            "duration": 80.0,
+            "observation": {"type": "Kinematics", "vehicles_count": 2, "absolute": False,
+                            "normalize": True},
+            "action": {"type": "DiscreteMetaAction"},
+            "screen_width": 1200,
+            "screen_height": 250,
+            "scaling": 4.0,
+            "centering_position": [0.5, 0.72],
+        })
+        return config
+
+    def _reset(self) -> None:
+        cfg = self.config
+        check_choice("leader", cfg["leader"], OVERTAKE_LEADERS)
+        check_choice("follower", cfg["follower"], OVERTAKE_FOLLOWERS)
+        if not 0 <= cfg["v_min"] <= cfg["v_max"]:
+            raise ValueError(f"v_min must be in [0, v_max] (got {cfg['v_min']}, {cfg['v_max']})")
+        self._reset_control()
+        net = highway(cfg["road_length"], int(cfg["lanes"]), cfg["v_max"])
+        self.road = Road(network=net, np_random=self.np_random,
+                         record_history=cfg["show_trajectories"])
+        check_choice("follower_lane", cfg["follower_lane"], {"left", "right"})
+        right = int(cfg["lanes"]) - 1
+        lane = net.get_lane(("a", "b", right))
+        follower_lane = net.get_lane(("a", "b", 0 if cfg["follower_lane"] == "left" else right))
+
+        leader_kind, leader_speed = OVERTAKE_LEADERS[cfg["leader"]]
+        follower_kind = OVERTAKE_FOLLOWERS[cfg["follower"]]
+        v_follow = min(follower_kind.v_max, cfg["v_max"])
+        gap = cfg["initial_gap"]
+        if gap is None:
+            gap = cfg["radius"] + (v_follow - leader_speed) * cfg["approach_time"]
+        x_follower = 50.0
+        x_leader = x_follower + gap
+
+        self.leader = MomentumVehicle(self.road, lane.position(x_leader, 0), lane.heading_at(0),
+                                      leader_speed, kind=leader_kind, enable_lane_change=False)
+        if cfg["agent"]:
+            self.follower = self.action_type.vehicle_class(
+                self.road, follower_lane.position(x_follower, 0), 0.0, v_follow)
+            attach_kind(self.follower, follower_kind)
+            self.follower.target_speed = v_follow
+        else:
+            self.follower = MomentumVehicle(self.road, follower_lane.position(x_follower, 0),
+                                            0.0, v_follow, kind=follower_kind)
+            self.follower.LANE_CHANGE_MIN_ACC_GAIN = float(cfg["lane_change_min_acc_gain"])
+        self.road.vehicles.extend([self.follower, self.leader])
+        self.controlled_vehicles = [self.follower]
+        self.register_vehicle(self.leader, "leader")
+        self.register_vehicle(self.follower, "follower")
+        self.trace: dict[str, list[float]] = {k: [] for k in (
+            "t", "speed", "reference_speed", "dv_self", "dv_other", "gap", "lane",
+            "leader_speed")}
+        self._control_tick()
+        self._record_trace()
+
+    def _record_trace(self) -> None:
+        f, lead = self.follower, self.leader
+        self.trace["t"].append(self.time)
+        self.trace["speed"].append(f.speed)
+        self.trace["reference_speed"].append(getattr(f, "reference_speed", f.target_speed))
+        self.trace["dv_self"].append(getattr(f, "dv_self", 0.0))
+        self.trace["dv_other"].append(getattr(f, "dv_other", 0.0))
+        self.trace["gap"].append(float(lead.position[0] - f.position[0]))
+        self.trace["lane"].append(float(f.lane_index[2]))
+        self.trace["leader_speed"].append(lead.speed)
+
+    def _after_frame(self) -> None:
+        super()._after_frame()
+        # Exposure on the frame clock gives smooth plots; the risk integral stays on the
+        # control clock (paper: one sample per 1 s step).
+        from momentum_highway.metrics import exposure
+
+        vs = [self.follower, self.leader]
+        x = np.array([v.position[0] for v in vs])
+        speed = np.array([v.speed for v in vs])
+        mass = np.array([v.mass for v in vs])
+        ds, do = exposure(x, np.zeros(2, int), speed, mass, self.config["radius"])
+        self.follower.dv_self, self.follower.dv_other = float(ds[0]), float(do[0])
+        self._record_trace()
+
+    def trace_arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.asarray(v) for k, v in self.trace.items()}
+
+    def overtaken(self) -> bool:
+        return bool(self.follower.position[0] > self.leader.position[0] + 20.0)
+
+    def _is_terminated(self) -> bool:
+        f = self.follower
+        return bool(f.crashed or f.position[0] > self.config["road_length"] - 50.0)
+
+    def _info(self, obs, action=None) -> dict:
+        info = super()._info(obs, action)
+        f = self.follower
+        info.update({
+            "speed": f.speed, "reference_speed": getattr(f, "reference_speed", f.target_speed),
+            "dv_self": f.dv_self, "dv_other": f.dv_other, "overtaken": self.overtaken(),
+            "crashed": f.crashed,
+        })
+        return info
+
+    def view_center(self) -> np.ndarray:
+        # Keep both vehicles in view once they are close; before that, look ahead of the
+        # follower so the leader appears at the right edge as it comes into range.
+        half_view = 0.5 * self.config["screen_width"] / self.config["scaling"]
+        f, lead = self.follower.position, self.leader.position
+        if abs(lead[0] - f[0]) < 1.6 * half_view:
+            x = 0.5 * (f[0] + lead[0])
+        else:
+            x = f[0] + 0.8 * half_view
+        return np.array([x, 0.5 * (f[1] + lead[1])])
+
+    def draw_overlay(self, surface) -> None:
+        lines = speed_lines(self.follower, self.config["dv_self_max"], self.config["dv_other_max"])
+        mode = "speed control ON" if self.config["speed_control"] else "speed control OFF"
+        lines.insert(0, (f"t = {self.time:5.1f} s   {mode}", (20, 20, 20)))
+        gap = self.leader.position[0] - self.follower.position[0]
+        lines.append((f"leader: {self.leader.kind} at {to_kmh(self.leader.speed):.0f} km/h, "
+                      f"gap {gap:6.1f} m", (20, 20, 20)))
+        draw_text_box(surface, lines)

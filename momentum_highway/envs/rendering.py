@@ -1,0 +1,80 @@
+"""Off-screen rendering: class-coloured vehicles sized by kind, and a text overlay."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+
+# Headless by default: SDL's offscreen driver needs no display (highway-env turns drawing off
+# for the "dummy" driver, so that one will not do), and a private runtime dir silences SDL.
+if not os.environ.get("DISPLAY") and "SDL_VIDEODRIVER" not in os.environ:
+    os.environ["SDL_VIDEODRIVER"] = "offscreen"
+if "XDG_RUNTIME_DIR" not in os.environ:
+    os.environ["XDG_RUNTIME_DIR"] = tempfile.mkdtemp(prefix="momentum-highway-sdl-")
+
+import numpy as np  # noqa: E402
+import pygame  # noqa: E402
+from highway_env.envs.common.graphics import EnvViewer  # noqa: E402
+
+from momentum_highway.units import to_kmh  # noqa: E402
+
+
+class MomentumViewer(EnvViewer):
+    """highway-env's viewer, centred where the env says, with the env's overlay drawn on top."""
+
+    def window_position(self) -> np.ndarray:
+        return np.asarray(self.env.view_center(), dtype=float)
+
+    def display(self) -> None:
+        super().display()
+        if not self.enabled:
+            return
+        if self.env.config.get("overlay", True):
+            self.env.draw_overlay(self.sim_surface)
+        if not self.offscreen:
+            self.screen.blit(self.sim_surface, (0, 0))
+            pygame.display.flip()
+
+
+_FONT_CACHE: dict[int, pygame.font.Font] = {}
+
+
+def font(size: int) -> pygame.font.Font:
+    if size not in _FONT_CACHE:
+        if not pygame.font.get_init():
+            pygame.font.init()
+        _FONT_CACHE[size] = pygame.font.Font(None, size)
+    return _FONT_CACHE[size]
+
+
+def draw_text_box(surface, lines: list[tuple[str, tuple[int, int, int]]], topleft=(6, 6),
+                  size: int = 18) -> None:
+    """Opaque white panel with coloured lines of text (legible in any video codec)."""
+    f = font(size)
+    rendered = [f.render(text, True, color) for text, color in lines]
+    if not rendered:
+        return
+    w = max(r.get_width() for r in rendered) + 10
+    h = sum(r.get_height() + 2 for r in rendered) + 8
+    panel = pygame.Surface((w, h), pygame.SRCALPHA)
+    panel.fill((255, 255, 255, 225))
+    surface.blit(panel, topleft)
+    y = topleft[1] + 4
+    for r in rendered:
+        surface.blit(r, (topleft[0] + 5, y))
+        y += r.get_height() + 2
+
+
+def speed_lines(vehicle, dv_self_max: float, dv_other_max: float) -> list:
+    """Speed, reference speed and dv exposure of one vehicle, red when over a threshold."""
+    ok, bad, ink = (20, 120, 20), (200, 20, 20), (20, 20, 20)
+    ds, do = getattr(vehicle, "dv_self", 0.0), getattr(vehicle, "dv_other", 0.0)
+    return [
+        (f"{vehicle.kind}  {vehicle.mass:.0f} kg", ink),
+        (f"v = {to_kmh(vehicle.speed):5.1f} km/h   v* = "
+         f"{to_kmh(getattr(vehicle, 'reference_speed', vehicle.speed)):5.1f} km/h", ink),
+        (f"dv_self = {to_kmh(ds):5.1f} / {to_kmh(dv_self_max):.2f} km/h",
+         bad if ds > dv_self_max else ok),
+        (f"dv_other = {to_kmh(do):5.1f} / {to_kmh(dv_other_max):.2f} km/h",
+         bad if do > dv_other_max else ok),
+    ]

@@ -1,0 +1,787 @@
+"""Engine-agnostic Monte Carlo runner: seeded tasks, worker processes, resumable results.
+
+An experiment is a list of :class:`RunTask` (scenario x run index), each executed by a
+user-supplied run function ``run_fn(task) -> RunResult``. The runner knows nothing about
+simulators: the run function decides which engine to use from ``task.engine`` and
+``task.config``.
+
+Why it is built this way:
+
+* **Reproducibility independent of parallelism.** Every task carries its own seed, derived from
+  the root seed and the pair (scenario name, run index) only. A run draws its randomness from
+  that seed alone, so the numbers are the same whatever ``jobs``, whatever order the workers
+  finish in, and whatever the number of runs requested (run 3 of scenario "B" gets the same
+  seed in a 5-run and a 50-run experiment, so a small experiment is a prefix of a big one).
+* **Crash safety and resume.** Each finished run is written at once to
+  ``out_dir/runs/<scenario>/run_<run:05d>.json`` (plus ``.npz`` for time series), atomically
+  (temp file in the same folder + ``os.replace``), and the JSON is written last, so its
+  presence marks a complete run. Rerunning the same command skips runs already done with the
+  same seed, config and engine; failed runs are retried.
+* **Failure isolation.** An exception in one run is recorded in that run's JSON (type,
+  message, traceback) with ``status: "error"``; the other runs go on.
+
+Run functions must be picklable, i.e. defined at module level in an importable module (not in
+a notebook cell or as a lambda), because worker processes import them by name. Scripts that use
+``jobs > 1`` should guard their entry point with ``if __name__ == "__main__":``.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import csv
+import dataclasses
+import datetime as _dt
+import enum
+import io
+import json
+import math
+import multiprocessing
+import os
+import platform
+import subprocess
+import sys
+import time
+import traceback
+import uuid
+import zlib
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "CSV_BASE_COLUMNS",
+    "ExperimentResult",
+    "RunFn",
+    "RunResult",
+    "RunTask",
+    "derive_seed",
+    "flatten_record",
+    "load_records",
+    "make_tasks",
+    "run_experiment",
+    "run_files",
+    "to_jsonable",
+    "write_json_atomic",
+    "write_manifest",
+    "write_npz_atomic",
+    "write_runs_csv",
+]
+
+Scalar = float | int | str | bool | None
+
+#: Leading columns of ``runs.csv``; the run's scalars follow (sorted), then ``error``.
+CSV_BASE_COLUMNS: tuple[str, ...] = ("study", "scenario", "run", "seed", "status", "wall_time_s")
+_CSV_TAIL_COLUMNS: tuple[str, ...] = ("error",)
+_RESERVED_SCALARS = frozenset(CSV_BASE_COLUMNS + _CSV_TAIL_COLUMNS)
+
+_EXECUTORS = ("process", "dask")
+
+# Versions reported in manifest.json (distribution names for importlib.metadata).
+_MANIFEST_PACKAGES = (
+    "numpy",
+    "gymnasium",
+    "highway-env",
+    "matplotlib",
+    "tqdm",
+    "pandas",
+    "dask",
+    "distributed",
+    "eclipse-sumo",
+)
+
+
+# --------------------------------------------------------------------------------------------
+# Tasks and results
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RunTask:
+    """One Monte Carlo run: everything a worker needs, and nothing else.
+
+    ``config`` is the full, JSON-normalised scenario config of the run (tuples are lists,
+    NaN is None), so what the run function sees is exactly what is stored beside its result.
+    """
+
+    study: str
+    scenario: str
+    run: int
+    seed: int
+    config: dict[str, Any]
+    engine: str
+
+
+@dataclass
+class RunResult:
+    """What a run function returns.
+
+    ``scalars`` become one row of ``runs.csv`` (values: float, int, str, bool or None; numpy
+    scalars are accepted and converted). ``series`` are per-run time series saved in the run's
+    ``.npz``; leave it empty to write no ``.npz`` at all.
+    """
+
+    scalars: dict[str, Scalar] = field(default_factory=dict)
+    series: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+RunFn = Callable[[RunTask], RunResult]
+
+
+def _check_scenario_name(name: str) -> str:
+    # The name becomes a folder under runs/: refuse anything that could escape it.
+    if (
+        not isinstance(name, str)
+        or not name
+        or name in (".", "..")
+        or any(ch in name for ch in ("/", "\\", "\0"))
+    ):
+        raise ValueError(
+            f"scenario name must be a non-empty string usable as a folder name, got {name!r}"
+        )
+    return name
+
+
+def derive_seed(root_seed: int, scenario: str, run: int) -> int:
+    """Seed of run ``run`` of ``scenario``: a function of these three values only.
+
+    ``SeedSequence(root_seed, spawn_key=(crc32(scenario), run)).generate_state(1)[0]``. CRC32
+    (not Python's ``hash``, which is salted per process) keeps it stable across processes,
+    machines and Python versions; using the run index as spawn key keeps it independent of
+    how many runs or scenarios an experiment asks for.
+    """
+    if isinstance(root_seed, bool) or not isinstance(root_seed, (int, np.integer)):
+        raise TypeError(f"root_seed must be an int, got {type(root_seed).__name__}")
+    if root_seed < 0:
+        raise ValueError(f"root_seed must be >= 0, got {root_seed}")
+    if isinstance(run, bool) or not isinstance(run, (int, np.integer)) or run < 0:
+        raise ValueError(f"run must be an int >= 0, got {run!r}")
+    key = zlib.crc32(_check_scenario_name(scenario).encode("utf-8"))
+    seq = np.random.SeedSequence(int(root_seed), spawn_key=(key, int(run)))
+    return int(seq.generate_state(1)[0])
+
+
+def make_tasks(
+    study: str,
+    scenarios: Mapping[str, Mapping[str, Any]],
+    runs: int | Iterable[int],
+    root_seed: int,
+    engine: str,
+) -> list[RunTask]:
+    """Tasks for every (scenario, run), scenario-major, with seeds from :func:`derive_seed`.
+
+    ``runs`` is a count (runs 0 .. runs-1) or an explicit iterable of run indices (to add runs
+    100-199 to an experiment later, say). Each task gets its own JSON-normalised deep copy of
+    its scenario's config, so a run function that mutates its config cannot affect other runs.
+    """
+    if isinstance(runs, (int, np.integer)) and not isinstance(runs, bool):
+        if runs < 0:
+            raise ValueError(f"runs must be >= 0, got {runs}")
+        run_ids = list(range(int(runs)))
+    else:
+        run_ids = [int(r) for r in runs]
+        if len(set(run_ids)) != len(run_ids):
+            raise ValueError("run indices must be unique")
+    tasks = []
+    for name, config in scenarios.items():
+        _check_scenario_name(name)
+        if not isinstance(config, Mapping):
+            raise TypeError(f"config of scenario {name!r} must be a mapping")
+        for run in run_ids:
+            tasks.append(
+                RunTask(
+                    study=str(study),
+                    scenario=name,
+                    run=run,
+                    seed=derive_seed(root_seed, name, run),
+                    config=to_jsonable(dict(config)),
+                    engine=str(engine),
+                )
+            )
+    return tasks
+
+
+# --------------------------------------------------------------------------------------------
+# JSON / NPZ helpers
+# --------------------------------------------------------------------------------------------
+
+
+def to_jsonable(obj: Any, _where: str = "$") -> Any:
+    """A copy of ``obj`` made of dict/list/str/int/float/bool/None only.
+
+    Why: results must be plain, valid JSON that any tool reads. numpy scalars and arrays become
+    Python numbers and lists, dataclasses become dicts, tuples become lists, paths and enums
+    become their string/value, and non-finite floats (NaN, +-inf) become ``null`` (JSON has no
+    NaN). Anything else raises TypeError naming where it was found.
+    """
+    if obj is None or isinstance(obj, (bool, str)):
+        return obj
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        value = float(obj)
+        return value if math.isfinite(value) else None
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist(), _where)
+    if isinstance(obj, np.generic):  # complex, datetime64, ... : make them explicit
+        raise TypeError(f"{_where}: numpy {obj.dtype} is not JSON-serialisable")
+    if isinstance(obj, enum.Enum):
+        return to_jsonable(obj.value, _where)
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {
+            f.name: to_jsonable(getattr(obj, f.name), f"{_where}.{f.name}")
+            for f in dataclasses.fields(obj)
+        }
+    if isinstance(obj, Mapping):
+        out = {}
+        for key, value in obj.items():
+            if isinstance(key, (bool, np.bool_)) or not isinstance(key, (str, int, np.integer)):
+                raise TypeError(f"{_where}: mapping key {key!r} must be a str or int")
+            out[str(key)] = to_jsonable(value, f"{_where}.{key}")
+        return out
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v, f"{_where}[{i}]") for i, v in enumerate(obj)]
+    raise TypeError(f"{_where}: {type(obj).__name__} is not JSON-serialisable")
+
+
+def _atomic_write(path: Path, write: Callable[[io.BufferedWriter], None]) -> None:
+    # Temp file in the same folder (same filesystem, so os.replace is atomic), created with
+    # os.open(0o666) so the umask applies as for any normal file (mkstemp would force 0600).
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def write_json_atomic(obj: Any, path: str | os.PathLike[str], *, indent: int | None = 2) -> Path:
+    """Write ``to_jsonable(obj)`` as strict JSON to ``path`` atomically; return the path.
+
+    Readers never see a half-written file: they see the old one or the new one.
+    """
+    path = Path(path)
+    text = json.dumps(to_jsonable(obj), indent=indent, allow_nan=False) + "\n"
+    data = text.encode("utf-8")
+    _atomic_write(path, lambda fh: fh.write(data))
+    return path
+
+
+def write_npz_atomic(
+    arrays: Mapping[str, Any], path: str | os.PathLike[str], *, compress: bool = True
+) -> Path:
+    """Write named arrays to an ``.npz`` atomically; return the path.
+
+    Object arrays are refused so the file loads with ``allow_pickle=False`` (no code runs when
+    a result folder is opened).
+    """
+    path = Path(path)
+    clean: dict[str, np.ndarray] = {}
+    for key, value in arrays.items():
+        arr = np.asarray(value)
+        if arr.dtype == object:
+            raise TypeError(f"series {key!r} has dtype object; give a numeric or string array")
+        clean[str(key)] = arr
+    saver = np.savez_compressed if compress else np.savez
+    _atomic_write(path, lambda fh: saver(fh, **clean))
+    return path
+
+
+# --------------------------------------------------------------------------------------------
+# Per-run files
+# --------------------------------------------------------------------------------------------
+
+
+def run_files(out_dir: str | os.PathLike[str], scenario: str, run: int) -> tuple[Path, Path]:
+    """Paths ``(json, npz)`` of one run's result files under ``out_dir``."""
+    base = Path(out_dir) / "runs" / _check_scenario_name(scenario) / f"run_{int(run):05d}"
+    return base.with_suffix(".json"), base.with_suffix(".npz")
+
+
+def _read_record(path: Path) -> dict[str, Any] | None:
+    try:
+        with open(path, encoding="utf-8") as fh:
+            record = json.load(fh)
+    except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError):
+        return None
+    return record if isinstance(record, dict) else None
+
+
+def _is_done(task: RunTask, out_dir: Path) -> dict[str, Any] | None:
+    """The stored record if ``task`` already finished OK with the same inputs, else None."""
+    json_path, npz_path = run_files(out_dir, task.scenario, task.run)
+    record = _read_record(json_path)
+    if record is None or record.get("status") != "ok":
+        return None
+    if (
+        record.get("seed") != task.seed
+        or record.get("config") != to_jsonable(task.config)  # tasks built by hand too
+        or record.get("engine") != task.engine
+    ):
+        return None
+    if record.get("series") and not npz_path.exists():
+        return None
+    return record
+
+
+def _utc_now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+def _task_fields(task: RunTask) -> dict[str, Any]:
+    return {
+        "study": task.study,
+        "scenario": task.scenario,
+        "run": task.run,
+        "seed": task.seed,
+        "engine": task.engine,
+    }
+
+
+def _clean_scalars(scalars: Mapping[str, Any]) -> dict[str, Scalar]:
+    out: dict[str, Scalar] = {}
+    for key, value in scalars.items():
+        if not isinstance(key, str) or not key:
+            raise TypeError(f"scalar names must be non-empty strings, got {key!r}")
+        if key in _RESERVED_SCALARS:
+            raise ValueError(f"scalar name {key!r} is reserved for a runs.csv column")
+        if isinstance(value, np.ndarray) and value.ndim == 0:
+            value = value[()]
+        if isinstance(value, np.generic):
+            value = value.item()
+        if value is not None and not isinstance(value, (bool, int, float, str)):
+            raise TypeError(
+                f"scalar {key!r} must be float, int, str, bool or None, got {type(value).__name__}"
+            )
+        out[key] = value
+    return out
+
+
+def _error_info(exc: BaseException, tb: str | None = None) -> dict[str, str]:
+    return {
+        "type": type(exc).__qualname__,
+        "message": str(exc),
+        "traceback": tb if tb is not None else "".join(traceback.format_exception(exc)),
+    }
+
+
+def _write_error(task: RunTask, out_dir: Path, error: dict[str, str], wall: float) -> None:
+    json_path, npz_path = run_files(out_dir, task.scenario, task.run)
+    npz_path.unlink(missing_ok=True)  # a stale .npz from an earlier run must not be mistaken
+    record = {
+        **_task_fields(task),
+        "status": "error",
+        "wall_time_s": wall,
+        "finished_utc": _utc_now(),
+        "config": task.config,
+        "scalars": {},
+        "series": [],
+        "error": error,
+    }
+    write_json_atomic(record, json_path)
+
+
+def _execute(task: RunTask, run_fn: RunFn, out_dir: str) -> str:
+    """Run one task and write its files; runs in the worker. Returns the final status.
+
+    Exceptions of the run function (and invalid results) are caught and recorded; only
+    failures to write the files themselves propagate.
+    """
+    root = Path(out_dir)
+    json_path, npz_path = run_files(root, task.scenario, task.run)
+    t0 = time.perf_counter()
+    try:
+        result = run_fn(task)
+        if isinstance(result, Mapping):  # a bare dict of scalars is accepted too
+            result = RunResult(scalars=dict(result))
+        if not isinstance(result, RunResult):
+            raise TypeError(f"run function must return RunResult, got {type(result).__name__}")
+        scalars = _clean_scalars(result.scalars)
+        series = dict(result.series or {})
+        wall = time.perf_counter() - t0
+        if series:
+            write_npz_atomic(series, npz_path)
+        else:
+            npz_path.unlink(missing_ok=True)
+    except Exception as exc:
+        _write_error(task, root, _error_info(exc, traceback.format_exc()), time.perf_counter() - t0)
+        return "error"
+    record = {
+        **_task_fields(task),
+        "status": "ok",
+        "wall_time_s": wall,
+        "finished_utc": _utc_now(),
+        "config": task.config,
+        "scalars": scalars,
+        "series": sorted(series),
+        "error": None,
+    }
+    write_json_atomic(record, json_path)  # last: its presence marks the run complete
+    return "ok"
+
+
+# --------------------------------------------------------------------------------------------
+# Records, tables
+# --------------------------------------------------------------------------------------------
+
+
+def flatten_record(record: Mapping[str, Any]) -> dict[str, Any]:
+    """One tidy row of a run record: the base columns, then its scalars, then ``error``."""
+    row: dict[str, Any] = {col: record.get(col) for col in CSV_BASE_COLUMNS}
+    scalars = record.get("scalars")
+    if isinstance(scalars, Mapping):
+        row.update(scalars)
+    else:  # already a flat row
+        row.update({k: v for k, v in record.items() if k not in row and k not in ("error",)})
+    error = record.get("error")
+    if isinstance(error, Mapping):
+        error = f"{error.get('type', 'Error')}: {error.get('message', '')}"
+    row["error"] = error
+    return row
+
+
+def write_runs_csv(records: Iterable[Mapping[str, Any]], path: str | os.PathLike[str]) -> Path:
+    """Write the tidy per-run table (one row per run and scenario) atomically; return path.
+
+    Columns: ``study, scenario, run, seed, status, wall_time_s``, every scalar name over all
+    records (sorted), then ``error`` (empty when the run succeeded). Missing values and None
+    are empty cells, which pandas reads as NaN. Uses the csv module so that writing results
+    needs no pandas.
+    """
+    rows = [flatten_record(r) for r in records]
+    fixed = set(CSV_BASE_COLUMNS) | set(_CSV_TAIL_COLUMNS)
+    extra = sorted({k for row in rows for k in row if k not in fixed})
+    columns = list(CSV_BASE_COLUMNS) + extra + list(_CSV_TAIL_COLUMNS)
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=columns, restval="", lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: ("" if v is None else v) for k, v in row.items()})
+    data = buf.getvalue().encode("utf-8")
+    path = Path(path)
+    _atomic_write(path, lambda fh: fh.write(data))
+    return path
+
+
+def load_records(out_dir: str | os.PathLike[str]) -> list[dict[str, Any]]:
+    """Every run record stored under ``out_dir/runs``, sorted by (scenario, run).
+
+    Lets reports and figures be rebuilt from a result folder without rerunning anything.
+    """
+    runs_dir = Path(out_dir) / "runs"
+    records = []
+    for path in sorted(runs_dir.glob("*/run_*.json")):
+        record = _read_record(path)
+        if record is not None:
+            records.append(record)
+    records.sort(key=lambda r: (str(r.get("scenario")), int(r.get("run", -1))))
+    return records
+
+
+@dataclass
+class ExperimentResult:
+    """Outcome of :func:`run_experiment`.
+
+    ``records`` holds one dict per task, in task order, as loaded from the run JSON files (so
+    skipped and freshly run tasks look the same).
+    """
+
+    out_dir: Path
+    records: list[dict[str, Any]]
+    n_ok: int
+    n_failed: int
+    n_skipped: int
+    wall_time: float
+
+    def frame_rows(self) -> list[dict[str, Any]]:
+        """Flat rows (the ``runs.csv`` columns): ``pandas.DataFrame(result.frame_rows())``."""
+        return [flatten_record(r) for r in self.records]
+
+    def ok_records(self) -> list[dict[str, Any]]:
+        """Only the records of successful runs."""
+        return [r for r in self.records if r.get("status") == "ok"]
+
+    def load_series(self, scenario: str, run: int) -> dict[str, np.ndarray]:
+        """Time series of one run (empty dict if the run stored none).
+
+        Raises KeyError if the run has no successful record in this folder.
+        """
+        json_path, npz_path = run_files(self.out_dir, scenario, run)
+        record = _read_record(json_path)
+        if record is None or record.get("status") != "ok":
+            raise KeyError(f"no successful run {run} of scenario {scenario!r} in {self.out_dir}")
+        if not record.get("series"):
+            return {}
+        with np.load(npz_path, allow_pickle=False) as data:
+            return {key: data[key] for key in data.files}
+
+    def write_csv(self, path: str | os.PathLike[str] | None = None) -> Path:
+        """Write ``runs.csv`` (default: ``out_dir/runs.csv``)."""
+        return write_runs_csv(self.records, path or self.out_dir / "runs.csv")
+
+
+# --------------------------------------------------------------------------------------------
+# Running
+# --------------------------------------------------------------------------------------------
+
+
+def _default_jobs() -> int:
+    # The cores this process may use (respects taskset / cgroup cpusets), else all cores.
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def _progress_bar(total: int, initial: int, desc: str | None, enabled: bool):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, initial=initial, desc=desc, unit="run", disable=not enabled)
+
+
+def run_experiment(
+    tasks: Sequence[RunTask],
+    run_fn: RunFn,
+    out_dir: str | os.PathLike[str],
+    jobs: int | None = None,
+    progress: bool = True,
+    executor: str = "process",
+    desc: str | None = None,
+    *,
+    mp_context: str | None = None,
+) -> ExperimentResult:
+    """Run every task not already done, writing each run's files as soon as it finishes.
+
+    Parameters
+    ----------
+    tasks: from :func:`make_tasks`; (scenario, run) pairs must be unique.
+    run_fn: module-level function ``run_fn(task) -> RunResult`` (picklable: workers import it).
+    out_dir: result folder; per-run files go to ``out_dir/runs/<scenario>/``.
+    jobs: worker processes (None: the cores available). ``jobs=1`` with the process executor
+        runs in this process, without a pool: tracebacks and debuggers work as usual.
+    progress: show a tqdm bar over runs (skipped runs count as done from the start).
+    executor: ``"process"`` (concurrent.futures) or ``"dask"`` (a dask.distributed
+        LocalCluster of ``jobs`` single-threaded worker processes; needs the ``dist`` extra).
+    desc: progress bar label (default: the study name).
+    mp_context: multiprocessing start method for the process pool ("fork", "spawn",
+        "forkserver"; None: the platform default).
+
+    A task is skipped when its JSON exists with status "ok" and the same seed, config and
+    engine (and its ``.npz`` exists if it recorded series); errors are retried. Results do not
+    depend on ``jobs`` or ``executor``, since each run uses only its own seed.
+    """
+    if executor not in _EXECUTORS:
+        raise ValueError(f"executor must be one of {_EXECUTORS}, got {executor!r}")
+    if jobs is None:
+        jobs = _default_jobs()
+    if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
+        raise ValueError(f"jobs must be an int >= 1 or None, got {jobs!r}")
+    jobs = int(jobs)
+    tasks = list(tasks)
+    seen: set[tuple[str, int]] = set()
+    for task in tasks:
+        if not isinstance(task, RunTask):
+            raise TypeError(f"tasks must be RunTask, got {type(task).__name__}")
+        key = (_check_scenario_name(task.scenario), task.run)
+        if key in seen:
+            raise ValueError(f"duplicate task: scenario {task.scenario!r}, run {task.run}")
+        seen.add(key)
+
+    root = Path(out_dir)
+    root.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    pending = [t for t in tasks if _is_done(t, root) is None]
+    n_skipped = len(tasks) - len(pending)
+    if desc is None and tasks:
+        desc = tasks[0].study
+
+    if pending:
+        if executor == "dask":
+            _run_dask(pending, run_fn, root, jobs, n_skipped, len(tasks), desc, progress)
+        elif jobs == 1:
+            with _progress_bar(len(tasks), n_skipped, desc, progress) as bar:
+                for task in pending:
+                    _execute(task, run_fn, str(root))
+                    bar.update(1)
+        else:
+            _run_pool(
+                pending, run_fn, root, jobs, n_skipped, len(tasks), desc, progress, mp_context
+            )
+
+    records = []
+    for task in tasks:
+        record = _read_record(run_files(root, task.scenario, task.run)[0])
+        if record is None:  # should not happen: every task ends with a JSON file
+            record = {
+                **_task_fields(task),
+                "status": "error",
+                "wall_time_s": None,
+                "config": task.config,
+                "scalars": {},
+                "series": [],
+                "error": {"type": "MissingResult", "message": "no result file", "traceback": ""},
+            }
+        records.append(record)
+    n_ok = sum(r.get("status") == "ok" for r in records)
+    return ExperimentResult(
+        out_dir=root,
+        records=records,
+        n_ok=n_ok,
+        n_failed=len(records) - n_ok,
+        n_skipped=n_skipped,
+        wall_time=time.perf_counter() - t0,
+    )
+
+
+def _run_pool(pending, run_fn, root, jobs, n_skipped, total, desc, progress, mp_context) -> None:
+    ctx = multiprocessing.get_context(mp_context) if mp_context else None
+    pool = cf.ProcessPoolExecutor(max_workers=min(jobs, len(pending)), mp_context=ctx)
+    try:
+        # Submit before creating the bar: with the fork start method the workers then start
+        # before tqdm's refresh thread (when this is the process's first bar).
+        futures = {pool.submit(_execute, task, run_fn, str(root)): task for task in pending}
+        with _progress_bar(total, n_skipped, desc, progress) as bar:
+            for fut in cf.as_completed(futures):
+                _collect(fut, futures[fut], root)
+                bar.update(1)
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+
+
+def _collect(fut, task: RunTask, root: Path) -> None:
+    # Exceptions of run_fn are handled in the worker; what arrives here is infrastructure
+    # failure (a worker killed, a result that cannot be unpickled, a file that cannot be
+    # written). Record it against the task so the experiment goes on and a rerun retries it.
+    try:
+        fut.result()
+    except Exception as exc:
+        _write_error(task, root, _error_info(exc), float("nan"))
+
+
+def _run_dask(pending, run_fn, root, jobs, n_skipped, total, desc, progress) -> None:
+    try:
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError as exc:
+        raise ImportError(
+            "executor='dask' needs dask.distributed: pip install 'momentum-highway[dist]'"
+        ) from exc
+    with (
+        LocalCluster(
+            n_workers=jobs,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        futures = {
+            client.submit(_execute, task, run_fn, str(root), pure=False): task for task in pending
+        }
+        with _progress_bar(total, n_skipped, desc, progress) as bar:
+            for fut in as_completed(list(futures)):
+                _collect(fut, futures[fut], root)
+                bar.update(1)
+
+
+# --------------------------------------------------------------------------------------------
+# Manifest
+# --------------------------------------------------------------------------------------------
+
+
+def _version(dist: str) -> str | None:
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def _git_commit() -> str | None:
+    # Only for a source checkout (editable install); an installed copy in site-packages may
+    # sit inside some unrelated repository whose commit would be misleading.
+    here = Path(__file__).resolve().parent
+    if "site-packages" in here.parts:
+        return None
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    commit = out.stdout.strip()
+    return commit if out.returncode == 0 and commit else None
+
+
+def write_manifest(
+    out_dir: str | os.PathLike[str],
+    *,
+    study: str,
+    engine: str,
+    config: Any,
+    root_seed: int,
+    tasks: Sequence[RunTask],
+    wall_time: float,
+    extra: Mapping[str, Any] | None = None,
+) -> Path:
+    """Write ``out_dir/manifest.json``: everything needed to reproduce and audit the folder.
+
+    Holds the full config, the root seed and every task's seed, Python and platform, versions
+    of momentum_highway and its main dependencies (null when not installed), the engine, the
+    wall time, the command line, the git commit of the package (when it is a checkout) and a
+    UTC timestamp. ``extra`` adds top-level keys (it may not overwrite the standard ones).
+    """
+    import momentum_highway
+
+    seeds: dict[str, dict[str, int]] = {}
+    for task in tasks:
+        seeds.setdefault(task.scenario, {})[str(task.run)] = task.seed
+    packages = {"momentum_highway": getattr(momentum_highway, "__version__", None)}
+    packages.update({name: _version(name) for name in _MANIFEST_PACKAGES})
+    manifest: dict[str, Any] = {
+        "study": study,
+        "engine": engine,
+        "root_seed": root_seed,
+        "n_tasks": len(tasks),
+        "scenarios": sorted(seeds),
+        "config": config,
+        "seeds": seeds,
+        "seed_derivation": (
+            "SeedSequence(root_seed, spawn_key=(zlib.crc32(scenario.encode()), run))"
+            ".generate_state(1)[0]"
+        ),
+        "wall_time_s": wall_time,
+        "python": sys.version,
+        "platform": {
+            "system": platform.system(),
+            "release": platform.release(),
+            "machine": platform.machine(),
+            "platform": platform.platform(),
+            "cpu_count": os.cpu_count(),
+        },
+        "packages": packages,
+        "git_commit": _git_commit(),
+        "command": list(sys.argv),
+        "created_utc": _utc_now(),
+    }
+    for key, value in (extra or {}).items():
+        if key in manifest:
+            raise ValueError(f"extra key {key!r} would overwrite a standard manifest key")
+        manifest[key] = value
+    return write_json_atomic(manifest, Path(out_dir) / "manifest.json")

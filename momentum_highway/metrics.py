@@ -1,0 +1,120 @@
+"""Safety and efficiency metrics on arrays, whatever engine produced them.
+
+Exposure (paper Sec. IV-B and the authors' code): at each step vehicle i is exposed to
+dv_self = max_{j in S_i} m_j/(m_i+m_j) max(0, v_i - v_j) and
+dv_other = max_{j in S_i} m_i/(m_i+m_j) max(0, v_i - v_j). The risk of a vehicle is the time
+integral of max(0, dv - threshold) over its stay on the controlled road (m/s * s).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from momentum_highway._validation import as_finite, as_positive
+from momentum_highway.controllers.speed import ahead_set
+
+
+def exposure(
+    position: ArrayLike,
+    road: ArrayLike,
+    speed: ArrayLike,
+    mass: ArrayLike,
+    radius: float = 300.0,
+    valid: ArrayLike | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Worst (dv_self, dv_other) in m/s of every vehicle over its set S_i (0 when S_i is empty)."""
+    speed = as_finite("speed", speed)
+    if valid is not None:
+        mass = np.where(np.asarray(valid, dtype=bool), mass, 1.0)
+    m = as_positive("mass", mass)
+    in_set = ahead_set(position, road, speed, radius, valid)
+    closing = np.maximum(0.0, speed[..., :, None] - speed[..., None, :])
+    m_i = m[..., :, None]
+    m_j = m[..., None, :]
+    total = m_i + m_j
+    dv_self = np.where(in_set, m_j / total * closing, 0.0).max(axis=-1, initial=0.0)
+    dv_other = np.where(in_set, m_i / total * closing, 0.0).max(axis=-1, initial=0.0)
+    return dv_self, dv_other
+
+
+def exceedance(dv: ArrayLike, threshold: float, dt: float) -> np.ndarray:
+    """One step's contribution max(0, dv - threshold) * dt to the risk integral (m/s * s)."""
+    return np.maximum(0.0, np.asarray(dv, dtype=float) - threshold) * dt
+
+
+@dataclass
+class VehicleRecord:
+    kind: str
+    mass: float
+    momentum_class: int
+    route: str
+    t_enter: float | None = None
+    t_exit: float | None = None
+    risk_self: float = 0.0
+    risk_other: float = 0.0
+    max_dv_self: float = 0.0
+    max_dv_other: float = 0.0
+
+    @property
+    def travel_time(self) -> float | None:
+        if self.t_enter is None or self.t_exit is None:
+            return None
+        return self.t_exit - self.t_enter
+
+
+@dataclass
+class ExposureTracker:
+    """Accumulates per-vehicle risk and travel time on the controlled road, step by step."""
+
+    dv_self_max: float
+    dv_other_max: float
+    records: dict[int, VehicleRecord] = field(default_factory=dict)
+
+    def register(self, vid: int, kind: str, mass: float, momentum_class: int, route: str) -> None:
+        self.records[vid] = VehicleRecord(kind, float(mass), int(momentum_class), route)
+
+    def update(
+        self,
+        t: float,
+        dt: float,
+        ids: ArrayLike,
+        on_road: ArrayLike,
+        dv_self: ArrayLike,
+        dv_other: ArrayLike,
+    ) -> None:
+        """Add one step of exposure for the vehicles ``ids`` (those with ``on_road`` True count)."""
+        risk_s = exceedance(dv_self, self.dv_self_max, dt)
+        risk_o = exceedance(dv_other, self.dv_other_max, dt)
+        for vid, on, rs, ro, ds, do in zip(
+            np.asarray(ids).tolist(), np.asarray(on_road).tolist(), risk_s.tolist(),
+            risk_o.tolist(), np.asarray(dv_self).tolist(), np.asarray(dv_other).tolist(),
+            strict=True,
+        ):
+            rec = self.records[vid]
+            if not on:
+                continue
+            if rec.t_enter is None:
+                rec.t_enter = t
+            rec.risk_self += rs
+            rec.risk_other += ro
+            rec.max_dv_self = max(rec.max_dv_self, ds)
+            rec.max_dv_other = max(rec.max_dv_other, do)
+
+    def leave(self, vid: int, t: float) -> None:
+        rec = self.records[vid]
+        if rec.t_enter is not None and rec.t_exit is None:
+            rec.t_exit = t
+
+    def summary(self) -> dict:
+        """Means over vehicles that drove on the controlled road (paper Fig. 12-13)."""
+        on = [r for r in self.records.values() if r.t_enter is not None]
+        done = [r for r in on if r.travel_time is not None]
+        return {
+            "vehicles_on_road": len(on),
+            "risk_self": float(np.mean([r.risk_self for r in on])) if on else 0.0,
+            "risk_other": float(np.mean([r.risk_other for r in on])) if on else 0.0,
+            "travel_time_s": float(np.mean([r.travel_time for r in done])) if done else float("nan"),
+        }
