@@ -51,6 +51,8 @@ class MomentumEnv(AbstractEnv):
             # Look for leaders across lane ends (highway-env >= 1.12): without it a vehicle
             # at the end of the approach does not see the one just past the split.
             "neighbour_vehicles_connected_lanes": True,
+            # Lane-membership cache for neighbour search (envs/road.py); False: stock search.
+            "fast_neighbours": True,
         })
         return config
 
@@ -82,7 +84,8 @@ class MomentumEnv(AbstractEnv):
             period,
         )
         self.tracker = ExposureTracker(self.config["dv_self_max"], self.config["dv_other_max"])
-        self.crashes = 0
+        self.crashes = 0  # crashed vehicles anywhere in the network
+        self.crashes_controlled = 0  # of which on a controlled road
         self._crash_times: dict[int, float] = {}
         self._step_risk = 0.0
         self.vehicle_ids: dict[int, int] = {}  # id(vehicle) -> running vehicle number
@@ -160,6 +163,8 @@ class MomentumEnv(AbstractEnv):
             if v.crashed and id(v) not in self._crash_times:
                 self._crash_times[id(v)] = self.time
                 self.crashes += 1
+                if self.controlled_road_code(v) is not None:
+                    self.crashes_controlled += 1
 
     # --- speed control --------------------------------------------------------------------------
     def _controlled_arrays(self):
@@ -218,7 +223,8 @@ class MomentumEnv(AbstractEnv):
         return self.time >= self.config["duration"] - 1e-9
 
     def _info(self, obs, action=None) -> dict:
-        return {"time": self.time, "crashes": self.crashes, "step_risk": self._step_risk}
+        return {"time": self.time, "crashes": self.crashes,
+                "crashes_controlled": self.crashes_controlled, "step_risk": self._step_risk}
 
     def render(self):
         if self.viewer is None and self.render_mode is not None:

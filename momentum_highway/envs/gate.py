@@ -14,12 +14,12 @@ from __future__ import annotations
 
 import numpy as np
 from highway_env import utils
-from highway_env.road.road import Road
 
 from momentum_highway._validation import check_choice, check_in_range
 from momentum_highway.controllers.access import ErgodicAccessController
 from momentum_highway.envs.common import MomentumEnv
 from momentum_highway.envs.rendering import draw_text_box
+from momentum_highway.envs.road import MomentumRoad
 from momentum_highway.envs.roads import ALT, APPROACH, LANE_WIDTH, MAIN, gate_network
 from momentum_highway.envs.vehicle import JAM_DISTANCE, MomentumVehicle
 from momentum_highway.physics import MomentumClasses
@@ -97,8 +97,9 @@ class GateEnv(MomentumEnv):
         self._resolve()
         self._reset_control()
         net = gate_network(self.network_cfg)
-        self.road = Road(network=net, np_random=self.np_random,
-                         record_history=self.config["show_trajectories"])
+        self.road = MomentumRoad(network=net, np_random=self.np_random,
+                         record_history=self.config["show_trajectories"],
+                                 fast_neighbours=self.config["fast_neighbours"])
         self.controlled_vehicles = []
         self.classes = MomentumClasses(self.access_cfg.class_boundaries)
         self.access = ErgodicAccessController.from_config(self.access_cfg)

@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 from highway_env import utils
-from highway_env.road.road import Road
 
 from momentum_highway._validation import check_choice
 from momentum_highway.envs.common import MomentumEnv
 from momentum_highway.envs.rendering import draw_text_box, speed_lines
+from momentum_highway.envs.road import MomentumRoad
 from momentum_highway.envs.roads import highway
 from momentum_highway.envs.vehicle import MomentumVehicle, attach_kind
 from momentum_highway.units import kmh, to_kmh
@@ -66,8 +66,9 @@ class OvertakeEnv(MomentumEnv):
             raise ValueError(f"v_min must be in [0, v_max] (got {cfg['v_min']}, {cfg['v_max']})")
         self._reset_control()
         net = highway(cfg["road_length"], int(cfg["lanes"]), cfg["v_max"])
-        self.road = Road(network=net, np_random=self.np_random,
-                         record_history=cfg["show_trajectories"])
+        self.road = MomentumRoad(network=net, np_random=self.np_random,
+                         record_history=cfg["show_trajectories"],
+                                 fast_neighbours=cfg["fast_neighbours"])
         check_choice("follower_lane", cfg["follower_lane"], {"left", "right"})
         right = int(cfg["lanes"]) - 1
         lane = net.get_lane(("a", "b", right))

@@ -14,7 +14,7 @@ LANE_WIDTH = StraightLane.DEFAULT_WIDTH
 APPROACH = ("approach_start", "split")
 MAIN = ("split", "main_end")
 ALT = ("split", "alt_end")
-ALT_ANGLE = 20.0  # degrees between main and alt at the split
+ALT_ANGLE = 12.0  # degrees between main and alt at the split
 
 
 def _add_road(net: RoadNetwork, nodes: tuple[str, str], start: np.ndarray, direction: np.ndarray,

@@ -59,6 +59,12 @@ class MomentumVehicle(IDMVehicle):
             return
         super().act(action)
 
+    def step(self, dt: float) -> None:
+        # highway-env's IDM can brake through zero and reverse; a road vehicle stops instead.
+        if self.action and self.speed + self.action["acceleration"] * dt < 0.0:
+            self.action["acceleration"] = -self.speed / dt
+        super().step(dt)
+
     @classmethod
     def create_from(cls, vehicle: MomentumVehicle) -> MomentumVehicle:
         v = cls(vehicle.road, vehicle.position, heading=vehicle.heading, speed=vehicle.speed,
@@ -74,7 +80,8 @@ class MomentumVehicle(IDMVehicle):
     def level(self) -> int:
         """0 on the ground, 1 on a fly-over; vehicles collide only on the same level."""
         x0 = self.flyover_from_x
-        return int(x0 is not None and self.position[0] >= x0)
+        # By the front bumper: a long HGV's nose turns onto the fly-over before its centre.
+        return int(x0 is not None and self.position[0] + self.LENGTH / 2 >= x0)
 
     def handle_collisions(self, other, dt: float = 0) -> None:
         if self.level != getattr(other, "level", 0):
