@@ -50,8 +50,8 @@ class GateEnv(MomentumEnv):
             "simulation_frequency": 5,
             "policy_frequency": 1,
             "screen_width": 1200,
-            "screen_height": 420,
-            "scaling": 1.9,
+            "screen_height": 300,
+            "scaling": 2.8,
             "centering_position": [0.5, 0.5],
         })
         return config
@@ -296,9 +296,10 @@ class GateEnv(MomentumEnv):
         return False
 
     def view_center(self) -> np.ndarray:
+        # The approach on the left, the fork just left of centre, main and alt to the right.
         half = 0.5 * self.config["screen_width"] / self.config["scaling"]
-        return np.array([self.network_cfg.approach_length - 0.25 * half + 0.5 * half * 0.5,
-                         LANE_WIDTH * 4])
+        x = max(self.network_cfg.approach_length + 0.15 * half, half - 10.0)
+        return np.array([x, np.float64(40.0) / self.config["scaling"]])  # road 40 px above centre
 
     def draw_overlay(self, surface) -> None:
         import pygame
@@ -309,6 +310,17 @@ class GateEnv(MomentumEnv):
             color = {None: (250, 250, 250), True: (40, 200, 40), False: (230, 40, 40)}[
                 self.last_decision]
             pygame.draw.line(surface, color, top, bottom, 4)
+        from momentum_highway.envs.rendering import font
+
+        label = font(20)
+        net = self.network_cfg
+        for text, (x, y) in (("approach", (net.approach_length * 0.35, -LANE_WIDTH * 2.6)),
+                             ("gate", ((self.gate_x or 0.0) - 6, -LANE_WIDTH * 2.6)),
+                             ("main (protected)", (net.approach_length + 120, -LANE_WIDTH * 2.6)),
+                             ("alt", (net.approach_length + 90, LANE_WIDTH * 6.5))):
+            if text == "gate" and self.gate_x is None:
+                continue
+            surface.blit(label.render(text, True, (250, 250, 250)), surface.pos2pix(x, y))
         ink = (20, 20, 20)
         st = self.gate_state()
         lines = [(f"t = {self.time:6.1f} s   access control "
@@ -324,7 +336,7 @@ class GateEnv(MomentumEnv):
                       + " / ".join(str(int(x)) for x in st[4:]), ink))
         lines.append((f"crashes {self.crashes}   main limit "
                       f"{to_kmh(self.network_cfg.main_speed):.0f} km/h", ink))
-        draw_text_box(surface, lines)
+        draw_text_box(surface, lines, anchor_bottom=True)
 
 
 class AccessEnv(GateEnv):

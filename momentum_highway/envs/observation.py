@@ -22,14 +22,19 @@ class GateObservation(ObservationType):
     def size(self) -> int:
         return 4 + self.n_classes
 
+    BOUND = 1e4  # generous: |pi| stays below ~10 r for the lag controller's DC gain of 10
+
     def space(self) -> spaces.Space:
-        return spaces.Box(-np.inf, np.inf, shape=(self.size,), dtype=np.float32)
+        low = np.full(self.size, -self.BOUND, dtype=np.float32)
+        low[3:] = 0.0
+        return spaces.Box(low, np.float32(self.BOUND), shape=(self.size,), dtype=np.float32)
 
     def observe(self) -> np.ndarray:
         state = getattr(self.env, "gate_state", None)
         if state is None:
             return np.zeros(self.size, dtype=np.float32)
-        return np.asarray(state(), dtype=np.float32).reshape(self.size)
+        obs = np.asarray(state(), dtype=np.float32).reshape(self.size)
+        return np.clip(obs, self.space().low, self.space().high)
 
 
 def make_observation(env, config: dict) -> ObservationType:

@@ -22,6 +22,11 @@ from momentum_highway.units import to_kmh  # noqa: E402
 class MomentumViewer(EnvViewer):
     """highway-env's viewer, centred where the env says, with the env's overlay drawn on top."""
 
+    def __init__(self, env, config: dict | None = None) -> None:
+        super().__init__(env, config)
+        # pygame was (re)initialised: fonts made under an earlier init are invalid.
+        _FONT_CACHE.clear()
+
     def window_position(self) -> np.ndarray:
         return np.asarray(self.env.view_center(), dtype=float)
 
@@ -40,15 +45,17 @@ _FONT_CACHE: dict[int, pygame.font.Font] = {}
 
 
 def font(size: int) -> pygame.font.Font:
+    # Closing a viewer calls pygame.quit(), which invalidates every font made before it.
+    if not pygame.font.get_init():
+        pygame.font.init()
+        _FONT_CACHE.clear()
     if size not in _FONT_CACHE:
-        if not pygame.font.get_init():
-            pygame.font.init()
         _FONT_CACHE[size] = pygame.font.Font(None, size)
     return _FONT_CACHE[size]
 
 
 def draw_text_box(surface, lines: list[tuple[str, tuple[int, int, int]]], topleft=(6, 6),
-                  size: int = 18) -> None:
+                  size: int = 18, anchor_bottom: bool = False) -> None:
     """Opaque white panel with coloured lines of text (legible in any video codec)."""
     f = font(size)
     rendered = [f.render(text, True, color) for text, color in lines]
@@ -56,6 +63,8 @@ def draw_text_box(surface, lines: list[tuple[str, tuple[int, int, int]]], toplef
         return
     w = max(r.get_width() for r in rendered) + 10
     h = sum(r.get_height() + 2 for r in rendered) + 8
+    if anchor_bottom:
+        topleft = (topleft[0], surface.get_height() - h - topleft[1])
     panel = pygame.Surface((w, h), pygame.SRCALPHA)
     panel.fill((255, 255, 255, 225))
     surface.blit(panel, topleft)

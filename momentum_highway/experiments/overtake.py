@@ -65,7 +65,7 @@ def summarise_trace(trace: dict, config: dict, leader: str, follower: str) -> di
     t, v, gap = trace["t"], trace["speed"], trace["gap"]
     ds, do = trace["dv_self"], trace["dv_other"]
     in_range = (gap > 0) & (gap <= config["radius"])
-    alongside = (gap > -20.0) & (gap < 50.0)
+    alongside = (gap > 0.0) & (gap < 50.0)  # the last 50 m before passing the leader
     t_notice = float(t[in_range][0]) if in_range.any() else None
     passed = gap < -20.0
     return {
