@@ -10,6 +10,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from momentum_highway.resultio import atomic_write
 from momentum_highway.units import to_kmh
 
 KIND_COLORS = {"motorcycle": "#ff8c00", "car": "#2878e6", "hgv": "#822896",
@@ -26,12 +27,9 @@ def new_figure(figsize=(7.0, 4.0)) -> Figure:
 
 
 def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = 150) -> Path:
-    """Save atomically (temp file + rename) so a killed run never leaves half a PNG."""
+    """Save as PNG atomically, so a killed run never leaves half a figure."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=dpi, format="png")
-    os.replace(tmp, path)
+    atomic_write(path, lambda fh: fig.savefig(fh, dpi=dpi, format="png"))
     return path
 
 

@@ -6,16 +6,12 @@ it needs no display, keeps no global figure state and is safe to call from worke
 
 from __future__ import annotations
 
-import json
 import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from momentum_highway.injury import (
     LEVELS,
@@ -24,6 +20,8 @@ from momentum_highway.injury import (
     InjuryCurve,
     paper_thresholds,
 )
+from momentum_highway.plots import new_figure, save_figure
+from momentum_highway.resultio import write_json_atomic
 from momentum_highway.units import KMH, to_kmh
 
 __all__ = ["injury_curves_figures", "threshold_table_kmh"]
@@ -49,20 +47,6 @@ def threshold_table_kmh(p: float = _THRESHOLD_P) -> dict[str, dict[str, float | 
     }
 
 
-def _atomic_write_bytes(path: Path, write) -> None:
-    """Write through a temp file in the same folder, then os.replace: readers never see half."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def _draw(
     curves: Mapping[str, InjuryCurve],
     title: str,
@@ -71,8 +55,7 @@ def _draw(
     path: Path,
     dpi: int,
 ) -> None:
-    fig = Figure(figsize=(9.0, 4.5), layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = new_figure((9.0, 4.5))
     ax = fig.add_subplot()
     dv_kmh = np.linspace(0.0, _DV_MAX_KMH, 601)  # 0.2 km/h steps; 85 km/h is a grid point
     for lvl in LEVELS:
@@ -98,7 +81,7 @@ def _draw(
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
     fig.legend(loc="outside right upper", fontsize="small")  # keeps the curves uncovered
-    _atomic_write_bytes(path, lambda fh: fig.savefig(fh, format="png", dpi=dpi))
+    save_figure(fig, path, dpi=dpi)
 
 
 def injury_curves_figures(out_dir: str | os.PathLike[str], *, dpi: int = 150) -> dict[str, Any]:
@@ -135,6 +118,5 @@ def injury_curves_figures(out_dir: str | os.PathLike[str], *, dpi: int = 150) ->
         "threshold_p": _THRESHOLD_P,
         "thresholds_kmh": table,
     }
-    text = json.dumps(summary, indent=2, allow_nan=False) + "\n"
-    _atomic_write_bytes(out / "summary.json", lambda fh: fh.write(text.encode("utf-8")))
+    write_json_atomic(summary, out / "summary.json")
     return {**summary, "figures": [str(p) for p in figures]}

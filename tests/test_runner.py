@@ -34,6 +34,7 @@ from momentum_highway.experiments._selftest import (
     scalars_only_run,
     toy_run,
 )
+from momentum_highway.resultio import atomic_write
 
 SCENARIOS = {"A": {"n": 8, "scale": 1.0}, "B": {"n": 5, "scale": 10.0}}
 VOLATILE = ("wall_time_s", "finished_utc")
@@ -348,7 +349,7 @@ def test_failed_atomic_write_leaves_old_file_and_no_temp(tmp_path):
         raise RuntimeError("disk full")  # ... then the writer dies
 
     with pytest.raises(RuntimeError):
-        runner_mod._atomic_write(path, explode)
+        atomic_write(path, explode)
     assert json.loads(path.read_text()) == {"v": 1}
     assert _no_temp_files(tmp_path)
     with pytest.raises(TypeError):
