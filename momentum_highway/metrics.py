@@ -26,9 +26,12 @@ def exposure(
     valid: ArrayLike | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Worst (dv_self, dv_other) in m/s of every vehicle over its set S_i (0 when S_i is empty)."""
-    speed = as_finite("speed", speed)
     if valid is not None:
-        mass = np.where(np.asarray(valid, dtype=bool), mass, 1.0)
+        valid = np.asarray(valid, dtype=bool)
+        mass = np.where(valid, mass, 1.0)
+        speed = np.where(valid, speed, 0.0)
+        position = np.where(valid, position, 0.0)
+    speed = as_finite("speed", speed)
     m = as_positive("mass", mass)
     in_set = ahead_set(position, road, speed, radius, valid)
     closing = np.maximum(0.0, speed[..., :, None] - speed[..., None, :])
@@ -94,7 +97,7 @@ class ExposureTracker:
             strict=True,
         ):
             rec = self.records[vid]
-            if not on:
+            if not on or rec.t_exit is not None:
                 continue
             if rec.t_enter is None:
                 rec.t_enter = t

@@ -47,8 +47,10 @@ CAR = VehicleKind("car", 2500.0, kmh(144), 4.8, 1.9, CAR_COLOR)
 HGV = VehicleKind("hgv", 20000.0, kmh(130), 16.5, 2.55, HGV_COLOR)
 STRANDED_CAR = VehicleKind("stranded", 2500.0, 0.0, 4.8, 1.9, STRANDED_COLOR)
 
+SLOW_HGV = HGV.with_(name="hgv_slow", v_max=kmh(60))
+
 KINDS: Mapping[str, VehicleKind] = {
-    k.name: k for k in (MOTORCYCLE, CAR, HGV, STRANDED_CAR)
+    k.name: k for k in (MOTORCYCLE, CAR, HGV, SLOW_HGV, STRANDED_CAR)
 }
 # "passenger vehicle" is the paper's name for a car.
 KIND_ALIASES = {"pv": "car", "passenger": "car", "truck": "hgv", "motorbike": "motorcycle"}
@@ -124,7 +126,6 @@ OVERTAKE_LEADERS: Mapping[str, tuple[VehicleKind, float]] = {
 }
 
 # Combined study (paper Sec. IV): equal class shares, 30 % of HGVs limited to 60 km/h.
-SLOW_HGV = HGV.with_(name="hgv_slow", v_max=kmh(60))
 COMBINED_FLEET = Fleet(
     (MOTORCYCLE, CAR, HGV, SLOW_HGV),
     (1 / 3, 1 / 3, 0.7 / 3, 0.3 / 3),

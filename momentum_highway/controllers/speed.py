@@ -89,12 +89,17 @@ class MomentumSpeedController:
         valid: ArrayLike | None = None,
     ) -> np.ndarray:
         """v* for every vehicle (same shape as ``speed``)."""
-        speed = as_finite("speed", speed)
         if valid is not None:
-            # Padding may hold any placeholder; give it a harmless mass before validation.
-            mass = np.where(np.asarray(valid, dtype=bool), mass, 1.0)
+            # Padding may hold any placeholder (NaN included); neutralise it before validation.
+            valid = np.asarray(valid, dtype=bool)
+            mass = np.where(valid, mass, 1.0)
+            speed = np.where(valid, speed, 0.0)
+            position = np.where(valid, position, 0.0)
+        speed = as_finite("speed", speed)
         v_max = np.broadcast_to(as_nonnegative("v_max", v_max), speed.shape)
-        v_min = np.broadcast_to(as_nonnegative("v_min", v_min), speed.shape)
+        # A vehicle is never asked for more than it can do: a road minimum above a vehicle's
+        # maximum (a stranded car on a 60 km/h-minimum highway) gives way to the maximum.
+        v_min = np.minimum(np.broadcast_to(as_nonnegative("v_min", v_min), speed.shape), v_max)
         in_set = ahead_set(position, road, speed, self.radius, valid)
         bound = np.where(in_set, speed[..., None, :] + self.closing_caps(mass), np.inf)
         cap = bound.min(axis=-1, initial=np.inf)
