@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from momentum_highway._validation import as_finite, as_positive
-from momentum_highway.controllers.speed import ahead_set
+from momentum_highway.controllers.speed import ahead_set, neutralise_padding
 
 
 def exposure(
@@ -26,11 +26,7 @@ def exposure(
     valid: ArrayLike | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Worst (dv_self, dv_other) in m/s of every vehicle over its set S_i (0 when S_i is empty)."""
-    if valid is not None:
-        valid = np.asarray(valid, dtype=bool)
-        mass = np.where(valid, mass, 1.0)
-        speed = np.where(valid, speed, 0.0)
-        position = np.where(valid, position, 0.0)
+    position, speed, mass = neutralise_padding(valid, position, speed, mass)
     speed = as_finite("speed", speed)
     m = as_positive("mass", mass)
     in_set = ahead_set(position, road, speed, radius, valid)

@@ -47,6 +47,16 @@ def ahead_set(
     return mask
 
 
+def neutralise_padding(valid, position, speed, mass):
+    """Replace padded entries (``valid`` False, any placeholder, NaN included) by harmless
+    values, so validation and pair formation see only real vehicles."""
+    if valid is None:
+        return position, speed, mass
+    valid = np.asarray(valid, dtype=bool)
+    return (np.where(valid, position, 0.0), np.where(valid, speed, 0.0),
+            np.where(valid, mass, 1.0))
+
+
 class MomentumSpeedController:
     """Reference speeds v* for arrays of vehicles; engine-agnostic and vectorised.
 
@@ -89,12 +99,7 @@ class MomentumSpeedController:
         valid: ArrayLike | None = None,
     ) -> np.ndarray:
         """v* for every vehicle (same shape as ``speed``)."""
-        if valid is not None:
-            # Padding may hold any placeholder (NaN included); neutralise it before validation.
-            valid = np.asarray(valid, dtype=bool)
-            mass = np.where(valid, mass, 1.0)
-            speed = np.where(valid, speed, 0.0)
-            position = np.where(valid, position, 0.0)
+        position, speed, mass = neutralise_padding(valid, position, speed, mass)
         speed = as_finite("speed", speed)
         v_max = np.broadcast_to(as_nonnegative("v_max", v_max), speed.shape)
         # A vehicle is never asked for more than it can do: a road minimum above a vehicle's

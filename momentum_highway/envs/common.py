@@ -19,6 +19,28 @@ from momentum_highway.metrics import ExposureTracker, exposure
 from momentum_highway.scenarios import DV_OTHER_MAX_PAPER, DV_SELF_MAX_PAPER
 
 
+def vehicle_arrays(vehicles, road_code):
+    """The vehicles with a road code, and their (x, road, speed, mass, v_max) arrays.
+
+    ``road_code(vehicle)`` is an int per road (S_i is formed within one road) or None to leave
+    the vehicle out; x is the longitudinal coordinate on its lane; v_max is the vehicle's
+    maximum capped by the lane's speed limit.
+    """
+    kept, x, road, v, m, vmax = [], [], [], [], [], []
+    for veh in vehicles:
+        code = road_code(veh)
+        if code is None:
+            continue
+        kept.append(veh)
+        x.append(veh.lane.local_coordinates(veh.position)[0])
+        road.append(code)
+        v.append(veh.speed)
+        m.append(veh.mass)
+        limit = veh.lane.speed_limit if veh.lane.speed_limit is not None else np.inf
+        vmax.append(min(veh.v_max, limit))
+    return kept, np.array(x), np.array(road, dtype=int), np.array(v), np.array(m), np.array(vmax)
+
+
 class MomentumEnv(AbstractEnv):
     """A highway-env env whose vehicles carry masses, under momentum-based speed control.
 
@@ -151,8 +173,9 @@ class MomentumEnv(AbstractEnv):
         Subclasses call it at the end of ``_reset`` so the reference speeds hold from t = 0.
         """
         self._on_control_tick()
-        self._apply_speed_control()
-        self._record_exposure()
+        arrays = self._controlled_arrays()
+        self._apply_speed_control(arrays)
+        self._record_exposure(arrays)
 
     def _on_control_tick(self) -> None:
         """Hook for spawning and gating."""
@@ -169,22 +192,10 @@ class MomentumEnv(AbstractEnv):
     # --- speed control --------------------------------------------------------------------------
     def _controlled_arrays(self):
         """Vehicles on the controlled roads and their (x, road, v, m, v_max) arrays."""
-        vehicles, x, road, v, m, vmax = [], [], [], [], [], []
-        for veh in self.road.vehicles:
-            code = self.controlled_road_code(veh)
-            if code is None:
-                continue
-            vehicles.append(veh)
-            x.append(veh.lane.local_coordinates(veh.position)[0])
-            road.append(code)
-            v.append(veh.speed)
-            m.append(veh.mass)
-            limit = veh.lane.speed_limit if veh.lane.speed_limit is not None else np.inf
-            vmax.append(min(veh.v_max, limit))
-        return vehicles, np.array(x), np.array(road), np.array(v), np.array(m), np.array(vmax)
+        return vehicle_arrays(self.road.vehicles, self.controlled_road_code)
 
-    def _apply_speed_control(self) -> None:
-        vehicles, x, road, v, m, vmax = self._controlled_arrays()
+    def _apply_speed_control(self, arrays) -> None:
+        vehicles, x, road, v, m, vmax = arrays
         if not vehicles:
             return
         v_ref = self.speed_controller.reference_speeds(x, road, v, m, vmax, self.config["v_min"])
@@ -193,8 +204,8 @@ class MomentumEnv(AbstractEnv):
             if isinstance(veh, MomentumVehicle) and not (self.config["agent"] and veh is self.vehicle):
                 veh.target_speed = veh.reference_speed
 
-    def _record_exposure(self) -> None:
-        vehicles, x, road, v, m, _ = self._controlled_arrays()
+    def _record_exposure(self, arrays) -> None:
+        vehicles, x, road, v, m, _ = arrays
         if not vehicles:
             return
         dv_self, dv_other = exposure(x, road, v, m, self.config["radius"])

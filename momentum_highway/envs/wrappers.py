@@ -13,6 +13,7 @@ import numpy as np
 from highway_env.vehicle.behavior import IDMVehicle
 
 from momentum_highway.controllers.speed import MomentumSpeedController
+from momentum_highway.envs.common import vehicle_arrays
 from momentum_highway.envs.vehicle import attach_kind
 from momentum_highway.metrics import exceedance, exposure
 from momentum_highway.scenarios import DV_OTHER_MAX_PAPER, DV_SELF_MAX_PAPER
@@ -50,18 +51,9 @@ class MomentumSpeedControl(gym.Wrapper):
                 v.MAX_SPEED = keep_max if keep_max is not None else v.MAX_SPEED
 
     def _arrays(self):
-        base = self.env.unwrapped
-        vehicles = list(base.road.vehicles)
-        roads = {}
-        x, road, speed, mass, vmax = [], [], [], [], []
-        for v in vehicles:
-            road.append(roads.setdefault(v.lane_index[:2], len(roads)))
-            x.append(v.lane.local_coordinates(v.position)[0])
-            speed.append(v.speed)
-            mass.append(v.mass)
-            limit = v.lane.speed_limit if v.lane.speed_limit is not None else np.inf
-            vmax.append(min(v.v_max, limit))
-        return vehicles, np.array(x), np.array(road), np.array(speed), np.array(mass), np.array(vmax)
+        roads: dict = {}
+        return vehicle_arrays(self.env.unwrapped.road.vehicles,
+                              lambda v: roads.setdefault(v.lane_index[:2], len(roads)))
 
     def _control(self) -> None:
         self._give_masses()
