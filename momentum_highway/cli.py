@@ -58,6 +58,90 @@ def cmd_overtake(args: argparse.Namespace) -> int:
     return 0
 
 
+def _print_where(out: Path, summary: dict) -> None:
+    files = ["summary.json", "runs.csv", "manifest.json", *summary.get("figures", [])]
+    print(f"outputs in {out}: " + ", ".join(files) + f", per-run files under {out / 'runs'}")
+
+
+def cmd_access(args: argparse.Namespace) -> int:
+    from momentum_highway.experiments.access import check_engine, run_access_study
+
+    check_engine(args.engine)
+    summary = run_access_study(args.out, args.scenarios, runs=args.runs, duration=args.duration,
+                               jobs=args.jobs, seed=args.seed, engine=args.engine,
+                               render_frame=not args.no_frame)
+    for name, e in summary["scenarios"].items():
+        if not e.get("runs"):
+            print(f"{name}: no successful run")
+            continue
+        share = ", ".join(f"{k} {v:.0%}" if v is not None else f"{k} n/a"
+                          for k, v in e["admitted_share"].items())
+        err = e["mean_error_veh_per_min"]
+        print(f"{name}: demand {e['demand_veh_per_min']:.1f} veh/min, admitted "
+              f"{e['admitted_flow_veh_per_min']:.2f} veh/min (r = "
+              f"{e['reference_veh_per_min']:g}), mean error "
+              f"{'n/a' if err is None else f'{err:.2f}'} veh/min, admitted/requested {share}, "
+              f"queue max {e['entry_queue_max']}, crashes {e['crashes']}")
+    _print_where(Path(args.out), summary)
+    return 0 if summary["n_failed"] == 0 else 1
+
+
+def cmd_combined(args: argparse.Namespace) -> int:
+    from momentum_highway.experiments.access import check_engine
+    from momentum_highway.experiments.combined import run_combined_study
+
+    check_engine(args.engine)
+    summary = run_combined_study(args.out, args.scenarios, runs=args.runs,
+                                 duration=args.duration, jobs=args.jobs, seed=args.seed,
+                                 engine=args.engine, render_frame=not args.no_frame)
+    for name, e in summary["scenarios"].items():
+        if not e.get("runs"):
+            print(f"{name}: no successful run")
+            continue
+        tt = e["travel_time_s"]
+        print(f"{name}: admitted {e['admitted_flow_veh_per_min']:.1f} veh/min, risk self "
+              f"{e['risk_self']:.3f}, other {e['risk_other']:.3f} m/s*s, travel time "
+              f"{'n/a' if tt is None else f'{tt:.1f}'} s, crashes {e['crashes']} "
+              f"({e['crashes_on_main']} on main)")
+    _print_where(Path(args.out), summary)
+    return 0 if summary["n_failed"] == 0 else 1
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from momentum_highway.experiments.reproduce import reproduce
+
+    t0 = time.perf_counter()
+    meta = reproduce(args.out, size=args.size, jobs=args.jobs, seed=args.seed,
+                     engine=args.engine)
+    print(f"reproduce ({args.size}) done in {time.perf_counter() - t0:.0f} s")
+    print(f"report: {meta['report']}")
+    print(f"figures in {args.out}: " + ", ".join(meta["figures"]))
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from momentum_highway.report import build_report
+
+    print(f"wrote {build_report(args.out)}")
+    return 0
+
+
+def _add_study_args(p: argparse.ArgumentParser, scenarios: str, runs: int,
+                    duration: float) -> None:
+    p.add_argument("--scenarios", default=scenarios,
+                   help=f"comma list of scenarios (default {scenarios})")
+    p.add_argument("--runs", type=int, default=runs,
+                   help=f"Monte Carlo runs per scenario (default {runs})")
+    p.add_argument("--duration", type=float, default=None,
+                   help=f"simulated seconds per run (default: the paper's {duration:g})")
+    p.add_argument("--jobs", type=int, default=None,
+                   help="worker processes (default: all available cores)")
+    p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+    p.add_argument("--engine", default="highway", help="simulator engine (only: highway)")
+    p.add_argument("--no-frame", action="store_true", help="skip the rendered network frame")
+    p.add_argument("--out", required=True, help="output folder (reruns resume in it)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="momentum-highway",
@@ -84,6 +168,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=cmd_overtake)
+
+    p = sub.add_parser("access", help="access-control case study (paper Sec. II-D), "
+                       "scenarios A-C; paper size: --runs 1000 --duration 1000")
+    _add_study_args(p, "A,B,C", 10, 1000.0)
+    p.set_defaults(func=cmd_access)
+
+    p = sub.add_parser("combined", help="combined access + speed control study (paper "
+                       "Sec. IV), scenarios A-F; paper size: --runs 100 --duration 3600")
+    _add_study_args(p, "A,B,C,D,E,F", 5, 3600.0)
+    p.set_defaults(func=cmd_combined)
+
+    p = sub.add_parser("reproduce", help="every study, then report.md beside the paper's claims")
+    p.add_argument("--size", default="quick", choices=["quick", "paper"],
+                   help="quick: a few minutes on 2 cores; paper: the paper's run counts "
+                        "(prints the expected time first)")
+    p.add_argument("--jobs", type=int, default=None,
+                   help="worker processes (default: all available cores)")
+    p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+    p.add_argument("--engine", default="highway", help="simulator engine (only: highway)")
+    p.add_argument("--out", required=True, help="output folder (reruns resume in it)")
+    p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser("report", help="rebuild report.md of a reproduce folder from its results")
+    p.add_argument("--out", required=True, help="the reproduce output folder")
+    p.set_defaults(func=cmd_report)
     return parser
 
 

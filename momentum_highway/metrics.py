@@ -56,6 +56,7 @@ class VehicleRecord:
     risk_other: float = 0.0
     max_dv_self: float = 0.0
     max_dv_other: float = 0.0
+    crashed: bool = False
 
     @property
     def travel_time(self) -> float | None:

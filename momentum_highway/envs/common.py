@@ -108,15 +108,13 @@ class MomentumEnv(AbstractEnv):
         self.tracker = ExposureTracker(self.config["dv_self_max"], self.config["dv_other_max"])
         self.crashes = 0  # crashed vehicles anywhere in the network
         self.crashes_controlled = 0  # of which on a controlled road
-        self._crash_times: dict[int, float] = {}
+        self._crash_times: dict[int, float] = {}  # vid -> time of the crash
         self._step_risk = 0.0
-        self.vehicle_ids: dict[int, int] = {}  # id(vehicle) -> running vehicle number
         self._next_vid = 0
 
     def register_vehicle(self, vehicle, route_name: str = "", momentum_class: int = -1) -> int:
         vid = self._next_vid
         self._next_vid += 1
-        self.vehicle_ids[id(vehicle)] = vid
         vehicle.vid = vid
         vehicle.dv_self = 0.0
         vehicle.dv_other = 0.0
@@ -183,8 +181,10 @@ class MomentumEnv(AbstractEnv):
     def _after_frame(self) -> None:
         """Hook after each simulation frame; counts and clears crashed vehicles."""
         for v in list(self.road.vehicles):
-            if v.crashed and id(v) not in self._crash_times:
-                self._crash_times[id(v)] = self.time
+            # Keyed by vid, never id(): ids of removed vehicles are reused by new ones.
+            if v.crashed and v.vid not in self._crash_times:
+                self._crash_times[v.vid] = self.time
+                self.tracker.records[v.vid].crashed = True
                 self.crashes += 1
                 if self.controlled_road_code(v) is not None:
                     self.crashes_controlled += 1

@@ -201,7 +201,7 @@ class GateEnv(MomentumEnv):
         keep = []
         for v in self.road.vehicles:
             road = v.lane_index[:2]
-            crashed_at = self._crash_times.get(id(v))
+            crashed_at = self._crash_times.get(v.vid)
             done = road in (MAIN, ALT) and v.gate_decided and (
                 v.lane.local_coordinates(v.position)[0] >= v.lane.length - 1.0)
             if crashed_at is not None and self.time - crashed_at >= self.config["crash_removal_delay"]:
@@ -277,7 +277,8 @@ class GateEnv(MomentumEnv):
             rows.append({"vid": vid, "kind": r.kind, "mass": r.mass, "class": r.momentum_class,
                          "route": r.route, "t_enter_main": r.t_enter, "t_exit_main": r.t_exit,
                          "travel_time_s": r.travel_time if r.route == "main" else None,
-                         "risk_self": r.risk_self, "risk_other": r.risk_other})
+                         "risk_self": r.risk_self, "risk_other": r.risk_other,
+                         "crashed": r.crashed})
         return rows
 
     def gate_state(self) -> np.ndarray:

@@ -57,10 +57,11 @@ class MomentumRoad(Road):
             for v in self.vehicles + self.objects:
                 if isinstance(v, Landmark) or v.lane_index is None:
                     continue
-                lanes = {v.lane_index}
+                # A list, not a set: set order of str tuples changes with the hash seed.
+                lanes = [v.lane_index]
                 target = getattr(v, "target_lane_index", None)
-                if target is not None:
-                    lanes.add(target)
+                if target is not None and target != v.lane_index:
+                    lanes.append(target)
                 for ix in lanes:
                     s = self.network.get_lane(ix).local_coordinates(v.position)[0]
                     members.setdefault(ix, []).append((s, v))

@@ -1,0 +1,189 @@
+"""``momentum-highway reproduce``: every study of the paper, then ``report.md``.
+
+Why two sizes: ``paper`` is what the paper ran (1000 runs x 1000 s per access scenario,
+100 runs x 3600 s per combined scenario), many core-hours; ``quick`` is sized, by measurement
+on a 2-core machine, to finish in a few minutes while still showing every effect the paper
+claims (with wide intervals). Before a ``paper`` run the expected wall time is printed from a
+short calibration run, so nobody starts a day-long job by accident. Every study resumes
+through the runner: rerunning the same command after an interruption only runs what is missing.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from momentum_highway.experiments.runner import write_json_atomic
+from momentum_highway.scenarios import ACCESS_SCENARIOS, COMBINED_SCENARIOS
+
+__all__ = ["SIZES", "estimate_wall_time", "reproduce"]
+
+SIZES: Mapping[str, Mapping[str, Any]] = {
+    # Measured on 2 cores: ~1 min access + ~2.5 min combined + ~15 s overtake/curves/report.
+    "quick": {
+        "access": {"scenarios": ["A", "B", "C"], "runs": 6, "duration": 400.0},
+        "combined": {"scenarios": list("ABCDEF"), "runs": 3, "duration": 600.0},
+        "overtake": True,
+        "curves": True,
+    },
+    "paper": {
+        "access": {"scenarios": ["A", "B", "C"], "runs": ACCESS_SCENARIOS["A"].paper_runs,
+                   "duration": ACCESS_SCENARIOS["A"].duration},
+        "combined": {"scenarios": list("ABCDEF"), "runs": COMBINED_SCENARIOS["A"].paper_runs,
+                     "duration": COMBINED_SCENARIOS["A"].duration},
+        "overtake": True,
+        "curves": True,
+    },
+}
+
+_CALIBRATION_S = 200.0
+
+
+def _cores() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def _calibrate(seed: int) -> dict[str, float]:
+    """Wall seconds per simulated second of a dense and a light scenario of each study."""
+    from momentum_highway.experiments.access import gate_task_config, run_gate_episode
+
+    rates = {}
+    for study, name in (("access", "C"), ("access", "A"), ("combined", "A"), ("combined", "D")):
+        cfg = gate_task_config(study, name, _CALIBRATION_S, 0.0)
+        t0 = time.perf_counter()
+        run_gate_episode(cfg["env_id"], cfg["env"], seed)
+        rates[f"{study}/{name}"] = (time.perf_counter() - t0) / _CALIBRATION_S
+    return rates
+
+
+def estimate_wall_time(sizes: Mapping[str, Any], jobs: int | None,
+                       rates: Mapping[str, float]) -> dict[str, float]:
+    """Expected wall seconds per study: simulated seconds x calibrated rate / parallel workers.
+
+    Scenarios are matched to the calibration run they resemble in traffic density: access A
+    to access A, B and C to C; combined A and B (full demand on the road) to A, the others
+    (about r on the road) to D. The first 200 s of a run include filling the road, so the
+    estimate leans low for long runs; it is a planning figure, not a promise.
+    """
+    workers = max(1, min(jobs or _cores(), _cores()))
+    out = {}
+    acc = sizes.get("access")
+    if acc:
+        sim = sum(acc["runs"] * acc["duration"] * rates["access/" + ("A" if n == "A" else "C")]
+                  for n in acc["scenarios"])
+        out["access"] = sim / workers
+    comb = sizes.get("combined")
+    if comb:
+        sim = sum(comb["runs"] * comb["duration"]
+                  * rates["combined/" + ("A" if n in ("A", "B") else "D")]
+                  for n in comb["scenarios"])
+        out["combined"] = sim / workers
+    out["total"] = sum(out.values())
+    return out
+
+
+def _hms(seconds: float) -> str:
+    seconds = int(round(seconds))
+    h, rem = divmod(seconds, 3600)
+    m, s = divmod(rem, 60)
+    return f"{h} h {m:02d} min" if h else f"{m} min {s:02d} s"
+
+
+def reproduce(out: str | os.PathLike, size: str = "quick", jobs: int | None = None,
+              seed: int = 0, engine: str = "highway",
+              sizes: Mapping[str, Any] | None = None, progress: bool = True,
+              calibrate: bool | None = None) -> dict[str, Any]:
+    """Run the overtake grid, injury curves, access and combined studies, then the report.
+
+    ``sizes`` overrides parts of the chosen size (e.g. in tests: ``{"access": {"runs": 2,
+    "duration": 200, "scenarios": ["A", "C"]}, "overtake": False}``); ``calibrate`` (default:
+    only for ``paper``) measures a short run and prints the expected wall time first.
+    Returns what it also writes to ``out/reproduce.json``.
+    """
+    from momentum_highway.experiments.access import check_engine, run_access_study
+    from momentum_highway.experiments.combined import run_combined_study
+    from momentum_highway.report import build_report
+
+    if size not in SIZES:
+        raise ValueError(f"unknown size {size!r}; allowed: {', '.join(SIZES)}")
+    check_engine(engine)
+    plan = copy.deepcopy(dict(SIZES[size]))
+    for key, value in (sizes or {}).items():
+        if isinstance(value, Mapping) and isinstance(plan.get(key), Mapping):
+            plan[key] = {**plan[key], **value}
+        else:
+            plan[key] = value
+    base = Path(out)
+    base.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+    meta: dict[str, Any] = {"size": size if not sizes else f"{size} (with overrides)",
+                            "seed": int(seed), "jobs": jobs or _cores(), "engine": engine,
+                            "sizes": plan, "stages": {}}
+
+    if calibrate if calibrate is not None else size == "paper":
+        print("calibrating (4 short runs of 200 s) ...", flush=True)
+        rates = _calibrate(seed)
+        est = estimate_wall_time(plan, jobs, rates)
+        meta["calibration_s_per_sim_s"] = rates
+        meta["estimated_wall_time_s"] = est
+        print(f"expected wall time with {min(jobs or _cores(), _cores())} worker(s): "
+              f"access {_hms(est.get('access', 0))}, combined {_hms(est.get('combined', 0))}, "
+              f"total about {_hms(est['total'])} (plus ~1 min for overtake, curves, figures). "
+              "Interrupt any time; rerunning the same command resumes.", flush=True)
+
+    def stage(name: str, fn) -> Any:
+        t0 = time.perf_counter()
+        print(f"== {name} -> {base / name}", flush=True)
+        result = fn()
+        meta["stages"][name] = {"wall_time_s": time.perf_counter() - t0}
+        write_json_atomic(meta, base / "reproduce.json")
+        return result
+
+    if plan.get("overtake"):
+        stage("overtake", lambda: _overtake(base / "overtake", seed))
+    if plan.get("curves"):
+        from momentum_highway.plots_injury import injury_curves_figures
+
+        stage("curves", lambda: injury_curves_figures(base / "curves"))
+    acc = plan.get("access")
+    if acc:
+        stage("access", lambda: run_access_study(
+            base / "access", acc["scenarios"], runs=int(acc["runs"]),
+            duration=float(acc["duration"]), jobs=jobs, seed=seed, engine=engine,
+            progress=progress, render_frame=acc.get("render_frame", True)))
+    comb = plan.get("combined")
+    if comb:
+        stage("combined", lambda: run_combined_study(
+            base / "combined", comb["scenarios"], runs=int(comb["runs"]),
+            duration=float(comb["duration"]), jobs=jobs, seed=seed, engine=engine,
+            progress=progress, render_frame=comb.get("render_frame", True)))
+    meta["wall_time_s"] = time.perf_counter() - t_start
+    write_json_atomic(meta, base / "reproduce.json")
+    report = build_report(base)
+    meta["report"] = str(report)
+    meta["figures"] = sorted(str(p.relative_to(base)) for p in base.rglob("*.png")
+                             if "runs" not in p.parts)
+    write_json_atomic(meta, base / "reproduce.json")
+    return meta
+
+
+def _overtake(out: Path, seed: int) -> dict[str, Any]:
+    """The 3 x 3 overtake grid with speed control and the paper's Fig. 9 (as ``overtake --all``)."""
+    from momentum_highway.experiments.overtake import run_grid
+    from momentum_highway.plots import plot_overtake_grid
+
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    results = run_grid(True, seed=seed)
+    fig = plot_overtake_grid(results, out / "overtake_grid.png")
+    summary = {"scenes": {f"{lead}/{fol}": r["summary"] for (lead, fol), r in results.items()},
+               "figures": [fig.name], "wall_time_s": time.perf_counter() - t0}
+    write_json_atomic(summary, out / "summary.json")
+    return summary
