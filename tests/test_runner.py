@@ -403,8 +403,8 @@ def test_default_jobs_is_the_available_cores():
 # ---------------------------------------------------------------- dask
 
 
-@pytest.mark.slow
 def test_dask_local_cluster_gives_the_same_numbers(tmp_path):
+    # A real LocalCluster of two worker processes; CI installs the `dist` extra for it.
     pytest.importorskip("distributed")
     scenarios = {"A": {"n": 4, "fail_run": 1}, "B": {"n": 3}}
     tasks = make_tasks("toy", scenarios, 3, 11, "none")
