@@ -541,6 +541,32 @@ def render_gate_frame(study: str, scenario: str, path: str | Path, seed: int = 0
     return save_rgb_png(np.asarray(frame), path)
 
 
+def write_study_summary(out: Path, *, study: str, engine: str, runs: int, seed: int,
+                        tasks: Sequence[RunTask], result, per_scenario: Mapping[str, Any],
+                        figures: Sequence[Path], notes: Mapping[str, str],
+                        t0: float) -> dict[str, Any]:
+    """The closing step every study shares: ``summary.json`` and ``manifest.json``."""
+    wall = time.perf_counter() - t0
+    summary = {
+        "study": study,
+        "engine": engine,
+        "runs_requested": int(runs),
+        "root_seed": int(seed),
+        "n_ok": result.n_ok,
+        "n_failed": result.n_failed,
+        "n_skipped": result.n_skipped,
+        "scenarios": dict(per_scenario),
+        "figures": [p.name for p in figures],
+        "notes": dict(notes),
+        "wall_time_s": wall,
+    }
+    write_json_atomic(summary, out / "summary.json")
+    write_manifest(out, study=study, engine=engine,
+                   config={t.scenario: t.config for t in tasks}, root_seed=seed, tasks=tasks,
+                   wall_time=wall, extra={"runs_requested": int(runs)})
+    return summary
+
+
 def run_access_study(out: str | Path, scenarios: Sequence[str] | str | None = None,
                      runs: int = 10, duration: float | None = None, jobs: int | None = None,
                      seed: int = 0, engine: str = "highway", progress: bool = True,
@@ -578,32 +604,16 @@ def run_access_study(out: str | Path, scenarios: Sequence[str] | str | None = No
         frame_scenario = "C" if "C" in names else names[-1]
         figures.append(render_gate_frame("access", frame_scenario, out / "gate_frame.png",
                                          seed=tasks[0].seed if tasks else seed))
-    wall = time.perf_counter() - t0
-    summary = {
-        "study": "access",
-        "engine": engine,
-        "runs_requested": int(runs),
-        "root_seed": int(seed),
-        "n_ok": result.n_ok,
-        "n_failed": result.n_failed,
-        "n_skipped": result.n_skipped,
-        "scenarios": per_scenario,
-        "figures": [p.name for p in figures],
-        "notes": {
-            "warmup": "flows, errors and shares use ticks with t >= warm-up only",
-            "admitted_share": "admitted / requested per class, counts pooled over runs",
-            "composition": "share of each class in the admitted flow, pooled over runs",
-            "demand_veh_per_min": "requests measured at the gate after the warm-up",
-            "crashes": "every collision highway-env reports, summed over runs; "
-                       "crashed_vehicles_by_route: crashed vehicles by their route",
-            "model_admitted_share": "admissions the logistic functions predict for the "
-                                    "requests at the pi the gate actually used, per request",
-        },
-        "wall_time_s": wall,
+    notes = {
+        "warmup": "flows, errors and shares use ticks with t >= warm-up only",
+        "admitted_share": "admitted / requested per class, counts pooled over runs",
+        "composition": "share of each class in the admitted flow, pooled over runs",
+        "demand_veh_per_min": "requests measured at the gate after the warm-up",
+        "crashes": "every collision highway-env reports, summed over runs; "
+                   "crashed_vehicles_by_route: crashed vehicles by their route",
+        "model_admitted_share": "admissions the logistic functions predict for the "
+                                "requests at the pi the gate actually used, per request",
     }
-    write_json_atomic(summary, out / "summary.json")
-    write_manifest(out, study="access", engine=engine,
-                   config={t.scenario: t.config for t in tasks},
-                   root_seed=seed, tasks=tasks, wall_time=wall,
-                   extra={"runs_requested": int(runs)})
-    return summary
+    return write_study_summary(out, study="access", engine=engine, runs=runs, seed=seed,
+                               tasks=tasks, result=result, per_scenario=per_scenario,
+                               figures=figures, notes=notes, t0=t0)

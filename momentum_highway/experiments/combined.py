@@ -41,14 +41,13 @@ from momentum_highway.experiments.access import (
     parse_scenarios,
     preset_logistics,
     render_gate_frame,
+    write_study_summary,
 )
 from momentum_highway.experiments.runner import (
     RunResult,
     RunTask,
     make_tasks,
     run_experiment,
-    write_json_atomic,
-    write_manifest,
     write_runs_csv,
 )
 from momentum_highway.scenarios import COMBINED_SCENARIOS
@@ -242,35 +241,20 @@ def run_combined_study(out: str | Path, scenarios: Sequence[str] | str | None = 
         frame_scenario = "D" if "D" in names else names[-1]
         figures.append(render_gate_frame("combined", frame_scenario, out / "gate_frame.png",
                                          seed=tasks[0].seed if tasks else seed))
-    wall = time.perf_counter() - t0
-    summary = {
-        "study": "combined",
-        "engine": engine,
-        "runs_requested": int(runs),
-        "root_seed": int(seed),
-        "n_ok": result.n_ok,
-        "n_failed": result.n_failed,
-        "n_skipped": result.n_skipped,
-        "scenarios": per_scenario,
-        "figures": [p.name for p in figures],
-        "notes": {
-            "risk": "mean over vehicles that drove on the restricted road of the time integral "
-                    "of max(0, dv - threshold), m/s*s; averaged over runs, t-based 95 % CI "
-                    "over runs, lower bound clipped at 0 (null with one run)",
-            "travel_time_s": "mean over runs of the per-run mean over vehicles that completed "
-                             "the restricted road without crashing",
-            "admitted_per_class": "admitted veh/min per class after the warm-up, pooled",
-            "mean_vehicles_on_road": "time-average number of vehicles on the restricted road "
-                                     "after the warm-up",
-            "crashes": "every collision highway-env reports, summed over runs; crashes_on_main "
-                       "those on the restricted road",
-            "mean_error_veh_per_min": "null where access control is off (controller not "
-                                      "stepped)",
-        },
-        "wall_time_s": wall,
+    notes = {
+        "risk": "mean over vehicles that drove on the restricted road of the time integral "
+                "of max(0, dv - threshold), m/s*s; averaged over runs, t-based 95 % CI "
+                "over runs, lower bound clipped at 0 (null with one run)",
+        "travel_time_s": "mean over runs of the per-run mean over vehicles that completed "
+                         "the restricted road without crashing",
+        "admitted_per_class": "admitted veh/min per class after the warm-up, pooled",
+        "mean_vehicles_on_road": "time-average number of vehicles on the restricted road "
+                                 "after the warm-up",
+        "crashes": "every collision highway-env reports, summed over runs; crashes_on_main "
+                   "those on the restricted road",
+        "mean_error_veh_per_min": "null where access control is off (controller not "
+                                  "stepped)",
     }
-    write_json_atomic(summary, out / "summary.json")
-    write_manifest(out, study="combined", engine=engine,
-                   config={t.scenario: t.config for t in tasks}, root_seed=seed, tasks=tasks,
-                   wall_time=wall, extra={"runs_requested": int(runs)})
-    return summary
+    return write_study_summary(out, study="combined", engine=engine, runs=runs, seed=seed,
+                               tasks=tasks, result=result, per_scenario=per_scenario,
+                               figures=figures, notes=notes, t0=t0)
