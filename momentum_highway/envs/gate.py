@@ -20,7 +20,15 @@ from momentum_highway.controllers.access import ErgodicAccessController
 from momentum_highway.envs.common import MomentumEnv
 from momentum_highway.envs.rendering import draw_text_box
 from momentum_highway.envs.road import MomentumRoad
-from momentum_highway.envs.roads import ALT, APPROACH, LANE_WIDTH, MAIN, gate_network
+from momentum_highway.envs.roads import (
+    ALT,
+    ALT_BEND,
+    ALT_ROADS,
+    APPROACH,
+    LANE_WIDTH,
+    MAIN,
+    gate_network,
+)
 from momentum_highway.envs.vehicle import JAM_DISTANCE, MomentumVehicle
 from momentum_highway.physics import MomentumClasses
 from momentum_highway.scenarios import ACCESS_SCENARIOS, COMBINED_SCENARIOS
@@ -158,8 +166,8 @@ class GateEnv(MomentumEnv):
     def _route(self, vehicle, admitted: bool) -> None:
         vehicle.gate_decided = True
         vehicle.admitted = admitted
-        dest = MAIN if admitted else ALT
-        vehicle.route = [vehicle.lane_index, (dest[0], dest[1], None)]
+        onward = [(*MAIN, None)] if admitted else [(*ALT_BEND, None), (*ALT, None)]
+        vehicle.route = [vehicle.lane_index, *onward]
         if not admitted:
             # Lanes of alt cross those of main at the fork; alt is a fly-over (see roads.py),
             # located by route, since geometry alone is ambiguous where the roads meet.
@@ -237,7 +245,7 @@ class GateEnv(MomentumEnv):
         h["requests"].append(self._tick_requests.copy())
         h["admitted"].append(self._tick_admitted.copy())
         h["queue"].append(len(self.queue))
-        counts = {APPROACH: 0, ALT: 0}
+        counts = {APPROACH: 0, ALT: 0}  # ALT: everything past the split but on main
         on_main = np.zeros(self.classes.n_classes, int)
         for v in self.road.vehicles:
             road = v.lane_index[:2]
@@ -245,7 +253,7 @@ class GateEnv(MomentumEnv):
                 on_main[v.momentum_class] += 1
             elif road == APPROACH:
                 counts[APPROACH] += 1
-            elif road in (MAIN, ALT):
+            elif road in (MAIN, *ALT_ROADS):
                 counts[ALT] += 1
         h["on_main"].append(on_main)
         h["on_approach"].append(counts[APPROACH])
