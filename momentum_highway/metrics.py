@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
-from momentum_highway._validation import as_finite, as_positive
-from momentum_highway.controllers.speed import ahead_set, neutralise_padding
+from momentum_highway._validation import as_finite
+from momentum_highway.controllers.speed import ahead_set, neutralise_padding, pair_mass_shares
 
 
 def exposure(
@@ -28,14 +28,11 @@ def exposure(
     """Worst (dv_self, dv_other) in m/s of every vehicle over its set S_i (0 when S_i is empty)."""
     position, speed, mass = neutralise_padding(valid, position, speed, mass)
     speed = as_finite("speed", speed)
-    m = as_positive("mass", mass)
+    self_share, other_share = pair_mass_shares(mass)
     in_set = ahead_set(position, road, speed, radius, valid)
     closing = np.maximum(0.0, speed[..., :, None] - speed[..., None, :])
-    m_i = m[..., :, None]
-    m_j = m[..., None, :]
-    total = m_i + m_j
-    dv_self = np.where(in_set, m_j / total * closing, 0.0).max(axis=-1, initial=0.0)
-    dv_other = np.where(in_set, m_i / total * closing, 0.0).max(axis=-1, initial=0.0)
+    dv_self = np.where(in_set, self_share * closing, 0.0).max(axis=-1, initial=0.0)
+    dv_other = np.where(in_set, other_share * closing, 0.0).max(axis=-1, initial=0.0)
     return dv_self, dv_other
 
 
@@ -84,10 +81,14 @@ class ExposureTracker:
         on_road: ArrayLike,
         dv_self: ArrayLike,
         dv_other: ArrayLike,
-    ) -> None:
-        """Add one step of exposure for the vehicles ``ids`` (those with ``on_road`` True count)."""
+    ) -> tuple[float, float]:
+        """Add one step of exposure for the vehicles ``ids`` (those with ``on_road`` True count).
+
+        Returns this step's risk (self, other) summed over the vehicles that counted.
+        """
         risk_s = exceedance(dv_self, self.dv_self_max, dt)
         risk_o = exceedance(dv_other, self.dv_other_max, dt)
+        step_self = step_other = 0.0
         for vid, on, rs, ro, ds, do in zip(
             np.asarray(ids).tolist(), np.asarray(on_road).tolist(), risk_s.tolist(),
             risk_o.tolist(), np.asarray(dv_self).tolist(), np.asarray(dv_other).tolist(),
@@ -100,8 +101,11 @@ class ExposureTracker:
                 rec.t_enter = t
             rec.risk_self += rs
             rec.risk_other += ro
+            step_self += rs
+            step_other += ro
             rec.max_dv_self = max(rec.max_dv_self, ds)
             rec.max_dv_other = max(rec.max_dv_other, do)
+        return step_self, step_other
 
     def leave(self, vid: int, t: float) -> None:
         rec = self.records[vid]

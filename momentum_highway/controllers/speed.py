@@ -47,6 +47,18 @@ def ahead_set(
     return mask
 
 
+def pair_mass_shares(mass: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """``(m_j / (m_i + m_j), m_i / (m_i + m_j))`` for every pair [..., i, j].
+
+    The shares of the closing speed that i (self) and j (other) take in a collision.
+    """
+    m = as_positive("mass", mass)
+    m_i = m[..., :, None]
+    m_j = m[..., None, :]
+    total = m_i + m_j
+    return m_j / total, m_i / total
+
+
 def neutralise_padding(valid, position, speed, mass):
     """Replace padded entries (``valid`` False, any placeholder, NaN included) by harmless
     values, so validation and pair formation see only real vehicles."""
@@ -82,11 +94,8 @@ class MomentumSpeedController:
 
     def closing_caps(self, mass: ArrayLike) -> np.ndarray:
         """``r[..., i, j]``: largest closing speed of i on j under both thresholds."""
-        m = as_positive("mass", mass)
-        m_i = m[..., :, None]
-        m_j = m[..., None, :]
-        total = m_i + m_j
-        return np.minimum(total / m_j * self.dv_self_max, total / m_i * self.dv_other_max)
+        self_share, other_share = pair_mass_shares(mass)
+        return np.minimum(self.dv_self_max / self_share, self.dv_other_max / other_share)
 
     def reference_speeds(
         self,

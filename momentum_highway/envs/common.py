@@ -170,6 +170,7 @@ class MomentumEnv(AbstractEnv):
 
         Subclasses call it at the end of ``_reset`` so the reference speeds hold from t = 0.
         """
+        self.tick_risk = (0.0, 0.0)  # (self, other) accrued at this tick, m/s * s
         self._on_control_tick()
         arrays = self._controlled_arrays()
         self._apply_speed_control(arrays)
@@ -213,11 +214,9 @@ class MomentumEnv(AbstractEnv):
             veh.dv_self, veh.dv_other = float(ds), float(do)
         ids = [veh.vid for veh in vehicles]
         period = self.speed_controller.period
-        self.tracker.update(self.time, period, ids, np.ones(len(ids), bool), dv_self, dv_other)
-        self._step_risk += float(
-            np.maximum(0, dv_self - self.config["dv_self_max"]).sum()
-            + np.maximum(0, dv_other - self.config["dv_other_max"]).sum()
-        ) * period
+        self.tick_risk = self.tracker.update(self.time, period, ids, np.ones(len(ids), bool),
+                                             dv_self, dv_other)
+        self._step_risk += sum(self.tick_risk)
 
     # --- gym API ----------------------------------------------------------------------------
     def _reward(self, action) -> float:

@@ -237,9 +237,7 @@ class GateEnv(MomentumEnv):
                     rec.t_enter = self.time
 
     def _control_tick(self) -> None:
-        risk_before = self._risk_totals()
         super()._control_tick()
-        risk_after = self._risk_totals()
         h = self.history
         h["t"].append(self.time)
         h["requests"].append(self._tick_requests.copy())
@@ -267,12 +265,8 @@ class GateEnv(MomentumEnv):
             for k in ("pi", "yhat", "e"):
                 h[k].append(np.nan)
             h["y"].append(float(self._tick_admitted.sum()))
-        h["risk_self"].append(risk_after[0] - risk_before[0])
-        h["risk_other"].append(risk_after[1] - risk_before[1])
-
-    def _risk_totals(self) -> tuple[float, float]:
-        recs = self.tracker.records.values()
-        return (sum(r.risk_self for r in recs), sum(r.risk_other for r in recs))
+        h["risk_self"].append(self.tick_risk[0])
+        h["risk_other"].append(self.tick_risk[1])
 
     # --- results ------------------------------------------------------------------------------
     def history_arrays(self) -> dict[str, np.ndarray]:
@@ -297,8 +291,9 @@ class GateEnv(MomentumEnv):
 
     def _info(self, obs, action=None) -> dict:
         info = super()._info(obs, action)
+        state = self.gate_state()
         info.update({"queue": len(self.queue), "vehicles": len(self.road.vehicles),
-                     "pi": self.gate_state()[0], "yhat": self.gate_state()[1]})
+                     "pi": state[0], "yhat": state[1]})
         return info
 
     def _is_terminated(self) -> bool:
