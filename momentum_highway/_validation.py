@@ -49,3 +49,17 @@ def check_choice(name: str, value: object, choices) -> object:
     if value not in choices:
         raise ValueError(f"{name} must be one of {sorted(choices)} (got {value!r})")
     return value
+
+
+def check_bool(name: str, value: object) -> bool:
+    # A string such as "yes" or "false" is truthy in Python; refuse it rather than guess.
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise ValueError(f"{name} must be true or false (got {value!r})")
+
+
+def check_positive_int(name: str, value: object) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
+            or value < 1:
+        raise ValueError(f"{name} must be an integer >= 1 (got {value!r})")
+    return int(value)

@@ -14,9 +14,9 @@ def _print_summary(summary: dict) -> None:
 
 
 def cmd_curves(args: argparse.Namespace) -> int:
-    from momentum_highway.plots_injury import injury_curves_figures
+    from momentum_highway.experiments.curves import run_curves
 
-    result = injury_curves_figures(args.out)
+    result = run_curves(args.out)
     print(f"wrote {', '.join(result['figures'])} and {Path(args.out) / 'summary.json'}")
     print(f"1 % MAIS3+: frontal {result['mais3_1pct_frontal_kmh']:.2f} km/h, "
           f"rear {result['mais3_1pct_rear_kmh']:.2f} km/h")
@@ -29,13 +29,13 @@ def cmd_overtake(args: argparse.Namespace) -> int:
     from momentum_highway.plots import plot_overtake, plot_overtake_grid
 
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     speed_control = not args.no_speed_control
-    config = {"duration": args.duration} if args.duration else None
+    config = {"duration": args.duration} if args.duration is not None else None
     t0 = time.perf_counter()
     if args.all:
         video_dir = out / "videos" if args.videos else None
-        results = run_grid(speed_control, video_dir=video_dir, seed=args.seed, config=config)
+        results = run_grid(speed_control, video_dir=video_dir, seed=args.seed, config=config,
+                           engine=args.engine, out=out, jobs=args.jobs)
         fig = plot_overtake_grid(results, out / "overtake_grid.png")
         summary = {f"{lead}/{fol}": r["summary"] for (lead, fol), r in results.items()}
         write_json_atomic({"scenes": summary, "figures": [fig.name],
@@ -46,7 +46,7 @@ def cmd_overtake(args: argparse.Namespace) -> int:
     if video is None and not args.no_video:
         video = out / f"overtake_{args.leader}_{args.follower}.mp4"
     result = run_overtake(args.leader, args.follower, speed_control, video=video,
-                          seed=args.seed, config=config)
+                          seed=args.seed, config=config, engine=args.engine)
     fig = plot_overtake(result["trace"], result["summary"],
                         out / f"overtake_{args.leader}_{args.follower}.png")
     summary = dict(result["summary"], figures=[fig.name],
@@ -64,9 +64,8 @@ def _print_where(out: Path, summary: dict) -> None:
 
 
 def cmd_access(args: argparse.Namespace) -> int:
-    from momentum_highway.experiments.access import check_engine, run_access_study
+    from momentum_highway.experiments.access import run_access_study
 
-    check_engine(args.engine)
     summary = run_access_study(args.out, args.scenarios, runs=args.runs, duration=args.duration,
                                jobs=args.jobs, seed=args.seed, engine=args.engine,
                                render_frame=not args.no_frame)
@@ -76,21 +75,22 @@ def cmd_access(args: argparse.Namespace) -> int:
             continue
         share = ", ".join(f"{k} {v:.0%}" if v is not None else f"{k} n/a"
                           for k, v in e["admitted_share"].items())
+        comp = ", ".join(f"{k} {v:.0%}" if v is not None else f"{k} n/a"
+                         for k, v in e["composition"].items())
         err = e["mean_error_veh_per_min"]
         print(f"{name}: demand {e['demand_veh_per_min']:.1f} veh/min, admitted "
               f"{e['admitted_flow_veh_per_min']:.2f} veh/min (r = "
               f"{e['reference_veh_per_min']:g}), mean error "
               f"{'n/a' if err is None else f'{err:.2f}'} veh/min, admitted/requested {share}, "
+              f"composition {comp}, "
               f"queue max {e['entry_queue_max']}, crashes {e['crashes']}")
     _print_where(Path(args.out), summary)
     return 0 if summary["n_failed"] == 0 else 1
 
 
 def cmd_combined(args: argparse.Namespace) -> int:
-    from momentum_highway.experiments.access import check_engine
     from momentum_highway.experiments.combined import run_combined_study
 
-    check_engine(args.engine)
     summary = run_combined_study(args.out, args.scenarios, runs=args.runs,
                                  duration=args.duration, jobs=args.jobs, seed=args.seed,
                                  engine=args.engine, render_frame=not args.no_frame)
@@ -99,8 +99,10 @@ def cmd_combined(args: argparse.Namespace) -> int:
             print(f"{name}: no successful run")
             continue
         tt = e["travel_time_s"]
+        rs, ro = e["risk_self"], e["risk_other"]
         print(f"{name}: admitted {e['admitted_flow_veh_per_min']:.1f} veh/min, risk self "
-              f"{e['risk_self']:.3f}, other {e['risk_other']:.3f} m/s*s, travel time "
+              f"{'n/a' if rs is None else f'{rs:.3f}'}, other "
+              f"{'n/a' if ro is None else f'{ro:.3f}'} m/s*s, travel time "
               f"{'n/a' if tt is None else f'{tt:.1f}'} s, crashes {e['crashes']} "
               f"({e['crashes_on_main']} on main)")
     _print_where(Path(args.out), summary)
@@ -126,18 +128,39 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1 (got {text})")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    value = float(text)
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0 (got {text})")
+    return value
+
+
+def _add_engine_arg(p: argparse.ArgumentParser) -> None:
+    from momentum_highway.engines import engine_names
+
+    p.add_argument("--engine", default="highway",
+                   help=f"simulator engine: {', '.join(engine_names())} (default highway)")
+
+
 def _add_study_args(p: argparse.ArgumentParser, scenarios: str, runs: int,
                     duration: float) -> None:
     p.add_argument("--scenarios", default=scenarios,
                    help=f"comma list of scenarios (default {scenarios})")
-    p.add_argument("--runs", type=int, default=runs,
+    p.add_argument("--runs", type=_positive_int, default=runs,
                    help=f"Monte Carlo runs per scenario (default {runs})")
-    p.add_argument("--duration", type=float, default=None,
+    p.add_argument("--duration", type=_positive_float, default=None,
                    help=f"simulated seconds per run (default: the paper's {duration:g})")
-    p.add_argument("--jobs", type=int, default=None,
+    p.add_argument("--jobs", type=_positive_int, default=None,
                    help="worker processes (default: all available cores)")
     p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
-    p.add_argument("--engine", default="highway", help="simulator engine (only: highway)")
+    _add_engine_arg(p)
     p.add_argument("--no-frame", action="store_true", help="skip the rendered network frame")
     p.add_argument("--out", required=True, help="output folder (reruns resume in it)")
 
@@ -164,8 +187,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--video", type=Path, default=None,
                    help="video path (.mp4 H.264, or .gif); default OUT/overtake_L_F.mp4")
     p.add_argument("--no-video", action="store_true", help="skip rendering")
-    p.add_argument("--duration", type=float, default=None, help="simulated seconds")
+    p.add_argument("--duration", type=_positive_float, default=None,
+                   help="simulated seconds (default: the preset's)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--jobs", type=_positive_int, default=1,
+                   help="with --all: worker processes (default 1)")
+    _add_engine_arg(p)
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=cmd_overtake)
 
@@ -183,10 +210,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--size", default="quick", choices=["quick", "paper"],
                    help="quick: a few minutes on 2 cores; paper: the paper's run counts "
                         "(prints the expected time first)")
-    p.add_argument("--jobs", type=int, default=None,
+    p.add_argument("--jobs", type=_positive_int, default=None,
                    help="worker processes (default: all available cores)")
     p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
-    p.add_argument("--engine", default="highway", help="simulator engine (only: highway)")
+    _add_engine_arg(p)
     p.add_argument("--out", required=True, help="output folder (reruns resume in it)")
     p.set_defaults(func=cmd_reproduce)
 
@@ -196,12 +223,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _prepare_out(out: str | Path) -> None:
+    try:
+        Path(out).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"--out {out} cannot be created: {exc.strerror or exc}") from exc
+    if not Path(out).is_dir():
+        raise ValueError(f"--out {out} is not a folder")
+
+
 def main(argv: list[str] | None = None) -> int:
+    from momentum_highway.engines import EngineUnavailable
+
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        if getattr(args, "out", None) is not None:
+            _prepare_out(args.out)
         return int(args.func(args) or 0)
-    except ValueError as exc:
+    except (ValueError, EngineUnavailable) as exc:
         # Bad input is the user's to fix: say what and where, without a traceback.
         print(f"momentum-highway {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from momentum_highway._validation import as_nonnegative, check_choice, check_in_range
-from momentum_highway.units import KMH, MPH, kmh
+from momentum_highway.units import KMH, MPH, kmh, to_kmh
 
 __all__ = [
     "KINDS",
@@ -48,10 +48,13 @@ __all__ = [
     "NHTSA_FRONTAL",
     "NHTSA_REAR",
     "REAR_MAIS1_DV_VALID_MAX",
+    "THRESHOLD_LEVEL",
+    "THRESHOLD_P",
     "InjuryCurve",
     "derived_thresholds",
     "nhtsa_curve",
     "paper_thresholds",
+    "threshold_table_kmh",
 ]
 
 LEVELS: tuple[str, ...] = ("MAIS1+", "MAIS2+", "MAIS3+", "MAIS4+", "MAIS5+", "fatal")
@@ -62,6 +65,12 @@ KINDS: tuple[str, ...] = ("frontal", "rear")
 
 REAR_MAIS1_DV_VALID_MAX = kmh(85.0)
 """Validity limit (m/s) of the rear-end MAIS1+ curve: the paper uses it only for dv <= 85 km/h."""
+
+THRESHOLD_P = 0.01
+"""Risk at which the paper sets its speed-control thresholds (Sec. III-A): 1 % ..."""
+
+THRESHOLD_LEVEL = "MAIS3+"
+"""... of an injury of this level or worse."""
 
 # Paper Sec. III-A, as stated there (km/h). See derived_thresholds() for what the curves give.
 _PAPER_DV_SELF_MAX_KMH = 23.19
@@ -236,4 +245,20 @@ def derived_thresholds(p: float = 0.01, level: str = "MAIS3+") -> dict[str, floa
     return {
         "dv_self_max": NHTSA_FRONTAL[level].threshold(p),
         "dv_other_max": NHTSA_REAR[level].threshold(p),
+    }
+
+
+def _threshold_kmh(curve: InjuryCurve, p: float) -> float | None:
+    """The curve's threshold in km/h, or None when it lies outside the curve's domain."""
+    try:
+        return float(to_kmh(curve.threshold(p)))
+    except ValueError:
+        return None
+
+
+def threshold_table_kmh(p: float = THRESHOLD_P) -> dict[str, dict[str, float | None]]:
+    """{kind: {level: threshold in km/h at risk ``p``, or None if outside validity}}."""
+    return {
+        "frontal": {lvl: _threshold_kmh(NHTSA_FRONTAL[lvl], p) for lvl in LEVELS},
+        "rear": {lvl: _threshold_kmh(NHTSA_REAR[lvl], p) for lvl in LEVELS},
     }

@@ -18,6 +18,16 @@ from numpy.typing import ArrayLike
 
 from momentum_highway._validation import as_finite, as_nonnegative, as_positive
 
+_ROMAN = ("I", "II", "III", "IV", "V", "VI", "VII", "VIII", "IX", "X")
+
+
+def class_names(n: int) -> list[str]:
+    """Roman names of the first ``n`` momentum classes, I first (the paper's naming).
+
+    Past X the classes are numbered, because the paper never uses more than a handful.
+    """
+    return [_ROMAN[k] if k < len(_ROMAN) else str(k + 1) for k in range(int(n))]
+
 
 def _out(x: np.ndarray):
     return float(x) if np.ndim(x) == 0 else x
@@ -100,8 +110,7 @@ class MomentumClasses:
 
     @property
     def names(self) -> list[str]:
-        roman = ["I", "II", "III", "IV", "V", "VI", "VII", "VIII", "IX", "X"]
-        return [roman[k] if k < len(roman) else str(k + 1) for k in range(self.n_classes)]
+        return class_names(self.n_classes)
 
     def classify(self, rho: ArrayLike):
         rho = as_nonnegative("rho", rho)

@@ -13,6 +13,7 @@ import json
 import math
 import os
 import uuid
+import zipfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -62,9 +63,13 @@ def to_jsonable(obj: Any, _where: str = "$") -> Any:
     raise TypeError(f"{_where}: {type(obj).__name__} is not JSON-serialisable")
 
 
-def atomic_write(path: Path, write: Callable[[io.BufferedWriter], None]) -> None:
+def atomic_write(path: Path, write: Callable[[io.BufferedWriter], None], *,
+                 durable: bool = True) -> None:
     # Temp file in the same folder (same filesystem, so os.replace is atomic), created with
     # os.open(0o666) so the umask applies as for any normal file (mkstemp would force 0600).
+    # ``durable=False`` skips the fsync: the file is still replaced atomically (a killed
+    # process leaves the old file or the new one), only a power cut may lose it; batched
+    # writers sync once per batch instead of once per file.
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
@@ -72,7 +77,8 @@ def atomic_write(path: Path, write: Callable[[io.BufferedWriter], None]) -> None
         with os.fdopen(fd, "wb") as fh:
             write(fh)
             fh.flush()
-            os.fsync(fh.fileno())
+            if durable:
+                os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -82,7 +88,8 @@ def atomic_write(path: Path, write: Callable[[io.BufferedWriter], None]) -> None
         raise
 
 
-def write_json_atomic(obj: Any, path: str | os.PathLike[str], *, indent: int | None = 2) -> Path:
+def write_json_atomic(obj: Any, path: str | os.PathLike[str], *, indent: int | None = 2,
+                      durable: bool = True) -> Path:
     """Write ``to_jsonable(obj)`` as strict JSON to ``path`` atomically; return the path.
 
     Readers never see a half-written file: they see the old one or the new one.
@@ -90,12 +97,24 @@ def write_json_atomic(obj: Any, path: str | os.PathLike[str], *, indent: int | N
     path = Path(path)
     text = json.dumps(to_jsonable(obj), indent=indent, allow_nan=False) + "\n"
     data = text.encode("utf-8")
-    atomic_write(path, lambda fh: fh.write(data))
+    atomic_write(path, lambda fh: fh.write(data), durable=durable)
     return path
 
 
+def _write_npz(fh, arrays: Mapping[str, np.ndarray], compress: bool) -> None:
+    # numpy's own savez_compressed, at deflate level 1: per-run series are small and many,
+    # and level 1 is several times faster than the default 6 for nearly the same size.
+    mode = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+    with zipfile.ZipFile(fh, mode="w", compression=mode, compresslevel=1 if compress else None,
+                         allowZip64=True) as zf:
+        for key, arr in arrays.items():
+            with zf.open(f"{key}.npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, arr, allow_pickle=False)
+
+
 def write_npz_atomic(
-    arrays: Mapping[str, Any], path: str | os.PathLike[str], *, compress: bool = True
+    arrays: Mapping[str, Any], path: str | os.PathLike[str], *, compress: bool = True,
+    durable: bool = True,
 ) -> Path:
     """Write named arrays to an ``.npz`` atomically; return the path.
 
@@ -109,8 +128,7 @@ def write_npz_atomic(
         if arr.dtype == object:
             raise TypeError(f"series {key!r} has dtype object; give a numeric or string array")
         clean[str(key)] = arr
-    saver = np.savez_compressed if compress else np.savez
-    atomic_write(path, lambda fh: saver(fh, **clean))
+    atomic_write(path, lambda fh: _write_npz(fh, clean, compress), durable=durable)
     return path
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
-from momentum_highway._validation import as_positive, check_in_range
+from momentum_highway._validation import as_positive, check_bool, check_choice, check_in_range
 from momentum_highway.units import kmh
 from momentum_highway.vehicles import ACCESS_FLEET, COMBINED_FLEET, Fleet
 
@@ -107,6 +107,10 @@ class AccessScenario(_With):
     access: AccessControlConfig
     network: GateNetwork = field(default_factory=GateNetwork)
     fleet: Fleet = ACCESS_FLEET
+    # The access study gates the flow and leaves speeds to the drivers (paper Sec. II-D).
+    access_control: bool = True
+    speed_control: bool = False
+    speed: SpeedControlConfig = field(default_factory=SpeedControlConfig)
     duration: float = 1000.0
     warmup: float = 100.0
     paper_runs: int = 1000
@@ -193,15 +197,124 @@ class OvertakeScenario(_With):
     v_min: float = kmh(60)
     lanes: int = 2
     road_length: float = 4000.0
-    duration: float = 90.0
+    duration: float = 80.0
+
+
+OVERTAKE_PRESET = OvertakeScenario()
+
+GATE_STUDIES: Mapping[str, Mapping[str, AccessScenario | CombinedScenario]] = {
+    "access": ACCESS_SCENARIOS,
+    "combined": COMBINED_SCENARIOS,
+}
 
 
 def get_scenario(study: str, name: str):
-    tables = {"access": ACCESS_SCENARIOS, "combined": COMBINED_SCENARIOS}
-    if study not in tables:
-        raise ValueError(f"unknown study {study!r}; allowed: {sorted(tables)}")
-    if name not in tables[study]:
-        raise ValueError(
-            f"unknown {study} scenario {name!r}; allowed: {sorted(tables[study])}"
-        )
-    return tables[study][name]
+    check_choice("study", study, GATE_STUDIES)
+    table = GATE_STUDIES[study]
+    check_choice("scenario", name, table)
+    return table[name]
+
+
+#: What a run of a gate study may change of its preset, in SI units (the "preset terms").
+GATE_OVERRIDES: tuple[str, ...] = (
+    "gate_position", "access_control", "speed_control", "arrival_probability",
+    "approach_lanes", "main_lanes", "dv_self_max", "dv_other_max", "radius", "v_min",
+)
+
+
+@dataclass(frozen=True)
+class GateSetup:
+    """One gate-study run in preset terms, resolved: what every engine builds its model from.
+
+    ``gate_position`` is metres before the split, or None for a gate at spawn (decided when
+    the request is drawn, before the approach).
+    """
+
+    study: str
+    scenario: str
+    network: GateNetwork
+    fleet: Fleet
+    access: AccessControlConfig
+    speed: SpeedControlConfig
+    arrival_probability: float
+    access_control: bool
+    speed_control: bool
+    gate_position: float | None
+    v_min: float
+    duration: float
+    warmup: float
+    #: the overrides this setup was resolved with (engines that rebuild from preset terms)
+    overrides: Mapping[str, object] = field(default_factory=dict)
+
+    @property
+    def period(self) -> float:
+        return self.access.period
+
+    @property
+    def n_ticks(self) -> int:
+        """Control ticks of a run: one at t = 0, then one per period."""
+        return int(round(self.duration / self.period)) + 1
+
+    @property
+    def gate_x(self) -> float | None:
+        """Longitudinal coordinate of the gate on the approach (None: at spawn)."""
+        if self.gate_position is None:
+            return None
+        return self.network.approach_length - self.gate_position
+
+
+def resolve_gate_setup(study: str, scenario: str, overrides: Mapping[str, object] | None = None,
+                       duration: float | None = None, warmup: float | None = None) -> GateSetup:
+    """The preset ``study``/``scenario`` with ``overrides`` (keys of ``GATE_OVERRIDES``) applied.
+
+    Every bad value is refused here, before any engine starts, with the parameter's name.
+    """
+    preset = get_scenario(study, scenario)
+    overrides = dict(overrides or {})
+    unknown = sorted(set(overrides) - set(GATE_OVERRIDES))
+    if unknown:
+        raise ValueError(f"unknown override(s) {unknown}; allowed: {list(GATE_OVERRIDES)}")
+    ov = {k: v for k, v in overrides.items() if v is not None}
+    network = preset.network
+    for key in ("approach_lanes", "main_lanes"):
+        if key in ov:
+            value = ov[key]
+            if isinstance(value, bool) or int(value) != value or value < 1:
+                raise ValueError(f"{key} must be an integer >= 1 (got {value!r})")
+            network = network.with_(**{key: int(value)})
+    gate = ov.get("gate_position", network.gate_to_split)
+    if gate == "spawn":
+        gate_position = None
+    else:
+        if isinstance(gate, str):
+            raise ValueError(f"gate_position must be metres before the split or 'spawn' "
+                             f"(got {gate!r})")
+        gate_position = check_in_range("gate_position", gate, 0.0, network.approach_length)
+    speed = preset.speed
+    for key in ("dv_self_max", "dv_other_max", "radius"):
+        if key in ov:
+            speed = speed.with_(**{key: float(as_positive(key, ov[key]))})
+    duration = float(preset.duration if duration is None else duration)
+    warmup = float(preset.warmup if warmup is None else warmup)
+    check_in_range("duration", duration, 0.0, float("inf"), low_open=True, high_open=True)
+    if not 0 <= warmup < duration:
+        raise ValueError(f"warmup must be in [0, duration) = [0, {duration}) s (got {warmup})")
+    return GateSetup(
+        study=study,
+        scenario=scenario,
+        network=network,
+        fleet=preset.fleet,
+        access=preset.access,
+        speed=speed,
+        arrival_probability=check_in_range(
+            "arrival_probability", ov.get("arrival_probability", preset.arrival_probability),
+            0.0, 1.0),
+        access_control=check_bool("access_control",
+                                  ov.get("access_control", preset.access_control)),
+        speed_control=check_bool("speed_control", ov.get("speed_control", preset.speed_control)),
+        gate_position=gate_position,
+        v_min=check_in_range("v_min", ov.get("v_min", 0.0), 0.0, network.main_speed),
+        duration=duration,
+        warmup=warmup,
+        overrides=ov,
+    )

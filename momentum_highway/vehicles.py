@@ -132,12 +132,3 @@ COMBINED_FLEET = Fleet(
     name="combined",
 )
 
-
-def __getattr__(name: str):
-    # The highway-env vehicle lives with the env code; re-exported lazily to keep this
-    # module importable without pulling in pygame.
-    if name == "MomentumVehicle":
-        from momentum_highway.envs.vehicle import MomentumVehicle
-
-        return MomentumVehicle
-    raise AttributeError(name)

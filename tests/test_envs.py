@@ -6,7 +6,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import momentum_highway  # noqa: F401  (registers the ids)
-from momentum_highway.envs.roads import ALT, MAIN
+from momentum_highway.envs.networks import ALT, MAIN
 from momentum_highway.units import kmh
 
 ENV_IDS = ["momentum-overtake-v0", "momentum-access-v0", "momentum-combined-v0"]
@@ -122,7 +122,7 @@ def test_access_controller_is_stepped_once_per_second():
     base = run_gate("momentum-access-v0", {"scenario": "B", "duration": 40})
     # One tick at reset and one per second after: 41 controller samples for 40 s.
     assert base.access.steps == 41
-    assert len(base.history["t"]) == 41
+    assert len(base.history_arrays()["t"]) == 41
 
 
 def test_gate_at_spawn_decides_before_the_approach():
@@ -139,7 +139,8 @@ def test_entry_queue_counts_what_cannot_enter():
     h = base.history_arrays()
     entered = len(base.tracker.records)
     assert h["queue"][-1] > 5
-    arrivals = entered + len(base.queue)
+    arrivals = entered + base.queue_length
+    assert arrivals == h["arrivals"].sum()
     # Bernoulli(0.55) over 201 ticks: everything that arrived is either inside or queued.
     assert abs(arrivals - 0.55 * 201) < 4 * np.sqrt(201 * 0.55 * 0.45)
 

@@ -12,6 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from momentum_highway.experiments.curves import run_curves
 from momentum_highway.injury import (
     LEVELS,
     NHTSA_FRONTAL,
@@ -21,7 +22,6 @@ from momentum_highway.injury import (
     nhtsa_curve,
     paper_thresholds,
 )
-from momentum_highway.plots_injury import injury_curves_figures
 from momentum_highway.units import KMH, MPH, kmh, to_kmh
 
 # An independent copy of DESIGN.md's table: level -> (b0, b1 per mph).
@@ -209,9 +209,9 @@ def test_probability_threshold_round_trip(curve: InjuryCurve, dv_kmh: float):
     assert curve.threshold(curve.probability(dv)) == pytest.approx(dv, rel=1e-7)
 
 
-def test_injury_curves_figures(tmp_path):
+def test_run_curves(tmp_path):
     out = tmp_path / "injury"
-    result = injury_curves_figures(out, dpi=60)
+    result = run_curves(out, dpi=60)
     files = sorted(p.name for p in out.iterdir())
     assert files == ["injury_frontal.png", "injury_rear.png", "summary.json"]  # no temp files
     assert sorted(result["figures"]) == sorted(str(out / f) for f in files[:2])

@@ -202,14 +202,14 @@ def test_overtake_kinds():
 
 # --- get_scenario -------------------------------------------------------------------------------
 def test_get_scenario_unknown_study():
-    with pytest.raises(ValueError, match=r"allowed: \['access', 'combined'\]"):
+    with pytest.raises(ValueError, match=r"study must be one of \['access', 'combined'\]"):
         get_scenario("nope", "A")
 
 
 def test_get_scenario_unknown_name():
-    with pytest.raises(ValueError, match=r"allowed: \['A', 'B', 'C'\]"):
+    with pytest.raises(ValueError, match=r"scenario must be one of \['A', 'B', 'C'\]"):
         get_scenario("access", "D")
-    with pytest.raises(ValueError, match=r"allowed: \['A', 'B', 'C', 'D', 'E', 'F'\]"):
+    with pytest.raises(ValueError, match=r"one of \['A', 'B', 'C', 'D', 'E', 'F'\] \(got 'G'\)"):
         get_scenario("combined", "G")
 
 

@@ -591,6 +591,19 @@ class ErgodicAccessController:
         """Vehicles of each class admitted per step: (steps, *batch_shape, n_classes)."""
         return self._history.get("admitted_per_class", self.batch_shape)
 
+    def latest(self) -> dict[str, np.ndarray]:
+        """e, pi, y and yhat of the newest step, each of shape batch_shape (runs in step).
+
+        Constant time, unlike the history properties, which copy every step so far.
+        """
+        h = self._history
+        if not h.count.size or h.count.min() != h.count.max() or h.count[0] == 0:
+            raise ValueError("latest() needs every run to have taken the same number (>= 1) "
+                             "of steps")
+        row = int(h.count[0]) - 1
+        return {k: h.data[k][row].reshape(self.batch_shape).copy()
+                for k in ("e", "pi", "y", "yhat")}
+
     def run_history(self, run_index: int | tuple[int, ...]) -> dict[str, np.ndarray]:
         """History of one run (works when runs were advanced separately with ``run_index``)."""
         idx = run_index if isinstance(run_index, tuple) else (run_index,)

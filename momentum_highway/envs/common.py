@@ -11,6 +11,7 @@ import numpy as np
 from highway_env import utils
 from highway_env.envs.common.abstract import AbstractEnv
 
+from momentum_highway._validation import as_nonnegative, as_positive, check_bool
 from momentum_highway.controllers.speed import MomentumSpeedController
 from momentum_highway.envs.observation import make_observation
 from momentum_highway.envs.rendering import MomentumViewer
@@ -73,7 +74,7 @@ class MomentumEnv(AbstractEnv):
             # Look for leaders across lane ends (highway-env >= 1.12): without it a vehicle
             # at the end of the approach does not see the one just past the split.
             "neighbour_vehicles_connected_lanes": True,
-            # Lane-membership cache for neighbour search (envs/road.py); False: stock search.
+            # Lane-membership cache for neighbour search (envs/momentum_road.py); False: stock search.
             "fast_neighbours": True,
         })
         return config
@@ -90,6 +91,20 @@ class MomentumEnv(AbstractEnv):
     # --- scene --------------------------------------------------------------------------------
     controlled_roads: tuple[tuple[str, str], ...] = ()
 
+    def _resolve(self) -> None:
+        """This episode's numbers, from the config (kept apart: never written back into it).
+
+        Subclasses whose numbers come from a preset override it; each value is checked here,
+        at reset, with the parameter's name.
+        """
+        cfg = self.config
+        self.speed_enabled = check_bool("speed_control", cfg["speed_control"])
+        self.dv_self_max = float(as_positive("dv_self_max", cfg["dv_self_max"]))
+        self.dv_other_max = float(as_positive("dv_other_max", cfg["dv_other_max"]))
+        self.radius = float(as_positive("radius", cfg["radius"]))
+        self.v_min = float(as_nonnegative("v_min", cfg["v_min"]))
+        self.duration = float(as_positive("duration", cfg["duration"]))
+
     def _reset_control(self) -> None:
         period = float(self.config["control_period"])
         frames = period * self.config["simulation_frequency"]
@@ -102,10 +117,9 @@ class MomentumEnv(AbstractEnv):
         self._frame = 0
         self.time = 0.0
         self.speed_controller = MomentumSpeedController(
-            self.config["dv_self_max"], self.config["dv_other_max"], self.config["radius"],
-            period,
+            self.dv_self_max, self.dv_other_max, self.radius, period,
         )
-        self.tracker = ExposureTracker(self.config["dv_self_max"], self.config["dv_other_max"])
+        self.tracker = ExposureTracker(self.dv_self_max, self.dv_other_max)
         self.crashes = 0  # crashed vehicles anywhere in the network
         self.crashes_controlled = 0  # of which on a controlled road
         self._crash_times: dict[int, float] = {}  # vid -> time of the crash
@@ -199,9 +213,9 @@ class MomentumEnv(AbstractEnv):
         vehicles, x, road, v, m, vmax = arrays
         if not vehicles:
             return
-        v_ref = self.speed_controller.reference_speeds(x, road, v, m, vmax, self.config["v_min"])
+        v_ref = self.speed_controller.reference_speeds(x, road, v, m, vmax, self.v_min)
         for veh, ref, top in zip(vehicles, v_ref, vmax, strict=True):
-            veh.reference_speed = float(ref) if self.config["speed_control"] else float(top)
+            veh.reference_speed = float(ref) if self.speed_enabled else float(top)
             if isinstance(veh, MomentumVehicle) and not (self.config["agent"] and veh is self.vehicle):
                 veh.target_speed = veh.reference_speed
 
@@ -209,7 +223,7 @@ class MomentumEnv(AbstractEnv):
         vehicles, x, road, v, m, _ = arrays
         if not vehicles:
             return
-        dv_self, dv_other = exposure(x, road, v, m, self.config["radius"])
+        dv_self, dv_other = exposure(x, road, v, m, self.radius)
         for veh, ds, do in zip(vehicles, dv_self, dv_other, strict=True):
             veh.dv_self, veh.dv_other = float(ds), float(do)
         ids = [veh.vid for veh in vehicles]
@@ -230,7 +244,7 @@ class MomentumEnv(AbstractEnv):
         return bool(self.vehicle is not None and self.vehicle.crashed)
 
     def _is_truncated(self) -> bool:
-        return self.time >= self.config["duration"] - 1e-9
+        return self.time >= self.duration - 1e-9
 
     def _info(self, obs, action=None) -> dict:
         return {"time": self.time, "crashes": self.crashes,

@@ -15,12 +15,10 @@ from __future__ import annotations
 import numpy as np
 from highway_env import utils
 
-from momentum_highway._validation import check_choice, check_in_range
-from momentum_highway.controllers.access import ErgodicAccessController
+from momentum_highway._validation import as_positive
 from momentum_highway.envs.common import MomentumEnv
-from momentum_highway.envs.rendering import draw_text_box
-from momentum_highway.envs.road import MomentumRoad
-from momentum_highway.envs.roads import (
+from momentum_highway.envs.momentum_road import MomentumRoad
+from momentum_highway.envs.networks import (
     ALT,
     ALT_BEND,
     ALT_ROADS,
@@ -29,30 +27,44 @@ from momentum_highway.envs.roads import (
     MAIN,
     gate_network,
 )
+from momentum_highway.envs.rendering import draw_text_box
 from momentum_highway.envs.vehicle import JAM_DISTANCE, MomentumVehicle
-from momentum_highway.physics import MomentumClasses
-from momentum_highway.scenarios import ACCESS_SCENARIOS, COMBINED_SCENARIOS
+from momentum_highway.gate_process import GateProcess, run_streams
+from momentum_highway.scenarios import GATE_OVERRIDES, get_scenario, resolve_gate_setup
 from momentum_highway.units import to_kmh
 
 
 class GateEnv(MomentumEnv):
-    """Shared machinery of the access and combined envs; presets come from ``scenarios``."""
+    """Shared machinery of the access and combined envs; every number comes from a preset.
+
+    Level 1 (demand, entry queue, classes, the gate) is the engine-neutral
+    :class:`~momentum_highway.gate_process.GateProcess`; this env adds what is highway-env's:
+    placing vehicles, routing them, the fly-over and the overlay. The run seed given to
+    ``reset`` is split into the demand, gate and engine streams, so another engine given the
+    same seed sees the same arrivals.
+    """
 
     controlled_roads = (MAIN,)
-    presets: dict = {}
+    study: str = ""
+    default_scenario = "A"
 
     @classmethod
     def default_config(cls) -> dict:
         config = super().default_config()
         utils.update_config(config, {
             "scenario": None,  # preset name; None: the class default
-            "gate_position": 30.0,  # m before the split, or "spawn"
-            "access_control": None,  # None: from the preset
+            # None: from the preset (scenarios.py). Overrides in SI units:
+            "gate_position": None,  # m before the split, or "spawn"
+            "access_control": None,
             "speed_control": None,
-            "arrival_probability": None,  # per control period; None: from the preset
+            "arrival_probability": None,  # per control period
             "approach_lanes": None,
             "main_lanes": None,
-            "duration": None,  # s; None: from the preset
+            "dv_self_max": None,  # m/s
+            "dv_other_max": None,  # m/s
+            "radius": None,  # m
+            "v_min": None,  # m/s
+            "duration": None,  # s
             "observation": {"type": "MomentumGate"},
             "action": {"type": "DiscreteMetaAction"},
             "simulation_frequency": 5,
@@ -65,101 +77,84 @@ class GateEnv(MomentumEnv):
         return config
 
     # --- configuration -------------------------------------------------------------------
-    default_scenario = "A"
-
     def _resolve(self) -> None:
         cfg = self.config
-        name = cfg["scenario"] or self.default_scenario
-        check_choice("scenario", name, self.presets)
-        preset = self.presets[name]
-        self.scenario = preset
-        self.network_cfg = preset.network
-        for key in ("approach_lanes", "main_lanes"):
-            if cfg[key] is not None:
-                self.network_cfg = self.network_cfg.with_(**{key: int(cfg[key])})
-        self.access_cfg = preset.access
-        self.fleet = preset.fleet
-        self.arrival_probability = check_in_range(
-            "arrival_probability",
-            preset.arrival_probability if cfg["arrival_probability"] is None
-            else cfg["arrival_probability"], 0.0, 1.0)
-        self.access_enabled = bool(self._preset_flag(preset, "access_control"))
-        self.speed_enabled = bool(self._preset_flag(preset, "speed_control"))
-        cfg["speed_control"] = self.speed_enabled
-        if cfg["duration"] is None:
-            cfg["duration"] = float(preset.duration)
-        gate = cfg["gate_position"]
-        if gate != "spawn":
-            check_in_range("gate_position", gate, 0.0, self.network_cfg.approach_length)
-        self.gate_x = None if gate == "spawn" else self.network_cfg.approach_length - float(gate)
-        if cfg["control_period"] != self.access_cfg.period:
+        overrides = {k: cfg[k] for k in GATE_OVERRIDES if cfg.get(k) is not None}
+        duration = cfg["duration"]
+        if duration is not None:
+            duration = float(as_positive("duration", duration))
+        setup = resolve_gate_setup(self.study, cfg["scenario"] or self.default_scenario,
+                                   overrides, duration, warmup=0.0)
+        self.setup = setup
+        self.scenario = get_scenario(self.study, setup.scenario)
+        self.network_cfg = setup.network
+        self.access_cfg = setup.access
+        self.fleet = setup.fleet
+        self.arrival_probability = setup.arrival_probability
+        self.access_enabled = setup.access_control
+        self.speed_enabled = setup.speed_control
+        self.dv_self_max = setup.speed.dv_self_max
+        self.dv_other_max = setup.speed.dv_other_max
+        self.radius = setup.speed.radius
+        self.v_min = setup.v_min
+        self.duration = setup.duration
+        self.gate_x = setup.gate_x
+        if cfg["control_period"] != setup.period:
             raise ValueError("control_period must equal the access controller's period "
-                             f"({self.access_cfg.period} s)")
-
-    def _preset_flag(self, preset, key: str) -> bool:
-        value = self.config[key]
-        return getattr(preset, key) if value is None else value
+                             f"({setup.period} s)")
 
     # --- scene -----------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        # The run seed feeds the gate process; without one, the env's generator draws it.
+        self._run_seed = seed
+        return super().reset(seed=seed, options=options)
+
     def _reset(self) -> None:
         self._resolve()
         self._reset_control()
+        seed = getattr(self, "_run_seed", None)
+        if seed is None:
+            seed = int(self.np_random.integers(0, 2**63 - 1))
+        self.run_seed = int(seed)
+        self.process = GateProcess(self.setup, self.run_seed)
+        self.access = self.process.controller  # None with access control off
+        self.classes = self.process.classes
         net = gate_network(self.network_cfg)
-        self.road = MomentumRoad(network=net, np_random=self.np_random,
-                         record_history=self.config["show_trajectories"],
+        self.road = MomentumRoad(network=net,
+                                 np_random=np.random.default_rng(run_streams(seed).engine),
+                                 record_history=self.config["show_trajectories"],
                                  fast_neighbours=self.config["fast_neighbours"])
         self.controlled_vehicles = []
-        self.classes = MomentumClasses(self.access_cfg.class_boundaries)
-        self.access = ErgodicAccessController.from_config(self.access_cfg)
-        self.queue: list = []  # (kind, momentum class, admitted or None, t_request)
         self.removed = 0
         self.last_decision: bool | None = None
-        n = self.classes.n_classes
-        self.history: dict[str, list] = {k: [] for k in (
-            "t", "requests", "admitted", "queue", "on_main", "on_approach", "on_alt",
-            "pi", "yhat", "e", "y", "risk_self", "risk_other")}
-        self._tick_requests = np.zeros(n, int)
-        self._tick_admitted = np.zeros(n, int)
+        self._arrival_of: dict[int, int] = {}  # vid -> arrival tick
         self._control_tick()
 
-    def rho_max(self, kind) -> float:
-        return kind.mass * min(kind.v_max, self.network_cfg.main_speed)
+    @property
+    def queue_length(self) -> int:
+        """Arrivals waiting at the network entry."""
+        return int(self.process.queue_length[0])
 
     def _on_control_tick(self) -> None:
-        n = self.classes.n_classes
-        self._tick_requests = np.zeros(n, int)
-        self._tick_admitted = np.zeros(n, int)
         self._clear_finished()
-        if self.np_random.random() < self.arrival_probability:
-            kind = self.fleet.kinds[self.fleet.sample(self.np_random)]
-            self.queue.append([kind, self.classes.classify(self.rho_max(kind)), None, self.time])
+        proc = self.process
+        new = bool(proc.begin_tick()[0])
         if self.gate_x is None:
             # Gate at spawn: decide on this period's new request, before the approach.
-            pending = [q for q in self.queue if q[2] is None]
-            decisions = self._decide([q[1] for q in pending], [q[0] for q in pending])
-            for q, ok in zip(pending, decisions, strict=True):
-                q[2] = ok
+            self._decide([proc.tick] if new else [])
         self._insert_from_queue()
         if self.gate_x is not None:
             at_gate = [v for v in self.road.vehicles
                        if v.lane_index[:2] == APPROACH and not v.gate_decided
                        and v.lane.local_coordinates(v.position)[0] >= self.gate_x]
-            decisions = self._decide([v.momentum_class for v in at_gate],
-                                     [v.momentum_kind for v in at_gate])
+            decisions = self._decide([v.arrival for v in at_gate])
             for v, ok in zip(at_gate, decisions, strict=True):
                 self._route(v, ok)
 
-    def _decide(self, classes: list[int], kinds: list) -> list[bool]:
-        """One gate step for the vehicles at the gate now; the controller steps every period."""
-        rho = np.array([self.rho_max(k) for k in kinds], dtype=float)
-        if self.access_enabled:
-            admitted = self.access.step(rho, self.np_random)
-        else:
-            admitted = np.ones(len(kinds), bool)
-        for c, ok in zip(classes, admitted, strict=True):
-            self._tick_requests[c] += 1
-            self._tick_admitted[c] += int(ok)
-        if len(kinds):
+    def _decide(self, arrivals: list[int]) -> list[bool]:
+        """The gate process's one decision step of this tick."""
+        admitted = self.process.decide_one_run(0, arrivals)
+        if len(arrivals):
             self.last_decision = bool(admitted[-1])
         return [bool(a) for a in admitted]
 
@@ -169,7 +164,7 @@ class GateEnv(MomentumEnv):
         onward = [(*MAIN, None)] if admitted else [(*ALT_BEND, None), (*ALT, None)]
         vehicle.route = [vehicle.lane_index, *onward]
         if not admitted:
-            # Lanes of alt cross those of main at the fork; alt is a fly-over (see roads.py),
+            # Lanes of alt cross those of main at the fork; alt is a fly-over (see networks.py),
             # located by route, since geometry alone is ambiguous where the roads meet.
             vehicle.flyover_from_x = self.network_cfg.approach_length
         self.tracker.records[vehicle.vid].route = "main" if admitted else "alt"
@@ -181,11 +176,12 @@ class GateEnv(MomentumEnv):
         return min(xs) if xs else np.inf
 
     def _insert_from_queue(self) -> None:
+        proc = self.process
         speed = self.network_cfg.approach_speed
         lanes = [(*APPROACH, k) for k in range(self.network_cfg.approach_lanes)]
         clear = {ix: self._lane_clearance(ix) for ix in lanes}
-        while self.queue:
-            kind, cls, decision, _ = self.queue[0]
+        for arrival in proc.queued(0):
+            kind = proc.kinds[proc.kind[0, arrival]]
             v0 = min(speed, kind.v_max)
             # Room for the new vehicle plus a 1 s gap at the entry speed.
             need = kind.length + JAM_DISTANCE + v0 * 1.0
@@ -196,14 +192,17 @@ class GateEnv(MomentumEnv):
             lane = self.road.network.get_lane(ix)
             v = MomentumVehicle(self.road, lane.position(kind.length / 2, 0), lane.heading_at(0),
                                 v0, kind=kind, route=[ix])
-            v.momentum_class = int(cls)
+            v.momentum_class = int(proc.arrival_class[0, arrival])
+            v.arrival = int(arrival)
             v.gate_decided = False
             self.road.vehicles.append(v)
-            self.register_vehicle(v, "approach", int(cls))
-            if decision is not None:
-                self._route(v, decision)
+            self.register_vehicle(v, "approach", v.momentum_class)
+            self._arrival_of[v.vid] = v.arrival
+            decision = int(proc.decision[0, arrival])
+            if decision >= 0:
+                self._route(v, bool(decision))
             clear[ix] = -np.inf  # one vehicle per lane and period
-            self.queue.pop(0)
+            proc.entered(0, 1)
 
     def _clear_finished(self) -> None:
         keep = []
@@ -238,11 +237,6 @@ class GateEnv(MomentumEnv):
 
     def _control_tick(self) -> None:
         super()._control_tick()
-        h = self.history
-        h["t"].append(self.time)
-        h["requests"].append(self._tick_requests.copy())
-        h["admitted"].append(self._tick_admitted.copy())
-        h["queue"].append(len(self.queue))
         counts = {APPROACH: 0, ALT: 0}  # ALT: everything past the split but on main
         on_main = np.zeros(self.classes.n_classes, int)
         for v in self.road.vehicles:
@@ -253,46 +247,41 @@ class GateEnv(MomentumEnv):
                 counts[APPROACH] += 1
             elif road in (MAIN, *ALT_ROADS):
                 counts[ALT] += 1
-        h["on_main"].append(on_main)
-        h["on_approach"].append(counts[APPROACH])
-        h["on_alt"].append(counts[ALT])
-        if self.access_enabled and self.access.steps:
-            h["pi"].append(float(self.access.pi[-1]))
-            h["yhat"].append(float(self.access.yhat[-1]))
-            h["e"].append(float(self.access.e[-1]))
-            h["y"].append(float(self.access.y[-1]))
-        else:
-            for k in ("pi", "yhat", "e"):
-                h[k].append(np.nan)
-            h["y"].append(float(self._tick_admitted.sum()))
-        h["risk_self"].append(self.tick_risk[0])
-        h["risk_other"].append(self.tick_risk[1])
+        self.process.end_tick(on_main=on_main[None], on_approach=np.array([counts[APPROACH]]),
+                              on_alt=np.array([counts[ALT]]),
+                              risk_self=np.array([self.tick_risk[0]]),
+                              risk_other=np.array([self.tick_risk[1]]))
 
     # --- results ------------------------------------------------------------------------------
     def history_arrays(self) -> dict[str, np.ndarray]:
-        return {k: np.asarray(v) for k, v in self.history.items()}
+        """Per-tick history (``engines.HISTORY_KEYS``): the gate process's and this env's."""
+        return self.process.run_history(0)
 
     def vehicle_table(self) -> list[dict]:
         """One row per vehicle that asked for access and entered the network."""
         rows = []
         for vid, r in self.tracker.records.items():
-            rows.append({"vid": vid, "kind": r.kind, "mass": r.mass, "class": r.momentum_class,
-                         "route": r.route, "t_enter_main": r.t_enter, "t_exit_main": r.t_exit,
+            rows.append({"vid": vid, "arrival": self._arrival_of[vid], "kind": r.kind,
+                         "mass": r.mass, "class": r.momentum_class, "route": r.route,
+                         "t_enter_main": r.t_enter, "t_exit_main": r.t_exit,
                          "travel_time_s": r.travel_time if r.route == "main" else None,
                          "risk_self": r.risk_self, "risk_other": r.risk_other,
                          "crashed": r.crashed})
         return rows
 
     def gate_state(self) -> np.ndarray:
-        h = self.history
-        last = [h[k][-1] if h[k] else 0.0 for k in ("pi", "yhat", "e")]
-        on_main = h["on_main"][-1] if h["on_main"] else np.zeros(self.classes.n_classes)
-        return np.nan_to_num(np.array([*last, len(self.queue), *on_main], dtype=float))
+        proc = self.process
+        last = [proc.last(k) for k in ("pi", "yhat", "e")]
+        last = [0.0 if x is None else float(x) for x in last]
+        on_main = proc.last("on_main")
+        if on_main is None:
+            on_main = np.zeros(self.classes.n_classes)
+        return np.nan_to_num(np.array([*last, self.queue_length, *on_main], dtype=float))
 
     def _info(self, obs, action=None) -> dict:
         info = super()._info(obs, action)
         state = self.gate_state()
-        info.update({"queue": len(self.queue), "vehicles": len(self.road.vehicles),
+        info.update({"queue": self.queue_length, "vehicles": len(self.road.vehicles),
                      "pi": state[0], "yhat": state[1]})
         return info
 
@@ -336,7 +325,7 @@ class GateEnv(MomentumEnv):
                           f"(r = {self.access_cfg.reference_veh_per_min:g})", ink))
             lines.append(("p(admit) " + "  ".join(
                 f"{n}: {p:.2f}" for n, p in zip(self.classes.names, probs, strict=True)), ink))
-        lines.append((f"queue {len(self.queue)}   on main per class "
+        lines.append((f"queue {self.queue_length}   on main per class "
                       + " / ".join(str(int(x)) for x in st[4:]), ink))
         lines.append((f"crashes {self.crashes}   main limit "
                       f"{to_kmh(self.network_cfg.main_speed):.0f} km/h", ink))
@@ -346,21 +335,12 @@ class GateEnv(MomentumEnv):
 class AccessEnv(GateEnv):
     """The access case study (paper Sec. II-D); ``scenario`` in {"A", "B", "C"} (demand)."""
 
-    presets = ACCESS_SCENARIOS
+    study = "access"
     default_scenario = "C"
-
-    def _resolve(self) -> None:
-        super()._resolve()
-
-    def _preset_flag(self, preset, key: str) -> bool:
-        value = self.config[key]
-        if value is not None:
-            return value
-        return key == "access_control"
 
 
 class CombinedEnv(GateEnv):
     """The combined study (paper Sec. IV); ``scenario`` in {"A", ..., "F"}."""
 
-    presets = COMBINED_SCENARIOS
+    study = "combined"
     default_scenario = "D"

@@ -11,13 +11,19 @@ from __future__ import annotations
 import numpy as np
 from highway_env import utils
 
-from momentum_highway._validation import check_choice
+from momentum_highway._validation import (
+    as_nonnegative,
+    as_positive,
+    check_choice,
+    check_in_range,
+)
 from momentum_highway.envs.common import MomentumEnv
+from momentum_highway.envs.momentum_road import MomentumRoad
+from momentum_highway.envs.networks import highway
 from momentum_highway.envs.rendering import draw_text_box, speed_lines
-from momentum_highway.envs.road import MomentumRoad
-from momentum_highway.envs.roads import highway
 from momentum_highway.envs.vehicle import MomentumVehicle, attach_kind
-from momentum_highway.units import kmh, to_kmh
+from momentum_highway.scenarios import OVERTAKE_PRESET
+from momentum_highway.units import to_kmh
 from momentum_highway.vehicles import OVERTAKE_FOLLOWERS, OVERTAKE_LEADERS
 
 
@@ -33,12 +39,19 @@ class OvertakeEnv(MomentumEnv):
     def default_config(cls) -> dict:
         config = super().default_config()
         utils.update_config(config, {
-            "leader": "hgv",
-            "follower": "car",
-            "v_max": kmh(130),
-            "v_min": kmh(60),
-            "lanes": 2,
-            "road_length": 4000.0,
+            # The numbers of the case study come from its preset (scenarios.py).
+            "leader": OVERTAKE_PRESET.leader,
+            "follower": OVERTAKE_PRESET.follower,
+            "speed_control": OVERTAKE_PRESET.speed_control,
+            "dv_self_max": OVERTAKE_PRESET.speed.dv_self_max,
+            "dv_other_max": OVERTAKE_PRESET.speed.dv_other_max,
+            "radius": OVERTAKE_PRESET.speed.radius,
+            "control_period": OVERTAKE_PRESET.speed.period,
+            "v_max": OVERTAKE_PRESET.v_max,
+            "v_min": OVERTAKE_PRESET.v_min,
+            "lanes": OVERTAKE_PRESET.lanes,
+            "road_length": OVERTAKE_PRESET.road_length,
+            "duration": OVERTAKE_PRESET.duration,
             "approach_time": 5.0,
             # The follower starts in the passing lane so the IDM's own look-ahead does not
             # brake it before the leader enters the radius; "right" starts it behind the leader.
@@ -47,7 +60,6 @@ class OvertakeEnv(MomentumEnv):
             # the right lane 400 m before the leader, 1.0 keeps right until it closes in.
             "lane_change_min_acc_gain": 1.0,  # s at full speed before the leader enters the radius
             "initial_gap": None,
-            "duration": 80.0,
             "observation": {"type": "Kinematics", "vehicles_count": 2, "absolute": False,
                             "normalize": True},
             "action": {"type": "DiscreteMetaAction"},
@@ -58,28 +70,42 @@ class OvertakeEnv(MomentumEnv):
         })
         return config
 
-    def _reset(self) -> None:
+    def _resolve(self) -> None:
+        super()._resolve()
         cfg = self.config
         check_choice("leader", cfg["leader"], OVERTAKE_LEADERS)
         check_choice("follower", cfg["follower"], OVERTAKE_FOLLOWERS)
-        if not 0 <= cfg["v_min"] <= cfg["v_max"]:
-            raise ValueError(f"v_min must be in [0, v_max] (got {cfg['v_min']}, {cfg['v_max']})")
+        check_choice("follower_lane", cfg["follower_lane"], {"left", "right"})
+        self.v_max = float(as_positive("v_max", cfg["v_max"]))
+        check_in_range("v_min", self.v_min, 0.0, self.v_max)
+        self.lanes = int(cfg["lanes"])
+        if self.lanes < 2 or self.lanes != cfg["lanes"]:
+            raise ValueError(f"lanes must be an integer >= 2 to overtake (got {cfg['lanes']!r})")
+        self.road_length = float(as_positive("road_length", cfg["road_length"]))
+        self.initial_gap = cfg["initial_gap"]
+        if self.initial_gap is not None:
+            self.initial_gap = check_in_range("initial_gap", self.initial_gap, 0.0,
+                                              self.road_length, low_open=True)
+        self.approach_time = float(as_nonnegative("approach_time", cfg["approach_time"]))
+
+    def _reset(self) -> None:
+        cfg = self.config
+        self._resolve()
         self._reset_control()
-        net = highway(cfg["road_length"], int(cfg["lanes"]), cfg["v_max"])
+        net = highway(self.road_length, self.lanes, self.v_max)
         self.road = MomentumRoad(network=net, np_random=self.np_random,
                          record_history=cfg["show_trajectories"],
                                  fast_neighbours=cfg["fast_neighbours"])
-        check_choice("follower_lane", cfg["follower_lane"], {"left", "right"})
-        right = int(cfg["lanes"]) - 1
+        right = self.lanes - 1
         lane = net.get_lane(("a", "b", right))
         follower_lane = net.get_lane(("a", "b", 0 if cfg["follower_lane"] == "left" else right))
 
         leader_kind, leader_speed = OVERTAKE_LEADERS[cfg["leader"]]
         follower_kind = OVERTAKE_FOLLOWERS[cfg["follower"]]
-        v_follow = min(follower_kind.v_max, cfg["v_max"])
-        gap = cfg["initial_gap"]
+        v_follow = min(follower_kind.v_max, self.v_max)
+        gap = self.initial_gap
         if gap is None:
-            gap = cfg["radius"] + (v_follow - leader_speed) * cfg["approach_time"]
+            gap = self.radius + (v_follow - leader_speed) * self.approach_time
         x_follower = 50.0
         x_leader = x_follower + gap
 
@@ -125,7 +151,7 @@ class OvertakeEnv(MomentumEnv):
         x = np.array([v.position[0] for v in vs])
         speed = np.array([v.speed for v in vs])
         mass = np.array([v.mass for v in vs])
-        ds, do = exposure(x, np.zeros(2, int), speed, mass, self.config["radius"])
+        ds, do = exposure(x, np.zeros(2, int), speed, mass, self.radius)
         self.follower.dv_self, self.follower.dv_other = float(ds[0]), float(do[0])
         self._record_trace()
 
@@ -137,7 +163,7 @@ class OvertakeEnv(MomentumEnv):
 
     def _is_terminated(self) -> bool:
         f = self.follower
-        return bool(f.crashed or f.position[0] > self.config["road_length"] - 50.0)
+        return bool(f.crashed or f.position[0] > self.road_length - 50.0)
 
     def _info(self, obs, action=None) -> dict:
         info = super()._info(obs, action)
@@ -161,8 +187,8 @@ class OvertakeEnv(MomentumEnv):
         return np.array([x, 0.5 * (f[1] + lead[1])])
 
     def draw_overlay(self, surface) -> None:
-        lines = speed_lines(self.follower, self.config["dv_self_max"], self.config["dv_other_max"])
-        mode = "speed control ON" if self.config["speed_control"] else "speed control OFF"
+        lines = speed_lines(self.follower, self.dv_self_max, self.dv_other_max)
+        mode = "speed control ON" if self.speed_enabled else "speed control OFF"
         lines.insert(0, (f"t = {self.time:5.1f} s   {mode}", (20, 20, 20)))
         gap = self.leader.position[0] - self.follower.position[0]
         lines.append((f"leader: {self.leader.kind} at {to_kmh(self.leader.speed):.0f} km/h, "

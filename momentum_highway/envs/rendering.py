@@ -5,12 +5,18 @@ from __future__ import annotations
 import os
 import tempfile
 
-# Headless by default: SDL's offscreen driver needs no display (highway-env turns drawing off
-# for the "dummy" driver, so that one will not do), and a private runtime dir silences SDL.
-if not os.environ.get("DISPLAY") and "SDL_VIDEODRIVER" not in os.environ:
-    os.environ["SDL_VIDEODRIVER"] = "offscreen"
-if "XDG_RUNTIME_DIR" not in os.environ:
-    os.environ["XDG_RUNTIME_DIR"] = tempfile.mkdtemp(prefix="momentum-highway-sdl-")
+
+def _default_to_offscreen() -> None:
+    # Headless by default: SDL's offscreen driver needs no display (highway-env turns drawing
+    # off for the "dummy" driver, so that one will not do). SDL reads the variable when
+    # pygame.display.init() runs (in EnvViewer.__init__), so setting it any time before works.
+    if not os.environ.get("DISPLAY") and "SDL_VIDEODRIVER" not in os.environ:
+        os.environ["SDL_VIDEODRIVER"] = "offscreen"
+
+
+# Only an environment variable, so it costs nothing at import; doing it here as well keeps
+# stock highway-env viewers opened in this process (e.g. highway-v0 under a wrapper) headless.
+_default_to_offscreen()
 
 import numpy as np  # noqa: E402
 import pygame  # noqa: E402
@@ -19,10 +25,24 @@ from highway_env.envs.common.graphics import EnvViewer  # noqa: E402
 from momentum_highway.units import to_kmh  # noqa: E402
 
 
+def ensure_headless() -> None:
+    """Prepare SDL for off-screen drawing; call before pygame opens a display.
+
+    Besides the driver default, gives SDL a private runtime dir when none is set, which
+    silences its "XDG_RUNTIME_DIR not set" complaint. The dir is made here, on the first viewer,
+    not at import, so merely importing the package leaves nothing behind in the temp folder;
+    once made, the variable is set and later calls reuse it.
+    """
+    _default_to_offscreen()
+    if "XDG_RUNTIME_DIR" not in os.environ:
+        os.environ["XDG_RUNTIME_DIR"] = tempfile.mkdtemp(prefix="momentum-highway-sdl-")
+
+
 class MomentumViewer(EnvViewer):
     """highway-env's viewer, centred where the env says, with the env's overlay drawn on top."""
 
     def __init__(self, env, config: dict | None = None) -> None:
+        ensure_headless()  # before EnvViewer.__init__, which calls pygame.display.init()
         super().__init__(env, config)
         # pygame was (re)initialised: fonts made under an earlier init are invalid.
         _FONT_CACHE.clear()

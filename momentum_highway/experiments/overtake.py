@@ -1,102 +1,170 @@
-"""The overtake case study (paper Sec. III-C): one scene, or the 3 x 3 grid."""
+"""The overtake case study (paper Sec. III-C): one scene, or the 3 x 3 grid.
+
+A scene is an :class:`~momentum_highway.scenarios.OvertakeScenario` (the preset with a leader,
+a follower and overrides in SI units) run by an engine behind the contract; the grid goes
+through the Monte Carlo runner like the other studies (one task per scene, written
+atomically, resumable, in worker processes).
+"""
 
 from __future__ import annotations
 
+import dataclasses
+import tempfile
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
+from momentum_highway._validation import as_positive, check_bool, check_choice
+from momentum_highway.engines import OvertakeEpisode, check_engine, get_engine
+from momentum_highway.experiments.runner import (
+    RunResult,
+    RunTask,
+    make_tasks,
+    run_experiment,
+)
 from momentum_highway.physics import closing_speed_cap
+from momentum_highway.scenarios import OVERTAKE_PRESET, OvertakeScenario
 from momentum_highway.units import to_kmh
 from momentum_highway.vehicles import OVERTAKE_FOLLOWERS, OVERTAKE_LEADERS
 
+__all__ = ["FOLLOWERS", "LEADERS", "expected_reference_speed", "overtake_scenario",
+           "run_grid", "run_overtake", "run_overtake_task", "summarise_episode"]
+
 LEADERS = ("hgv", "motorcycle", "stranded")
 FOLLOWERS = ("motorcycle", "car", "hgv")
+_SPEED_KEYS = ("dv_self_max", "dv_other_max", "radius")
+_SCENE_KEYS = ("duration", "v_max", "v_min", "road_length")
 
 
-def expected_reference_speed(leader: str, follower: str, config: dict) -> float:
+def overtake_scenario(leader: str = "hgv", follower: str = "car", speed_control: bool = True,
+                      overrides: Mapping[str, Any] | None = None) -> OvertakeScenario:
+    """The overtake preset for one pair; ``overrides`` in SI units (``duration``, ``v_max``,
+    ``v_min``, ``road_length``, ``dv_self_max``, ``dv_other_max``, ``radius``)."""
+    check_choice("leader", leader, OVERTAKE_LEADERS)
+    check_choice("follower", follower, OVERTAKE_FOLLOWERS)
+    overrides = {k: v for k, v in dict(overrides or {}).items() if v is not None}
+    unknown = sorted(set(overrides) - set(_SPEED_KEYS) - set(_SCENE_KEYS))
+    if unknown:
+        raise ValueError(f"unknown overtake override(s) {unknown}; allowed: "
+                         f"{list(_SCENE_KEYS + _SPEED_KEYS)}")
+    for key, value in overrides.items():
+        if key != "v_min":  # the only number that may be zero; the env checks its range
+            as_positive(key, value)
+    speed = OVERTAKE_PRESET.speed.with_(**{k: float(overrides[k]) for k in _SPEED_KEYS
+                                           if k in overrides})
+    scene = {k: float(overrides[k]) for k in _SCENE_KEYS if k in overrides}
+    return dataclasses.replace(OVERTAKE_PRESET, leader=leader, follower=follower,
+                               speed_control=check_bool("speed_control", speed_control),
+                               speed=speed, **scene)
+
+
+def expected_reference_speed(leader: str, follower: str, params: Mapping[str, float]) -> float:
     """v* of the paper's formula for this pair (m/s): the plateau the follower should hold."""
     lead_kind, lead_speed = OVERTAKE_LEADERS[leader]
     f_kind = OVERTAKE_FOLLOWERS[follower]
-    cap = closing_speed_cap(f_kind.mass, lead_kind.mass, config["dv_self_max"],
-                            config["dv_other_max"])
-    v_max = min(f_kind.v_max, config["v_max"])
-    return float(max(config["v_min"], min(v_max, lead_speed + cap)))
+    cap = closing_speed_cap(f_kind.mass, lead_kind.mass, params["dv_self_max"],
+                            params["dv_other_max"])
+    v_max = min(f_kind.v_max, params["v_max"])
+    return float(max(params["v_min"], min(v_max, lead_speed + cap)))
 
 
-def run_overtake(leader: str = "hgv", follower: str = "car", speed_control: bool = True, *,
-                 video: str | Path | None = None, seed: int = 0,
-                 config: dict | None = None) -> dict:
-    """Run one overtake scene; returns ``{"trace": arrays, "summary": numbers}``.
-
-    With ``video`` set, every simulation frame is rendered off-screen into that file.
-    """
-    from momentum_highway.video import RecordFrames
-
-    cfg = {"leader": leader, "follower": follower, "speed_control": bool(speed_control)}
-    cfg.update(config or {})
-    env = gym.make("momentum-overtake-v0", config=cfg,
-                   render_mode="rgb_array" if video else None)
-    if video:
-        env = RecordFrames(env, video)
-    env.reset(seed=seed)
-    base = env.unwrapped
-    done = False
-    info: dict = {}
-    while not done:
-        _, _, terminated, truncated, info = env.step(0)
-        done = terminated or truncated
-    video_path = env.close() if video else None
-    trace = base.trace_arrays()
-    summary = summarise_trace(trace, base.config, leader, follower)
-    summary.update({
-        "speed_control": bool(speed_control),
-        "overtaken": bool(info.get("overtaken", False)),
-        "crashed": bool(info.get("crashed", False)),
-        "risk_self": base.tracker.records[base.follower.vid].risk_self,
-        "risk_other": base.tracker.records[base.follower.vid].risk_other,
-        "video": str(video_path) if video_path else None,
-    })
-    return {"trace": trace, "summary": summary}
-
-
-def summarise_trace(trace: dict, config: dict, leader: str, follower: str) -> dict:
+def summarise_trace(trace: Mapping[str, np.ndarray], params: Mapping[str, float], leader: str,
+                    follower: str) -> dict[str, Any]:
     t, v, gap = trace["t"], trace["speed"], trace["gap"]
     ds, do = trace["dv_self"], trace["dv_other"]
-    in_range = (gap > 0) & (gap <= config["radius"])
+    in_range = (gap > 0) & (gap <= params["radius"])
     alongside = (gap > 0.0) & (gap < 50.0)  # the last 50 m before passing the leader
     t_notice = float(t[in_range][0]) if in_range.any() else None
     passed = gap < -20.0
+    dt = float(t[1] - t[0]) if t.size > 1 else 0.0
     return {
         "leader": leader,
         "follower": follower,
-        "expected_reference_kmh": to_kmh(expected_reference_speed(leader, follower, config)),
+        "expected_reference_kmh": to_kmh(expected_reference_speed(leader, follower, params)),
         "speed_at_notice_kmh": float(to_kmh(v[in_range][0])) if in_range.any() else None,
         "speed_alongside_kmh": float(to_kmh(np.mean(v[alongside]))) if alongside.any() else None,
         "min_speed_kmh": float(to_kmh(v.min())),
         "max_dv_self_kmh": float(to_kmh(ds.max())),
         "max_dv_other_kmh": float(to_kmh(do.max())),
-        "time_dv_self_over_s": float(np.sum(ds > config["dv_self_max"]) * (t[1] - t[0])),
-        "time_dv_other_over_s": float(np.sum(do > config["dv_other_max"]) * (t[1] - t[0])),
+        "time_dv_self_over_s": float(np.sum(ds > params["dv_self_max"]) * dt),
+        "time_dv_other_over_s": float(np.sum(do > params["dv_other_max"]) * dt),
         "t_notice_s": t_notice,
         "t_passed_s": float(t[passed][0]) if passed.any() else None,
-        "dv_self_max_kmh": to_kmh(config["dv_self_max"]),
-        "dv_other_max_kmh": to_kmh(config["dv_other_max"]),
+        "dv_self_max_kmh": to_kmh(params["dv_self_max"]),
+        "dv_other_max_kmh": to_kmh(params["dv_other_max"]),
     }
 
 
-def run_grid(speed_control: bool = True, *, video_dir: str | Path | None = None,
-             seed: int = 0, config: dict | None = None) -> dict[tuple[str, str], dict]:
-    """All 3 leaders x 3 followers; keys are (leader, follower)."""
-    from tqdm.auto import tqdm
+def summarise_episode(episode: OvertakeEpisode, scenario: OvertakeScenario) -> dict[str, Any]:
+    """The scene's summary (keys in the README), from the episode alone."""
+    summary = summarise_trace(episode.trace, episode.params, scenario.leader, scenario.follower)
+    summary.update({
+        "speed_control": bool(scenario.speed_control),
+        "overtaken": bool(episode.overtaken),
+        "crashed": bool(episode.crashed),
+        "risk_self": float(episode.risk_self),
+        "risk_other": float(episode.risk_other),
+        "video": str(episode.video) if episode.video else None,
+        "engine": episode.engine,
+    })
+    return summary
 
-    results = {}
-    pairs = [(lead, fol) for lead in LEADERS for fol in FOLLOWERS]
-    for lead, fol in tqdm(pairs, desc="overtake grid", unit="scene"):
-        video = None
-        if video_dir is not None:
-            video = Path(video_dir) / f"overtake_{lead}_{fol}.mp4"
-        results[(lead, fol)] = run_overtake(lead, fol, speed_control, video=video, seed=seed,
-                                            config=config)
+
+def run_overtake(leader: str = "hgv", follower: str = "car", speed_control: bool = True, *,
+                 video: str | Path | None = None, seed: int = 0,
+                 config: Mapping[str, Any] | None = None, engine: str = "highway") -> dict:
+    """Run one overtake scene; returns ``{"trace": arrays, "summary": numbers}``.
+
+    ``config`` overrides the preset (SI units, see :func:`overtake_scenario`). With ``video``
+    set, every simulation frame is rendered off-screen into that file.
+    """
+    scenario = overtake_scenario(leader, follower, speed_control, config)
+    episode = get_engine(check_engine(engine)).run_overtake(scenario, seed, video=video)
+    return {"trace": episode.trace, "summary": summarise_episode(episode, scenario)}
+
+
+def run_overtake_task(task: RunTask) -> RunResult:
+    """Run function of the overtake grid: one scene; the trace is the run's series."""
+    cfg = task.config
+    video = cfg.get("video")
+    result = run_overtake(cfg["leader"], cfg["follower"], cfg["speed_control"], video=video,
+                          seed=task.seed, config=cfg.get("overrides"), engine=task.engine)
+    return RunResult(scalars=result["summary"], series=result["trace"])
+
+
+def run_grid(speed_control: bool = True, *, video_dir: str | Path | None = None,
+             seed: int = 0, config: Mapping[str, Any] | None = None, engine: str = "highway",
+             out: str | Path | None = None, jobs: int | None = 1,
+             progress: bool = True) -> dict[tuple[str, str], dict]:
+    """All 3 leaders x 3 followers through the runner; keys are (leader, follower).
+
+    ``out`` keeps the per-scene files (``runs/<leader>_<follower>/``) so a rerun resumes;
+    None runs in a temporary folder.
+    """
+    check_engine(engine)
+    overrides = dict(config or {})
+    configs = {}
+    for lead in LEADERS:
+        for fol in FOLLOWERS:
+            overtake_scenario(lead, fol, speed_control, overrides)  # refuse bad input now
+            video = None if video_dir is None else str(Path(video_dir) /
+                                                       f"overtake_{lead}_{fol}.mp4")
+            configs[f"{lead}_{fol}"] = {"leader": lead, "follower": fol,
+                                        "speed_control": bool(speed_control),
+                                        "overrides": overrides, "video": video}
+    tasks = make_tasks("overtake", configs, 1, seed, engine)
+    with tempfile.TemporaryDirectory(prefix="momentum-overtake-") as tmp:
+        root = Path(out) if out is not None else Path(tmp)
+        result = run_experiment(tasks, run_overtake_task, root, jobs=jobs, progress=progress,
+                                desc="overtake grid")
+        results = {}
+        for task, record in zip(tasks, result.records, strict=True):
+            if record.get("status") != "ok":
+                raise RuntimeError(f"overtake scene {task.scenario} failed: "
+                                   f"{record.get('error', {}).get('message')}")
+            key = (task.config["leader"], task.config["follower"])
+            results[key] = {"trace": result.load_series(task.scenario, task.run),
+                            "summary": dict(record["scalars"])}
     return results

@@ -17,8 +17,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from momentum_highway.engines import check_engine, get_engine
 from momentum_highway.experiments.runner import write_json_atomic
-from momentum_highway.scenarios import ACCESS_SCENARIOS, COMBINED_SCENARIOS
+from momentum_highway.scenarios import ACCESS_SCENARIOS, COMBINED_SCENARIOS, resolve_gate_setup
 
 __all__ = ["SIZES", "estimate_wall_time", "reproduce"]
 
@@ -27,6 +28,10 @@ SIZES: Mapping[str, Mapping[str, Any]] = {
     "quick": {
         "access": {"scenarios": ["A", "B", "C"], "runs": 6, "duration": 400.0},
         "combined": {"scenarios": list("ABCDEF"), "runs": 3, "duration": 600.0},
+        # The gate-level engine runs the access study at the paper's size in seconds: the
+        # baseline of how much of each access number is the controller and how much traffic.
+        "access_gate": {"scenarios": ["A", "B", "C"], "runs": ACCESS_SCENARIOS["A"].paper_runs,
+                        "duration": ACCESS_SCENARIOS["A"].duration},
         "overtake": True,
         "curves": True,
     },
@@ -35,6 +40,8 @@ SIZES: Mapping[str, Mapping[str, Any]] = {
                    "duration": ACCESS_SCENARIOS["A"].duration},
         "combined": {"scenarios": list("ABCDEF"), "runs": COMBINED_SCENARIOS["A"].paper_runs,
                      "duration": COMBINED_SCENARIOS["A"].duration},
+        "access_gate": {"scenarios": ["A", "B", "C"], "runs": ACCESS_SCENARIOS["A"].paper_runs,
+                        "duration": ACCESS_SCENARIOS["A"].duration},
         "overtake": True,
         "curves": True,
     },
@@ -50,15 +57,13 @@ def _cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _calibrate(seed: int) -> dict[str, float]:
+def _calibrate(seed: int, engine: str) -> dict[str, float]:
     """Wall seconds per simulated second of a dense and a light scenario of each study."""
-    from momentum_highway.experiments.access import gate_task_config, run_gate_episode
-
     rates = {}
     for study, name in (("access", "C"), ("access", "A"), ("combined", "A"), ("combined", "D")):
-        cfg = gate_task_config(study, name, _CALIBRATION_S, 0.0)
+        setup = resolve_gate_setup(study, name, duration=_CALIBRATION_S, warmup=0.0)
         t0 = time.perf_counter()
-        run_gate_episode(cfg["env_id"], cfg["env"], seed)
+        get_engine(engine).run_gate(setup, seed)
         rates[f"{study}/{name}"] = (time.perf_counter() - t0) / _CALIBRATION_S
     return rates
 
@@ -107,7 +112,7 @@ def reproduce(out: str | os.PathLike, size: str = "quick", jobs: int | None = No
     only for ``paper``) measures a short run and prints the expected wall time first.
     Returns what it also writes to ``out/reproduce.json``.
     """
-    from momentum_highway.experiments.access import check_engine, run_access_study
+    from momentum_highway.experiments.access import run_access_study
     from momentum_highway.experiments.combined import run_combined_study
     from momentum_highway.report import build_report
 
@@ -129,7 +134,7 @@ def reproduce(out: str | os.PathLike, size: str = "quick", jobs: int | None = No
 
     if calibrate if calibrate is not None else size == "paper":
         print("calibrating (4 short runs of 200 s) ...", flush=True)
-        rates = _calibrate(seed)
+        rates = _calibrate(seed, engine)
         est = estimate_wall_time(plan, jobs, rates)
         meta["calibration_s_per_sim_s"] = rates
         meta["estimated_wall_time_s"] = est
@@ -147,17 +152,23 @@ def reproduce(out: str | os.PathLike, size: str = "quick", jobs: int | None = No
         return result
 
     if plan.get("overtake"):
-        stage("overtake", lambda: _overtake(base / "overtake", seed))
+        stage("overtake", lambda: _overtake(base / "overtake", seed, jobs, progress))
     if plan.get("curves"):
-        from momentum_highway.plots_injury import injury_curves_figures
+        from momentum_highway.experiments.curves import run_curves
 
-        stage("curves", lambda: injury_curves_figures(base / "curves"))
+        stage("curves", lambda: run_curves(base / "curves"))
     acc = plan.get("access")
     if acc:
         stage("access", lambda: run_access_study(
             base / "access", acc["scenarios"], runs=int(acc["runs"]),
             duration=float(acc["duration"]), jobs=jobs, seed=seed, engine=engine,
             progress=progress, render_frame=acc.get("render_frame", True)))
+    gate = plan.get("access_gate")
+    if gate and engine != "gate":
+        stage("access_gate", lambda: run_access_study(
+            base / "access_gate", gate["scenarios"], runs=int(gate["runs"]),
+            duration=float(gate["duration"]), jobs=jobs, seed=seed, engine="gate",
+            progress=progress, render_frame=False))
     comb = plan.get("combined")
     if comb:
         stage("combined", lambda: run_combined_study(
@@ -174,14 +185,14 @@ def reproduce(out: str | os.PathLike, size: str = "quick", jobs: int | None = No
     return meta
 
 
-def _overtake(out: Path, seed: int) -> dict[str, Any]:
+def _overtake(out: Path, seed: int, jobs: int | None, progress: bool) -> dict[str, Any]:
     """The 3 x 3 overtake grid with speed control and the paper's Fig. 9 (as ``overtake --all``)."""
     from momentum_highway.experiments.overtake import run_grid
     from momentum_highway.plots import plot_overtake_grid
 
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    results = run_grid(True, seed=seed)
+    results = run_grid(True, seed=seed, out=out, jobs=jobs, progress=progress)
     fig = plot_overtake_grid(results, out / "overtake_grid.png")
     summary = {"scenes": {f"{lead}/{fol}": r["summary"] for (lead, fol), r in results.items()},
                "figures": [fig.name], "wall_time_s": time.perf_counter() - t0}

@@ -57,6 +57,7 @@ from momentum_highway.resultio import (
 
 __all__ = [
     "CSV_BASE_COLUMNS",
+    "BatchRunFn",
     "ExperimentResult",
     "RunFn",
     "RunResult",
@@ -132,6 +133,8 @@ class RunResult:
 
 
 RunFn = Callable[[RunTask], RunResult]
+#: Runs several tasks of one scenario at once; returns one result (or exception) per task.
+BatchRunFn = Callable[[Sequence[RunTask]], Sequence["RunResult | BaseException"]]
 
 
 def _check_scenario_name(name: str) -> str:
@@ -301,30 +304,25 @@ def _write_error(task: RunTask, out_dir: Path, error: dict[str, str], wall: floa
     write_json_atomic(record, json_path)
 
 
-def _execute(task: RunTask, run_fn: RunFn, out_dir: str) -> str:
-    """Run one task and write its files; runs in the worker. Returns the final status.
-
-    Exceptions of the run function (and invalid results) are caught and recorded; only
-    failures to write the files themselves propagate.
-    """
-    root = Path(out_dir)
+def _store(task: RunTask, result: Any, root: Path, wall: float, durable: bool = True) -> str:
+    """Write one run's files (npz first, JSON last); a bad result is recorded as an error."""
     json_path, npz_path = run_files(root, task.scenario, task.run)
-    t0 = time.perf_counter()
     try:
-        result = run_fn(task)
+        if isinstance(result, BaseException):
+            raise result
         if isinstance(result, Mapping):  # a bare dict of scalars is accepted too
             result = RunResult(scalars=dict(result))
         if not isinstance(result, RunResult):
             raise TypeError(f"run function must return RunResult, got {type(result).__name__}")
         scalars = _clean_scalars(result.scalars)
         series = dict(result.series or {})
-        wall = time.perf_counter() - t0
         if series:
-            write_npz_atomic(series, npz_path)
+            write_npz_atomic(series, npz_path, durable=durable)
         else:
             npz_path.unlink(missing_ok=True)
     except Exception as exc:
-        _write_error(task, root, _error_info(exc, traceback.format_exc()), time.perf_counter() - t0)
+        tb = "".join(traceback.format_exception(exc))
+        _write_error(task, root, _error_info(exc, tb), wall)
         return "error"
     record = {
         **_task_fields(task),
@@ -336,8 +334,56 @@ def _execute(task: RunTask, run_fn: RunFn, out_dir: str) -> str:
         "series": sorted(series),
         "error": None,
     }
-    write_json_atomic(record, json_path)  # last: its presence marks the run complete
+    write_json_atomic(record, json_path, durable=durable)  # last: marks the run complete
     return "ok"
+
+
+def _execute(task: RunTask, run_fn: RunFn, out_dir: str) -> str:
+    """Run one task and write its files; runs in the worker. Returns the final status.
+
+    Exceptions of the run function (and invalid results) are caught and recorded; only
+    failures to write the files themselves propagate.
+    """
+    t0 = time.perf_counter()
+    try:
+        result: Any = run_fn(task)
+    except Exception as exc:
+        result = exc
+    return _store(task, result, Path(out_dir), time.perf_counter() - t0)
+
+
+def _execute_batch(tasks: Sequence[RunTask], batch_fn: BatchRunFn, out_dir: str) -> list[str]:
+    """Run several tasks in one call of ``batch_fn`` and write each run's files in turn.
+
+    A failure of the whole batch is recorded against every task in it (and retried next
+    time); the wall time of each run is its share of the batch's.
+    """
+    t0 = time.perf_counter()
+    try:
+        results: Sequence[Any] = list(batch_fn(list(tasks)))
+        if len(results) != len(tasks):
+            raise RuntimeError(f"batch run function returned {len(results)} results for "
+                               f"{len(tasks)} tasks")
+    except Exception as exc:
+        results = [exc] * len(tasks)
+    wall = (time.perf_counter() - t0) / max(len(tasks), 1)
+    status = [_store(t, r, Path(out_dir), wall, durable=False)
+              for t, r in zip(tasks, results, strict=True)]
+    os.sync()  # one sync for the batch instead of one per file
+    return status
+
+
+def _batches(tasks: Sequence[RunTask], size: int) -> list[list[RunTask]]:
+    """Consecutive tasks of one (study, scenario, engine), at most ``size`` per batch."""
+    out: list[list[RunTask]] = []
+    for task in tasks:
+        last = out[-1] if out else None
+        if (last and len(last) < size and (last[0].study, last[0].scenario, last[0].engine)
+                == (task.study, task.scenario, task.engine)):
+            last.append(task)
+        else:
+            out.append([task])
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -469,6 +515,8 @@ def run_experiment(
     desc: str | None = None,
     *,
     mp_context: str | None = None,
+    batch_fn: BatchRunFn | None = None,
+    batch_size: int = 1,
 ) -> ExperimentResult:
     """Run every task not already done, writing each run's files as soon as it finishes.
 
@@ -485,6 +533,10 @@ def run_experiment(
     desc: progress bar label (default: the study name).
     mp_context: multiprocessing start method for the process pool ("fork", "spawn",
         "forkserver"; None: the platform default).
+    batch_fn, batch_size: with ``batch_size > 1`` and a module-level ``batch_fn(tasks)``,
+        pending runs of one scenario go to workers ``batch_size`` at a time (an engine that
+        steps many runs together); each run's files are still written on their own, and a
+        run's result must not depend on the batch it ran in.
 
     A task is skipped when its JSON exists with status "ok" and the same seed, config and
     engine (and its ``.npz`` exists if it recorded series); errors are retried. Results do not
@@ -515,18 +567,28 @@ def run_experiment(
     if desc is None and tasks:
         desc = tasks[0].study
 
-    if pending:
+    if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) \
+            or batch_size < 1:
+        raise ValueError(f"batch_size must be an int >= 1, got {batch_size!r}")
+    if batch_fn is not None and batch_size > 1:
+        units: list[list[RunTask]] = _batches(pending, int(batch_size))
+        call: Callable[..., Any] = _execute_batch
+        fn: Any = batch_fn
+    else:
+        units = [[t] for t in pending]
+        call, fn = _execute, run_fn
+
+    if units:
         if executor == "dask":
-            _run_dask(pending, run_fn, root, jobs, n_skipped, len(tasks), desc, progress)
-        elif jobs == 1:
+            _run_dask(units, call, fn, root, jobs, n_skipped, len(tasks), desc, progress)
+        elif jobs == 1 or len(units) == 1 and call is _execute_batch:
             with _progress_bar(len(tasks), n_skipped, desc, progress) as bar:
-                for task in pending:
-                    _execute(task, run_fn, str(root))
-                    bar.update(1)
+                for unit in units:
+                    call(unit if call is _execute_batch else unit[0], fn, str(root))
+                    bar.update(len(unit))
         else:
-            _run_pool(
-                pending, run_fn, root, jobs, n_skipped, len(tasks), desc, progress, mp_context
-            )
+            _run_pool(units, call, fn, root, jobs, n_skipped, len(tasks), desc, progress,
+                      mp_context)
 
     records = []
     for task in tasks:
@@ -553,34 +615,40 @@ def run_experiment(
     )
 
 
-def _run_pool(pending, run_fn, root, jobs, n_skipped, total, desc, progress, mp_context) -> None:
+def _submit_args(unit: list[RunTask], call) -> Any:
+    return unit if call is _execute_batch else unit[0]
+
+
+def _run_pool(units, call, fn, root, jobs, n_skipped, total, desc, progress, mp_context) -> None:
     ctx = multiprocessing.get_context(mp_context) if mp_context else None
-    pool = cf.ProcessPoolExecutor(max_workers=min(jobs, len(pending)), mp_context=ctx)
+    pool = cf.ProcessPoolExecutor(max_workers=min(jobs, len(units)), mp_context=ctx)
     try:
         # Submit before creating the bar: with the fork start method the workers then start
         # before tqdm's refresh thread (when this is the process's first bar).
-        futures = {pool.submit(_execute, task, run_fn, str(root)): task for task in pending}
+        futures = {pool.submit(call, _submit_args(u, call), fn, str(root)): u for u in units}
         with _progress_bar(total, n_skipped, desc, progress) as bar:
             for fut in cf.as_completed(futures):
                 _collect(fut, futures[fut], root)
-                bar.update(1)
+                bar.update(len(futures[fut]))
     except BaseException:
         pool.shutdown(wait=False, cancel_futures=True)
         raise
     pool.shutdown(wait=True)
 
 
-def _collect(fut, task: RunTask, root: Path) -> None:
+def _collect(fut, unit: list[RunTask], root: Path) -> None:
     # Exceptions of run_fn are handled in the worker; what arrives here is infrastructure
     # failure (a worker killed, a result that cannot be unpickled, a file that cannot be
-    # written). Record it against the task so the experiment goes on and a rerun retries it.
+    # written). Record it against the tasks so the experiment goes on and a rerun retries them.
     try:
         fut.result()
     except Exception as exc:
-        _write_error(task, root, _error_info(exc), float("nan"))
+        for task in unit:
+            if _is_done(task, root) is None:  # runs of the unit already written stay
+                _write_error(task, root, _error_info(exc), float("nan"))
 
 
-def _run_dask(pending, run_fn, root, jobs, n_skipped, total, desc, progress) -> None:
+def _run_dask(units, call, fn, root, jobs, n_skipped, total, desc, progress) -> None:
     try:
         from distributed import Client, LocalCluster, as_completed
     except ImportError as exc:
@@ -597,12 +665,13 @@ def _run_dask(pending, run_fn, root, jobs, n_skipped, total, desc, progress) -> 
         Client(cluster) as client,
     ):
         futures = {
-            client.submit(_execute, task, run_fn, str(root), pure=False): task for task in pending
+            client.submit(call, _submit_args(u, call), fn, str(root), pure=False): u
+            for u in units
         }
         with _progress_bar(total, n_skipped, desc, progress) as bar:
             for fut in as_completed(list(futures)):
                 _collect(fut, futures[fut], root)
-                bar.update(1)
+                bar.update(len(futures[fut]))
 
 
 # --------------------------------------------------------------------------------------------

@@ -1,4 +1,4 @@
-"""Figures for the studies, drawn with matplotlib's Agg canvas (no display, no pyplot state)."""
+"""The overtake figures (paper Fig. 9): speed, dv_self and dv_other of a follower over time."""
 
 from __future__ import annotations
 
@@ -7,30 +7,14 @@ from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
-from momentum_highway.resultio import atomic_write
+from momentum_highway.plots.figure import KIND_COLORS, new_figure, save_figure
 from momentum_highway.units import to_kmh
 
-KIND_COLORS = {"motorcycle": "#ff8c00", "car": "#2878e6", "hgv": "#822896",
-               "hgv_slow": "#b070c0", "stranded": "#787878"}
-CLASS_COLORS = ("#ff8c00", "#2878e6", "#822896", "#444444")
+__all__ = ["LEADER_TITLES", "plot_overtake", "plot_overtake_grid"]
+
 LEADER_TITLES = {"hgv": "A: slow HGV (60 km/h)", "motorcycle": "B: slow motorcycle (60 km/h)",
                  "stranded": "C: standing PV"}
-
-
-def new_figure(figsize=(7.0, 4.0)) -> Figure:
-    fig = Figure(figsize=figsize, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = 150) -> Path:
-    """Save as PNG atomically, so a killed run never leaves half a figure."""
-    path = Path(path)
-    atomic_write(path, lambda fh: fig.savefig(fh, dpi=dpi, format="png"))
-    return path
 
 
 def _trace_axes(axes, trace: Mapping[str, np.ndarray], summary: Mapping, label: str,
@@ -56,7 +40,8 @@ def _decorate(axes, summary: Mapping, first_col: bool = True) -> None:
         ax.grid(alpha=0.3)
 
 
-def plot_overtake(trace: Mapping[str, np.ndarray], summary: Mapping, path) -> Path:
+def plot_overtake(trace: Mapping[str, np.ndarray], summary: Mapping,
+                  path: str | os.PathLike) -> Path:
     """One scene: speed (and v*, dotted), dv_self and dv_other against time, with thresholds."""
     fig = new_figure((7.5, 7.0))
     axes = fig.subplots(3, 1, sharex=True)
@@ -73,7 +58,7 @@ def plot_overtake(trace: Mapping[str, np.ndarray], summary: Mapping, path) -> Pa
     return save_figure(fig, path)
 
 
-def plot_overtake_grid(results: Mapping[tuple[str, str], Mapping], path,
+def plot_overtake_grid(results: Mapping[tuple[str, str], Mapping], path: str | os.PathLike,
                        leaders=("hgv", "motorcycle", "stranded"),
                        followers=("motorcycle", "car", "hgv")) -> Path:
     """The paper's Fig. 9: rows speed / dv_self / dv_other, columns leaders A-C."""

@@ -1,8 +1,8 @@
 """Figures of the access study (paper Figs. 5-10) and of the combined study (Figs. 12-17).
 
-Drawn on matplotlib ``Figure`` objects with the Agg canvas (``plots.new_figure``), never pyplot,
+Drawn on matplotlib ``Figure`` objects with the Agg canvas (``figure.new_figure``), never pyplot,
 so they work headless, keep no global state and are safe in worker processes. Every figure is
-saved atomically (``plots.save_figure``) so an interrupted run never leaves half a PNG. The
+saved atomically (``figure.save_figure``) so an interrupted run never leaves half a PNG. The
 functions take already-aggregated numbers (means over runs, summaries): the statistics live
 in the experiment modules, the drawing here.
 """
@@ -16,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from momentum_highway.plots import CLASS_COLORS, new_figure, save_figure
+from momentum_highway.physics import class_names
+from momentum_highway.plots.figure import CLASS_COLORS, new_figure, save_figure
 
 __all__ = [
     "moving_average",
@@ -27,15 +28,9 @@ __all__ = [
     "plot_probability_functions",
     "plot_risk",
     "plot_travel_times",
-    "save_rgb_png",
 ]
 
-_ROMAN = ("I", "II", "III", "IV", "V", "VI")
 _SCENARIO_STYLES = ("-", "--", ":", "-.")
-
-
-def _class_name(c: int) -> str:
-    return _ROMAN[c] if c < len(_ROMAN) else str(c + 1)
 
 
 def _class_color(c: int) -> str:
@@ -67,19 +62,6 @@ def moving_average(x: np.ndarray, window: int, axis: int = 0) -> np.ndarray:
     return np.moveaxis(out, 0, axis)
 
 
-def save_rgb_png(frame: np.ndarray, path: str | os.PathLike) -> Path:
-    """Save an H x W x 3 uint8 frame as a PNG, atomically."""
-    import imageio.v2 as imageio
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    imageio.imwrite(tmp, np.ascontiguousarray(np.asarray(frame)[..., :3], dtype=np.uint8),
-                    format="png")
-    os.replace(tmp, path)
-    return path
-
-
 def _per_min(agg: Mapping[str, np.ndarray]) -> float:
     return 60.0 / float(agg.get("period", 1.0))
 
@@ -98,8 +80,8 @@ def plot_arrival_rates(aggs: Mapping[str, Mapping[str, np.ndarray]], path: str |
     for ax, name in zip(axes, names, strict=True):
         a = aggs[name]
         rate = moving_average(a["requests"] * _per_min(a), window)
-        for c in range(rate.shape[1]):
-            ax.plot(a["t"], rate[:, c], color=_class_color(c), label=f"class {_class_name(c)}")
+        for c, cname in enumerate(class_names(rate.shape[1])):
+            ax.plot(a["t"], rate[:, c], color=_class_color(c), label=f"class {cname}")
         ax.set_title(f"scenario {name} ({int(a['n_runs'])} runs)")
         ax.set_xlabel("time [s]")
         ax.grid(alpha=0.3)
@@ -149,9 +131,9 @@ def plot_access_share(agg: Mapping[str, np.ndarray], scenario: str, path: str | 
     fig = new_figure((7.5, 6.0))
     ax_c, ax_r = fig.subplots(2, 1, sharex=True)
     t = agg["t"]
-    for c in range(adm.shape[1]):
-        ax_c.plot(t, comp[:, c], color=_class_color(c), label=f"class {_class_name(c)}")
-        ax_r.plot(t, rate[:, c], color=_class_color(c), label=f"class {_class_name(c)}")
+    for c, cname in enumerate(class_names(adm.shape[1])):
+        ax_c.plot(t, comp[:, c], color=_class_color(c), label=f"class {cname}")
+        ax_r.plot(t, rate[:, c], color=_class_color(c), label=f"class {cname}")
     ax_c.set_ylabel("share of admitted flow")
     ax_r.set_ylabel("admitted / requested")
     ax_r.set_xlabel("time [s]")
@@ -171,9 +153,9 @@ def plot_probability_functions(logistics: Sequence[Any], path: str | os.PathLike
     pi = np.linspace(*pi_range, 401)
     fig = new_figure((6.5, 3.8))
     ax = fig.add_subplot()
-    for c, adm in enumerate(logistics):
+    for c, (adm, cname) in enumerate(zip(logistics, class_names(len(logistics)), strict=True)):
         ax.plot(pi, adm.probability(pi), color=_class_color(c),
-                label=f"class {_class_name(c)}: δl={adm.delta_l:g}, δu={adm.delta_u:g}, "
+                label=f"class {cname}: δl={adm.delta_l:g}, δu={adm.delta_u:g}, "
                       f"λ={adm.lam:g}, π0={adm.pi0:g}")
     ax.set_xlabel("controller output π")
     ax.set_ylabel("admission probability")

@@ -1,0 +1,112 @@
+"""``--engine gate``: the access process without traffic dynamics.
+
+Each arrival enters at once (no entry bottleneck) and reaches the gate after the time the
+approach takes at its free speed, min(approach limit, vehicle maximum), from its entry
+position (its half length, as in highway-env) to the gate; with the gate at spawn it is
+decided when it arrives. Everything else is the shared
+:class:`~momentum_highway.gate_process.GateProcess` with its common random numbers.
+
+What it is for: the admitted shares, the composition and the control error it gives come
+from the controller and the demand alone, so beside a traffic engine it tells how much of
+each access-study number is the controller and how much is traffic. Travel times, risks and
+vehicle counts on the roads are not modelled: they are NaN in the series and None in the
+summaries, never zero. Runs are stepped together (``batch_size``), a thousand per numpy call.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from momentum_highway.engines.base import Engine, GateEpisode
+from momentum_highway.gate_process import GateProcess
+from momentum_highway.scenarios import GateSetup
+
+__all__ = ["GateLevelEngine", "ticks_to_gate"]
+
+
+def ticks_to_gate(setup: GateSetup) -> np.ndarray:
+    """Control ticks from entry to gate for each kind of the fleet (0 with the gate at spawn).
+
+    A vehicle is decided at the first tick at which its centre, starting at half its length
+    and moving at its free approach speed, has reached the gate.
+    """
+    if setup.gate_x is None:
+        return np.zeros(len(setup.fleet.kinds), np.int64)
+    out = []
+    for kind in setup.fleet.kinds:
+        v0 = min(setup.network.approach_speed, kind.v_max)
+        if v0 <= 0:
+            raise ValueError(f"kind {kind.name!r} cannot drive (v_max = {kind.v_max})")
+        distance = max(setup.gate_x - kind.length / 2, 0.0)
+        out.append(math.ceil(distance / (v0 * setup.period) - 1e-9))
+    return np.array(out, np.int64)
+
+
+class GateLevelEngine(Engine):
+    name = "gate"
+    batch_size = 250
+    traffic = False
+
+    def run_gate(self, setup: GateSetup, seed: int) -> GateEpisode:
+        return self.run_gate_batch([setup], [seed])[0]
+
+    def run_gate_batch(self, setups: Sequence[GateSetup], seeds: Sequence[int]
+                       ) -> list[GateEpisode]:
+        setups = list(setups)
+        if not setups:
+            return []
+        if any(s != setups[0] for s in setups[1:]):
+            # One batch steps one model; the runner batches runs of one scenario only.
+            return [ep for s, seed in zip(setups, seeds, strict=True)
+                    for ep in self.run_gate_batch([s], [seed])]
+        setup = setups[0]
+        proc = GateProcess(setup, list(seeds))
+        delay = ticks_to_gate(setup)
+        delays = np.unique(delay)
+        n_runs, n_classes = proc.n_runs, proc.n_classes
+        nan_classes = np.full((n_runs, n_classes), np.nan)
+        nan_runs = np.full(n_runs, np.nan)
+        decided = np.zeros(n_runs, np.int64)
+        for _ in range(proc.n_ticks):
+            proc.begin_tick()
+            proc.enter_all()
+            k = proc.tick
+            ids = np.full((n_runs, delays.size), -1, np.int64)
+            for j, d in enumerate(delays):
+                if k - d < 0:
+                    continue
+                at = k - d
+                kind = proc.kind[:, at]
+                hit = proc.arrive[:, at] & (delay[np.maximum(kind, 0)] == d)
+                ids[hit, j] = at
+            proc.decide(ids)
+            decided += (ids >= 0).sum(axis=1)
+            proc.end_tick(on_main=nan_classes, on_approach=proc.n_entered - decided,
+                          on_alt=nan_runs, risk_self=nan_runs, risk_other=nan_runs)
+        return [self._episode(proc, r) for r in range(n_runs)]
+
+    def _episode(self, proc: GateProcess, run: int) -> GateEpisode:
+        table = proc.arrival_table(run)
+        entered = np.isfinite(table["t_entered"])
+        kinds = proc.kinds
+        kind_idx = table["kind"][entered]
+        n = int(entered.sum())
+        route = np.where(table["decision"][entered] == 1, "main",
+                         np.where(table["decision"][entered] == 0, "alt", "approach"))
+        nan = np.full(n, np.nan)
+        vehicles = {
+            "vid": np.arange(n, dtype=np.int64),
+            "arrival": table["tick"][entered].astype(np.int64),
+            "kind": np.array([kinds[i].name for i in kind_idx], dtype=str),
+            "mass": np.array([kinds[i].mass for i in kind_idx], dtype=float),
+            "class": table["class"][entered].astype(np.int64),
+            "route": route.astype(str),
+            "t_enter_main": nan, "t_exit_main": nan.copy(), "travel_time_s": nan.copy(),
+            "risk_self": nan.copy(), "risk_other": nan.copy(),
+            "crashed": np.zeros(n, bool),
+        }
+        return GateEpisode(history=proc.run_history(run), vehicles=vehicles, crashes=0,
+                           crashes_on_main=0, period=proc.period, engine=self.name)

@@ -1,0 +1,99 @@
+"""``--engine highway``: the registered highway-env envs behind the engine contract.
+
+The env is built from preset terms only (study, scenario, overrides, duration) and stepped with
+no agent; the episode is read through the env's public results (``history_arrays``,
+``vehicle_table``, ``trace_arrays``), never its internals.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from momentum_highway.engines.base import Engine, GateEpisode, OvertakeEpisode, vehicle_columns
+from momentum_highway.scenarios import GateSetup, OvertakeScenario
+
+__all__ = ["ENV_IDS", "HighwayEngine", "overtake_env_config"]
+
+#: gymnasium ids of the highway engine, per study.
+ENV_IDS: Mapping[str, str] = {
+    "access": "momentum-access-v0",
+    "combined": "momentum-combined-v0",
+    "overtake": "momentum-overtake-v0",
+}
+
+
+def overtake_env_config(scenario: OvertakeScenario) -> dict[str, Any]:
+    """The ``momentum-overtake-v0`` config of an overtake preset (SI units)."""
+    return {
+        "leader": scenario.leader, "follower": scenario.follower,
+        "speed_control": scenario.speed_control,
+        "dv_self_max": scenario.speed.dv_self_max, "dv_other_max": scenario.speed.dv_other_max,
+        "radius": scenario.speed.radius, "control_period": scenario.speed.period,
+        "v_max": scenario.v_max, "v_min": scenario.v_min, "lanes": scenario.lanes,
+        "road_length": scenario.road_length, "duration": scenario.duration,
+    }
+
+
+def _run_to_end(env) -> dict:
+    info: dict = {}
+    done = False
+    while not done:
+        _, _, terminated, truncated, info = env.step(0)
+        done = bool(terminated or truncated)
+    return info
+
+
+class HighwayEngine(Engine):
+    name = "highway"
+
+    def run_gate(self, setup: GateSetup, seed: int) -> GateEpisode:
+        import gymnasium as gym
+
+        import momentum_highway  # noqa: F401  (registers the env ids in a fresh worker)
+
+        config = {"scenario": setup.scenario, "duration": setup.duration,
+                  **dict(setup.overrides)}
+        env = gym.make(ENV_IDS[setup.study], config=config)
+        try:
+            env.reset(seed=int(seed))
+            _run_to_end(env)
+            base = env.unwrapped
+            return GateEpisode(
+                history=base.history_arrays(),
+                vehicles=vehicle_columns(base.vehicle_table()),
+                crashes=int(base.crashes),
+                crashes_on_main=int(base.crashes_controlled),
+                period=float(base.config["control_period"]),
+                engine=self.name,
+            )
+        finally:
+            env.close()
+
+    def run_overtake(self, scenario: OvertakeScenario, seed: int, *,
+                     video: str | Path | None = None) -> OvertakeEpisode:
+        import gymnasium as gym
+
+        import momentum_highway  # noqa: F401
+        from momentum_highway.video import RecordFrames
+
+        env = gym.make(ENV_IDS["overtake"], config=overtake_env_config(scenario),
+                       render_mode="rgb_array" if video else None)
+        if video:
+            env = RecordFrames(env, video)
+        try:
+            env.reset(seed=int(seed))
+            info = _run_to_end(env)
+            base = env.unwrapped
+            record = base.tracker.records[base.follower.vid]
+            params = {k: float(base.config[k])
+                      for k in ("radius", "dv_self_max", "dv_other_max", "v_max", "v_min")}
+            trace = base.trace_arrays()
+        finally:
+            video_path = env.close()
+        return OvertakeEpisode(
+            trace=trace, params=params, risk_self=float(record.risk_self),
+            risk_other=float(record.risk_other), overtaken=bool(info.get("overtaken", False)),
+            crashed=bool(info.get("crashed", False)), engine=self.name,
+            video=Path(video_path) if video and video_path else None)

@@ -1,0 +1,230 @@
+"""One driver for the gate studies (access and combined): tasks, runs, summary, manifest.
+
+A study is data (:class:`GateStudy`: its presets, its summary and figures, its notes); the
+driver does the rest the same way for both:
+
+* **Tasks in preset terms.** A run's config is ``{"study", "scenario", "overrides" (SI),
+  "duration", "warmup"}``, never one engine's config; each engine builds its own model from it
+  (:func:`~momentum_highway.scenarios.resolve_gate_setup`), so a resumed folder, a manifest
+  and a side-by-side table all speak the same terms.
+* **Engines by name** through :mod:`momentum_highway.engines`; an engine that steps many runs
+  at once (``batch_size``) gets them in batches, and each run is still written on its own.
+* **Scalars recomputable from the series** (:func:`~.summaries.gate_scalars`), so a result
+  folder can be re-analysed without re-simulating.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from momentum_highway._validation import check_positive_int
+from momentum_highway.engines import check_engine, get_engine
+from momentum_highway.experiments.runner import (
+    ExperimentResult,
+    RunResult,
+    RunTask,
+    make_tasks,
+    run_experiment,
+    write_json_atomic,
+    write_manifest,
+    write_runs_csv,
+)
+from momentum_highway.experiments.summaries import gate_scalars
+from momentum_highway.scenarios import GATE_STUDIES, resolve_gate_setup
+
+__all__ = [
+    "GateStudy",
+    "gate_task_config",
+    "gate_tasks",
+    "parse_scenarios",
+    "preset_logistics",
+    "render_gate_frame",
+    "run_gate_batch",
+    "run_gate_study",
+    "run_gate_task",
+    "write_study_summary",
+]
+
+
+def parse_scenarios(value: str | Sequence[str] | None, allowed: Iterable[str]) -> list[str]:
+    """``"A,B,C"`` (or a list) -> ``["A", "B", "C"]``, checked against ``allowed``; None: all.
+
+    Why: the CLI takes a comma list, and a typo must fail before hours of simulation, not after.
+    """
+    allowed = list(allowed)
+    if value is None:
+        return allowed
+    items = value.split(",") if isinstance(value, str) else list(value)
+    names = [s.strip().upper() for s in items if s.strip()]
+    if not names:
+        raise ValueError(f"no scenario given; allowed: {','.join(allowed)}")
+    bad = [n for n in names if n not in allowed]
+    if bad:
+        raise ValueError(f"unknown scenario(s) {','.join(bad)}; allowed: {','.join(allowed)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"scenario listed twice in {value!r}")
+    return names
+
+
+def gate_task_config(study: str, scenario: str, duration: float | None = None,
+                     warmup: float | None = None,
+                     overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """A run's config in preset terms, checked now (so bad input fails before any run)."""
+    setup = resolve_gate_setup(study, scenario, overrides, duration, warmup)
+    return {"study": study, "scenario": scenario, "overrides": dict(setup.overrides),
+            "duration": setup.duration, "warmup": setup.warmup}
+
+
+def gate_tasks(study: str, scenarios: Sequence[str] | str | None, runs: int,
+               duration: float | None, seed: int, engine: str = "highway",
+               warmup: float | None = None, overrides: Mapping[str, Any] | None = None
+               ) -> list[RunTask]:
+    """Tasks of a gate study; ``duration``/``warmup`` None: the presets'."""
+    check_engine(engine)
+    check_positive_int("runs", runs)
+    names = parse_scenarios(scenarios, GATE_STUDIES[study])
+    configs = {n: gate_task_config(study, n, duration, warmup, overrides) for n in names}
+    return make_tasks(study, configs, runs, seed, engine)
+
+
+def _setup_of(task: RunTask):
+    cfg = task.config
+    return resolve_gate_setup(cfg["study"], cfg["scenario"], cfg["overrides"],
+                              cfg["duration"], cfg["warmup"])
+
+
+def preset_logistics(study: str, scenario: str) -> list[Any]:
+    """The LogisticAdmission of every class of a study's preset (for model checks and plots)."""
+    from momentum_highway.controllers.access import LogisticAdmission
+
+    setup = resolve_gate_setup(study, scenario)
+    return [LogisticAdmission.from_params(p) for p in setup.access.logistics]
+
+
+def _result(task: RunTask, episode) -> RunResult:
+    from momentum_highway.controllers.access import LogisticAdmission
+
+    setup = _setup_of(task)
+    series = episode.series()
+    logistics = [LogisticAdmission.from_params(p) for p in setup.access.logistics]
+    return RunResult(scalars=gate_scalars(series, setup.warmup, logistics), series=series)
+
+
+def run_gate_task(task: RunTask) -> RunResult:
+    """Run function of every gate study: one episode on ``task.engine``."""
+    episode = get_engine(task.engine).run_gate(_setup_of(task), task.seed)
+    return _result(task, episode)
+
+
+def run_gate_batch(tasks: Sequence[RunTask]) -> list[RunResult]:
+    """Batch run function: runs of one scenario stepped together by a batching engine."""
+    engine = get_engine(tasks[0].engine)
+    episodes = engine.run_gate_batch([_setup_of(t) for t in tasks], [t.seed for t in tasks])
+    return [_result(t, ep) for t, ep in zip(tasks, episodes, strict=True)]
+
+
+def render_gate_frame(study: str, scenario: str, path: str | Path, seed: int = 0,
+                      at_s: float = 60.0) -> Path:
+    """Render the gate network (highway engine) after ``at_s`` s and save it as a PNG.
+
+    The env draws itself (vehicles coloured by kind, the gate line, the controller overlay);
+    this only steps it and writes the image. Why a still: it shows what the numbers are about.
+    """
+    import gymnasium as gym
+
+    import momentum_highway  # noqa: F401
+    from momentum_highway.engines.highway import ENV_IDS
+    from momentum_highway.plots import save_rgb_png
+
+    env = gym.make(ENV_IDS[study], config={"scenario": scenario, "duration": at_s + 5.0},
+                   render_mode="rgb_array")
+    try:
+        env.reset(seed=int(seed))
+        for _ in range(int(round(at_s))):
+            env.step(0)
+        frame = env.render()
+    finally:
+        env.close()
+    return save_rgb_png(np.asarray(frame), path)
+
+
+def write_study_summary(out: Path, *, study: str, engine: str, runs: int, seed: int,
+                        tasks: Sequence[RunTask], result: ExperimentResult,
+                        per_scenario: Mapping[str, Any], figures: Sequence[Path],
+                        notes: Mapping[str, str], t0: float) -> dict[str, Any]:
+    """The closing step every study shares: ``summary.json`` and ``manifest.json``."""
+    wall = time.perf_counter() - t0
+    summary = {
+        "study": study,
+        "engine": engine,
+        "runs_requested": int(runs),
+        "root_seed": int(seed),
+        "n_ok": result.n_ok,
+        "n_failed": result.n_failed,
+        "n_skipped": result.n_skipped,
+        "scenarios": dict(per_scenario),
+        "figures": [p.name for p in figures],
+        "notes": dict(notes),
+        "wall_time_s": wall,
+    }
+    write_json_atomic(summary, out / "summary.json")
+    write_manifest(out, study=study, engine=engine,
+                   config={t.scenario: t.config for t in tasks}, root_seed=seed, tasks=tasks,
+                   wall_time=wall, extra={"runs_requested": int(runs)})
+    return summary
+
+
+@dataclass(frozen=True)
+class GateStudy:
+    """What makes a gate study itself; the driver does everything else.
+
+    ``summarise(out, records, names)`` returns the per-scenario summary; ``figures(out,
+    records, names, per_scenario)`` draws the study's figures and returns their paths.
+    """
+
+    name: str
+    summarise: Callable[[Path, Sequence[Mapping[str, Any]], Sequence[str]], dict[str, Any]]
+    figures: Callable[..., list[Path]]
+    notes: Mapping[str, str]
+    frame_scenario: str
+
+
+def run_gate_study(study: GateStudy, out: str | Path,
+                   scenarios: Sequence[str] | str | None = None, runs: int = 10,
+                   duration: float | None = None, jobs: int | None = None, seed: int = 0,
+                   engine: str = "highway", progress: bool = True, render_frame: bool = True,
+                   warmup: float | None = None, overrides: Mapping[str, Any] | None = None,
+                   executor: str = "process") -> dict[str, Any]:
+    """Run (or resume) ``study`` into ``out`` and write its figures and summary.
+
+    Writes ``runs/`` (per-run JSON + npz), ``runs.csv``, ``manifest.json``, ``summary.json``
+    and the PNG figures; returns the summary (with ``"figures"``, the PNG names).
+    """
+    out = Path(out)
+    names = parse_scenarios(scenarios, GATE_STUDIES[study.name])
+    tasks = gate_tasks(study.name, names, runs, duration, seed, engine, warmup, overrides)
+    eng = get_engine(engine)
+    t0 = time.perf_counter()
+    result = run_experiment(tasks, run_gate_task, out, jobs=jobs, progress=progress,
+                            desc=f"{study.name} study ({engine})", executor=executor,
+                            batch_fn=run_gate_batch, batch_size=eng.batch_size)
+    records = result.records
+    write_runs_csv(records, out / "runs.csv")
+    per_scenario = study.summarise(out, records, names)
+    for entry in per_scenario.values():
+        entry["engine"] = engine
+        entry["engine_traffic"] = bool(eng.traffic)
+    figures = list(study.figures(out, records, names, per_scenario))
+    if render_frame and eng.traffic:  # the frame shows traffic; a gate-level run has none
+        frame = study.frame_scenario if study.frame_scenario in names else names[-1]
+        figures.append(render_gate_frame(study.name, frame, out / "gate_frame.png",
+                                         seed=tasks[0].seed if tasks else seed))
+    return write_study_summary(out, study=study.name, engine=engine, runs=runs, seed=seed,
+                               tasks=tasks, result=result, per_scenario=per_scenario,
+                               figures=figures, notes=study.notes, t0=t0)

@@ -1,0 +1,279 @@
+"""Numbers of gate-study runs, from the result contract only (per-run series and scalars).
+
+Shared by the access and combined studies and by every engine's output: nothing here knows a
+simulator. An undefined number is None (JSON null), never a fake zero.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from momentum_highway.experiments.runner import run_files
+from momentum_highway.physics import class_names
+
+__all__ = [
+    "aggregate_series",
+    "crash_summary",
+    "gate_scalars",
+    "load_run_series",
+    "mean_ci95",
+    "mean_of",
+    "nanmean",
+    "ok_records",
+    "pooled_classes",
+    "ratio",
+    "std_of",
+    "sum_of",
+    "t_quantile_975",
+]
+
+
+def nanmean(x: np.ndarray) -> float | None:
+    x = np.asarray(x, dtype=float)
+    finite = np.isfinite(x)
+    return float(x[finite].mean()) if finite.any() else None
+
+
+def ratio(num: float, den: float) -> float | None:
+    return float(num) / float(den) if den > 0 else None
+
+
+
+
+def gate_scalars(series: Mapping[str, np.ndarray], warmup: float,
+                 logistics: Sequence[Any] | None = None) -> dict[str, Any]:
+    """The scalars of one run, computed only from its series (so they can be recomputed).
+
+    Flows (veh/min), admission shares and the error are over ticks with t >= ``warmup``;
+    risks follow the env's tracker (mean over every vehicle that drove on the protected road,
+    the paper's definition); travel time is the mean over vehicles that completed the
+    protected road without crashing; the entry queue maximum is over the whole run.
+
+    With ``logistics`` (the gate's LogisticAdmission per class) and access control on, also
+    ``model_admitted_<class>``: the admissions the logistic functions predict for this run's
+    requests at the pi the gate actually used (pi of the previous tick). It tells whether a
+    gap to the paper comes from the gate (model != measured) or from the pi it settles at.
+    """
+    t = np.asarray(series["t"], dtype=float)
+    period = float(series["period"]) if "period" in series else 1.0
+    after = t >= float(warmup) - 1e-9
+    n_ticks = int(after.sum())
+    minutes = n_ticks * period / 60.0
+    req = np.asarray(series["requests"])[after].sum(axis=0)
+    adm = np.asarray(series["admitted"])[after].sum(axis=0)
+    names = class_names(req.size)
+    total_adm = float(adm.sum())
+    out: dict[str, Any] = {
+        "duration_s": float(t[-1]) if t.size else 0.0,
+        "warmup_s": float(warmup),
+        "minutes_analysed": minutes,
+        "requests_veh_per_min": ratio(req.sum(), minutes),
+        "arrivals_veh_per_min": ratio(np.asarray(series["arrivals"])[after].sum(), minutes)
+        if "arrivals" in series else None,
+        "admitted_flow_veh_per_min": ratio(total_adm, minutes),
+        "mean_error_veh_per_min": nanmean(np.asarray(series["e"])[after]),
+        "mean_yhat_veh_per_min": nanmean(np.asarray(series["yhat"])[after]),
+        "entry_queue_max": int(np.max(series["queue"])) if np.size(series["queue"]) else 0,
+        "mean_vehicles_on_road": nanmean(np.asarray(series["on_main"])[after].sum(axis=1)),
+    }
+    for c, name in enumerate(names):
+        out[f"requested_{name}"] = int(req[c])
+        out[f"admitted_{name}"] = int(adm[c])
+        out[f"admitted_share_{name}"] = ratio(adm[c], req[c])
+        out[f"composition_{name}"] = ratio(adm[c], total_adm)
+    pi = np.asarray(series["pi"], dtype=float)
+    out["pi_mean"] = nanmean(pi[after])
+    finite_pi = pi[after][np.isfinite(pi[after])]
+    out["pi_std"] = float(finite_pi.std()) if finite_pi.size > 1 else None
+    if logistics is not None and pi.size and np.all(np.isfinite(pi)):
+        pi_used = np.concatenate([[0.0], pi[:-1]])[after]  # the gate admits with pi[k-1]
+        r_after = np.asarray(series["requests"], dtype=float)[after]
+        for c, name in enumerate(names):
+            p = np.asarray(logistics[c].probability(pi_used), dtype=float)
+            out[f"model_admitted_{name}"] = float(np.sum(r_after[:, c] * p))
+    crashes = np.asarray(series.get("crash_counts", [0, 0]))
+    out["crashes"] = int(crashes[0])
+    out["crashes_on_main"] = int(crashes[1])
+    crashed = np.asarray(series["veh_crashed"], dtype=bool)
+    routes = np.asarray(series["veh_route"]).astype(str)
+    for route in ("main", "alt", "approach"):
+        out[f"crashed_vehicles_{route}"] = int(np.sum(crashed & (routes == route)))
+
+    # Per-vehicle quantities: vehicles that entered the protected road.
+    t_enter = np.asarray(series["veh_t_enter_main"], dtype=float)
+    cls = np.asarray(series["veh_class"])
+    on = np.isfinite(t_enter)
+    rs = np.asarray(series["veh_risk_self"], dtype=float)
+    ro = np.asarray(series["veh_risk_other"], dtype=float)
+    tt = np.asarray(series["veh_travel_time_s"], dtype=float)
+    completed = on & np.isfinite(tt) & ~np.asarray(series["veh_crashed"], dtype=bool)
+    out["vehicles_on_road"] = int(on.sum())
+    out["vehicles_completed"] = int(completed.sum())
+    out["risk_self"] = float(rs[on].mean()) if on.any() else None
+    out["risk_other"] = float(ro[on].mean()) if on.any() else None
+    out["travel_time_s"] = float(tt[completed].mean()) if completed.any() else None
+    for c, name in enumerate(names):
+        sel = on & (cls == c)
+        done = completed & (cls == c)
+        out[f"risk_self_{name}"] = float(rs[sel].mean()) if sel.any() else None
+        out[f"risk_other_{name}"] = float(ro[sel].mean()) if sel.any() else None
+        out[f"travel_time_s_{name}"] = float(tt[done].mean()) if done.any() else None
+    return out
+
+
+def load_run_series(out_dir: str | Path, record: Mapping[str, Any]) -> dict[str, np.ndarray]:
+    """The ``.npz`` series of one run record (empty dict if it stored none)."""
+    if not record.get("series"):
+        return {}
+    _, npz = run_files(out_dir, record["scenario"], int(record["run"]))
+    with np.load(npz, allow_pickle=False) as data:
+        return {k: data[k] for k in data.files}
+
+
+def ok_records(records: Iterable[Mapping[str, Any]], scenario: str) -> list[Mapping[str, Any]]:
+    return [r for r in records if r.get("scenario") == scenario and r.get("status") == "ok"]
+
+
+
+
+def aggregate_series(out_dir: str | Path, records: Sequence[Mapping[str, Any]],
+                     scenario: str) -> dict[str, np.ndarray] | None:
+    """Means over the runs of ``scenario`` per control tick (runs cut to the shortest).
+
+    ``requests``/``admitted``/``on_main`` (ticks x classes) are means; ``e_mean``/``e_std``
+    are NaN-aware mean and standard deviation over runs (NaN where no run had a value).
+    Streams run by run, so the paper's 1000 runs need no more memory than one.
+    """
+    runs = ok_records(records, scenario)
+    if not runs:
+        return None
+    acc: dict[str, np.ndarray] = {}
+    n_t = None
+    period = 1.0
+    for r in runs:
+        s = load_run_series(out_dir, r)
+        if not s:
+            continue
+        period = float(s.get("period", period))
+        length = len(s["t"])
+        if n_t is None:
+            n_t = length
+            acc = {"t": np.asarray(s["t"], float), "n": np.zeros(1)}
+            for k in ("requests", "admitted", "on_main"):
+                acc[k] = np.zeros(np.shape(s[k]), float)
+            for k in ("e_sum", "e_sq", "e_n"):
+                acc[k] = np.zeros(length, float)
+        if length < n_t:
+            n_t = length
+            acc = {k: (v[:n_t] if v.shape[0] > 1 else v) for k, v in acc.items()}
+        for k in ("requests", "admitted", "on_main"):
+            acc[k] += np.asarray(s[k], float)[:n_t]
+        e = np.asarray(s["e"], float)[:n_t]
+        fin = np.isfinite(e)
+        acc["e_sum"] += np.where(fin, e, 0.0)
+        acc["e_sq"] += np.where(fin, e * e, 0.0)
+        acc["e_n"] += fin
+        acc["n"] += 1
+    if n_t is None:
+        return None
+    n = float(acc["n"][0])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        e_mean = np.where(acc["e_n"] > 0, acc["e_sum"] / acc["e_n"], np.nan)
+        var = np.where(acc["e_n"] > 0, acc["e_sq"] / acc["e_n"] - e_mean**2, np.nan)
+    return {
+        "t": acc["t"][:n_t],
+        "requests": acc["requests"] / n,
+        "admitted": acc["admitted"] / n,
+        "on_main": acc["on_main"] / n,
+        "e_mean": e_mean,
+        "e_std": np.sqrt(np.maximum(var, 0.0)),
+        "n_runs": np.array(n),
+        "period": np.array(period),
+    }
+
+
+
+
+def mean_of(runs: Sequence[Mapping[str, Any]], key: str) -> float | None:
+    vals = [r["scalars"].get(key) for r in runs]
+    vals = [float(v) for v in vals if v is not None and math.isfinite(float(v))]
+    return float(np.mean(vals)) if vals else None
+
+
+def sum_of(runs: Sequence[Mapping[str, Any]], key: str) -> int:
+    return int(sum(int(r["scalars"].get(key) or 0) for r in runs))
+
+
+def pooled_classes(runs: Sequence[Mapping[str, Any]]) -> tuple[list[str], np.ndarray, np.ndarray]:
+    names = [n for n in class_names(10) if f"requested_{n}" in runs[0]["scalars"]]
+    req = np.array([sum_of(runs, f"requested_{n}") for n in names], float)
+    adm = np.array([sum_of(runs, f"admitted_{n}") for n in names], float)
+    return names, req, adm
+
+
+
+
+def crash_summary(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Crashes summed over runs (every collision highway-env reports), and where they were."""
+    return {
+        "crashes": sum_of(runs, "crashes"),
+        "crashes_on_main": sum_of(runs, "crashes_on_main"),
+        "crashes_per_run": sum_of(runs, "crashes") / len(runs),
+        "crashed_vehicles_by_route": {route: sum_of(runs, f"crashed_vehicles_{route}")
+                                      for route in ("main", "alt", "approach")},
+    }
+
+
+def std_of(runs: Sequence[Mapping[str, Any]], key: str) -> float | None:
+    vals = [r["scalars"].get(key) for r in runs]
+    vals = [float(v) for v in vals if v is not None]
+    return float(np.std(vals, ddof=1)) if len(vals) > 1 else None
+
+
+
+
+# Two-sided 95 % Student-t quantiles t_{0.975, df} for df = 1 .. 30.
+_T975 = (12.7062, 4.3027, 3.1824, 2.7764, 2.5706, 2.4469, 2.3646, 2.3060, 2.2622, 2.2281,
+         2.2010, 2.1788, 2.1604, 2.1448, 2.1314, 2.1199, 2.1098, 2.1009, 2.0930, 2.0860,
+         2.0796, 2.0739, 2.0687, 2.0639, 2.0595, 2.0555, 2.0518, 2.0484, 2.0452, 2.0423)
+_Z975 = 1.959963984540054
+
+
+def t_quantile_975(df: int) -> float:
+    """t_{0.975, df}: a table to df = 30, then the Cornish-Fisher expansion (error < 1e-4).
+
+    Why not scipy: it is not a dependency, and this is the only quantile the studies need.
+    """
+    if df < 1:
+        raise ValueError(f"df must be >= 1 (got {df})")
+    if df <= len(_T975):
+        return _T975[df - 1]
+    z, v = _Z975, float(df)
+    return (z + (z**3 + z) / (4 * v) + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * v**2)
+            + (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / (384 * v**3))
+
+
+def mean_ci95(values: Sequence[float | None], nonnegative: bool = False
+              ) -> tuple[float | None, list[float] | None]:
+    """Mean and t-based 95 % confidence interval of ``values`` (None entries skipped).
+
+    Returns ``(None, None)`` without values and ``(mean, None)`` with one: one run says nothing
+    about the spread between runs. ``nonnegative`` clips the lower bound at 0 for quantities
+    that cannot be negative (risks, times), where a negative bound from few runs means nothing.
+    """
+    vals = np.array([float(v) for v in values if v is not None and math.isfinite(float(v))])
+    if vals.size == 0:
+        return None, None
+    mean = float(vals.mean())
+    if vals.size < 2:
+        return mean, None
+    half = t_quantile_975(vals.size - 1) * float(vals.std(ddof=1)) / math.sqrt(vals.size)
+    lo = max(0.0, mean - half) if nonnegative else mean - half
+    return mean, [lo, mean + half]
+
+

@@ -1,0 +1,268 @@
+"""The engine-neutral gate process (paper Sec. II): demand, entry queue, classes, the gate.
+
+Every engine (highway-env, the gate-level engine, later the batched and SUMO engines) runs
+Level 1 through this one class and only adds what is its own: moving vehicles from the entry
+to the gate and on along main or alt. What the process owns:
+
+* **Demand.** One Bernoulli arrival per control period at the network entry, with the fleet's
+  kind, drawn for the whole run up front from the run's *demand* stream. An arrival is named
+  by its tick (there is at most one per tick).
+* **Entry queue.** Arrivals wait, first in first out, until the engine reports that it placed
+  them on the road; none is ever dropped.
+* **Classification and the gate.** rho_max = m * min(v_max, main road limit) gives the
+  momentum class; :class:`ErgodicAccessController` decides with the uniform that the *gate*
+  stream drew for that arrival, so a vehicle's coin does not depend on which other vehicles
+  reach the gate with it, nor on the engine.
+* **History.** One row per tick: ``arrivals`` (at the entry, ticks x classes), ``requests``
+  and ``admitted`` (at the gate, whose timing depends on traffic), ``queue``, and the
+  controller's ``pi``, ``yhat``, ``e``, ``y``. Engines add their own columns to the same row.
+
+Common random numbers: the run seed is split with ``SeedSequence.spawn`` into the demand, the
+gate and the engine stream (:func:`run_streams`), so two engines given one seed see the same
+arrivals of the same kinds at the same ticks, and the same coin per vehicle at the gate.
+
+Everything is batched over a leading runs axis (one run is a batch of one), so the gate-level
+and batched engines advance a thousand runs per numpy call through the same code.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+
+from momentum_highway.controllers.access import ErgodicAccessController
+from momentum_highway.physics import MomentumClasses
+from momentum_highway.scenarios import GateSetup
+
+__all__ = ["PROCESS_HISTORY_KEYS", "GateProcess", "RunStreams", "engine_seed", "run_streams"]
+
+#: Columns the process writes into every tick's history row.
+PROCESS_HISTORY_KEYS: tuple[str, ...] = (
+    "t", "arrivals", "requests", "admitted", "queue", "pi", "yhat", "e", "y",
+)
+
+
+class RunStreams(NamedTuple):
+    """The three independent random streams of one run."""
+
+    demand: np.random.SeedSequence
+    gate: np.random.SeedSequence
+    engine: np.random.SeedSequence
+
+
+def run_streams(seed: int) -> RunStreams:
+    """Split a run seed into the demand, gate and engine streams (in that order, always)."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be an int >= 0 (got {seed!r})")
+    return RunStreams(*np.random.SeedSequence(int(seed)).spawn(3))
+
+
+def engine_seed(seed: int) -> int:
+    """An int seed for a simulator's own generator, from the run's engine stream."""
+    return int(run_streams(seed).engine.generate_state(1, dtype=np.uint32)[0])
+
+
+class GateProcess:
+    """Level 1 of ``setup`` for ``len(seeds)`` runs in lockstep.
+
+    Per control tick an engine calls, in this order:
+
+    1. :meth:`begin_tick` - this tick's arrivals join the entry queue;
+    2. :meth:`queued` / :meth:`entered` - which arrivals wait, and which the engine placed;
+    3. :meth:`decide` - exactly once, with the arrivals at the gate now (maybe none); the
+       controller steps once per tick, as in the paper;
+    4. :meth:`end_tick` - writes the tick's history row, with the engine's own columns.
+    """
+
+    def __init__(self, setup: GateSetup, seeds: Sequence[int] | int) -> None:
+        seeds = [seeds] if isinstance(seeds, (int, np.integer)) else list(seeds)
+        if not seeds:
+            raise ValueError("seeds must name at least one run")
+        self.setup = setup
+        self.n_runs = len(seeds)
+        self.n_ticks = setup.n_ticks
+        self.period = setup.period
+        fleet = setup.fleet
+        self.kinds = fleet.kinds
+        self.classes = MomentumClasses(setup.access.class_boundaries)
+        self.n_classes = self.classes.n_classes
+        self.kind_rho = np.array([k.mass * min(k.v_max, setup.network.main_speed)
+                                  for k in fleet.kinds])
+        self.kind_class = np.asarray(self.classes.classify(self.kind_rho), dtype=np.int64)
+
+        shape = (self.n_runs, self.n_ticks)
+        self.arrive = np.zeros(shape, bool)
+        self.kind = np.full(shape, -1, np.int64)
+        self.gate_u = np.ones(shape)
+        for r, seed in enumerate(seeds):
+            streams = run_streams(seed)
+            demand = np.random.default_rng(streams.demand)
+            # Both uniforms are drawn every tick, so the kind of the vehicle of tick k does not
+            # depend on the arrival probability or on earlier ticks' outcomes.
+            u_arrive = demand.random(self.n_ticks)
+            kinds = fleet.sample(demand, self.n_ticks)
+            self.arrive[r] = u_arrive < setup.arrival_probability
+            self.kind[r] = np.where(self.arrive[r], kinds, -1)
+            self.gate_u[r] = np.random.default_rng(streams.gate).random(self.n_ticks)
+        self.arrival_class = np.where(self.arrive, self.kind_class[np.maximum(self.kind, 0)], -1)
+
+        # FIFO entry queue: arrival ticks in order, and how many have arrived / entered.
+        self._order = np.full(shape, self.n_ticks, np.int64)
+        counts = self.arrive.sum(axis=1)
+        for r in range(self.n_runs):
+            self._order[r, : counts[r]] = np.flatnonzero(self.arrive[r])
+        self.n_arrived = np.zeros(self.n_runs, np.int64)
+        self.n_entered = np.zeros(self.n_runs, np.int64)
+        #: per arrival: -1 not decided yet, 0 refused (alt), 1 admitted (main)
+        self.decision = np.full(shape, -1, np.int8)
+        self.t_decided = np.full(shape, np.nan)
+        self.t_entered = np.full(shape, np.nan)
+
+        self.controller = (ErgodicAccessController.from_config(setup.access, (self.n_runs,))
+                           if setup.access_control else None)
+        self.tick = -1
+        self._decided_this_tick = False
+        self._requests = np.zeros((self.n_runs, self.n_classes), np.int64)
+        self._admitted = np.zeros((self.n_runs, self.n_classes), np.int64)
+        self.history: dict[str, np.ndarray] = {}
+        self._rows = 0
+
+    # ----------------------------------------------------------------------------- tick
+    @property
+    def time(self) -> float:
+        return self.tick * self.period
+
+    def begin_tick(self) -> np.ndarray:
+        """Advance to the next tick; returns the runs with an arrival at it (bool, (runs,))."""
+        if self.tick >= 0 and not self._decided_this_tick:
+            raise RuntimeError("decide() must be called once per tick, before the next tick")
+        if self.tick + 1 >= self.n_ticks:
+            raise RuntimeError(f"the run has {self.n_ticks} ticks; no tick after the last")
+        self.tick += 1
+        self._decided_this_tick = False
+        self._requests[:] = 0
+        self._admitted[:] = 0
+        new = self.arrive[:, self.tick]
+        self.n_arrived += new
+        return new
+
+    def queued(self, run: int) -> np.ndarray:
+        """Arrival ticks waiting at the entry of ``run``, oldest first."""
+        return self._order[run, self.n_entered[run]: self.n_arrived[run]]
+
+    @property
+    def queue_length(self) -> np.ndarray:
+        return self.n_arrived - self.n_entered
+
+    def entered(self, run: int, count: int = 1) -> np.ndarray:
+        """The engine placed the ``count`` oldest queued arrivals of ``run``; returns them."""
+        heads = self.queued(run)[:count]
+        if heads.size < count:
+            raise ValueError(f"only {heads.size} arrival(s) queued in run {run}, not {count}")
+        self.n_entered[run] += count
+        self.t_entered[run, heads] = self.time
+        return heads
+
+    def enter_all(self) -> None:
+        """Every queued arrival enters at once (engines without an entry bottleneck)."""
+        length = self.queue_length
+        if not length.any():
+            return
+        offsets = np.arange(int(length.max()))
+        valid = offsets < length[:, None]
+        cols = np.minimum(self.n_entered[:, None] + offsets, self.n_ticks - 1)
+        ids = np.take_along_axis(self._order, cols, axis=1)
+        self.t_entered[np.nonzero(valid)[0], ids[valid]] = self.time
+        self.n_entered += length
+
+    def decide(self, arrivals: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
+        """One gate step for every run: ``arrivals`` (runs x m) are the arrival ticks at the gate.
+
+        ``valid`` masks padding (default: entries >= 0). Returns admitted (runs x m, bool).
+        """
+        if self._decided_this_tick:
+            raise RuntimeError("decide() was already called at this tick")
+        ids = np.asarray(arrivals, dtype=np.int64).reshape(self.n_runs, -1)
+        ok = (ids >= 0) if valid is None else np.asarray(valid, bool).reshape(ids.shape)
+        safe = np.where(ok, ids, 0)
+        runs = np.arange(self.n_runs)[:, None]
+        if np.any(ok & (self.decision[runs, safe] >= 0)):
+            raise ValueError("an arrival reached the gate twice")
+        if np.any(ok & ~self.arrive[runs, safe]):
+            raise ValueError("arrivals must be ticks at which a vehicle arrived")
+        cls = np.where(ok, self.arrival_class[runs, safe], 0)
+        if self.controller is not None:
+            rho = np.where(ok, self.kind_rho[np.maximum(self.kind[runs, safe], 0)], 0.0)
+            u = np.where(ok, self.gate_u[runs, safe], 1.0)
+            admitted = self.controller.step_batch(rho, ok, u)
+        else:
+            admitted = ok.copy()
+        onehot = cls[..., None] == np.arange(self.n_classes)
+        self._requests += np.sum(onehot & ok[..., None], axis=1)
+        self._admitted += np.sum(onehot & admitted[..., None], axis=1)
+        r_idx, m_idx = np.nonzero(ok)
+        self.decision[r_idx, safe[r_idx, m_idx]] = admitted[r_idx, m_idx]
+        self.t_decided[r_idx, safe[r_idx, m_idx]] = self.time
+        self._decided_this_tick = True
+        return admitted
+
+    def decide_one_run(self, run: int, arrivals: Sequence[int]) -> np.ndarray:
+        """:meth:`decide` for a batch of one run (the simulator-per-run engines)."""
+        if self.n_runs != 1 or run != 0:
+            raise ValueError("decide_one_run needs a process of exactly one run (run 0)")
+        return self.decide(np.asarray(arrivals, np.int64).reshape(1, -1))[0]
+
+    def end_tick(self, **engine_columns: np.ndarray) -> None:
+        """Write this tick's history row: the process's columns, then the engine's."""
+        if not self._decided_this_tick:
+            raise RuntimeError("decide() must be called once per tick before end_tick()")
+        arrivals = np.zeros((self.n_runs, self.n_classes), np.int64)
+        new = self.arrive[:, self.tick]
+        arrivals[np.flatnonzero(new), self.arrival_class[new, self.tick]] = 1
+        if self.controller is not None:
+            last = self.controller.latest()
+            pi, yhat, e, y = last["pi"], last["yhat"], last["e"], last["y"]
+        else:
+            nan = np.full(self.n_runs, np.nan)
+            pi, yhat, e, y = nan, nan, nan, self._admitted.sum(axis=1).astype(float)
+        row = {"t": np.full(self.n_runs, self.time), "arrivals": arrivals,
+               "requests": self._requests.copy(), "admitted": self._admitted.copy(),
+               "queue": self.queue_length.copy(), "pi": pi, "yhat": yhat, "e": e, "y": y}
+        for key, value in engine_columns.items():
+            if key in row:
+                raise ValueError(f"history column {key!r} belongs to the gate process")
+            row[key] = np.broadcast_to(np.asarray(value), (self.n_runs, *np.shape(value)[1:]))
+        if not self.history:
+            self.history = {k: np.zeros((self.n_ticks, *np.shape(v)), np.asarray(v).dtype)
+                            for k, v in row.items()}
+        elif set(row) != set(self.history):
+            raise ValueError(f"history columns changed: {sorted(row)} != {sorted(self.history)}")
+        for key, value in row.items():
+            self.history[key][self.tick] = value
+        self._rows = self.tick + 1
+
+    # --------------------------------------------------------------------------- results
+    def run_history(self, run: int) -> dict[str, np.ndarray]:
+        """The rows written so far of one run, each (ticks, ...)."""
+        return {k: v[: self._rows, run].copy() for k, v in self.history.items()}
+
+    def last(self, key: str, run: int = 0):
+        """The newest value of a history column of ``run`` (None before the first row)."""
+        if not self._rows:
+            return None
+        return self.history[key][self._rows - 1, run]
+
+    def arrival_table(self, run: int) -> dict[str, np.ndarray]:
+        """Every arrival of ``run`` so far: tick, kind index, class, decision, times."""
+        ticks = self._order[run, : self.n_arrived[run]]
+        return {
+            "tick": ticks,
+            "kind": self.kind[run, ticks],
+            "class": self.arrival_class[run, ticks],
+            "decision": self.decision[run, ticks],
+            "t_arrival": ticks * self.period,
+            "t_entered": self.t_entered[run, ticks],
+            "t_decided": self.t_decided[run, ticks],
+        }

@@ -1,0 +1,217 @@
+"""``report.md``: our numbers beside the paper's claims, with a plain verdict for each.
+
+Why a generated report: it is rebuilt from the result folders alone (``build_report``), without
+re-simulating, so the verdicts always describe the results on disk. The claims and their tests
+live in ``claims``; this module lays them out with the tables and figures.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from momentum_highway.report.claims import DISAGREES, PARTLY, VERDICTS, evaluate_claims
+from momentum_highway.report.format import fci, fnum, fpct
+
+__all__ = ["build_report"]
+
+
+def _load(path: Path) -> dict[str, Any] | None:
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return json.load(fh)
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
+
+
+# --------------------------------------------------------------------------------------------
+# Markdown
+# --------------------------------------------------------------------------------------------
+
+
+def _figs(base: Path, sub: str, summary: Mapping[str, Any] | None, names: Sequence[str] = ()
+          ) -> list[str]:
+    files = list(names) or list((summary or {}).get("figures", []))
+    lines = []
+    for f in files:
+        if (base / sub / f).exists():
+            lines.append(f"![{sub}/{f}]({sub}/{f})")
+    return lines
+
+
+def _by_route(entry: Mapping[str, Any]) -> str:
+    by = entry.get("crashed_vehicles_by_route") or {}
+    return " / ".join(str(by.get(k, "n/a")) for k in ("main", "alt", "approach"))
+
+
+def _access_table(acc: Mapping[str, Any]) -> list[str]:
+    rows = ["| scenario | runs | demand [veh/min] | admitted flow [veh/min] | mean error "
+            "[veh/min] | admitted/requested I / II / III | composition I / II / III | "
+            "entry queue max | crashes (on main) | crashed vehicles main / alt / approach |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
+    for n, e in acc.get("scenarios", {}).items():
+        if not e.get("runs"):
+            rows.append(f"| {n} | 0 | | | | | | | | |")
+            continue
+        share = " / ".join(fpct(v) for v in e["admitted_share"].values())
+        comp = " / ".join(fpct(v) for v in e["composition"].values())
+        rows.append(f"| {n} | {e['runs']} | {fnum(e['demand_veh_per_min'], '.1f')} | "
+                    f"{fnum(e['admitted_flow_veh_per_min'])} | {fnum(e['mean_error_veh_per_min'])}"
+                    f" | {share} | {comp} | {e['entry_queue_max']} | {e['crashes']} "
+                    f"({e['crashes_on_main']}) | {_by_route(e)} |")
+    return rows
+
+
+def _combined_table(comb: Mapping[str, Any]) -> list[str]:
+    rows = ["| scenario | control | runs | admitted flow [veh/min] | composition I / II / III | "
+            "risk self [m/s·s] (95 % CI) | risk other [m/s·s] (95 % CI) | travel time [s] | "
+            "vehicles on road | crashes (on main) | crashed vehicles main / alt / approach | "
+            "entry queue max |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for n, e in comb.get("scenarios", {}).items():
+        mode = "+".join([x for x, on in (("access", e.get("access_control")),
+                                         ("speed", e.get("speed_control"))) if on]) or "none"
+        if e.get("reduced_demand"):
+            mode += ", demand = r"
+        if not e.get("runs"):
+            rows.append(f"| {n} | {mode} | 0 | | | | | | | | | |")
+            continue
+        comp = " / ".join(fpct(v) for v in e["composition"].values())
+        rows.append(
+            f"| {n} | {mode} | {e['runs']} | {fnum(e['admitted_flow_veh_per_min'], '.1f')} | "
+            f"{comp} | {fnum(e['risk_self'], '.3f')}{fci(e.get('risk_self_ci95'))} | "
+            f"{fnum(e['risk_other'], '.3f')}{fci(e.get('risk_other_ci95'))} | "
+            f"{fnum(e['travel_time_s'], '.1f')} | {fnum(e['mean_vehicles_on_road'], '.1f')} | "
+            f"{e['crashes']} ({e['crashes_on_main']}) | {_by_route(e)} | "
+            f"{e['entry_queue_max']} |")
+    return rows
+
+
+def _overtake_table(ov: Mapping[str, Any]) -> list[str]:
+    rows = ["| leader / follower | v* of the formula [km/h] | speed alongside [km/h] | "
+            "max dv self [km/h] | max dv other [km/h] | overtaken | crashed |",
+            "|---|---|---|---|---|---|---|"]
+    for key, s in ov.get("scenes", {}).items():
+        rows.append(f"| {key} | {fnum(s.get('expected_reference_kmh'), '.1f')} | "
+                    f"{fnum(s.get('speed_alongside_kmh'), '.1f')} | "
+                    f"{fnum(s.get('max_dv_self_kmh'), '.1f')} | "
+                    f"{fnum(s.get('max_dv_other_kmh'), '.1f')} | {s.get('overtaken')} | "
+                    f"{s.get('crashed')} |")
+    return rows
+
+
+def build_report(out_dir: str | os.PathLike) -> Path:
+    """Write ``out_dir/report.md`` from the result folders found under ``out_dir``.
+
+    Reads ``access/``, ``combined/``, ``overtake/`` and ``curves/`` ``summary.json`` (any may be
+    missing: its claims are then "not tested") and ``reproduce.json`` (sizes and wall times).
+    Figures are embedded by relative path, so the folder can be moved or published as is.
+    """
+    base = Path(out_dir)
+    acc = _load(base / "access" / "summary.json")
+    comb = _load(base / "combined" / "summary.json")
+    ov = _load(base / "overtake" / "summary.json")
+    curves = _load(base / "curves" / "summary.json")
+    meta = _load(base / "reproduce.json") or {}
+    claims = evaluate_claims(acc, comb)
+
+    lines = ["# Reproduction report: momentum-based access and speed control",
+             "",
+             "Paper: Wieberneit, Crisostomi, Griggs, Shorten, *Momentum-Based Access and Speed "
+             "Control for Improved Safety in Heterogeneous Road Networks* (arXiv 2509.12944). "
+             "The paper simulates with SUMO; these numbers come from the **highway-env** engine "
+             "of `momentum-highway` (IDM/MOBIL vehicles), so agreement is expected in shape, "
+             "not to the decimal.",
+             ""]
+    if meta:
+        lines += [f"Size: **{meta.get('size', '?')}**, root seed {meta.get('seed', '?')}, "
+                  f"{meta.get('jobs', '?')} worker process(es), total wall time "
+                  f"{fnum(meta.get('wall_time_s'), '.0f')} s.", ""]
+        sizes = meta.get("sizes", {})
+        for study in ("access", "combined"):
+            s = sizes.get(study)
+            if s:
+                lines.append(f"- {study}: scenarios {','.join(s['scenarios'])}, {s['runs']} "
+                             f"runs x {fnum(s['duration'], '.0f')} s each")
+        lines.append("")
+
+    counts = {v: sum(c.verdict == v for c in claims) for v in VERDICTS}
+    lines += ["## Verdicts at a glance", "",
+              ", ".join(f"{n} {v}" for v, n in counts.items()), "",
+              "| # | claim (paper) | verdict |", "|---|---|---|"]
+    for i, c in enumerate(claims, 1):
+        lines.append(f"| {i} | {c.paper} | **{c.verdict}** |")
+    lines.append("")
+
+    differ = [(i, c) for i, c in enumerate(claims, 1) if c.verdict in (PARTLY, DISAGREES)]
+    if differ:
+        lines += ["## Where we differ from the paper", ""]
+        for i, c in differ:
+            lines.append(f"- **{i}** ({c.verdict}): {c.ours}")
+        lines.append("")
+
+    lines += ["## Claims in detail", ""]
+    section = None
+    for i, c in enumerate(claims, 1):
+        if c.section != section:
+            section = c.section
+            lines += [f"### {section}", ""]
+        lines += [f"**{i}. {c.paper}**", "",
+                  f"- ours: {c.ours}",
+                  f"- test: {c.test}",
+                  f"- verdict: **{c.verdict}**", ""]
+
+    if acc:
+        lines += ["## Access study: numbers", "",
+                  "Flows, errors and shares after the "
+                  f"{fnum(next(iter(acc['scenarios'].values())).get('warmup_s'), '.0f')} s "
+                  "warm-up; admitted/requested and composition pool the counts of all runs; "
+                  "demand is measured at the gate. Crashes: every collision highway-env "
+                  "reports (summed over runs).", ""]
+        lines += _access_table(acc) + [""]
+        lines += _figs(base, "access", acc) + [""]
+    if comb:
+        lines += ["## Combined study: numbers", "",
+                  "Risk: mean over vehicles that drove on the restricted road of the time "
+                  "integral of max(0, dv - threshold) (m/s·s), averaged over runs, 95 % t "
+                  "interval over runs (none with one run). Travel time: vehicles that completed "
+                  "the restricted road without crashing.", ""]
+        lines += _combined_table(comb) + [""]
+        lines += _figs(base, "combined", comb) + [""]
+    if ov:
+        lines += ["## Overtake case study (Sec. III-C)", ""]
+        lines += _overtake_table(ov) + [""]
+        lines += _figs(base, "overtake", ov) + [""]
+    if curves:
+        lines += ["## Injury curves (Figs. 1-2)", "",
+                  f"1 % MAIS3+ thresholds from the NHTSA curves: frontal "
+                  f"{fnum(curves.get('mais3_1pct_frontal_kmh'))} km/h (the paper states "
+                  f"{fnum(curves.get('paper_dv_self_max_kmh'))} km/h), rear-end "
+                  f"{fnum(curves.get('mais3_1pct_rear_kmh'))} km/h (paper "
+                  f"{fnum(curves.get('paper_dv_other_max_kmh'))} km/h). The studies use the "
+                  "paper's stated values.", ""]
+        lines += _figs(base, "curves", curves, ["injury_frontal.png", "injury_rear.png"]) + [""]
+
+    lines += ["## Caveats", "",
+              "- Engine: highway-env's IDM/MOBIL, not SUMO's Krauss model; lane changes, "
+              "gaps and braking differ, and so does how often fast vehicles close on slow ones.",
+              "- The approach has two lanes (one IDM lane at 50 km/h carries only ~21 veh/min, "
+              "less than the demand); the entry queue is reported, never capped silently.",
+              "- Combined-study class boundaries are 1.5e4 / 3e5 kg m/s (the authors' code), "
+              "not the 1e4 / 3.3e5 of Sec. II (a 300 kg motorcycle at 130 km/h would be "
+              "class II).",
+              "- Crashes are every collision highway-env reports; the paper reports none. "
+              "A crashed vehicle is cleared after a few seconds; its risk counts, its travel "
+              "time does not. The tables split crashed vehicles by their route: those on "
+              "'alt' are refused vehicles, outside the protected road.",
+              "- Small sizes (quick) give wide intervals: read the verdicts of close "
+              "comparisons with the CIs beside them.", ""]
+    path = base / "report.md"
+    # Temp file + rename: a reader never sees half a report.
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text("\n".join(lines), encoding="utf-8")
+    os.replace(tmp, path)
+    return path
