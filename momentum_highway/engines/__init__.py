@@ -34,6 +34,7 @@ __all__ = [
     "engine_names",
     "get_engine",
     "register_engine",
+    "registry",
 ]
 
 
@@ -50,7 +51,8 @@ class EngineSpec:
     description: str = ""
 
 
-_REGISTRY: dict[str, EngineSpec] = {}
+#: name -> EngineSpec, like gymnasium's env registry
+registry: dict[str, EngineSpec] = {}
 _INSTANCES: dict[str, Engine] = {}
 
 
@@ -59,19 +61,19 @@ def register_engine(name: str, entry_point: str, *, extra: str | None = None,
     """Make ``name`` resolvable; ``entry_point`` is imported on first use only."""
     if ":" not in entry_point:
         raise ValueError(f"entry_point must be 'module:Class' (got {entry_point!r})")
-    _REGISTRY[name] = EngineSpec(name, entry_point, extra, tuple(requires), description)
+    registry[name] = EngineSpec(name, entry_point, extra, tuple(requires), description)
     _INSTANCES.pop(name, None)
 
 
 def engine_names() -> list[str]:
-    return sorted(_REGISTRY)
+    return sorted(registry)
 
 
 def check_engine(name: str) -> str:
     """``name`` if it is registered, else ValueError listing the registered engines."""
-    if name not in _REGISTRY:
+    if name not in registry:
         known = ", ".join(f"{n} ({s.description})" if s.description else n
-                          for n, s in sorted(_REGISTRY.items()))
+                          for n, s in sorted(registry.items()))
         raise ValueError(f"engine must be one of: {known} (got {name!r})")
     return name
 
@@ -81,7 +83,7 @@ def get_engine(name: str) -> Engine:
     check_engine(name)
     if name in _INSTANCES:
         return _INSTANCES[name]
-    spec = _REGISTRY[name]
+    spec = registry[name]
     for module in spec.requires:
         try:
             importlib.import_module(module)

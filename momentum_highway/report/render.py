@@ -103,6 +103,46 @@ def _overtake_table(ov: Mapping[str, Any]) -> list[str]:
     return rows
 
 
+#: Per-run numbers of the access study compared between the highway and the gate engine.
+ENGINE_COMPARISON_KEYS: tuple[str, ...] = (
+    "admitted_share_I", "admitted_share_II", "admitted_share_III",
+    "composition_I", "composition_II", "composition_III",
+    "admitted_flow_veh_per_min", "mean_error_veh_per_min",
+)
+
+
+def engine_comparison(traffic_dir: Path, gate_dir: Path) -> dict[str, dict[str, Any]] | None:
+    """Paired differences (highway - gate) of the access study's per-run numbers."""
+    from momentum_highway.experiments.compare import compare_runs
+    from momentum_highway.experiments.runner import load_records
+
+    traffic, gate = load_records(traffic_dir), load_records(gate_dir)
+    if not traffic or not gate:
+        return None
+    scenarios = sorted({r["scenario"] for r in traffic} & {r["scenario"] for r in gate})
+    return compare_runs(traffic, gate, scenarios, ENGINE_COMPARISON_KEYS)
+
+
+def _engine_table(cmp: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    rows = ["| scenario | number | highway (runs) | gate (runs) | paired difference "
+            "[95 % CI] (pairs) | within noise |", "|---|---|---|---|---|---|"]
+    for name, entry in cmp.items():
+        for key, d in entry.items():
+            share = key.startswith(("admitted_share", "composition"))
+            val = fpct if share else fnum
+            diff = (f"{fnum(100 * d['difference'], '+.1f')} pt" if share and d["difference"]
+                    is not None else fnum(d["difference"], "+.2f"))
+            ci = d["difference_ci95"]
+            ci_text = "" if ci is None else (
+                f" [{fnum(100 * ci[0], '+.1f')}, {fnum(100 * ci[1], '+.1f')}]" if share
+                else fci(ci, "+.2f"))
+            noise = {True: "yes", False: "**no**", None: "n/a"}[d["within_noise"]]
+            rows.append(f"| {name} | {key} | {val(d['mean_a'])} ({d['runs_a']}) | "
+                        f"{val(d['mean_b'])} ({d['runs_b']}) | {diff}{ci_text} ({d['pairs']}) "
+                        f"| {noise} |")
+    return rows
+
+
 def build_report(out_dir: str | os.PathLike) -> Path:
     """Write ``out_dir/report.md`` from the result folders found under ``out_dir``.
 
@@ -173,6 +213,20 @@ def build_report(out_dir: str | os.PathLike) -> Path:
                   "reports (summed over runs).", ""]
         lines += _access_table(acc) + [""]
         lines += _figs(base, "access", acc) + [""]
+    gate = _load(base / "access_gate" / "summary.json")
+    if gate:
+        lines += ["## Access study: traffic engine beside the gate-level engine", "",
+                  "The gate-level engine (`--engine gate`) runs the same gate process, demand "
+                  "and coins (common random numbers) without traffic: each request reaches the "
+                  "gate after its free-flow time on the approach. Its numbers are what the "
+                  "controller alone gives; a difference to the highway engine is what traffic "
+                  "adds (queueing at the entry, vehicles reaching the gate bunched or in another "
+                  "order). Differences are paired run by run over the runs both engines ran "
+                  "with the same seed.", ""]
+        lines += _access_table(gate) + [""]
+        cmp = engine_comparison(base / "access", base / "access_gate") if acc else None
+        if cmp:
+            lines += _engine_table(cmp) + [""]
     if comb:
         lines += ["## Combined study: numbers", "",
                   "Risk: mean over vehicles that drove on the restricted road of the time "
