@@ -10,8 +10,18 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 
+def as_float_array(name: str, value: ArrayLike) -> np.ndarray:
+    """``value`` as floats, or a ValueError that names the parameter (a word, None, a bool)."""
+    if isinstance(value, (bool, np.bool_, str, bytes)) or value is None:
+        raise ValueError(f"{name} must be a number (got {value!r})")
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number (got {value!r})") from None
+
+
 def as_finite(name: str, value: ArrayLike) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
+    arr = as_float_array(name, value)
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite (got {value!r})")
     return arr
@@ -35,7 +45,7 @@ def check_in_range(
     name: str, value: float, low: float, high: float, *, low_open: bool = False,
     high_open: bool = False,
 ) -> float:
-    value = float(value)
+    value = float(as_float_array(name, value))
     lo_ok = value > low if low_open else value >= low
     hi_ok = value < high if high_open else value <= high
     if not (np.isfinite(value) and lo_ok and hi_ok):
@@ -59,7 +69,9 @@ def check_bool(name: str, value: object) -> bool:
 
 
 def check_positive_int(name: str, value: object) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
-            or value < 1:
+    # 2.0 (from JSON, say) is an integer; 1.5, True and "2" are not.
+    integral = isinstance(value, (int, np.integer)) or (
+        isinstance(value, (float, np.floating)) and float(value).is_integer())
+    if isinstance(value, (bool, np.bool_)) or not integral or value < 1:
         raise ValueError(f"{name} must be an integer >= 1 (got {value!r})")
     return int(value)

@@ -9,7 +9,13 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
-from momentum_highway._validation import as_positive, check_bool, check_choice, check_in_range
+from momentum_highway._validation import (
+    as_positive,
+    check_bool,
+    check_choice,
+    check_in_range,
+    check_positive_int,
+)
 from momentum_highway.units import kmh
 from momentum_highway.vehicles import ACCESS_FLEET, COMBINED_FLEET, Fleet
 
@@ -278,10 +284,7 @@ def resolve_gate_setup(study: str, scenario: str, overrides: Mapping[str, object
     network = preset.network
     for key in ("approach_lanes", "main_lanes"):
         if key in ov:
-            value = ov[key]
-            if isinstance(value, bool) or int(value) != value or value < 1:
-                raise ValueError(f"{key} must be an integer >= 1 (got {value!r})")
-            network = network.with_(**{key: int(value)})
+            network = network.with_(**{key: check_positive_int(key, ov[key])})
     gate = ov.get("gate_position", network.gate_to_split)
     if gate == "spawn":
         gate_position = None
@@ -294,9 +297,10 @@ def resolve_gate_setup(study: str, scenario: str, overrides: Mapping[str, object
     for key in ("dv_self_max", "dv_other_max", "radius"):
         if key in ov:
             speed = speed.with_(**{key: float(as_positive(key, ov[key]))})
-    duration = float(preset.duration if duration is None else duration)
-    warmup = float(preset.warmup if warmup is None else warmup)
-    check_in_range("duration", duration, 0.0, float("inf"), low_open=True, high_open=True)
+    duration = check_in_range("duration", preset.duration if duration is None else duration,
+                              0.0, float("inf"), low_open=True, high_open=True)
+    warmup = check_in_range("warmup", preset.warmup if warmup is None else warmup,
+                            0.0, float("inf"), high_open=True)
     if not 0 <= warmup < duration:
         raise ValueError(f"warmup must be in [0, duration) = [0, {duration}) s (got {warmup})")
     return GateSetup(
