@@ -157,6 +157,7 @@ def test_combined_same_numbers_with_one_and_two_jobs(combined_cli, base, tmp_pat
 def test_reproduce_report_mentions_every_claim(access_summary, combined_cli, base):
     sizes = {"access": dict(ACCESS_ARGS, render_frame=False),
              "combined": dict(COMBINED_ARGS, render_frame=False),
+             "access_gate": dict(ACCESS_ARGS, runs=40),
              "overtake": False}
     meta = reproduce(base, sizes=sizes, jobs=2, progress=False)
     acc = json.loads((base / "access" / "summary.json").read_text())
@@ -174,6 +175,9 @@ def test_reproduce_report_mentions_every_claim(access_summary, combined_cli, bas
     assert "](access/control_error.png)" in report
     assert "](combined/risk_exceedance.png)" in report
     assert "](curves/injury_frontal.png)" in report
+    # The gate-level engine beside the highway engine, paired over the runs both have.
+    assert "traffic engine beside the gate-level engine" in report
+    assert "| C | admitted_share_I |" in report and "(2) |" in report
     verdict = {c.key: c.verdict for c in claims}
     # 2 runs x 100 s after the warm-up hold about 3 requests of each class in A: one refusal
     # moves a share below 90 %; the quick reproduction (slow test) checks the full claim.

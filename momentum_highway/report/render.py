@@ -137,6 +137,8 @@ def _engine_table(cmp: Mapping[str, Mapping[str, Any]]) -> list[str]:
                 f" [{fnum(100 * ci[0], '+.1f')}, {fnum(100 * ci[1], '+.1f')}]" if share
                 else fci(ci, "+.2f"))
             noise = {True: "yes", False: "**no**", None: "n/a"}[d["within_noise"]]
+            if ci is not None and ci[0] == ci[1] == 0.0:
+                noise = "identical"  # same decisions run by run (common random numbers)
             rows.append(f"| {name} | {key} | {val(d['mean_a'])} ({d['runs_a']}) | "
                         f"{val(d['mean_b'])} ({d['runs_b']}) | {diff}{ci_text} ({d['pairs']}) "
                         f"| {noise} |")
