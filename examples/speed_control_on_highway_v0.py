@@ -1,24 +1,33 @@
 """Plug momentum-based speed control into highway-env's stock ``highway-v0`` task.
 
-Every vehicle gets a mass from the combined study's fleet; every second the other vehicles'
-IDM target speeds become v*, and ``info`` reports the agent's delta-v exposure.
+Every vehicle gets a kind (mass, maximum speed, size) from the combined study's fleet; every
+second of simulated time 80 % of the other vehicles hold their IDM target speed at v*, and
+``info["momentum"]`` reports every vehicle's delta-v exposure and running risk.
 
     python examples/speed_control_on_highway_v0.py
 """
 
 import gymnasium as gym
-import highway_env  # noqa: F401
+import highway_env  # noqa: F401  (registers highway-v0)
+import numpy as np
 
-from momentum_highway.envs.wrappers import MomentumSpeedControl
+from momentum_highway.envs.wrappers import MassAssignment, MomentumSpeedControl
 from momentum_highway.units import to_kmh
 
-env = MomentumSpeedControl(gym.make("highway-v0", config={"duration": 20}))
+env = gym.make("highway-v0", config={"duration": 10, "vehicles_count": 30})
+env = MomentumSpeedControl(MassAssignment(env, seed=0), compliance=0.8)
 obs, info = env.reset(seed=0)
-risk = 0.0
 done = False
 while not done:
-    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
-    risk += info["risk_self"] + info["risk_other"]
+    obs, reward, terminated, truncated, info = env.step(1)  # IDLE
     done = terminated or truncated
-print(f"agent mass {info['mass']:.0f} kg, last v* {to_kmh(info['reference_speed']):.1f} km/h, "
-      f"accumulated exceedance {risk:.2f} m/s*s, crashed={info['crashed']}")
+m = info["momentum"]
+ego = m["ego_index"]
+print(f"{len(m['mass'])} vehicles: " + ", ".join(
+    f"{k} x{m['kind'].count(k)}" for k in sorted(set(m["kind"]))))
+print(f"{m['compliant'].sum()} compliant vehicles; v* from "
+      f"{to_kmh(np.nanmin(m['reference_speed'])):.1f} to "
+      f"{to_kmh(np.nanmax(m['reference_speed'])):.1f} km/h")
+print(f"agent ({m['kind'][ego]}, {m['mass'][ego]:.0f} kg): v {to_kmh(m['speed'][ego]):.1f} km/h, "
+      f"advised v* {to_kmh(m['reference_speed'][ego]):.1f} km/h, "
+      f"risk {m['risk_self'][ego] + m['risk_other'][ego]:.2f} m/s*s, crashed={info['crashed']}")

@@ -2,15 +2,28 @@
 
 mp4 files are H.264 / yuv420p with the moov atom first (``+faststart``), so browsers play
 them; a path ending in ``.gif`` gives an animated GIF (frames strided to ``gif_fps``).
+Frames are real pictures under any SDL driver (``envs.rendering.OffscreenViewer``), and a
+video whose frames are all identical (blank, or frozen) warns with :class:`FrozenVideoWarning`.
+
+gymnasium's ``RecordVideo`` works too, with every simulation frame, once highway-env is told
+about it: ``env.unwrapped.set_record_video_wrapper(video_env)``.
 """
 
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+
+from momentum_highway.envs.rendering import draw_frame
+from momentum_highway.envs.wrappers.hooks import scene_hooks
+
+
+class FrozenVideoWarning(UserWarning):
+    """Every frame a video writer received was the same picture: a blank or frozen video."""
 
 
 class FrameWriter:
@@ -30,6 +43,8 @@ class FrameWriter:
         self._size: tuple[int, int] | None = None
         self.n_frames = 0
         self._seen = 0
+        self._first: np.ndarray | None = None
+        self.changes = False  # has any frame differed from the first one?
 
     def _even(self, frame: np.ndarray) -> np.ndarray:
         # yuv420p needs even width and height: pad with the last row/column.
@@ -38,9 +53,16 @@ class FrameWriter:
 
     def add(self, frame: np.ndarray) -> None:
         self._seen += 1
+        frame = np.ascontiguousarray(frame[..., :3], dtype=np.uint8)
+        # Every frame counts, also those a GIF's stride leaves out: one comparison until the
+        # first change, none after.
+        if self._first is None:
+            self._first = frame.copy()
+        elif not self.changes and not np.array_equal(frame, self._first):
+            self.changes = True
+            self._first = None
         if (self._seen - 1) % self.stride:
             return
-        frame = np.ascontiguousarray(frame[..., :3], dtype=np.uint8)
         if self.is_gif:
             self._frames.append(frame)
         else:
@@ -59,6 +81,7 @@ class FrameWriter:
         self.n_frames += 1
 
     def close(self) -> Path:
+        self._warn_if_frozen()
         if self.is_gif:
             import imageio.v2 as imageio
 
@@ -75,11 +98,27 @@ class FrameWriter:
         os.replace(self._tmp, self.path)
         return self.path
 
+    def _warn_if_frozen(self) -> None:
+        if self.changes or self._first is None:
+            return
+        blank = bool(np.all(self._first == self._first.reshape(-1, 3)[0]))
+        if self._seen < 2 and not blank:
+            return  # a single picture: a still, not a frozen video
+        what = "blank (one colour)" if blank else "frozen"
+        warnings.warn(
+            f"{self.path.name}: all {self._seen} frames received are the same picture; the "
+            f"video is {what}. The renderer drew nothing new (with SDL_VIDEODRIVER=dummy, "
+            "highway-env's EnvViewer draws nothing: use momentum_highway's viewers or "
+            "wrappers), or the scene did not move.",
+            FrozenVideoWarning, stacklevel=3)
+
 
 class RecordFrames(gym.Wrapper):
-    """Record every simulation frame of a momentum env (not only policy steps) to a file.
+    """Record every simulation frame (not only policy steps) of a highway-env env to a file.
 
-    ``fps`` defaults to the simulation frequency, i.e. real time.
+    Works on our envs and on stock highway-env tasks alike (the frame hook of
+    ``envs.wrappers.hooks``), under any SDL driver. ``fps`` defaults to the simulation
+    frequency, i.e. real time.
     """
 
     def __init__(self, env: gym.Env, path: str | os.PathLike, fps: float | None = None,
@@ -91,10 +130,11 @@ class RecordFrames(gym.Wrapper):
         base = env.unwrapped
         fps = float(fps or base.config["simulation_frequency"])
         self.writer = FrameWriter(path, fps, gif_fps)
-        base.frame_hooks.append(self._capture)
+        self._hooks = scene_hooks(env)
+        self._hooks.frame.append(self._capture)
 
     def _capture(self) -> None:
-        self.writer.add(self.env.unwrapped.render())
+        self.writer.add(draw_frame(self.env))
 
     def reset(self, **kwargs):
         obs, info = super().reset(**kwargs)
@@ -102,7 +142,8 @@ class RecordFrames(gym.Wrapper):
         return obs, info
 
     def close(self):
-        self.env.unwrapped.frame_hooks.remove(self._capture)
+        if self._capture in self._hooks.frame:
+            self._hooks.frame.remove(self._capture)
         path = self.writer.close() if self.writer.n_frames else None
         super().close()
         return path

@@ -1,11 +1,17 @@
-"""Videos are rendered off-screen and decoded back."""
+"""Videos are rendered off-screen, under any SDL driver, and decoded back."""
+
+import json
+import os
+import subprocess
+import sys
+import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import momentum_highway  # noqa: F401
-from momentum_highway.video import FrameWriter, RecordFrames, read_video
+from momentum_highway.video import FrameWriter, FrozenVideoWarning, RecordFrames, read_video
 
 
 @pytest.mark.parametrize("suffix", [".mp4", ".gif"])
@@ -49,3 +55,134 @@ def test_record_frames_needs_rgb_array(tmp_path):
         RecordFrames(env, tmp_path / "v.mp4")
     with pytest.raises(ValueError, match=".mp4 or .gif"):
         FrameWriter(tmp_path / "v.avi", fps=10)
+
+
+# --- frames that are real pictures, under every SDL driver ----------------------------------
+
+def test_writer_warns_when_every_frame_is_the_same(tmp_path):
+    frame = np.full((20, 30, 3), 90, np.uint8)
+    for suffix in (".mp4", ".gif"):
+        w = FrameWriter(tmp_path / f"blank{suffix}", fps=10)
+        for _ in range(5):
+            w.add(frame)
+        with pytest.warns(FrozenVideoWarning, match="all 5 frames .* blank"):
+            w.close()
+    still = np.random.default_rng(0).integers(0, 255, (20, 30, 3), dtype=np.uint8)
+    w = FrameWriter(tmp_path / "frozen.mp4", fps=10)
+    for _ in range(3):
+        w.add(still)
+    with pytest.warns(FrozenVideoWarning, match="frozen"):
+        w.close()
+
+
+def test_writer_is_quiet_when_frames_change(tmp_path):
+    w = FrameWriter(tmp_path / "moving.gif", fps=10)
+    for k in range(4):
+        w.add(np.full((20, 30, 3), 40 * k, np.uint8))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", FrozenVideoWarning)
+        w.close()
+
+
+def test_record_video_gets_every_simulation_frame(tmp_path):
+    from gymnasium.wrappers import RecordVideo
+
+    env = gym.make("momentum-overtake-v0", render_mode="rgb_array",
+                   config={"duration": 3, "simulation_frequency": 10})
+    video = RecordVideo(env, str(tmp_path), episode_trigger=lambda _: True)
+    env.unwrapped.set_record_video_wrapper(video)
+    video.reset(seed=0)
+    counts = []
+    for _ in range(2):
+        before = len(video.recorded_frames)
+        video.step(0)
+        counts.append(len(video.recorded_frames) - before)
+    assert counts == [10, 10]  # simulation_frequency frames per 1 Hz policy step
+    frames = np.asarray(video.recorded_frames)
+    assert all(not np.array_equal(a, b) for a, b in zip(frames[:-1], frames[1:], strict=True))
+    video.close()
+
+
+# One fresh interpreter per SDL driver: pygame keeps the driver it was first initialised with.
+_DRIVER_SCRIPT = r"""
+import json, sys, warnings
+import gymnasium as gym
+import highway_env
+import numpy as np
+import momentum_highway
+from gymnasium.wrappers import RecordVideo
+from momentum_highway.envs.wrappers import MassAssignment
+from momentum_highway.video import FrameWriter, FrozenVideoWarning, RecordFrames, read_video
+
+out, stats = sys.argv[1], {}
+
+def describe(frames):
+    frames = np.asarray(frames)[..., :3].astype(int)
+    moving = np.any(frames[1:] != frames[:-1], axis=(1, 2, 3))
+    return {"n": len(frames), "min_std": float(frames.reshape(len(frames), -1).std(1).min()),
+            "moving_share": float(moving.mean())}
+
+def run(env, steps=None):
+    env.reset(seed=0)
+    done, k = False, 0
+    while not done and (steps is None or k < steps):
+        *_, term, trunc, _ = env.step(1)
+        done, k = term or trunc, k + 1
+
+for suffix in ("mp4", "gif"):
+    env = RecordFrames(gym.make("momentum-overtake-v0", render_mode="rgb_array",
+                                config={"duration": 5}), f"{out}/overtake.{suffix}")
+    run(env)
+    stats[f"overtake_{suffix}"] = describe(read_video(env.close()))
+
+env = gym.make("momentum-overtake-v0", render_mode="rgb_array", config={"duration": 2})
+video = RecordVideo(env, f"{out}/rv", episode_trigger=lambda _: True)
+env.unwrapped.set_record_video_wrapper(video)
+run(video)
+stats["record_video"] = describe(video.recorded_frames)
+video.close()
+
+env = RecordFrames(MassAssignment(gym.make("highway-fast-v0", render_mode="rgb_array")),
+                   f"{out}/highway.mp4")
+run(env, steps=3)
+stats["stock_wrapped"] = describe(read_video(env.close()))
+
+# A stock env with highway-env's own viewer, none of ours: under dummy it draws nothing,
+# and the writer must say so.
+plain = gym.make("highway-fast-v0", render_mode="rgb_array")
+plain.reset(seed=0)
+writer = FrameWriter(f"{out}/plain.mp4", fps=5)
+for _ in range(3):
+    plain.step(1)
+    writer.add(plain.render())
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    writer.close()
+stats["plain_warned"] = any(issubclass(w.category, FrozenVideoWarning) for w in caught)
+import os
+stats["driver"] = os.environ.get("SDL_VIDEODRIVER")
+print(json.dumps(stats))
+"""
+
+
+@pytest.mark.parametrize("driver", ["dummy", None])
+def test_videos_are_real_pictures_under_each_driver(tmp_path, driver):
+    # No DISPLAY either: without a driver the package must then pick "offscreen" itself.
+    env = {k: v for k, v in os.environ.items() if k not in ("SDL_VIDEODRIVER", "DISPLAY")}
+    if driver is not None:
+        env["SDL_VIDEODRIVER"] = driver
+    proc = subprocess.run([sys.executable, "-c", _DRIVER_SCRIPT, str(tmp_path)], env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    stats = json.loads(proc.stdout.strip().splitlines()[-1])
+    # Overtake at 15 Hz for 5 s: 1 + 75 frames; the GIF keeps every other one (10 fps).
+    assert stats["overtake_mp4"]["n"] == 76 and stats["overtake_gif"]["n"] == 38
+    assert stats["record_video"]["n"] == 1 + 2 * 15  # 2 policy steps of 15 frames
+    assert stats["stock_wrapped"]["n"] == 1 + 3 * 5  # highway-fast-v0 runs at 5 Hz
+    for key in ("overtake_mp4", "overtake_gif", "record_video", "stock_wrapped"):
+        assert stats[key]["min_std"] > 10, key  # no uniform (blank) frame
+        assert stats[key]["moving_share"] > 0.9, key  # and the picture moves
+    if driver == "dummy":
+        assert stats["plain_warned"]  # highway-env's own viewer is blank there: never silently
+    else:
+        assert stats["driver"] == "offscreen"  # chosen by momentum_highway without a display

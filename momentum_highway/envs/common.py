@@ -178,6 +178,14 @@ class MomentumEnv(AbstractEnv):
                 self._control_tick()
             for hook in self.frame_hooks:
                 hook()
+            # As highway-env's own _simulate does: hand the intermediate frames to gymnasium's
+            # RecordVideo (registered with set_record_video_wrapper) or the human window; the
+            # last frame of the step is drawn by the recorder's step or render() as usual.
+            # Without either the image would be drawn and thrown away, so it is skipped.
+            wants_frames = self._record_video_wrapper is not None or self.render_mode == "human"
+            if frame < frames - 1 and wants_frames:
+                self._automatic_rendering()
+        self.enable_auto_render = False
 
     def _control_tick(self) -> None:
         """Once per control period (the first at reset): scene events, speed control, exposure.

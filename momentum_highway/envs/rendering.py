@@ -1,4 +1,9 @@
-"""Off-screen rendering: class-coloured vehicles sized by kind, and a text overlay."""
+"""Off-screen rendering that draws under any SDL driver, and the envs' text overlay.
+
+``render_mode="rgb_array"`` gives real pictures with the ``offscreen`` driver (the default set
+here when there is no display), with ``dummy`` (where highway-env's own viewer draws nothing:
+see :class:`OffscreenViewer`) and with a display (nothing is shown, the surfaces are read).
+"""
 
 from __future__ import annotations
 
@@ -7,9 +12,9 @@ import tempfile
 
 
 def _default_to_offscreen() -> None:
-    # Headless by default: SDL's offscreen driver needs no display (highway-env turns drawing
-    # off for the "dummy" driver, so that one will not do). SDL reads the variable when
-    # pygame.display.init() runs (in EnvViewer.__init__), so setting it any time before works.
+    # Headless by default: SDL's offscreen driver needs no display. (Under the "dummy" driver
+    # highway-env turns drawing off; OffscreenViewer turns it back on.) SDL reads the variable
+    # when pygame.display.init() runs (in EnvViewer.__init__), so setting it any time before works.
     if not os.environ.get("DISPLAY") and "SDL_VIDEODRIVER" not in os.environ:
         os.environ["SDL_VIDEODRIVER"] = "offscreen"
 
@@ -38,11 +43,62 @@ def ensure_headless() -> None:
         os.environ["XDG_RUNTIME_DIR"] = tempfile.mkdtemp(prefix="momentum-highway-sdl-")
 
 
-class MomentumViewer(EnvViewer):
-    """highway-env's viewer, centred where the env says, with the env's overlay drawn on top."""
+class OffscreenViewer(EnvViewer):
+    """highway-env's viewer that always draws its off-screen surfaces when asked for images.
+
+    ``EnvViewer`` turns itself off (``enabled = False``) when ``SDL_VIDEODRIVER=dummy``, so under
+    that driver every ``rgb_array`` frame is the blank surface it started with. Drawing on a
+    ``pygame.Surface`` needs no display under any driver, only showing a window does; so an
+    off-screen viewer (highway-env's ``offscreen_rendering``, the default for ``rgb_array``)
+    stays enabled whatever the driver, and a ``human`` viewer keeps highway-env's rule.
+    """
 
     def __init__(self, env, config: dict | None = None) -> None:
         ensure_headless()  # before EnvViewer.__init__, which calls pygame.display.init()
+        super().__init__(env, config)
+        if self.offscreen:
+            self.enabled = True
+
+
+def ensure_drawing_viewer(env) -> None:
+    """Make ``env``'s ``rgb_array`` frames real pictures under any SDL driver.
+
+    For a highway-env env whose viewer is not open yet, opens an :class:`OffscreenViewer`
+    (``AbstractEnv.render`` then uses it instead of making a plain ``EnvViewer``); an open
+    off-screen viewer that highway-env disabled under the dummy driver is enabled again.
+    Does nothing for other render modes.
+    """
+    base = env.unwrapped
+    if getattr(base, "render_mode", None) != "rgb_array":
+        return
+    viewer = getattr(base, "viewer", None)
+    if viewer is None:
+        # Imported here: envs.common imports this module. Our envs get their own viewer.
+        from momentum_highway.envs.common import MomentumEnv
+
+        base.viewer = (MomentumViewer if isinstance(base, MomentumEnv) else OffscreenViewer)(base)
+    elif viewer.offscreen and not viewer.enabled:
+        viewer.enabled = True
+
+
+def draw_frame(env) -> np.ndarray:
+    """The current ``rgb_array`` picture of a highway-env env (H x W x 3 uint8).
+
+    What ``env.render()`` draws, without its side effect on highway-env's automatic rendering:
+    ``render()`` sets ``enable_auto_render``, after which a stock env's ``_simulate`` draws
+    every intermediate frame again and throws it away, doubling the cost of a recorder that
+    captures each frame itself.
+    """
+    ensure_drawing_viewer(env)
+    viewer = env.unwrapped.viewer
+    viewer.display()
+    return viewer.get_image()
+
+
+class MomentumViewer(OffscreenViewer):
+    """The off-screen viewer, centred where the env says, with the env's overlay drawn on top."""
+
+    def __init__(self, env, config: dict | None = None) -> None:
         super().__init__(env, config)
         # pygame was (re)initialised: fonts made under an earlier init are invalid.
         _FONT_CACHE.clear()

@@ -1,0 +1,27 @@
+"""Composable gymnasium wrappers that add momentum-based control to any highway-env task.
+
+    env = gym.make("highway-v0", render_mode="rgb_array")
+    env = MomentumSpeedControl(MomentumAccessGate(MassAssignment(env)), compliance=0.8)
+
+* :class:`MassAssignment` gives every vehicle (now and spawned later) a kind from a fleet;
+* :class:`MomentumSpeedControl` writes v* into the target speeds of compliant vehicles;
+* :class:`MomentumAccessGate` admits or refuses vehicles where the task creates them.
+
+They share one layer per env (``layer.py``), so they compose in any order; each adds
+``info["momentum"]`` (documented in ``layer.py``) and takes an optional ``risk_weight`` reward
+term. They run on simulated time, hooked into every simulation frame (``hooks.py``), and
+their ``rgb_array`` frames are real pictures under any SDL driver.
+"""
+
+from momentum_highway.envs.wrappers.access import MomentumAccessGate
+from momentum_highway.envs.wrappers.layer import MomentumLayer, momentum_layer
+from momentum_highway.envs.wrappers.mass import MassAssignment
+from momentum_highway.envs.wrappers.speed import MomentumSpeedControl
+
+__all__ = [
+    "MassAssignment",
+    "MomentumAccessGate",
+    "MomentumLayer",
+    "MomentumSpeedControl",
+    "momentum_layer",
+]

@@ -1,0 +1,284 @@
+"""The momentum layer of one highway-env env: the part every wrapper of this package shares.
+
+One :class:`MomentumLayer` lives on each wrapped env (``momentum_layer(env)``); the wrappers
+only plug their piece into it: the kinds (``MassAssignment``), the spawn gate
+(``MomentumAccessGate``) and the speed policy (``MomentumSpeedControl``). The layer runs them
+in one fixed order, whatever the order the wrappers were stacked in:
+
+* at reset, once the env has built its scene (before the first observation): kinds for every
+  vehicle, the gate on every vehicle the env created (a refused one is removed), then the
+  first control tick;
+* on each vehicle the env spawns during the episode (``_spawn_vehicle``): its kind, the gate;
+* after every simulation frame: kinds for any new vehicle, then, on the simulated-time clock of
+  each (``period``), a gate tick and a speed tick.
+
+A speed tick runs the same code as our envs (``MomentumEnv``): ``vehicle_arrays`` on the
+road's vehicles (S_i is formed per highway-env edge, any lane, as in the paper's SUMO code),
+``MomentumSpeedController.reference_speeds`` for v*, the speed policy (if any) writes it into
+target speeds, ``metrics.exposure`` for dv_self / dv_other and ``ExposureTracker`` for the
+running risks (time integral of max(0, dv - threshold), sampled once per period).
+
+``info["momentum"]`` (:meth:`MomentumLayer.snapshot`), SI units; per-vehicle entries are
+numpy arrays (``kind``: a tuple of str) over the vehicles on the road, in road order:
+
+``id`` (int, unique within the episode), ``kind``, ``mass`` (kg), ``speed`` (m/s),
+``reference_speed`` (v* of the last control tick, m/s; NaN for an ego under ``ego="none"``),
+``target_speed`` (the IDM/agent target, m/s; NaN without one), ``dv_self``, ``dv_other`` (m/s,
+now), ``risk_self``, ``risk_other`` (m/s * s, since the vehicle appeared), ``ego`` (bool: a
+controlled vehicle), ``compliant`` (bool: its target speed follows v*), ``road`` (int code of
+its highway-env edge; S_i never spans two codes), ``position`` (m along its lane);
+scalars ``time`` (simulated s since reset) and ``ego_index`` (row of the first controlled
+vehicle, -1 if none); with a gate, ``requested``, ``admitted``, ``refused`` (per class name,
+``{"I": n, ...}``, since reset) and ``pi`` (the controller output the next decision uses).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import gymnasium as gym
+import numpy as np
+
+from momentum_highway._validation import as_positive
+from momentum_highway.controllers.speed import MomentumSpeedController
+from momentum_highway.envs.common import MomentumEnv, vehicle_arrays
+from momentum_highway.envs.wrappers.hooks import scene_hooks
+from momentum_highway.metrics import ExposureTracker, exposure
+from momentum_highway.scenarios import SpeedControlConfig
+
+__all__ = ["ControlClock", "LayerPart", "MomentumLayer", "momentum_layer", "part_rng"]
+
+SPEED_DEFAULTS = SpeedControlConfig()
+"""Thresholds, radius and period of v* and of the exposure when no speed control is set."""
+
+_ATTRIBUTE = "momentum_layer"
+
+
+def part_rng(seed: int | None, stream: int) -> np.random.Generator:
+    """The generator of one part of the layer: its own stream of the episode's seed.
+
+    Each part (kinds, compliance, gate) draws from its own stream, so adding a wrapper never
+    changes what another one draws; None seeds from fresh OS entropy.
+    """
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(stream,)))
+
+
+class LayerPart(Protocol):
+    """What the layer needs from a part plugged into it."""
+
+    def reseed(self, seed: int | None) -> None:
+        """Seed the part's generator (reset's seed; None only at construction)."""
+
+    def begin_episode(self) -> None:
+        """Forget the previous episode (called at every reset, before the scene is built)."""
+
+
+class ControlClock:
+    """Ticks once every ``period`` s of simulated time, counted in frames since reset.
+
+    The tick at t = 0 is the caller's (at reset); :meth:`due` is then true at the first frame
+    at or past each multiple of the period, so a period that is not a whole number of frames
+    still ticks on average once per period.
+    """
+
+    def __init__(self, period: float) -> None:
+        self.period = float(as_positive("period", period))
+        self.next = self.period
+
+    def due(self, t: float) -> bool:
+        if t < self.next - 1e-9:
+            return False
+        self.next += self.period
+        return True
+
+
+class MomentumLayer:
+    """Kinds, gate, speed policy, control clocks, exposure and risks of one env."""
+
+    def __init__(self, env) -> None:
+        self.env = env
+        self.kinds = None  # set by MassAssignment: .assign(vehicle, is_ego)
+        self.gate = None  # set by MomentumAccessGate: .request(vehicle) -> bool, .tick(), .info()
+        self.speed = None  # set by MomentumSpeedControl: .apply(...) per tick, .hold(...) per frame
+        self.controller = MomentumSpeedController.from_config(SPEED_DEFAULTS)
+        self.v_min = 0.0
+        self.time = 0.0
+        self.frames = 0
+        self.tracker = ExposureTracker(self.controller.dv_self_max, self.controller.dv_other_max)
+        self.speed_clock = ControlClock(self.controller.period)
+        self.gate_clock: ControlClock | None = None
+        self._road_codes: dict = {}
+        self._next_id = 0
+        hooks = scene_hooks(env)
+        hooks.reset.append(self.begin_episode)
+        hooks.scene.append(self.on_scene)
+        hooks.spawn.append(self.on_spawn)
+        hooks.frame.append(self.on_frame)
+
+    # --- parts ------------------------------------------------------------------------------
+    def plug(self, slot: str, part, owner: str) -> None:
+        """Put ``part`` into ``slot`` ("kinds", "gate" or "speed"); one of each per env."""
+        if getattr(self, slot) is not None:
+            raise ValueError(f"{owner} is already applied to this env; wrap it only once")
+        setattr(self, slot, part)
+
+    def parts(self) -> list[LayerPart]:
+        return [p for p in (self.kinds, self.gate, self.speed) if p is not None]
+
+    def set_speed_controller(self, controller: MomentumSpeedController, v_min: float) -> None:
+        self.controller = controller
+        self.v_min = float(v_min)
+
+    # --- hooks ------------------------------------------------------------------------------
+    def begin_episode(self, seed: int | None) -> None:
+        for part in self.parts():
+            if seed is not None:
+                part.reseed(seed)
+            part.begin_episode()
+
+    def on_scene(self) -> None:
+        self.time, self.frames, self._next_id = 0.0, 0, 0
+        self._road_codes = {}
+        ctrl = self.controller
+        self.tracker = ExposureTracker(ctrl.dv_self_max, ctrl.dv_other_max)
+        self.speed_clock = ControlClock(ctrl.period)
+        self.gate_clock = ControlClock(self.gate.period) if self.gate is not None else None
+        self.give_kinds()
+        if self.gate is not None:
+            road = self.env.road
+            for v in list(road.vehicles):
+                if not self._is_ego(v) and not self.gate.decided(v) and not self.gate.request(v):
+                    road.vehicles.remove(v)
+            self.gate.tick()
+        self.speed_tick()
+
+    def on_spawn(self, vehicle) -> bool:
+        if self.kinds is not None:
+            self.kinds.assign(vehicle, self._is_ego(vehicle))
+        return self.gate is None or self._is_ego(vehicle) or self.gate.request(vehicle)
+
+    def on_frame(self) -> None:
+        self.frames += 1
+        self.time = self.frames / self.env.config["simulation_frequency"]
+        self.give_kinds()
+        if self.gate is not None and self.gate_clock.due(self.time):
+            self.gate.tick()
+        if self.speed_clock.due(self.time):
+            self.speed_tick()
+        if self.speed is not None:
+            vehicles = self.env.road.vehicles
+            self.speed.hold(vehicles, [self._is_ego(v) for v in vehicles])
+
+    # --- speed tick ---------------------------------------------------------------------------
+    def _road_code(self, vehicle) -> int:
+        return self._road_codes.setdefault(vehicle.lane_index[:2], len(self._road_codes))
+
+    def arrays(self):
+        """``vehicle_arrays`` of every vehicle on the road, one road code per edge."""
+        return vehicle_arrays(self.env.road.vehicles, self._road_code)
+
+    def speed_tick(self) -> None:
+        """v*, the speed policy, dv exposure and one period of risk for every vehicle."""
+        vehicles, x, road, v, m, vmax = self.arrays()
+        if not vehicles:
+            return
+        ids = [self._id(veh) for veh in vehicles]
+        v_ref = self.controller.reference_speeds(x, road, v, m, vmax, self.v_min)
+        for veh, ref in zip(vehicles, v_ref, strict=True):
+            veh.reference_speed = float(ref)
+        if self.speed is not None:
+            self.speed.apply(vehicles, [self._is_ego(veh) for veh in vehicles])
+        dv_self, dv_other = exposure(x, road, v, m, self.controller.radius)
+        for veh, ds, do in zip(vehicles, dv_self, dv_other, strict=True):
+            veh.dv_self, veh.dv_other = float(ds), float(do)
+        self.tracker.update(self.time, self.controller.period, ids, np.ones(len(ids), bool),
+                            dv_self, dv_other)
+
+    # --- vehicles -------------------------------------------------------------------------------
+    def _is_ego(self, vehicle) -> bool:
+        return any(vehicle is ego for ego in self.env.controlled_vehicles)
+
+    def give_kinds(self) -> None:
+        """A kind for every vehicle on the road that has no mass yet."""
+        for v in self.env.road.vehicles:
+            if self.kinds is not None:
+                self.kinds.assign(v, self._is_ego(v))
+            elif getattr(v, "mass", None) is None:
+                raise ValueError(
+                    "the momentum wrappers need every vehicle to carry a mass: wrap the env in "
+                    "MassAssignment too, e.g. MomentumSpeedControl(MassAssignment(env))")
+
+    def _id(self, vehicle) -> int:
+        """The vehicle's id in this episode; registers it with the tracker on first sight."""
+        vid = getattr(vehicle, "momentum_id", None)
+        if vid is None:
+            vid = vehicle.momentum_id = self._next_id
+            self._next_id += 1
+            self.tracker.register(vid, vehicle.kind, vehicle.mass,
+                                  getattr(vehicle, "momentum_class", -1), "")
+        return vid
+
+    def ego_risk(self) -> float:
+        """risk_self + risk_other accrued so far by the controlled vehicles (m/s * s)."""
+        total = 0.0
+        for ego in self.env.controlled_vehicles:
+            rec = self.tracker.records.get(getattr(ego, "momentum_id", None))
+            if rec is not None:
+                total += rec.risk_self + rec.risk_other
+        return total
+
+    # --- info -------------------------------------------------------------------------------
+    def snapshot(self) -> dict:
+        """``info["momentum"]``: see the module docstring."""
+        self.give_kinds()  # vehicles the env added outside its spawn hook, if any
+        vehicles, x, road, v, m, _ = self.arrays()
+        dv_self, dv_other = exposure(x, road, v, m, self.controller.radius)
+        ids = [self._id(veh) for veh in vehicles]
+        records = [self.tracker.records[i] for i in ids]
+        ego = np.array([self._is_ego(veh) for veh in vehicles], dtype=bool)
+        first = self.env.vehicle  # highway-env's first controlled vehicle (None if none)
+        ego_index = next((k for k, veh in enumerate(vehicles) if veh is first), -1)
+
+        def column(name: str) -> np.ndarray:
+            return np.array([float(getattr(veh, name, np.nan)) for veh in vehicles])
+
+        info = {
+            "time": float(self.time),
+            "id": np.array(ids, dtype=int),
+            "kind": tuple(str(veh.kind) for veh in vehicles),
+            "mass": m.astype(float),
+            "speed": v.astype(float),
+            "reference_speed": column("reference_speed"),
+            "target_speed": column("target_speed"),
+            "dv_self": np.asarray(dv_self, dtype=float),
+            "dv_other": np.asarray(dv_other, dtype=float),
+            "risk_self": np.array([r.risk_self for r in records]),
+            "risk_other": np.array([r.risk_other for r in records]),
+            "ego": ego,
+            "compliant": np.array([bool(getattr(veh, "compliant", False)) for veh in vehicles],
+                                  dtype=bool),
+            "road": np.asarray(road, dtype=int),
+            "position": x.astype(float),
+            "ego_index": int(ego_index),
+        }
+        if self.gate is not None:
+            info.update(self.gate.info())
+        return info
+
+
+def momentum_layer(env: gym.Env) -> MomentumLayer:
+    """The :class:`MomentumLayer` of ``env``'s unwrapped highway-env env, made on first use.
+
+    Our own envs (``momentum-*-v0``) already carry masses, speed control and a gate; the
+    wrappers are for every other highway-env task, so they refuse ours.
+    """
+    base = env.unwrapped
+    if isinstance(base, MomentumEnv):
+        raise ValueError(
+            f"{type(base).__name__} runs its own momentum control (config keys 'speed_control', "
+            "'access_control'); the wrappers are for stock highway-env tasks")
+    layer = getattr(base, _ATTRIBUTE, None)
+    if layer is None:
+        layer = MomentumLayer(base)
+        setattr(base, _ATTRIBUTE, layer)
+    return layer
