@@ -229,6 +229,16 @@ def _risk_text(entry: Mapping[str, Any] | None, name: str) -> str:
             f"other {fnum(entry['risk_other'], '.3f')}{fci(entry.get('risk_other_ci95'))}")
 
 
+def _overlap(a: Sequence[float] | None, b: Sequence[float] | None) -> bool:
+    return bool(a and b and a[0] <= b[1] and b[0] <= a[1])
+
+
+def _tie(x: Mapping[str, Any], y: Mapping[str, Any]) -> bool:
+    """Both risks' 95 % intervals of two scenarios overlap (False without intervals)."""
+    return (_overlap(x.get("risk_self_ci95"), y.get("risk_self_ci95"))
+            and _overlap(x.get("risk_other_ci95"), y.get("risk_other_ci95")))
+
+
 def _combined_claims(comb: Mapping[str, Any] | None) -> list[Claim]:
     sec = "Combined study (Sec. IV)"
     e = {n: _sc(comb, n) for n in "ABCDEF"}
@@ -262,8 +272,10 @@ def _combined_claims(comb: Mapping[str, Any] | None) -> list[Claim]:
         f"total risk ratio B/A <= {DRASTIC}; below 0.5: partly")
 
     paper = "Both controls together (D) are the most effective in terms of safety."
-    test = "D has the lowest total risk of the scenarios run (self and other both lowest: " \
-           "agrees; total only: partly)"
+    test = ("D has the lowest total risk of the scenarios run (self and other both lowest: "
+            "agrees; total only: partly); if another scenario is lower but its 95 % intervals "
+            "of risk to self and to others both overlap D's, the two tie within the Monte "
+            "Carlo noise: partly")
     run = {n: v for n, v in e.items() if v is not None}
     if e["D"] is None or len(run) < 2:
         claims.append(Claim("combined_D_best", sec, paper, "D (or any other) not run", test,
@@ -277,8 +289,12 @@ def _combined_claims(comb: Mapping[str, Any] | None) -> list[Claim]:
                 + "; ".join(_risk_text(run[n], n) for n in run))
         if best_total == "D":
             verdict = AGREES if best_self == "D" and best_other == "D" else PARTLY
+        elif "D" in (best_self, best_other) or _tie(run["D"], run[best_total]):
+            verdict = PARTLY
+            if _tie(run["D"], run[best_total]):
+                ours += f". D and {best_total} tie within the 95 % intervals"
         else:
-            verdict = PARTLY if "D" in (best_self, best_other) else DISAGREES
+            verdict = DISAGREES
         claims.append(Claim("combined_D_best", sec, paper, ours, test, verdict))
 
     paper = "Travel times on the restricted road do not grow with control (they even " \
