@@ -107,10 +107,9 @@ def preset_logistics(study: str, scenario: str) -> list[Any]:
     return [LogisticAdmission.from_params(p) for p in setup.access.logistics]
 
 
-def _result(task: RunTask, episode) -> RunResult:
+def _result(setup, episode) -> RunResult:
     from momentum_highway.controllers.access import LogisticAdmission
 
-    setup = _setup_of(task)
     series = episode.series()
     logistics = [LogisticAdmission.from_params(p) for p in setup.access.logistics]
     return RunResult(scalars=gate_scalars(series, setup.warmup, logistics), series=series)
@@ -118,15 +117,16 @@ def _result(task: RunTask, episode) -> RunResult:
 
 def run_gate_task(task: RunTask) -> RunResult:
     """Run function of every gate study: one episode on ``task.engine``."""
-    episode = get_engine(task.engine).run_gate(_setup_of(task), task.seed)
-    return _result(task, episode)
+    setup = _setup_of(task)
+    return _result(setup, get_engine(task.engine).run_gate(setup, task.seed))
 
 
 def run_gate_batch(tasks: Sequence[RunTask]) -> list[RunResult]:
     """Batch run function: runs of one scenario stepped together by a batching engine."""
     engine = get_engine(tasks[0].engine)
-    episodes = engine.run_gate_batch([_setup_of(t) for t in tasks], [t.seed for t in tasks])
-    return [_result(t, ep) for t, ep in zip(tasks, episodes, strict=True)]
+    setups = [_setup_of(t) for t in tasks]
+    episodes = engine.run_gate_batch(setups, [t.seed for t in tasks])
+    return [_result(s, ep) for s, ep in zip(setups, episodes, strict=True)]
 
 
 def render_gate_frame(study: str, scenario: str, path: str | Path, seed: int = 0,
