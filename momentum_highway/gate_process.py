@@ -5,7 +5,8 @@ Level 1 through this one class and only adds what is its own: moving vehicles fr
 to the gate and on along main or alt. What the process owns:
 
 * **Demand.** One Bernoulli arrival per control period at the network entry, with the fleet's
-  kind, drawn for the whole run up front from the run's *demand* stream. An arrival is named
+  kind, drawn for the whole run up front from the run's *demand* stream, two uniforms per
+  tick (so a shorter run is a prefix of a longer one). An arrival is named
   by its tick (there is at most one per tick).
 * **Entry queue.** Arrivals wait, first in first out, until the engine reports that it placed
   them on the road; none is ever dropped.
@@ -13,6 +14,10 @@ to the gate and on along main or alt. What the process owns:
   momentum class; :class:`ErgodicAccessController` decides with the uniform that the *gate*
   stream drew for that arrival, so a vehicle's coin does not depend on which other vehicles
   reach the gate with it, nor on the engine.
+* **Robustness** (``setup.robustness``). Per arrival, from dedicated children of the demand
+  and gate streams (:func:`child_stream`): whether the vehicle follows the speed advice
+  (``compliant``) and the mass it declares and the controllers see (``seen_mass``,
+  ``seen_rho``: misreport and noise). Requests and admissions are counted in the true class.
 * **History.** One row per tick: ``arrivals`` (at the entry, ticks x classes), ``requests``
   and ``admitted`` (at the gate, whose timing depends on traffic), ``queue``, and the
   controller's ``pi``, ``yhat``, ``e``, ``y``. Engines add their own columns to the same row.
@@ -36,7 +41,8 @@ from momentum_highway.controllers.access import ErgodicAccessController
 from momentum_highway.physics import MomentumClasses
 from momentum_highway.scenarios import GateSetup
 
-__all__ = ["PROCESS_HISTORY_KEYS", "GateProcess", "RunStreams", "engine_seed", "run_streams"]
+__all__ = ["PROCESS_HISTORY_KEYS", "GateProcess", "RunStreams", "child_stream", "engine_seed",
+           "run_streams"]
 
 #: Columns the process writes into every tick's history row.
 PROCESS_HISTORY_KEYS: tuple[str, ...] = (
@@ -57,6 +63,16 @@ def run_streams(seed: int) -> RunStreams:
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be an int >= 0 (got {seed!r})")
     return RunStreams(*np.random.SeedSequence(int(seed)).spawn(3))
+
+
+def child_stream(parent: np.random.SeedSequence, k: int) -> np.random.SeedSequence:
+    """The k-th child of ``parent``, the same on every call (``spawn`` would move on).
+
+    Children of the demand stream: 0 compliance. Of the gate stream: 0 mass misreport, 1 mass
+    noise. Of the engine stream: 0 message loss (highway engine).
+    """
+    return np.random.SeedSequence(entropy=parent.entropy,
+                                  spawn_key=tuple(parent.spawn_key) + (int(k),))
 
 
 def engine_seed(seed: int) -> int:
@@ -96,17 +112,39 @@ class GateProcess:
         self.arrive = np.zeros(shape, bool)
         self.kind = np.full(shape, -1, np.int64)
         self.gate_u = np.ones(shape)
+        rob = setup.robustness
+        self.robustness = rob
+        #: per arrival tick: follows the speed advice (common random numbers, demand child 0)
+        self.compliant = np.ones(shape, bool)
+        mass_mult = np.ones(shape)
+        heaviest = np.array([k.mass == max(q.mass for q in fleet.kinds) for k in fleet.kinds])
         for r, seed in enumerate(seeds):
             streams = run_streams(seed)
             demand = np.random.default_rng(streams.demand)
-            # Both uniforms are drawn every tick, so the kind of the vehicle of tick k does not
-            # depend on the arrival probability or on earlier ticks' outcomes.
-            u_arrive = demand.random(self.n_ticks)
-            kinds = fleet.sample(demand, self.n_ticks)
+            # Two uniforms per tick, tick after tick: the kind of tick k's vehicle depends
+            # neither on the arrival probability nor on the run's length (a shorter run is a
+            # prefix of a longer one with the same seed).
+            u = demand.random((self.n_ticks, 2))
+            u_arrive, kinds = u[:, 0], fleet.index_of(u[:, 1])
             self.arrive[r] = u_arrive < setup.arrival_probability
             self.kind[r] = np.where(self.arrive[r], kinds, -1)
             self.gate_u[r] = np.random.default_rng(streams.gate).random(self.n_ticks)
+            # Robustness draws, one per tick from dedicated children, always drawn (so one
+            # option never moves another's numbers); with the defaults they change nothing.
+            u_comply = np.random.default_rng(child_stream(streams.demand, 0)).random(self.n_ticks)
+            self.compliant[r] = u_comply < rob.compliance
+            u_lie = np.random.default_rng(child_stream(streams.gate, 0)).random(self.n_ticks)
+            lie = (u_lie < rob.mass_misreport) & heaviest[np.maximum(self.kind[r], 0)]
+            z = np.random.default_rng(child_stream(streams.gate, 1)).standard_normal(
+                self.n_ticks)
+            noise = np.maximum(1.0 + rob.mass_noise * z, 1e-3) if rob.mass_noise > 0 else 1.0
+            mass_mult[r] = np.where(lie, rob.mass_misreport_factor, 1.0) * noise
         self.arrival_class = np.where(self.arrive, self.kind_class[np.maximum(self.kind, 0)], -1)
+        #: per arrival tick: the mass the controllers see (declared, with noise) and its
+        #: rho_max; classification at the gate uses these, the metrics the true ones.
+        safe_kind = np.maximum(self.kind, 0)
+        self.seen_mass = fleet.masses[safe_kind] * mass_mult
+        self.seen_rho = self.kind_rho[safe_kind] * mass_mult
 
         # FIFO entry queue: arrival ticks in order, and how many have arrived / entered.
         self._order = np.full(shape, self.n_ticks, np.int64)
@@ -194,7 +232,7 @@ class GateProcess:
             raise ValueError("arrivals must be ticks at which a vehicle arrived")
         cls = np.where(ok, self.arrival_class[runs, safe], 0)
         if self.controller is not None:
-            rho = np.where(ok, self.kind_rho[np.maximum(self.kind[runs, safe], 0)], 0.0)
+            rho = np.where(ok, self.seen_rho[runs, safe], 0.0)
             u = np.where(ok, self.gate_u[runs, safe], 1.0)
             admitted = self.controller.step_batch(rho, ok, u)
         else:

@@ -221,10 +221,70 @@ def get_scenario(study: str, name: str):
     return table[name]
 
 
+#: The robustness overrides (the paper's open questions), in the fields of :class:`Robustness`.
+ROBUSTNESS_KEYS: tuple[str, ...] = (
+    "compliance", "advice_delay_s", "message_loss", "mass_misreport", "mass_misreport_factor",
+    "mass_noise",
+)
+
+
+@dataclass(frozen=True)
+class Robustness(_With):
+    """Departures from the paper's ideal case; the defaults are the ideal case itself.
+
+    * ``compliance`` in [0, 1]: share of vehicles that follow the speed advice (drawn per
+      arrival); the others keep their own target speed (v_max capped by the lane).
+    * ``advice_delay_s`` >= 0 s, a multiple of the control period: the advice applied at tick
+      k is computed from the state observed at tick k - d.
+    * ``message_loss`` in [0, 1): probability that a vehicle's state report of a period is lost;
+      the controller then uses the last report it received from that vehicle.
+    * ``mass_misreport`` in [0, 1]: share of the heaviest kinds' vehicles (largest mass of the
+      fleet) that declare ``mass_misreport_factor`` (in (0, 1]) times their mass.
+    * ``mass_noise`` >= 0: relative Gaussian error (sigma) of the masses the controllers see.
+    """
+
+    compliance: float = 1.0
+    advice_delay_s: float = 0.0
+    message_loss: float = 0.0
+    mass_misreport: float = 0.0
+    mass_misreport_factor: float = 0.1
+    mass_noise: float = 0.0
+
+    def __post_init__(self) -> None:
+        inf = float("inf")
+        for name, low, high, low_open, high_open in (
+            ("compliance", 0.0, 1.0, False, False),
+            ("advice_delay_s", 0.0, inf, False, True),
+            ("message_loss", 0.0, 1.0, False, True),
+            ("mass_misreport", 0.0, 1.0, False, False),
+            ("mass_misreport_factor", 0.0, 1.0, True, False),
+            ("mass_noise", 0.0, inf, False, True),
+        ):
+            value = check_in_range(name, getattr(self, name), low, high, low_open=low_open,
+                                   high_open=high_open)
+            object.__setattr__(self, name, value)
+
+    def delay_ticks(self, period: float) -> int:
+        """``advice_delay_s`` in control periods (ValueError unless a whole multiple)."""
+        ticks = self.advice_delay_s / period
+        if abs(ticks - round(ticks)) > 1e-9:
+            raise ValueError(f"advice_delay_s must be a multiple of the control period "
+                             f"({period} s), >= 0 (got {self.advice_delay_s!r})")
+        return int(round(ticks))
+
+    @property
+    def ideal_speed_control(self) -> bool:
+        """True when speed control sees and reaches every vehicle as in the paper."""
+        return (self.compliance == 1.0 and self.advice_delay_s == 0.0
+                and self.message_loss == 0.0 and self.mass_misreport == 0.0
+                and self.mass_noise == 0.0)
+
+
 #: What a run of a gate study may change of its preset, in SI units (the "preset terms").
 GATE_OVERRIDES: tuple[str, ...] = (
     "gate_position", "access_control", "speed_control", "arrival_probability",
     "approach_lanes", "main_lanes", "dv_self_max", "dv_other_max", "radius", "v_min",
+    *ROBUSTNESS_KEYS,
 )
 
 
@@ -249,6 +309,8 @@ class GateSetup:
     v_min: float
     duration: float
     warmup: float
+    #: compliance, delays, message loss and mass errors (defaults: the paper's ideal case)
+    robustness: Robustness = field(default_factory=Robustness)
     #: the overrides this setup was resolved with (engines that rebuild from preset terms)
     overrides: Mapping[str, object] = field(default_factory=dict)
 
@@ -303,6 +365,8 @@ def resolve_gate_setup(study: str, scenario: str, overrides: Mapping[str, object
                             0.0, float("inf"), high_open=True)
     if not 0 <= warmup < duration:
         raise ValueError(f"warmup must be in [0, duration) = [0, {duration}) s (got {warmup})")
+    robustness = Robustness(**{k: ov[k] for k in ROBUSTNESS_KEYS if k in ov})
+    robustness.delay_ticks(preset.access.period)
     return GateSetup(
         study=study,
         scenario=scenario,
@@ -320,5 +384,6 @@ def resolve_gate_setup(study: str, scenario: str, overrides: Mapping[str, object
         v_min=check_in_range("v_min", ov.get("v_min", 0.0), 0.0, network.main_speed),
         duration=duration,
         warmup=warmup,
+        robustness=robustness,
         overrides=ov,
     )

@@ -83,8 +83,12 @@ class Fleet:
     def sample(self, rng: np.random.Generator, size: int | None = None):
         """Index (or indices) into ``kinds`` drawn with ``shares``."""
         u = rng.random(size)
-        idx = np.minimum(np.searchsorted(self._cum, u, side="right"), len(self.kinds) - 1)
-        return int(idx) if size is None else idx
+        return int(self.index_of(u)) if size is None else self.index_of(u)
+
+    def index_of(self, u) -> np.ndarray:
+        """Kind indices for uniforms ``u`` in [0, 1) (inverse of the cumulative shares)."""
+        return np.minimum(np.searchsorted(self._cum, np.asarray(u), side="right"),
+                          len(self.kinds) - 1)
 
     @property
     def masses(self) -> np.ndarray:

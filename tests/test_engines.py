@@ -245,3 +245,16 @@ def test_paired_difference():
     d = paired_difference({0: 1.0, 1: 3.0}, {0: 2.0, 1: 2.0})
     assert d["within_noise"] is True
     assert paired_difference({0: 1.0}, {0: None})["within_noise"] is None
+
+
+def test_a_shorter_run_is_a_prefix_of_a_longer_one():
+    """Same seed, another duration: the same demand and coins up to the shorter run's end."""
+    short, long = GateProcess(_setup(duration=200.0), 21), GateProcess(_setup(duration=900.0), 21)
+    n = short.n_ticks
+    for key in ("arrive", "kind", "gate_u", "compliant", "seen_mass"):
+        np.testing.assert_array_equal(getattr(short, key), getattr(long, key)[:, :n], key)
+    eng = get_engine("gate")
+    a = eng.run_gate(_setup(duration=200.0), 21).history
+    b = eng.run_gate(_setup(duration=900.0), 21).history
+    for key in ("arrivals", "requests", "admitted", "pi"):
+        np.testing.assert_array_equal(a[key], b[key][:n], key)

@@ -11,6 +11,11 @@ from the controller and the demand alone, so beside a traffic engine it tells ho
 each access-study number is the controller and how much is traffic. Travel times, risks and
 vehicle counts on the roads are not modelled: they are NaN in the series and None in the
 summaries, never zero. Runs are stepped together (``batch_size``), a thousand per numpy call.
+
+Robustness options (``setup.robustness``): the gate-side ones, ``mass_misreport`` (with
+``mass_misreport_factor``) and ``mass_noise``, act here through the gate process's
+classification. ``compliance``, ``advice_delay_s`` and ``message_loss`` concern speed
+control on main, which this engine does not simulate: they are accepted and ignored.
 """
 
 from __future__ import annotations

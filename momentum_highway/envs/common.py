@@ -7,6 +7,8 @@ highway-env ``simulation_frequency`` and ``policy_frequency`` are; the agent, if
 
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 from highway_env import utils
 from highway_env.envs.common.abstract import AbstractEnv
@@ -17,7 +19,7 @@ from momentum_highway.envs.observation import make_observation
 from momentum_highway.envs.rendering import MomentumViewer
 from momentum_highway.envs.vehicle import MomentumVehicle
 from momentum_highway.metrics import ExposureTracker, exposure
-from momentum_highway.scenarios import DV_OTHER_MAX_PAPER, DV_SELF_MAX_PAPER
+from momentum_highway.scenarios import DV_OTHER_MAX_PAPER, DV_SELF_MAX_PAPER, Robustness
 
 
 def vehicle_arrays(vehicles, road_code):
@@ -90,6 +92,8 @@ class MomentumEnv(AbstractEnv):
 
     # --- scene --------------------------------------------------------------------------------
     controlled_roads: tuple[tuple[str, str], ...] = ()
+    #: compliance, advice delay, message loss, seen masses; subclasses set it in ``_resolve``
+    robustness: Robustness = Robustness()
 
     def _resolve(self) -> None:
         """This episode's numbers, from the config (kept apart: never written back into it).
@@ -125,6 +129,15 @@ class MomentumEnv(AbstractEnv):
         self._crash_times: dict[int, float] = {}  # vid -> time of the crash
         self._step_risk = 0.0
         self._next_vid = 0
+        # Robust speed control (see _apply_robust_speed_control): the controller's received
+        # reports (vid -> x, road, v, v_max), the advice in transit, the loss generator.
+        self._delay_ticks = self.robustness.delay_ticks(period)
+        self._received: dict[int, tuple[float, int, float, float]] = {}
+        self._advice_queue: deque[dict[int, float]] = deque()
+        self._loss_rng: np.random.Generator | None = None
+        #: the last control tick's robust speed control: what was observed, received, fed to
+        #: the controller and delivered (None on the ideal path)
+        self.speed_control_log: dict | None = None
 
     def register_vehicle(self, vehicle, route_name: str = "", momentum_class: int = -1) -> int:
         vid = self._next_vid
@@ -218,6 +231,9 @@ class MomentumEnv(AbstractEnv):
         return vehicle_arrays(self.road.vehicles, self.controlled_road_code)
 
     def _apply_speed_control(self, arrays) -> None:
+        if self.speed_enabled and not self.robustness.ideal_speed_control:
+            self._apply_robust_speed_control(arrays)
+            return
         vehicles, x, road, v, m, vmax = arrays
         if not vehicles:
             return
@@ -226,6 +242,68 @@ class MomentumEnv(AbstractEnv):
             veh.reference_speed = float(ref) if self.speed_enabled else float(top)
             if isinstance(veh, MomentumVehicle) and not (self.config["agent"] and veh is self.vehicle):
                 veh.target_speed = veh.reference_speed
+
+    def _apply_robust_speed_control(self, arrays) -> None:
+        """Speed control with compliance, an advice delay, lost reports and seen masses.
+
+        1. Each vehicle on a controlled road reports (x, road, v, v_max); a report is lost with
+           probability ``message_loss``. The controller keeps each present vehicle's last
+           received report (vehicles that left are forgotten), never an extrapolated one.
+        2. v* is computed for the present vehicles with a received report, with the masses
+           the controllers see (``seen_mass``); one never received is in no S_i and gets no v*.
+        3. The advice computed ``advice_delay_s`` ago is delivered now; a vehicle keeps its last
+           delivered advice, or its own target speed (v_max capped by the lane) before the
+           first. Only ``compliant`` vehicles write the advice into their target speed.
+        """
+        vehicles, x, road, v, m, vmax = arrays
+        rob = self.robustness
+        if rob.message_loss > 0:
+            if self._loss_rng is None:
+                raise RuntimeError("message_loss needs a loss generator (set at reset)")
+            lost = self._loss_rng.random(len(vehicles)) < rob.message_loss
+        else:
+            lost = np.zeros(len(vehicles), bool)
+        present = {veh.vid for veh in vehicles}
+        self._received = {vid: r for vid, r in self._received.items() if vid in present}
+        for veh, xi, ri, vi, top, gone in zip(vehicles, x, road, v, vmax, lost, strict=True):
+            if not gone:
+                self._received[veh.vid] = (float(xi), int(ri), float(vi), float(top))
+        known = [veh for veh in vehicles if veh.vid in self._received]
+        ids = [veh.vid for veh in known]
+        reports = [self._received[vid] for vid in ids]
+        inputs = {
+            "vid": np.array(ids, dtype=np.int64),
+            "x": np.array([r[0] for r in reports], dtype=float),
+            "road": np.array([r[1] for r in reports], dtype=int),
+            "v": np.array([r[2] for r in reports], dtype=float),
+            "m": np.array([getattr(veh, "seen_mass", veh.mass) for veh in known], dtype=float),
+            "v_max": np.array([r[3] for r in reports], dtype=float),
+        }
+        packet: dict[int, float] = {}
+        if ids:
+            ref = self.speed_controller.reference_speeds(
+                inputs["x"], inputs["road"], inputs["v"], inputs["m"], inputs["v_max"],
+                self.v_min)
+            packet = {vid: float(r) for vid, r in zip(ids, ref, strict=True)}
+        self._advice_queue.append(packet)
+        delivered = (self._advice_queue.popleft() if len(self._advice_queue) > self._delay_ticks
+                     else {})
+        for veh, top in zip(vehicles, vmax, strict=True):
+            if veh.vid in delivered:
+                veh.advice = delivered[veh.vid]
+            advice = getattr(veh, "advice", None)
+            veh.reference_speed = float(top) if advice is None else float(advice)
+            follows = advice is not None and getattr(veh, "compliant", True)
+            if isinstance(veh, MomentumVehicle) and not (self.config["agent"] and veh is self.vehicle):
+                veh.target_speed = veh.reference_speed if follows else float(top)
+        self.speed_control_log = {
+            "time": self.time,
+            "observed": [veh.vid for veh in vehicles],
+            "received": [veh.vid for veh, gone in zip(vehicles, lost, strict=True) if not gone],
+            "input": inputs,
+            "computed": packet,
+            "delivered": delivered,
+        }
 
     def _record_exposure(self, arrays) -> None:
         vehicles, x, road, v, m, _ = arrays

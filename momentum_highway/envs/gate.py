@@ -29,7 +29,7 @@ from momentum_highway.envs.networks import (
 )
 from momentum_highway.envs.rendering import draw_text_box
 from momentum_highway.envs.vehicle import JAM_DISTANCE, MomentumVehicle
-from momentum_highway.gate_process import GateProcess, run_streams
+from momentum_highway.gate_process import GateProcess, child_stream, run_streams
 from momentum_highway.scenarios import GATE_OVERRIDES, get_scenario, resolve_gate_setup
 from momentum_highway.units import to_kmh
 
@@ -64,6 +64,13 @@ class GateEnv(MomentumEnv):
             "dv_other_max": None,  # m/s
             "radius": None,  # m
             "v_min": None,  # m/s
+            # Robustness (scenarios.Robustness; None: the ideal case of the paper)
+            "compliance": None,  # share of vehicles following v*, [0, 1]
+            "advice_delay_s": None,  # s, a multiple of control_period
+            "message_loss": None,  # probability a state report is lost, [0, 1)
+            "mass_misreport": None,  # share of the heaviest kinds declaring a lighter mass
+            "mass_misreport_factor": None,  # declared / true mass, (0, 1]
+            "mass_noise": None,  # relative sigma of the masses the controllers see
             "duration": None,  # s
             "observation": {"type": "MomentumGate"},
             "action": {"type": "DiscreteMetaAction"},
@@ -99,6 +106,7 @@ class GateEnv(MomentumEnv):
         self.v_min = setup.v_min
         self.duration = setup.duration
         self.gate_x = setup.gate_x
+        self.robustness = setup.robustness
         if cfg["control_period"] != setup.period:
             raise ValueError("control_period must equal the access controller's period "
                              f"({setup.period} s)")
@@ -117,6 +125,7 @@ class GateEnv(MomentumEnv):
             seed = int(self.np_random.integers(0, 2**63 - 1))
         self.run_seed = int(seed)
         self.process = GateProcess(self.setup, self.run_seed)
+        self._loss_rng = np.random.default_rng(child_stream(run_streams(seed).engine, 0))
         self.access = self.process.controller  # None with access control off
         self.classes = self.process.classes
         net = gate_network(self.network_cfg)
@@ -194,6 +203,8 @@ class GateEnv(MomentumEnv):
                                 v0, kind=kind, route=[ix])
             v.momentum_class = int(proc.arrival_class[0, arrival])
             v.arrival = int(arrival)
+            v.compliant = bool(proc.compliant[0, arrival])
+            v.seen_mass = float(proc.seen_mass[0, arrival])
             v.gate_decided = False
             self.road.vehicles.append(v)
             self.register_vehicle(v, "approach", v.momentum_class)
