@@ -249,3 +249,15 @@ def test_quick_reproduce_agrees_with_the_robust_claims(tmp_path):
         assert verdict[key] == AGREES, key
     # D has the lowest total risk; B and D tie on the (tiny) risk to others within noise.
     assert verdict["combined_D_best"] in (AGREES, "partly agrees")
+
+
+def test_wilson_interval_hand_values():
+    from momentum_highway.report.claims import wilson_interval
+
+    z2 = 1.959963984540054**2
+    # All-or-nothing samples have the closed forms z^2 / (n + z^2) and n / (n + z^2).
+    assert wilson_interval(0, 10) == pytest.approx((0.0, z2 / (10 + z2)))
+    assert wilson_interval(10, 10) == pytest.approx((10 / (10 + z2), 1.0))
+    lo, hi = wilson_interval(26, 30)
+    assert lo < 26 / 30 < hi and hi > 0.9  # 26 of 30 is not evidence against "90 %"
+    assert wilson_interval(None, 0) == (None, None)

@@ -8,6 +8,7 @@ disagree with the test but not be misled by it.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -105,6 +106,21 @@ def _ratio(a: float | None, b: float | None) -> float | None:
     return a / b
 
 
+def wilson_interval(k: int | None, n: int | None, z: float = 1.959963984540054
+                    ) -> tuple[float | None, float | None]:
+    """95 % Wilson score interval of a proportion k / n ((None, None) without data).
+
+    Why Wilson: it stays inside [0, 1] and is honest near 100 %, where the shares of scenario
+    A sit and where the normal interval collapses to a point.
+    """
+    if k is None or not n:
+        return None, None
+    p, n = float(k) / n, float(n)
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
 def _access_claims(acc: Mapping[str, Any] | None) -> list[Claim]:
     claims = []
     a, b, c = (_sc(acc, n) for n in "ABC")
@@ -112,17 +128,25 @@ def _access_claims(acc: Mapping[str, Any] | None) -> list[Claim]:
 
     paper = "Scenario A (low demand): practically all requests are approved, and the error " \
             "stays positive (flow below r: the road is under-used)."
-    test = f"admitted/requested >= {NEARLY_ALL:.0%} in every class and mean error > 0"
+    test = (f"admitted/requested >= {NEARLY_ALL:.0%} in every class, or short of it by no more "
+            "than the sampling noise (the 95 % Wilson interval of the pooled counts reaches "
+            f"{NEARLY_ALL:.0%}), and mean error > 0")
     if a is None:
         claims.append(Claim("access_A", sec, paper, "scenario A not run", test, NOT_TESTED))
     else:
         shares = a["admitted_share"]
+        counts = [(a.get("admitted", {}).get(k), a.get("requested", {}).get(k)) for k in shares]
+        bounds = [wilson_interval(k, n) for k, n in counts if k is not None and n]
         vals = [v for v in shares.values() if v is not None]
-        all_ok = bool(vals) and min(vals) >= NEARLY_ALL
+        all_ok = bool(vals) and (min(vals) >= NEARLY_ALL or (
+            len(bounds) == len(vals) and min(hi for _, hi in bounds) >= NEARLY_ALL))
         err = a.get("mean_error_veh_per_min")
         pos = err is not None and err > 0
         verdict = AGREES if all_ok and pos else PARTLY if all_ok or pos else DISAGREES
-        ours = ("admitted/requested " + ", ".join(f"{k} {fpct(v)}" for k, v in shares.items())
+        ours = ("admitted/requested " + ", ".join(
+            f"{k} {fpct(v)}" + (f" [{fpct(lo)}, {fpct(hi)}]" if (lo, hi) != (None, None) else "")
+            for (k, v), (lo, hi) in zip(shares.items(), [wilson_interval(*c) for c in counts],
+                                        strict=True))
                 + f"; mean error {fnum(err)} veh/min (flow {fnum(a['admitted_flow_veh_per_min'])}"
                 f" of r = {fnum(a['reference_veh_per_min'], 'g')} veh/min)")
         claims.append(Claim("access_A", sec, paper, ours, test, verdict))
