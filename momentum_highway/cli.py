@@ -109,6 +109,28 @@ def cmd_combined(args: argparse.Namespace) -> int:
     return 0 if summary["n_failed"] == 0 else 1
 
 
+def cmd_robustness(args: argparse.Namespace) -> int:
+    from momentum_highway.experiments.gate_study import parse_scenarios
+    from momentum_highway.experiments.robustness import SWEEPS, run_robustness
+
+    options = None if args.options is None else [o.strip() for o in args.options.split(",")]
+    unknown = sorted(set(options or []) - set(SWEEPS))
+    if unknown:
+        raise ValueError(f"--options: unknown {unknown}; allowed: {','.join(SWEEPS)}")
+    base = parse_scenarios(args.scenario, "ABCDEF")
+    if len(base) != 1:
+        raise ValueError("--scenario takes one combined scenario (default D)")
+    sweeps = None if options is None else {o: SWEEPS[o] for o in options}
+    doc = run_robustness(args.out, args.study, base[0], sweeps, runs=args.runs,
+                         duration=args.duration, jobs=args.jobs, seed=args.seed,
+                         engine=args.engine)
+    for option, text in doc["findings"].items():
+        print(f"{option}: {text}")
+    print(f"outputs in {args.out}: summary.json, runs.csv, manifest.json, "
+          + ", ".join(doc["figures"]))
+    return 0 if doc["n_failed"] == 0 else 1
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from momentum_highway.experiments.reproduce import reproduce
 
@@ -205,6 +227,23 @@ def build_parser() -> argparse.ArgumentParser:
                        "Sec. IV), scenarios A-F; paper size: --runs 100 --duration 3600")
     _add_study_args(p, "A,B,C,D,E,F", 5, 3600.0)
     p.set_defaults(func=cmd_combined)
+
+    p = sub.add_parser("robustness", help="sweep compliance, advice delay, message loss, mass "
+                       "misreport and mass noise on one combined scenario, paired seeds")
+    p.add_argument("--study", default="combined", choices=["combined"])
+    p.add_argument("--scenario", default="D", help="the base scenario (default D: both controls)")
+    p.add_argument("--options", default=None,
+                   help="comma list of options to sweep (default: all)")
+    p.add_argument("--runs", type=_positive_int, default=3,
+                   help="runs per sweep point (default 3)")
+    p.add_argument("--duration", type=_positive_float, default=600.0,
+                   help="simulated seconds per run (default 600)")
+    p.add_argument("--jobs", type=_positive_int, default=None,
+                   help="worker processes (default: all available cores)")
+    p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+    _add_engine_arg(p)
+    p.add_argument("--out", required=True, help="output folder (reruns resume in it)")
+    p.set_defaults(func=cmd_robustness)
 
     p = sub.add_parser("reproduce", help="every study, then report.md beside the paper's claims")
     p.add_argument("--size", default="quick", choices=["quick", "paper"],

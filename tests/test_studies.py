@@ -158,6 +158,7 @@ def test_reproduce_report_mentions_every_claim(access_summary, combined_cli, bas
     sizes = {"access": dict(ACCESS_ARGS, render_frame=False),
              "combined": dict(COMBINED_ARGS, render_frame=False),
              "access_gate": dict(ACCESS_ARGS, runs=40),
+             "robustness": {"runs": 1, "duration": 150.0, "options": ["mass_misreport"]},
              "overtake": False}
     meta = reproduce(base, sizes=sizes, jobs=2, progress=False)
     acc = json.loads((base / "access" / "summary.json").read_text())
@@ -177,6 +178,9 @@ def test_reproduce_report_mentions_every_claim(access_summary, combined_cli, bas
     assert "](curves/injury_frontal.png)" in report
     # The gate-level engine beside the highway engine, paired over the runs both have.
     assert "traffic engine beside the gate-level engine" in report
+    assert "## Robustness: where the paper stops" in report
+    assert "- **mass_misreport**: heavy vehicles (class III) make up" in report
+    assert "](robustness/robustness.png)" in report
     assert "| C | admitted_share_I |" in report and "(2) |" in report
     verdict = {c.key: c.verdict for c in claims}
     # 2 runs x 100 s after the warm-up hold about 3 requests of each class in A: one refusal

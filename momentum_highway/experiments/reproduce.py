@@ -32,6 +32,8 @@ SIZES: Mapping[str, Mapping[str, Any]] = {
         # baseline of how much of each access number is the controller and how much traffic.
         "access_gate": {"scenarios": ["A", "B", "C"], "runs": ACCESS_SCENARIOS["A"].paper_runs,
                         "duration": ACCESS_SCENARIOS["A"].duration},
+        # Every robustness option swept on combined D (paired seeds), beyond the paper.
+        "robustness": {"runs": 2, "duration": 600.0},
         "overtake": True,
         "curves": True,
     },
@@ -42,6 +44,7 @@ SIZES: Mapping[str, Mapping[str, Any]] = {
                      "duration": COMBINED_SCENARIOS["A"].duration},
         "access_gate": {"scenarios": ["A", "B", "C"], "runs": ACCESS_SCENARIOS["A"].paper_runs,
                         "duration": ACCESS_SCENARIOS["A"].duration},
+        "robustness": {"runs": 10, "duration": 1800.0},
         "overtake": True,
         "curves": True,
     },
@@ -175,6 +178,15 @@ def reproduce(out: str | os.PathLike, size: str = "quick", jobs: int | None = No
             base / "combined", comb["scenarios"], runs=int(comb["runs"]),
             duration=float(comb["duration"]), jobs=jobs, seed=seed, engine=engine,
             progress=progress, render_frame=comb.get("render_frame", True)))
+    rob = plan.get("robustness")
+    if rob:
+        from momentum_highway.experiments.robustness import SWEEPS, run_robustness
+
+        sweeps = {o: SWEEPS[o] for o in rob.get("options", SWEEPS)}
+        stage("robustness", lambda: run_robustness(
+            base / "robustness", sweeps=sweeps, runs=int(rob["runs"]),
+            duration=float(rob["duration"]), jobs=jobs, seed=seed, engine=engine,
+            progress=progress))
     meta["wall_time_s"] = time.perf_counter() - t_start
     write_json_atomic(meta, base / "reproduce.json")
     report = build_report(base)

@@ -13,6 +13,7 @@ from momentum_highway.plots.figure import (
 )
 from momentum_highway.plots.injury import plot_injury_curves
 from momentum_highway.plots.overtake import LEADER_TITLES, plot_overtake, plot_overtake_grid
+from momentum_highway.plots.robustness import plot_robustness
 from momentum_highway.plots.studies import (
     moving_average,
     plot_access_share,
@@ -38,6 +39,7 @@ __all__ = [
     "plot_overtake",
     "plot_overtake_grid",
     "plot_probability_functions",
+    "plot_robustness",
     "plot_risk",
     "plot_travel_times",
     "save_figure",

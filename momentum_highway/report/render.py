@@ -237,6 +237,17 @@ def build_report(out_dir: str | os.PathLike) -> Path:
                   "the restricted road without crashing.", ""]
         lines += _combined_table(comb) + [""]
         lines += _figs(base, "combined", comb) + [""]
+    rob = _load(base / "robustness" / "summary.json")
+    if rob:
+        lines += ["## Robustness: where the paper stops", "",
+                  f"Each option swept on {rob.get('study')} scenario {rob.get('base_scenario')} "
+                  f"({rob.get('runs_per_point')} runs per point, every point with the base "
+                  "scenario's seeds, so the sweep is paired); everything else at the paper's "
+                  "values.", ""]
+        for option, text in rob.get("findings", {}).items():
+            lines.append(f"- **{option}**: {text}")
+        lines.append("")
+        lines += _figs(base, "robustness", rob) + [""]
     if ov:
         lines += ["## Overtake case study (Sec. III-C)", ""]
         lines += _overtake_table(ov) + [""]

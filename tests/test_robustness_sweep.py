@@ -1,0 +1,51 @@
+"""The robustness sweep: paired seeds, summaries from real runs, findings, CLI errors."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from momentum_highway.cli import main
+from momentum_highway.experiments.robustness import (
+    find_crossing,
+    point_name,
+    run_robustness,
+    sweep_tasks,
+)
+from momentum_highway.experiments.runner import derive_seed
+
+
+def test_find_crossing_interpolates_linearly():
+    assert find_crossing([0.0, 1.0], [0.1, 0.3], 0.2) == pytest.approx(0.5)
+    assert find_crossing([1.0, 0.5, 0.0], [1.0, 0.9, 0.0], 0.8) == pytest.approx(
+        0.5 - 0.5 * (0.9 - 0.8) / 0.9)
+    assert find_crossing([0.0, 1.0], [0.1, 0.15], 0.2) is None
+    assert find_crossing([0.0, 1.0, 2.0], [0.1, None, 0.3], 0.2) == pytest.approx(1.0)
+
+
+def test_every_point_runs_with_the_base_scenarios_seeds():
+    tasks = sweep_tasks("combined", "D", {"compliance": (1.0, 0.5), "mass_noise": (0.1,)}, 2,
+                        200.0, 7, "highway")
+    assert [t.scenario for t in tasks] == ["compliance=1", "compliance=1", "compliance=0.5",
+                                           "compliance=0.5", "mass_noise=0.1", "mass_noise=0.1"]
+    assert {t.seed for t in tasks if t.run == 1} == {derive_seed(7, "D", 1)}
+    assert tasks[2].config["overrides"] == {"compliance": 0.5}
+    assert point_name("advice_delay_s", 2.0) == "advice_delay_s=2"
+
+
+def test_misreport_sweep_admits_more_heavy_vehicles(tmp_path):
+    doc = run_robustness(tmp_path, sweeps={"mass_misreport": (0.0, 1.0)}, runs=2,
+                         duration=300.0, jobs=2, progress=False)
+    honest, lying = doc["sweeps"]["mass_misreport"]
+    assert honest["runs"] == lying["runs"] == 2
+    # HGVs declaring 0.1 x their mass are classed II at the gate, so more of them get in.
+    assert lying["composition"]["III"] > 1.5 * honest["composition"]["III"]
+    assert "doubles" in doc["findings"]["mass_misreport"]
+    assert (tmp_path / "robustness.png").exists()
+    assert json.loads((tmp_path / "summary.json").read_text())["base_scenario"] == "D"
+
+
+def test_cli_refuses_unknown_option(tmp_path, capsys):
+    assert main(["robustness", "--options", "bribery", "--out", str(tmp_path)]) == 2
+    assert "--options" in capsys.readouterr().err
