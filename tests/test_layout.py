@@ -68,10 +68,10 @@ def test_one_class_names_function():
 
 def test_public_reexports():
     from momentum_highway import plots, report
-    from momentum_highway.plots import figure, injury, overtake, studies
+    from momentum_highway.plots import figure, injury, overtake, robustness, studies
     from momentum_highway.report import claims, render
 
-    for pkg, modules in ((plots, (figure, injury, overtake, studies)),
+    for pkg, modules in ((plots, (figure, injury, overtake, robustness, studies)),
                          (report, (claims, render))):
         for name in pkg.__all__:
             assert any(getattr(m, name, None) is getattr(pkg, name) for m in modules), name
