@@ -171,6 +171,14 @@ def _add_engine_arg(p: argparse.ArgumentParser) -> None:
                    help=f"simulator engine: {', '.join(engine_names())} (default highway)")
 
 
+def _add_run_args(p: argparse.ArgumentParser) -> None:
+    """--jobs, --seed and --engine: what every Monte Carlo command takes."""
+    p.add_argument("--jobs", type=_positive_int, default=None,
+                   help="worker processes (default: all available cores)")
+    p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+    _add_engine_arg(p)
+
+
 def _add_study_args(p: argparse.ArgumentParser, scenarios: str, runs: int,
                     duration: float) -> None:
     p.add_argument("--scenarios", default=scenarios,
@@ -179,10 +187,7 @@ def _add_study_args(p: argparse.ArgumentParser, scenarios: str, runs: int,
                    help=f"Monte Carlo runs per scenario (default {runs})")
     p.add_argument("--duration", type=_positive_float, default=None,
                    help=f"simulated seconds per run (default: the paper's {duration:g})")
-    p.add_argument("--jobs", type=_positive_int, default=None,
-                   help="worker processes (default: all available cores)")
-    p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
-    _add_engine_arg(p)
+    _add_run_args(p)
     p.add_argument("--no-frame", action="store_true", help="skip the rendered network frame")
     p.add_argument("--out", required=True, help="output folder (reruns resume in it)")
 
@@ -238,10 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="runs per sweep point (default 3)")
     p.add_argument("--duration", type=_positive_float, default=600.0,
                    help="simulated seconds per run (default 600)")
-    p.add_argument("--jobs", type=_positive_int, default=None,
-                   help="worker processes (default: all available cores)")
-    p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
-    _add_engine_arg(p)
+    _add_run_args(p)
     p.add_argument("--out", required=True, help="output folder (reruns resume in it)")
     p.set_defaults(func=cmd_robustness)
 
@@ -249,10 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--size", default="quick", choices=["quick", "paper"],
                    help="quick: a few minutes on 2 cores; paper: the paper's run counts "
                         "(prints the expected time first)")
-    p.add_argument("--jobs", type=_positive_int, default=None,
-                   help="worker processes (default: all available cores)")
-    p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
-    _add_engine_arg(p)
+    _add_run_args(p)
     p.add_argument("--out", required=True, help="output folder (reruns resume in it)")
     p.set_defaults(func=cmd_reproduce)
 
