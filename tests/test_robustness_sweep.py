@@ -49,3 +49,13 @@ def test_misreport_sweep_admits_more_heavy_vehicles(tmp_path):
 def test_cli_refuses_unknown_option(tmp_path, capsys):
     assert main(["robustness", "--options", "bribery", "--out", str(tmp_path)]) == 2
     assert "--options" in capsys.readouterr().err
+
+
+def test_misreport_finding_without_honest_heavy_vehicles_says_undefined():
+    from momentum_highway.experiments.robustness import robustness_findings
+
+    rows = [{"value": v, "risk_self": 1.0, "risk_other": 0.0, "travel_time_s": 30.0,
+             "composition": {"I": 0.5, "II": 0.5 - h, "III": h}} for v, h in ((0.0, 0.0),
+                                                                            (1.0, 0.2))]
+    text = robustness_findings({"mass_misreport": rows})["mass_misreport"]
+    assert "undefined" in text and "0.0%" in text and "20.0%" in text
