@@ -122,11 +122,15 @@ def robustness_findings(summary: Mapping[str, Sequence[Mapping[str, Any]]],
         if option == "mass_misreport":
             heavy = [(r["composition"] or {}).get("III") for r in rows]
             x2 = find_crossing(xs, heavy, 2 * heavy[0]) if heavy[0] else None
+            doubling = ("undefined (no honest heavy vehicle was admitted in this sample)"
+                        if not heavy[0] else fmt(x2, ".2f") if x2 is not None
+                        else "none in the range swept")
+            factor = Robustness().mass_misreport_factor
             findings[option] = (
                 f"heavy vehicles (class III) make up {fmt(heavy[0], '.1%')} of the admitted flow "
                 f"when every mass is declared honestly and {fmt(heavy[-1], '.1%')} when all of "
-                f"them declare {Robustness().mass_misreport_factor:g} x their mass; their share doubles at a misreporting "
-                f"share of {fmt(x2, '.2f') if x2 is not None else 'none in the range swept'}. "
+                f"them declare {factor:g} x their mass; their share doubles at a misreporting "
+                f"share of {doubling}. "
                 f"Total risk goes from {fmt(ideal)} to {fmt(totals[-1])} m/s·s.")
         elif option == "compliance" and uncontrolled_risk is not None and ideal is not None:
             # Benefit of speed control kept at compliance c: (R_uncontrolled - R(c)) /
