@@ -27,6 +27,7 @@ import numpy as np  # noqa: E402
 import pygame  # noqa: E402
 from highway_env.envs.common.graphics import EnvViewer  # noqa: E402
 
+from momentum_highway.metrics import threshold_status  # noqa: E402
 from momentum_highway.units import to_kmh  # noqa: E402
 
 
@@ -151,15 +152,22 @@ def draw_text_box(surface, lines: list[tuple[str, tuple[int, int, int]]], toplef
 
 
 def speed_lines(vehicle, dv_self_max: float, dv_other_max: float) -> list:
-    """Speed, reference speed and dv exposure of one vehicle, red when over a threshold."""
+    """Speed, reference speed and dv exposure of one vehicle; a dv line is red only when
+    over its threshold (``metrics.exceeds``) and says "at cap" when held at it."""
     ok, bad, ink = (20, 120, 20), (200, 20, 20), (20, 20, 20)
     ds, do = getattr(vehicle, "dv_self", 0.0), getattr(vehicle, "dv_other", 0.0)
+
+    def dv_line(name: str, dv: float, threshold: float) -> tuple[str, tuple[int, int, int]]:
+        status = threshold_status(dv, threshold)
+        # Three decimals: an excess just over the tolerance (0.0036 km/h) shows as one.
+        text = f"{name} = {to_kmh(dv):6.3f} / {to_kmh(threshold):.2f} km/h"
+        text += {"over": "  over", "at cap": "  at cap", "below": ""}[status]
+        return text, bad if status == "over" else ok
+
     return [
         (f"{vehicle.kind}  {vehicle.mass:.0f} kg", ink),
         (f"v = {to_kmh(vehicle.speed):5.1f} km/h   v* = "
          f"{to_kmh(getattr(vehicle, 'reference_speed', vehicle.speed)):5.1f} km/h", ink),
-        (f"dv_self = {to_kmh(ds):5.1f} / {to_kmh(dv_self_max):.2f} km/h",
-         bad if ds > dv_self_max else ok),
-        (f"dv_other = {to_kmh(do):5.1f} / {to_kmh(dv_other_max):.2f} km/h",
-         bad if do > dv_other_max else ok),
+        dv_line("dv_self", ds, dv_self_max),
+        dv_line("dv_other", do, dv_other_max),
     ]

@@ -24,6 +24,7 @@ from momentum_highway.experiments.runner import (
     make_tasks,
     run_experiment,
 )
+from momentum_highway.metrics import THRESHOLD_TOLERANCE, threshold_times
 from momentum_highway.physics import closing_speed_cap
 from momentum_highway.scenarios import OVERTAKE_PRESET, OvertakeScenario
 from momentum_highway.units import to_kmh
@@ -84,6 +85,8 @@ def summarise_trace(trace: Mapping[str, np.ndarray], params: Mapping[str, float]
     t_notice = float(t[in_range][0]) if in_range.any() else None
     passed = gap < -20.0
     dt = float(t[1] - t[0]) if t.size > 1 else 0.0
+    self_over, self_cap = threshold_times(ds, params["dv_self_max"], dt)
+    other_over, other_cap = threshold_times(do, params["dv_other_max"], dt)
     return {
         "leader": leader,
         "follower": follower,
@@ -93,8 +96,12 @@ def summarise_trace(trace: Mapping[str, np.ndarray], params: Mapping[str, float]
         "min_speed_kmh": float(to_kmh(v.min())),
         "max_dv_self_kmh": float(to_kmh(ds.max())),
         "max_dv_other_kmh": float(to_kmh(do.max())),
-        "time_dv_self_over_s": float(np.sum(ds > params["dv_self_max"]) * dt),
-        "time_dv_other_over_s": float(np.sum(do > params["dv_other_max"]) * dt),
+        # Over: beyond the threshold by more than THRESHOLD_TOLERANCE; at cap: within it.
+        "time_dv_self_over_s": self_over,
+        "time_dv_other_over_s": other_over,
+        "time_dv_self_at_cap_s": self_cap,
+        "time_dv_other_at_cap_s": other_cap,
+        "threshold_tolerance_kmh": to_kmh(THRESHOLD_TOLERANCE),
         "t_notice_s": t_notice,
         "t_passed_s": float(t[passed][0]) if passed.any() else None,
         "dv_self_max_kmh": to_kmh(params["dv_self_max"]),

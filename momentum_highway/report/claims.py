@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from momentum_highway.metrics import THRESHOLD_TOLERANCE
 from momentum_highway.report.format import fci, fnum, fpct
 
 __all__ = [
@@ -25,6 +26,7 @@ __all__ = [
     "NEAR_ZERO_ERROR_FRACTION_OF_R",
     "NOT_TESTED",
     "PARTLY",
+    "RISK_NOTE",
     "THIRD_RANGE",
     "TT_TOLERANCE",
     "VERDICTS",
@@ -42,6 +44,9 @@ NEARLY_ALL = 0.90  # admitted / requested >= 90 % counts as "nearly all"
 THIRD_RANGE = (0.2, 0.5)  # "about 1/3"
 DRASTIC = 0.2  # risk ratio <= 0.2 counts as "drastic"
 TT_TOLERANCE = 0.02  # a travel time "grows" only if it is > 2 % above A's
+#: How every risk number of the claims compares dv with its threshold (metrics.exceeds).
+RISK_NOTE = (f" (risk: a step counts only where dv exceeds its threshold by more than "
+             f"{THRESHOLD_TOLERANCE * 1e3:g} mm/s, metrics.THRESHOLD_TOLERANCE)")
 
 
 @dataclass
@@ -279,7 +284,7 @@ def _combined_claims(comb: Mapping[str, Any] | None) -> list[Claim]:
         ours = (f"{num}/A risk ratio: total {fnum(r_tot, '.3f')}, self {fnum(r_self, '.3f')}, "
                 f"other {fnum(r_other, '.3f')} ({_risk_text(e['A'], 'A')}; "
                 f"{_risk_text(e[num], num)}; m/s·s per vehicle)")
-        claims.append(Claim(key, sec, paper, ours, test, judge(r_tot)))
+        claims.append(Claim(key, sec, paper, ours, test + RISK_NOTE, judge(r_tot)))
 
     lo, hi = THIRD_RANGE
     ratio_claim(
@@ -299,7 +304,7 @@ def _combined_claims(comb: Mapping[str, Any] | None) -> list[Claim]:
     test = ("D has the lowest total risk of the scenarios run (self and other both lowest: "
             "agrees; total only: partly); if another scenario is lower but its 95 % intervals "
             "of risk to self and to others both overlap D's, the two tie within the Monte "
-            "Carlo noise: partly")
+            "Carlo noise: partly" + RISK_NOTE)
     run = {n: v for n, v in e.items() if v is not None}
     if e["D"] is None or len(run) < 2:
         claims.append(Claim("combined_D_best", sec, paper, "D (or any other) not run", test,
@@ -349,7 +354,7 @@ def _combined_claims(comb: Mapping[str, Any] | None) -> list[Claim]:
          "than without (F): D has the lower risk."),
     ):
         test = (f"total risk {x} < {y}; the admitted flows within 15 % of each other (else the "
-                "comparison is not like for like: partly)")
+                "comparison is not like for like: partly)" + RISK_NOTE)
         if e[x] is None or e[y] is None:
             claims.append(Claim(key, sec, paper, f"{x} or {y} not run", test, NOT_TESTED))
             continue

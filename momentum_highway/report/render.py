@@ -13,10 +13,16 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from momentum_highway.metrics import THRESHOLD_TOLERANCE
 from momentum_highway.report.claims import DISAGREES, PARTLY, VERDICTS, evaluate_claims
 from momentum_highway.report.format import fci, fnum, fpct
+from momentum_highway.units import to_kmh
 
 __all__ = ["build_report"]
+
+#: The one tolerance of every comparison with a dv threshold, as the report states it.
+_TOLERANCE_TEXT = (f"{THRESHOLD_TOLERANCE * 1e3:g} mm/s ({to_kmh(THRESHOLD_TOLERANCE):g} km/h, "
+                   "`metrics.THRESHOLD_TOLERANCE`)")
 
 
 def _load(path: Path) -> dict[str, Any] | None:
@@ -131,14 +137,18 @@ def _safety_tables(comb: Mapping[str, Any]) -> list[str]:
 
 def _overtake_table(ov: Mapping[str, Any]) -> list[str]:
     rows = ["| leader / follower | v* of the formula [km/h] | speed alongside [km/h] | "
-            "max dv self [km/h] | max dv other [km/h] | min TTC follower / leader [s] | "
-            "overtaken | crashed |",
-            "|---|---|---|---|---|---|---|---|"]
+            "max dv self [km/h] | max dv other [km/h] | dv self over / at cap [s] | "
+            "dv other over / at cap [s] | min TTC follower / leader [s] | overtaken | crashed |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
     for key, s in ov.get("scenes", {}).items():
         rows.append(f"| {key} | {fnum(s.get('expected_reference_kmh'), '.1f')} | "
                     f"{fnum(s.get('speed_alongside_kmh'), '.1f')} | "
                     f"{fnum(s.get('max_dv_self_kmh'), '.1f')} | "
                     f"{fnum(s.get('max_dv_other_kmh'), '.1f')} | "
+                    f"{fnum(s.get('time_dv_self_over_s'), '.1f')} / "
+                    f"{fnum(s.get('time_dv_self_at_cap_s'), '.1f')} | "
+                    f"{fnum(s.get('time_dv_other_over_s'), '.1f')} / "
+                    f"{fnum(s.get('time_dv_other_at_cap_s'), '.1f')} | "
                     f"{fnum(s.get('min_ttc_follower_s'), '.1f')} / "
                     f"{fnum(s.get('min_ttc_leader_s'), '.1f')} | {s.get('overtaken')} | "
                     f"{s.get('crashed')} |")
@@ -285,7 +295,9 @@ def build_report(out_dir: str | os.PathLike) -> Path:
     if comb:
         lines += ["## Combined study: numbers", "",
                   "Risk: mean over vehicles that drove on the restricted road of the time "
-                  "integral of max(0, dv - threshold) (m/s·s), averaged over runs, 95 % t "
+                  "integral of max(0, dv - threshold) (m/s·s), a step counting only when dv "
+                  f"exceeds its threshold by more than {_TOLERANCE_TEXT}, averaged over runs, "
+                  "95 % t "
                   "interval over runs (none with one run). Travel time: vehicles that completed "
                   "the restricted road without crashing.", ""]
         lines += _combined_table(comb) + [""]
@@ -325,6 +337,9 @@ def build_report(out_dir: str | os.PathLike) -> Path:
         lines += _figs(base, "robustness", rob) + [""]
     if ov:
         lines += ["## Overtake case study (Sec. III-C)", "",
+                  "Over: dv above its threshold by more than "
+                  f"{_TOLERANCE_TEXT}; at cap: within it (a follower held at v* sits at "
+                  "its cap, not over it). "
                   "Min TTC: to the vehicle ahead on the same (or target) lane; n/a: it never "
                   "closed on one (the follower overtakes from the other lane, and the leader "
                   "has a vehicle ahead only once the follower cuts in ahead of it).", ""]
