@@ -377,13 +377,61 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _prepare_out(out: str | Path) -> None:
-    try:
-        Path(out).mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ValueError(f"--out {out} cannot be created: {exc.strerror or exc}") from exc
-    if not Path(out).is_dir():
-        raise ValueError(f"--out {out} is not a folder")
+#: What `report` reads in its folder; with none of them there is nothing to report on.
+_REPORT_INPUTS = ("access/summary.json", "combined/summary.json", "overtake/summary.json",
+                  "curves/summary.json", "reproduce.json")
+#: Commands whose finished runs stay in --out and are resumed by the same command.
+_RESUMABLE = frozenset({"access", "combined", "robustness", "sweep", "reproduce",
+                        "validate-engines", "overtake"})
+
+
+def _resumable(args: argparse.Namespace) -> bool:
+    # A single overtake scene is one run, not a resumable set of them.
+    return args.command in _RESUMABLE and (args.command != "overtake" or args.all)
+
+
+def _prepare_out(args: argparse.Namespace, argv: list[str] | None):
+    """The --out folder as a context: checked, created if missing, locked while we write.
+
+    Removed again on exit if this command created it and wrote nothing into it (a refusal
+    after parsing leaves nothing behind). ``report`` only reads the folder's studies: it needs
+    an existing folder with at least one, takes no lock (it may look at a folder that another
+    command is still filling, and says so), and writes its report.md atomically.
+    """
+    import shlex
+
+    from momentum_highway.outdir import OutDir, OutDirError, lock_holder
+
+    command = shlex.join(["momentum-highway", *(sys.argv[1:] if argv is None else argv)])
+    if args.command != "report":
+        return OutDir(args.out, command=command)
+    out = OutDir(args.out, command=command, lock=False, create=False)
+    if not out.path.is_dir():
+        raise OutDirError(f"--out {args.out}: no such folder")
+    if not any((out.path / name).is_file() for name in _REPORT_INPUTS):
+        raise OutDirError(f"--out {args.out} holds no study to report on (none of "
+                          f"{', '.join(_REPORT_INPUTS)}); run `momentum-highway reproduce "
+                          f"--out {args.out}` first")
+    holder = lock_holder(out.path)
+    if holder is not None:
+        print(f"momentum-highway report: note: {args.out} is still being written by "
+              f"{holder.describe()}; the report covers what is finished so far",
+              file=sys.stderr)
+    return out
+
+
+def _os_error_line(exc: OSError, args: argparse.Namespace) -> str:
+    from momentum_highway.resultio import ResultWriteError
+
+    # OSError's own text is "[Errno 28] No space left on device: 'path'"; say it plainly.
+    if isinstance(exc, ResultWriteError) or not exc.strerror:
+        line = str(exc)
+    else:
+        line = f"{exc.filename}: {exc.strerror}" if exc.filename else exc.strerror
+    if _resumable(args):
+        line += (f"; the runs finished so far stay in {args.out} (rerun the same command to "
+                 "resume)")
+    return line
 
 
 def _check_scheduler(args: argparse.Namespace) -> None:
@@ -405,18 +453,34 @@ def _check_scheduler(args: argparse.Namespace) -> None:
 def main(argv: list[str] | None = None) -> int:
     from momentum_highway.engines import EngineUnavailable
     from momentum_highway.experiments.runner import ExecutorUnavailable
+    from momentum_highway.interrupts import (
+        interrupt_exit_code,
+        interrupt_signal_name,
+        termination_as_interrupt,
+    )
 
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        if getattr(args, "out", None) is not None:
-            _prepare_out(args.out)
-        _check_scheduler(args)
-        return int(args.func(args) or 0)
+        # SIGTERM unwinds like Ctrl-C, so the lock, the workers and the files are left in order.
+        with termination_as_interrupt(), _prepare_out(args, argv):
+            _check_scheduler(args)
+            return int(args.func(args) or 0)
     except (ValueError, EngineUnavailable, ExecutorUnavailable) as exc:
         # Bad input is the user's to fix: say what and where, without a traceback.
         print(f"momentum-highway {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:
+        # A file that cannot be written (disk full, read-only folder): which, and why.
+        print(f"momentum-highway {args.command}: error: {_os_error_line(exc, args)}",
+              file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (interrupts.Terminated)
+        kept = (f"; finished runs stay in {args.out}, rerun the same command to resume"
+                if _resumable(args) else "")
+        print(f"momentum-highway {args.command}: interrupted by {interrupt_signal_name(exc)}"
+              f"{kept}", file=sys.stderr)
+        return interrupt_exit_code(exc)
 
 
 if __name__ == "__main__":

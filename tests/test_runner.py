@@ -204,6 +204,136 @@ def test_resume_reruns_when_series_file_is_missing(tmp_path):
     assert set(res.load_series("A", 0)) == {"t", "x"}
 
 
+def _truncate(path):
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+
+
+def _flip_a_byte(path):
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # same size: only the checksum can tell
+    path.write_bytes(bytes(data))
+
+
+def _drop_digest_and_truncate(path):
+    # A record written before records carried the .npz digest: checked the slow way.
+    json_path = path.with_suffix(".json")
+    record = json.loads(json_path.read_text())
+    del record["npz"]
+    json_path.write_text(json.dumps(record))
+    _truncate(path)
+
+
+def _other_runs_record(path):
+    record = json.loads(path.read_text())
+    record["run"] = 0  # run 1's file holds run 0's record (a bad copy, say)
+    path.write_text(json.dumps(record))
+
+
+DAMAGE = {
+    "npz truncated": (1, _truncate),
+    "npz corrupt, same size": (1, _flip_a_byte),
+    "npz missing": (1, lambda p: p.unlink()),
+    "npz truncated, record without digest": (1, _drop_digest_and_truncate),
+    "json truncated": (0, _truncate),
+    "json not a record": (0, lambda p: p.write_text("[1, 2, 3]\n")),
+    "json of another run": (0, _other_runs_record),
+    "json without scalars": (0, lambda p: p.write_text(json.dumps(
+        {k: v for k, v in json.loads(p.read_text()).items() if k != "scalars"}))),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(DAMAGE))
+def test_resume_redoes_a_damaged_run_and_names_the_file(kind, tmp_path, capsys):
+    tasks = _tasks(runs=3)  # 6 tasks
+    first = run_experiment(tasks, toy_run, tmp_path, jobs=1, progress=False)
+    which, damage = DAMAGE[kind]
+    bad = run_files(tmp_path, "A", 1)[which]
+    damage(bad)
+    capsys.readouterr()
+
+    again = run_experiment(tasks, toy_run, tmp_path, jobs=1, progress=False)
+    err = capsys.readouterr().err
+    assert (again.n_ok, again.n_skipped) == (6, 5)
+    assert [path for path, _ in again.damaged] == [bad]
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith(f"warning: {bad}:"), err
+    assert _stable(again.records) == _stable(first.records)
+    for t in tasks:  # every series loads again, the redone one too
+        np.testing.assert_array_equal(again.load_series(t.scenario, t.run)["x"],
+                                      first.load_series(t.scenario, t.run)["x"])
+    assert run_experiment(tasks, toy_run, tmp_path, jobs=1, progress=False).n_skipped == 6
+    assert capsys.readouterr().err == ""
+
+
+def test_a_damaged_npz_is_refused_by_name_when_read(tmp_path):
+    from momentum_highway.experiments.runfiles import DamagedRunError
+    from momentum_highway.experiments.summaries import load_run_series
+
+    res = run_experiment(_tasks(runs=1), toy_run, tmp_path, jobs=1, progress=False)
+    npz = run_files(tmp_path, "B", 0)[1]
+    _truncate(npz)
+    with pytest.raises(DamagedRunError, match=f"{npz}: truncated"):
+        load_run_series(tmp_path, res.records[1])
+    with pytest.raises(DamagedRunError, match="truncated"):
+        res.load_series("B", 0)
+    npz.unlink()
+    with pytest.raises(DamagedRunError, match=f"{npz}: missing"):
+        load_run_series(tmp_path, res.records[1])
+
+
+def test_the_record_holds_the_size_and_crc32_of_its_npz(tmp_path):
+    res = run_experiment(_tasks(runs=1), toy_run, tmp_path, jobs=1, progress=False)
+    npz = run_files(tmp_path, "A", 0)[1]
+    data = npz.read_bytes()
+    assert res.records[0]["npz"] == {"size_bytes": len(data), "crc32": zlib.crc32(data)}
+    # The same arrays give the same bytes (no timestamps), so the digest is reproducible.
+    other = run_experiment(_tasks(runs=1), toy_run, tmp_path / "again", jobs=2, progress=False)
+    assert run_files(tmp_path / "again", "A", 0)[1].read_bytes() == data
+    assert other.records[0]["npz"] == res.records[0]["npz"]
+
+
+def test_many_damaged_runs_are_named_up_to_a_limit(tmp_path, capsys):
+    tasks = make_tasks("toy", {"A": {"n": 4}}, runner_mod.MAX_DAMAGE_LINES + 5, 3, "none")
+    run_experiment(tasks, toy_run, tmp_path, jobs=1, progress=False)
+    for t in tasks:
+        _truncate(run_files(tmp_path, t.scenario, t.run)[1])
+    capsys.readouterr()
+    again = run_experiment(tasks, toy_run, tmp_path, jobs=1, progress=False)
+    lines = capsys.readouterr().err.splitlines()
+    assert len(again.damaged) == len(tasks) and again.n_skipped == 0
+    assert len(lines) == runner_mod.MAX_DAMAGE_LINES + 1
+    assert lines[-1].startswith("warning: 5 more damaged run(s)")
+
+
+def test_runs_made_with_other_inputs_are_redone_with_one_note(tmp_path, capsys):
+    run_experiment(_tasks(runs=3), toy_run, tmp_path, jobs=1, progress=False)
+    capsys.readouterr()
+    res = run_experiment(_tasks(root_seed=99, runs=3), toy_run, tmp_path, jobs=1,
+                         progress=False)
+    err = capsys.readouterr().err.splitlines()
+    assert res.n_skipped == 0 and res.damaged == []
+    assert err == [f"note: 6 run(s) under {tmp_path / 'runs'} were made with another seed, "
+                   "config, engine or study and are done again"]
+
+
+def test_a_file_that_cannot_be_written_names_itself_and_keeps_finished_runs(tmp_path):
+    from momentum_highway.resultio import ResultWriteError
+
+    tasks = _tasks(runs=2)
+    run_experiment(tasks[:2], toy_run, tmp_path, jobs=1, progress=False)  # A 0 and 1
+    kept = {p: p.stat().st_mtime_ns for p in (tmp_path / "runs" / "A").iterdir()}
+    blocker = tmp_path / "runs" / "B"  # a file where the runs of B should go
+    blocker.write_text("not a folder\n")
+    with pytest.raises(ResultWriteError) as info:
+        run_experiment(tasks, toy_run, tmp_path, jobs=2, progress=False)
+    assert str(info.value).startswith(f"cannot write {tmp_path / 'runs' / 'B'}/run_0000")
+    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "runs" / "A").iterdir()} == kept
+    assert _no_temp_files(tmp_path)
+    blocker.unlink()
+    assert run_experiment(tasks, toy_run, tmp_path, jobs=1, progress=False).n_skipped == 2
+
+
 # ---------------------------------------------------------------- failures
 
 

@@ -47,3 +47,12 @@ def scalars_only_run(task: RunTask) -> RunResult:
 def bad_result_run(task: RunTask) -> RunResult:
     """Returns a scalar of an unsupported type: recorded as an error, not a crash."""
     return RunResult(scalars={"bad": [1, 2, 3]})
+
+
+def sleepy_run(task: RunTask) -> RunResult:
+    """Like :func:`toy_run` after ``config["sleep_s"]`` s: a run that is still going when the
+    test interrupts the experiment."""
+    import time
+
+    time.sleep(float(task.config.get("sleep_s", 0.0)))
+    return toy_run(task)

@@ -15,8 +15,17 @@ Why it is built this way:
 * **Crash safety and resume.** Each finished run is written at once to
   ``out_dir/runs/<scenario>/run_<run:05d>.json`` (plus ``.npz`` for time series), atomically
   (temp file in the same folder + ``os.replace``), and the JSON is written last, so its
-  presence marks a complete run. Rerunning the same command skips runs already done with the
-  same seed, config and engine; failed runs are retried.
+  presence marks a complete run; it records the size and CRC32 of its ``.npz``. Rerunning the
+  same command skips runs already done with the same seed, config and engine whose files are
+  intact (:func:`~momentum_highway.experiments.runfiles.check_run`); failed runs are retried,
+  and a damaged run (a truncated or corrupt file, a missing ``.npz``) is done again with one
+  warning line naming the file. A file that cannot be written (disk full, a read-only
+  folder) stops the experiment with :class:`~momentum_highway.resultio.ResultWriteError`
+  naming it; every run finished before stays.
+* **No orphans.** Local worker processes die with this process however it ends (SIGKILL
+  included; :mod:`~momentum_highway.experiments.workers`), and an interrupted experiment
+  (KeyboardInterrupt, or SIGTERM turned into one by :mod:`momentum_highway.interrupts`)
+  kills its running workers instead of waiting for them.
 * **Failure isolation.** An exception in one run is recorded in that run's JSON (type,
   message, traceback) with ``status: "error"``; the other runs go on.
 * **Workers compute, the client writes.** Local processes, a LocalCluster or a remote Dask
@@ -36,7 +45,6 @@ import contextlib
 import csv
 import datetime as _dt
 import io
-import json
 import multiprocessing
 import os
 import platform
@@ -53,20 +61,38 @@ from typing import Any
 
 import numpy as np
 
+from momentum_highway.experiments.runfiles import (
+    DamagedRunError,
+    check_run,
+    check_scenario_name,
+    read_record,
+    read_series,
+    run_files,
+)
+from momentum_highway.experiments.workers import (
+    bind_to_parent,
+    stop_local_cluster,
+    stop_pool,
+    watch_parent,
+)
 from momentum_highway.resultio import (
+    ResultWriteError,
     atomic_write,
     to_jsonable,
     write_json_atomic,
     write_npz_atomic,
+    write_npz_checked,
 )
 
 __all__ = [
     "CSV_BASE_COLUMNS",
     "BatchRunFn",
+    "DamagedRunError",
     "ExecutorUnavailable",
     "ExperimentResult",
     "RunFn",
     "RunResult",
+    "ResultWriteError",
     "RunTask",
     "SCHEDULER_TIMEOUT_S",
     "connect_scheduler",
@@ -145,20 +171,6 @@ RunFn = Callable[[RunTask], RunResult]
 BatchRunFn = Callable[[Sequence[RunTask]], Sequence["RunResult | BaseException"]]
 
 
-def _check_scenario_name(name: str) -> str:
-    # The name becomes a folder under runs/: refuse anything that could escape it.
-    if (
-        not isinstance(name, str)
-        or not name
-        or name in (".", "..")
-        or any(ch in name for ch in ("/", "\\", "\0"))
-    ):
-        raise ValueError(
-            f"scenario name must be a non-empty string usable as a folder name, got {name!r}"
-        )
-    return name
-
-
 def derive_seed(root_seed: int, scenario: str, run: int) -> int:
     """Seed of run ``run`` of ``scenario``: a function of these three values only.
 
@@ -173,7 +185,7 @@ def derive_seed(root_seed: int, scenario: str, run: int) -> int:
         raise ValueError(f"root_seed must be >= 0, got {root_seed}")
     if isinstance(run, bool) or not isinstance(run, (int, np.integer)) or run < 0:
         raise ValueError(f"run must be an int >= 0, got {run!r}")
-    key = zlib.crc32(_check_scenario_name(scenario).encode("utf-8"))
+    key = zlib.crc32(check_scenario_name(scenario).encode("utf-8"))
     seq = np.random.SeedSequence(int(root_seed), spawn_key=(key, int(run)))
     return int(seq.generate_state(1)[0])
 
@@ -201,7 +213,7 @@ def make_tasks(
             raise ValueError("run indices must be unique")
     tasks = []
     for name, config in scenarios.items():
-        _check_scenario_name(name)
+        check_scenario_name(name)
         if not isinstance(config, Mapping):
             raise TypeError(f"config of scenario {name!r} must be a mapping")
         for run in run_ids:
@@ -221,38 +233,6 @@ def make_tasks(
 # --------------------------------------------------------------------------------------------
 # JSON / NPZ helpers
 # --------------------------------------------------------------------------------------------
-
-
-def run_files(out_dir: str | os.PathLike[str], scenario: str, run: int) -> tuple[Path, Path]:
-    """Paths ``(json, npz)`` of one run's result files under ``out_dir``."""
-    base = Path(out_dir) / "runs" / _check_scenario_name(scenario) / f"run_{int(run):05d}"
-    return base.with_suffix(".json"), base.with_suffix(".npz")
-
-
-def _read_record(path: Path) -> dict[str, Any] | None:
-    try:
-        with open(path, encoding="utf-8") as fh:
-            record = json.load(fh)
-    except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError):
-        return None
-    return record if isinstance(record, dict) else None
-
-
-def _is_done(task: RunTask, out_dir: Path) -> dict[str, Any] | None:
-    """The stored record if ``task`` already finished OK with the same inputs, else None."""
-    json_path, npz_path = run_files(out_dir, task.scenario, task.run)
-    record = _read_record(json_path)
-    if record is None or record.get("status") != "ok":
-        return None
-    if (
-        record.get("seed") != task.seed
-        or record.get("config") != to_jsonable(task.config)  # tasks built by hand too
-        or record.get("engine") != task.engine
-    ):
-        return None
-    if record.get("series") and not npz_path.exists():
-        return None
-    return record
 
 
 def _utc_now() -> str:
@@ -296,9 +276,16 @@ def _error_info(exc: BaseException, tb: str | None = None) -> dict[str, str]:
     }
 
 
+def _unlink(path: Path) -> None:
+    try:
+        path.unlink(missing_ok=True)
+    except OSError as exc:
+        raise ResultWriteError(exc.errno, exc.strerror or str(exc), str(path)) from exc
+
+
 def _write_error(task: RunTask, out_dir: Path, error: dict[str, str], wall: float) -> None:
     json_path, npz_path = run_files(out_dir, task.scenario, task.run)
-    npz_path.unlink(missing_ok=True)  # a stale .npz from an earlier run must not be mistaken
+    _unlink(npz_path)  # a stale .npz from an earlier run must not be mistaken
     record = {
         **_task_fields(task),
         "status": "error",
@@ -325,9 +312,12 @@ def _store(task: RunTask, result: Any, root: Path, wall: float, durable: bool = 
         scalars = _clean_scalars(result.scalars)
         series = dict(result.series or {})
         if series:
-            write_npz_atomic(series, npz_path, durable=durable)
+            digest = write_npz_checked(series, npz_path, durable=durable).to_json()
         else:
-            npz_path.unlink(missing_ok=True)
+            digest = None
+            _unlink(npz_path)
+    except ResultWriteError:
+        raise  # the folder cannot take files: no other run can be stored either
     except Exception as exc:
         tb = "".join(traceback.format_exception(exc))
         _write_error(task, root, _error_info(exc, tb), wall)
@@ -340,6 +330,7 @@ def _store(task: RunTask, result: Any, root: Path, wall: float, durable: bool = 
         "config": task.config,
         "scalars": scalars,
         "series": sorted(series),
+        "npz": digest,  # size and CRC32: resume trusts the .npz only if it still matches
         "error": None,
     }
     write_json_atomic(record, json_path, durable=durable)  # last: marks the run complete
@@ -471,7 +462,7 @@ def load_records(out_dir: str | os.PathLike[str]) -> list[dict[str, Any]]:
     runs_dir = Path(out_dir) / "runs"
     records = []
     for path in sorted(runs_dir.glob("*/run_*.json")):
-        record = _read_record(path)
+        record = read_record(path)
         if record is not None:
             records.append(record)
     records.sort(key=lambda r: (str(r.get("scenario")), int(r.get("run", -1))))
@@ -492,6 +483,8 @@ class ExperimentResult:
     n_failed: int
     n_skipped: int
     wall_time: float
+    #: Runs found damaged on resume and done again: (the bad file, what was wrong with it).
+    damaged: list[tuple[Path, str]] = field(default_factory=list)
 
     @property
     def n_ran(self) -> int:
@@ -509,16 +502,13 @@ class ExperimentResult:
     def load_series(self, scenario: str, run: int) -> dict[str, np.ndarray]:
         """Time series of one run (empty dict if the run stored none).
 
-        Raises KeyError if the run has no successful record in this folder.
+        Raises KeyError if the run has no successful record in this folder, and
+        :class:`DamagedRunError` if its ``.npz`` is damaged.
         """
-        json_path, npz_path = run_files(self.out_dir, scenario, run)
-        record = _read_record(json_path)
+        record = read_record(run_files(self.out_dir, scenario, run)[0])
         if record is None or record.get("status") != "ok":
             raise KeyError(f"no successful run {run} of scenario {scenario!r} in {self.out_dir}")
-        if not record.get("series"):
-            return {}
-        with np.load(npz_path, allow_pickle=False) as data:
-            return {key: data[key] for key in data.files}
+        return read_series(self.out_dir, record)
 
     def write_csv(self, path: str | os.PathLike[str] | None = None) -> Path:
         """Write ``runs.csv`` (default: ``out_dir/runs.csv``)."""
@@ -676,9 +666,12 @@ def run_experiment(
     Whatever the executor, workers only compute: each returns its runs' results to this
     process, which writes them (npz first, JSON last, atomically) as they arrive, so workers
     need no shared file system and an interrupted experiment keeps every run that landed.
-    A task is skipped when its JSON exists with status "ok" and the same seed, config and
-    engine (and its ``.npz`` exists if it recorded series); errors are retried. Results do not
-    depend on ``jobs``, ``executor`` or ``scheduler``, since each run uses only its own seed.
+    A task is skipped when its JSON exists with status "ok" and the same seed, config, engine
+    and study, and its ``.npz`` (if it recorded series) matches the size and CRC32 in the JSON;
+    errors are retried, and a damaged run is done again with one line on stderr naming the
+    file (listed in ``ExperimentResult.damaged``). A file that cannot be written raises
+    :class:`ResultWriteError` at once (the runs written before stay). Results do not depend on
+    ``jobs``, ``executor`` or ``scheduler``, since each run uses only its own seed.
     """
     if executor not in _EXECUTORS:
         raise ValueError(f"executor must be one of {_EXECUTORS}, got {executor!r}")
@@ -695,7 +688,7 @@ def run_experiment(
     for task in tasks:
         if not isinstance(task, RunTask):
             raise TypeError(f"tasks must be RunTask, got {type(task).__name__}")
-        key = (_check_scenario_name(task.scenario), task.run)
+        key = (check_scenario_name(task.scenario), task.run)
         if key in seen:
             raise ValueError(f"duplicate task: scenario {task.scenario!r}, run {task.run}")
         seen.add(key)
@@ -703,7 +696,7 @@ def run_experiment(
     root = Path(out_dir)
     root.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    pending = [t for t in tasks if _is_done(t, root) is None]
+    pending, damaged = _pending_tasks(tasks, root)
     n_skipped = len(tasks) - len(pending)
     if desc is None and tasks:
         desc = tasks[0].study
@@ -729,7 +722,7 @@ def run_experiment(
 
     records = []
     for task in tasks:
-        record = _read_record(run_files(root, task.scenario, task.run)[0])
+        record = read_record(run_files(root, task.scenario, task.run)[0])
         if record is None:  # should not happen: every task ends with a JSON file
             record = {
                 **_task_fields(task),
@@ -749,12 +742,48 @@ def run_experiment(
         n_failed=len(records) - n_ok,
         n_skipped=n_skipped,
         wall_time=time.perf_counter() - t0,
+        damaged=damaged,
     )
+
+
+#: Damaged runs named one per line on resume; beyond this many, one line counts the rest.
+MAX_DAMAGE_LINES = 20
+
+
+def _pending_tasks(tasks: Sequence[RunTask], root: Path
+                   ) -> tuple[list[RunTask], list[tuple[Path, str]]]:
+    """Tasks still to run, and the damaged runs among them (each named on stderr).
+
+    Why print here, not warn: the runner is what a long command shows its user, and a damaged
+    file must be seen (one line each), not filtered by a warnings configuration.
+    """
+    pending: list[RunTask] = []
+    damaged: list[tuple[Path, str]] = []
+    n_changed = 0
+    for task in tasks:
+        check = check_run(task, root)
+        if check.state == "done":
+            continue
+        pending.append(task)
+        if check.state == "changed":
+            n_changed += 1
+        elif check.state == "damaged":
+            damaged.append((check.path, check.reason))
+            if len(damaged) <= MAX_DAMAGE_LINES:
+                print(check.warning(), file=sys.stderr)
+    if len(damaged) > MAX_DAMAGE_LINES:
+        print(f"warning: {len(damaged) - MAX_DAMAGE_LINES} more damaged run(s) under "
+              f"{root / 'runs'}; they are done again", file=sys.stderr)
+    if n_changed:
+        print(f"note: {n_changed} run(s) under {root / 'runs'} were made with another seed, "
+              "config, engine or study and are done again", file=sys.stderr)
+    return pending, damaged
 
 
 def _run_pool(units, fn, batched, root, jobs, bar, mp_context) -> None:
     ctx = multiprocessing.get_context(mp_context) if mp_context else None
-    pool = cf.ProcessPoolExecutor(max_workers=min(jobs, len(units)), mp_context=ctx)
+    pool = cf.ProcessPoolExecutor(max_workers=min(jobs, len(units)), mp_context=ctx,
+                                  initializer=bind_to_parent, initargs=(os.getpid(),))
     try:
         # Submit before creating the bar: with the fork start method the workers then start
         # before tqdm's refresh thread (when this is the process's first bar).
@@ -765,7 +794,8 @@ def _run_pool(units, fn, batched, root, jobs, bar, mp_context) -> None:
                 _collect(fut.result, unit, root)
                 pbar.update(len(unit))
     except BaseException:
-        pool.shutdown(wait=False, cancel_futures=True)
+        # Interrupted, or the folder cannot take files: what is running would be lost anyway.
+        stop_pool(pool)
         raise
     pool.shutdown(wait=True)
 
@@ -789,10 +819,13 @@ def _collect(get_result: Callable[[], Any], unit: list[RunTask], root: Path) -> 
 def _run_dask(units, fn, batched, root, jobs, bar, scheduler, one_run_per_process) -> None:
     distributed = _import_distributed()
     with contextlib.ExitStack() as stack:
+        cluster = None
         if scheduler is None:
             cluster = stack.enter_context(distributed.LocalCluster(
                 n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None))
             client = stack.enter_context(distributed.Client(cluster, set_as_default=False))
+            # Our own worker processes: they die with this one (a remote cluster's are not ours).
+            client.run(watch_parent, os.getpid())
         else:
             client = stack.enter_context(
                 connect_scheduler(scheduler, one_run_per_process=one_run_per_process))
@@ -807,8 +840,11 @@ def _run_dask(units, fn, batched, root, jobs, bar, scheduler, one_run_per_proces
                     fut.release()  # the worker may drop the result now
                     pbar.update(len(unit))
         except BaseException:
-            # Interrupted: take the remaining work back off a shared cluster.
+            # Interrupted: take the remaining work back off a shared cluster, and stop our
+            # own workers now rather than after their running tasks.
             client.cancel(list(futures))
+            if cluster is not None:
+                stop_local_cluster(cluster)
             raise
 
 

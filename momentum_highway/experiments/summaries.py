@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from momentum_highway.experiments.runner import run_files
+from momentum_highway.experiments.runfiles import read_series
 from momentum_highway.physics import class_names
 
 __all__ = [
@@ -198,12 +198,12 @@ def safety_scalars(series: Mapping[str, np.ndarray], names: Sequence[str]) -> di
 
 
 def load_run_series(out_dir: str | Path, record: Mapping[str, Any]) -> dict[str, np.ndarray]:
-    """The ``.npz`` series of one run record (empty dict if it stored none)."""
-    if not record.get("series"):
-        return {}
-    _, npz = run_files(out_dir, record["scenario"], int(record["run"]))
-    with np.load(npz, allow_pickle=False) as data:
-        return {k: data[k] for k in data.files}
+    """The ``.npz`` series of one run record (empty dict if it stored none).
+
+    A damaged file raises :class:`~momentum_highway.experiments.runfiles.DamagedRunError`
+    naming it (a ValueError: the command line prints it as one line).
+    """
+    return read_series(out_dir, record)
 
 
 def ok_records(records: Iterable[Mapping[str, Any]], scenario: str) -> list[Mapping[str, Any]]:

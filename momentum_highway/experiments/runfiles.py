@@ -1,0 +1,183 @@
+"""The files of one finished run: where they live, how they are read, and whether to trust them.
+
+A run is ``runs/<scenario>/run_NNNNN.json`` (its record, written last) and, if it recorded time
+series, ``run_NNNNN.npz`` beside it; the record holds the ``.npz``'s size and CRC32
+(``"npz"``, written before the record). Nothing is trusted on its name alone: on resume
+:func:`check_run` reads both files of every finished run and says whether the run is done,
+missing, failed, made with other inputs, or damaged (and why, naming the file), and
+:func:`read_series` refuses a damaged ``.npz`` with :class:`DamagedRunError` instead of a
+``zipfile.BadZipFile`` deep inside a summary.
+
+Why size + CRC32 and not opening the zip: a stat catches truncation without reading, and the
+CRC reads each byte once at memory speed without inflating anything, so checking the 3600
+runs of the paper's size takes seconds; a record written before the digest existed is checked
+the slow way (every zip member inflated and its CRC checked).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+import zlib
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from momentum_highway.resultio import FileDigest, file_damage, npz_damage, to_jsonable
+
+if TYPE_CHECKING:
+    from momentum_highway.experiments.runner import RunTask
+
+__all__ = ["DamagedRunError", "RunCheck", "check_run", "check_scenario_name", "read_record",
+           "read_series", "run_files"]
+
+
+class DamagedRunError(ValueError):
+    """A run's result file is damaged; the message names the file and how to redo the run."""
+
+
+def check_scenario_name(name: str) -> str:
+    """``name`` if it can be a folder under ``runs/`` (nothing that could escape it)."""
+    if (
+        not isinstance(name, str)
+        or not name
+        or name in (".", "..")
+        or any(ch in name for ch in ("/", "\\", "\0"))
+    ):
+        raise ValueError(
+            f"scenario name must be a non-empty string usable as a folder name, got {name!r}"
+        )
+    return name
+
+
+def run_files(out_dir: str | os.PathLike[str], scenario: str, run: int) -> tuple[Path, Path]:
+    """Paths ``(json, npz)`` of one run's result files under ``out_dir``."""
+    base = Path(out_dir) / "runs" / check_scenario_name(scenario) / f"run_{int(run):05d}"
+    return base.with_suffix(".json"), base.with_suffix(".npz")
+
+
+def _load_json(path: Path) -> tuple[Any, str | None]:
+    """(content, None), or (None, why not): "missing" or what is wrong with the file."""
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read()
+    except (FileNotFoundError, NotADirectoryError):
+        return None, "missing"
+    except OSError as exc:
+        return None, f"unreadable ({exc.strerror or exc})"
+    try:
+        return json.loads(data.decode("utf-8")), None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        return None, f"not valid JSON, truncated or corrupt ({exc})"
+
+
+def read_record(path: str | os.PathLike[str]) -> dict[str, Any] | None:
+    """The run record at ``path``, or None if it is missing or not a readable record."""
+    content, _ = _load_json(Path(path))
+    return content if isinstance(content, dict) else None
+
+
+@dataclass(frozen=True)
+class RunCheck:
+    """What :func:`check_run` found for one task.
+
+    ``state``: ``"done"`` (``record`` is the finished run), ``"missing"`` (never finished),
+    ``"failed"`` (recorded an error), ``"changed"`` (made with another seed, config, engine or
+    study) or ``"damaged"`` (``path`` is the bad file and ``reason`` says what is wrong).
+    Every state but done means the run is (re)done.
+    """
+
+    state: str
+    record: dict[str, Any] | None = None
+    path: Path | None = None
+    reason: str | None = None
+
+    def warning(self) -> str:
+        """One line for the user about a damaged run."""
+        return f"warning: {self.path}: {self.reason}; the run is done again"
+
+
+def _damaged(path: Path, reason: str) -> RunCheck:
+    return RunCheck("damaged", path=path, reason=reason)
+
+
+def _record_problem(record: Mapping[str, Any], scenario: str, run: int) -> str | None:
+    """What makes ``record`` not a finished run's record of (scenario, run); None if nothing."""
+    if record.get("scenario") != scenario or record.get("run") != run:
+        return (f"holds run {record.get('run')!r} of scenario {record.get('scenario')!r}, "
+                f"not run {run} of {scenario!r}")
+    if record.get("status") not in ("ok", "error"):
+        return f"unknown status {record.get('status')!r}"
+    if record.get("status") == "ok":
+        series = record.get("series")
+        if not isinstance(record.get("scalars"), dict) or not isinstance(series, list) \
+                or not all(isinstance(s, str) for s in series):
+            return "incomplete record (no scalars or series list)"
+        if series and "npz" in record and FileDigest.from_json(record["npz"]) is None:
+            return f"bad .npz digest {record['npz']!r}"
+    return None
+
+
+def check_run(task: RunTask, out_dir: str | os.PathLike[str]) -> RunCheck:
+    """Whether ``task`` already finished in ``out_dir`` with the same inputs, files intact.
+
+    Reads the record (a truncated or corrupt one is damaged, as is one that describes another
+    run or lacks its fields), compares the seed, config, engine and study with the task's
+    (different: "changed"), and checks the ``.npz`` against the digest in the record (missing,
+    truncated or corrupt: damaged, naming the ``.npz``).
+    """
+    json_path, npz_path = run_files(out_dir, task.scenario, task.run)
+    record, problem = _load_json(json_path)
+    if problem == "missing":
+        return RunCheck("missing")
+    if problem is None and not isinstance(record, dict):
+        problem = f"holds a JSON {type(record).__name__}, not a run record"
+    if problem is None:
+        problem = _record_problem(record, task.scenario, task.run)
+    if problem is not None:
+        return _damaged(json_path, problem)
+    if record["status"] == "error":
+        return RunCheck("failed", record)
+    if (
+        record.get("seed") != task.seed
+        or record.get("engine") != task.engine
+        or record.get("study") != task.study
+        or record.get("config") != to_jsonable(task.config)  # tasks built by hand too
+    ):
+        return RunCheck("changed", record)
+    if record["series"]:
+        digest = FileDigest.from_json(record.get("npz"))
+        damage = (npz_damage(npz_path, record["series"]) if digest is None  # older folders
+                  else file_damage(npz_path, digest))
+        if damage is not None:
+            return _damaged(npz_path, damage)
+    return RunCheck("done", record)
+
+
+def read_series(out_dir: str | os.PathLike[str],
+                record: Mapping[str, Any]) -> dict[str, np.ndarray]:
+    """The ``.npz`` series of one finished run record (empty dict if it stored none).
+
+    Checked against the digest in the record first; a damaged file raises
+    :class:`DamagedRunError` naming it (rerunning the command that wrote the folder redoes
+    that run).
+    """
+    if not record.get("series"):
+        return {}
+    _, npz_path = run_files(out_dir, record["scenario"], int(record["run"]))
+    digest = FileDigest.from_json(record.get("npz"))
+    damage = file_damage(npz_path, digest) if digest is not None else None
+    if damage is None:
+        try:
+            with np.load(npz_path, allow_pickle=False) as data:
+                return {key: data[key] for key in data.files}
+        except FileNotFoundError:
+            damage = "missing"
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+            damage = f"not a readable .npz ({exc})"
+    raise DamagedRunError(f"{npz_path}: {damage}; rerun the command that wrote "
+                          f"{Path(out_dir)} to do that run again")

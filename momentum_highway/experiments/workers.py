@@ -1,0 +1,133 @@
+"""Local worker processes never outlive the process that started them.
+
+A worker of a local pool is bound to its parent by :func:`bind_to_parent` (the pool's
+initializer), in two ways, because a parent killed with SIGKILL runs no cleanup at all:
+
+* **Linux**: ``prctl(PR_SET_PDEATHSIG, SIGKILL)``; the kernel kills the worker the moment its
+  parent dies, even in the middle of a long C call.
+* **Everywhere**: a daemon thread polls ``os.getppid()`` every :data:`PARENT_POLL_S` s and
+  ends the process once it has been reparented (the parent is gone).
+
+The workers of a Dask LocalCluster get the same through :func:`watch_parent` once they are up.
+
+A SUMO child started by a worker over TraCI quits by itself when its client's socket closes
+("peer shutdown"), so it needs nothing of its own. Workers also ignore SIGINT: Ctrl-C in a
+terminal reaches the whole process group, and the parent, which owns the results, is the one
+that stops the experiment (and the workers, with :func:`stop_pool`).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures as cf
+import contextlib
+import ctypes
+import ctypes.util
+import os
+import signal
+import sys
+import threading
+import time
+from typing import Any
+
+__all__ = ["PARENT_POLL_S", "bind_to_parent", "stop_local_cluster", "stop_pool",
+           "watch_parent"]
+
+#: How often a worker checks that its parent is still alive (s).
+PARENT_POLL_S = 0.5
+
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def _set_parent_death_signal(sig: int) -> bool:
+    """Ask the Linux kernel to send ``sig`` to this process when its parent dies."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or None, use_errno=True)
+        return libc.prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0) == 0
+    except (OSError, AttributeError):  # no libc / no prctl: the watchdog thread remains
+        return False
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, owned by someone else
+        return True
+    return True
+
+
+def _watch_parent(ppid: int, poll_s: float) -> None:
+    while True:
+        time.sleep(poll_s)
+        if os.getppid() != ppid:  # reparented: the parent has exited
+            os._exit(1)  # no cleanup: the parent that would use any result is gone
+
+
+def watch_parent(parent_pid: int) -> None:
+    """Make this process die with its parent (``parent_pid``); callable from any thread.
+
+    What a Dask LocalCluster's workers run (through ``client.run``) once they are up; should
+    the parent already have died (the kernel only signals deaths after the prctl), this
+    process exits now.
+    """
+    _set_parent_death_signal(signal.SIGKILL)
+    ppid = os.getppid()
+    # With fork and spawn the parent is ``parent_pid`` (with forkserver, the server, which
+    # exits with it); a different parent that is not alive means we were orphaned already.
+    if ppid != parent_pid and not _alive(parent_pid):
+        os._exit(1)
+    threading.Thread(target=_watch_parent, args=(ppid, PARENT_POLL_S), daemon=True,
+                     name="momentum-parent-watch").start()
+
+
+def bind_to_parent(parent_pid: int) -> None:
+    """Initializer of a local pool's worker: die with the parent, leave Ctrl-C to it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    watch_parent(parent_pid)
+
+
+def stop_pool(pool: cf.ProcessPoolExecutor) -> None:
+    """Stop ``pool`` now: pending work cancelled, running workers killed, no waiting.
+
+    Why not ``shutdown(cancel_futures=True)`` alone: it lets running work finish, and at exit
+    the interpreter joins the pool, so an interrupted experiment would hang until every
+    running simulation ends (minutes, for a long run).
+    """
+    terminate = getattr(pool, "terminate_workers", None)  # Python >= 3.14
+    if terminate is not None:
+        with contextlib.suppress(Exception):
+            terminate()
+    else:
+        # Before 3.14 the pool exposes its processes only as this attribute.
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            with contextlib.suppress(Exception):
+                proc.kill()
+    # A worker killed while sending its result leaves half a message in the result pipe, and
+    # the pool's manager thread waits for the rest forever (and so does the interpreter's
+    # exit, which joins that thread). Once our end of the pipe is closed too, no writer is
+    # left: the read ends (EOF), the manager marks the pool broken and exits.
+    writer = getattr(getattr(pool, "_result_queue", None), "_writer", None)
+    if writer is not None:
+        with contextlib.suppress(Exception):
+            writer.close()
+    pool.shutdown(wait=False, cancel_futures=True)
+
+
+def stop_local_cluster(cluster: Any, grace_s: float = 0.5) -> None:
+    """Stop the worker processes of our Dask LocalCluster now (``grace_s`` to end, then killed).
+
+    Why: closing the cluster gives a busy worker 4 s to finish its task before its nanny
+    kills it; an interrupted experiment has no use for that result.
+    """
+
+    async def close_all() -> None:
+        await asyncio.gather(*(nanny.close(timeout=grace_s) for nanny in nannies),
+                             return_exceptions=True)
+
+    nannies = list(getattr(cluster, "workers", {}).values())
+    with contextlib.suppress(Exception):
+        cluster.sync(close_all)

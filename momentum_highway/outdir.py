@@ -1,0 +1,283 @@
+"""The ``--out`` folder of a command: checked, created only as needed, locked while in use.
+
+:class:`OutDir` is what a command holds while it writes into its folder:
+
+* **Checked first**: an empty path, a file, a folder that cannot be created or written is
+  refused with one line naming the path and the reason (:class:`OutDirError`, a ValueError,
+  so a command line reports it like any other bad input).
+* **One writer at a time**: ``OUT/.lock`` is locked with ``flock`` and holds the pid and
+  command of its holder; a second command into the same folder, or into a folder inside it
+  or around it (``reproduce --out X`` and ``access --out X/access``), is refused with
+  :class:`OutDirBusy` naming the other pid. The kernel releases a ``flock`` when its holder
+  dies however it dies, so a lock left by a killed command never blocks (a stale file is
+  just taken over).
+* **Nothing left behind**: on exit the lock file is removed, and a folder this command
+  created that is still empty (say, the command was refused after parsing) is removed too.
+  Files are never deleted, and a folder that existed before is left as it was.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+
+try:  # POSIX; elsewhere folders are simply not locked
+    import fcntl
+except ImportError:  # pragma: no cover - Windows
+    fcntl = None  # type: ignore[assignment]
+
+__all__ = ["LOCK_NAME", "LockHolder", "OutDir", "OutDirBusy", "OutDirError", "check_out_path",
+           "lock_holder"]
+
+#: Name of the lock file inside a locked folder.
+LOCK_NAME = ".lock"
+
+# How deep below a folder to look for the lock of another command (reproduce writes its
+# studies two levels down, e.g. OUT/engines/sumo); folders of per-run files are not entered.
+_NESTED_DEPTH = 3
+_NOT_ENTERED = frozenset({"runs", "trajectories", "videos"})
+
+# Lock descriptors held by this process; a forked child (a worker) closes its copies, so a
+# lock is never kept alive by a process that does not own it.
+_HELD: set[int] = set()
+
+
+def _close_inherited_locks() -> None:
+    for fd in list(_HELD):
+        with contextlib.suppress(OSError):
+            os.close(fd)
+    _HELD.clear()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_close_inherited_locks)
+
+
+class OutDirError(ValueError):
+    """An output folder that cannot be used; the message names the path and the reason."""
+
+
+class OutDirBusy(OutDirError):
+    """Another running command holds the lock of the folder (or of one inside or around it)."""
+
+
+@dataclass(frozen=True)
+class LockHolder:
+    """Who holds a folder's lock, as written in its lock file (None where unreadable)."""
+
+    folder: Path
+    pid: int | None
+    command: str | None
+
+    def describe(self) -> str:
+        who = f"pid {self.pid}" if self.pid is not None else "another process"
+        return f"{who}: {self.command}" if self.command else who
+
+
+def check_out_path(out: str | os.PathLike[str], flag: str = "--out") -> Path:
+    """``out`` as a Path, refused if it cannot be a folder (empty path, an existing file)."""
+    if not isinstance(out, (str, os.PathLike)):
+        raise OutDirError(f"{flag} must be a folder path, got {type(out).__name__}")
+    text = os.fspath(out)
+    if isinstance(text, bytes):
+        text = os.fsdecode(text)
+    if not text.strip():
+        # Path("") is the current folder: an empty value must not write there.
+        raise OutDirError(f"{flag} {text!r}: empty path; give a folder (created if missing)")
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise OutDirError(f"{flag} {text}: exists and is not a folder")
+    return path
+
+
+def _read_holder(folder: Path, fd: int) -> LockHolder:
+    try:
+        os.lseek(fd, 0, os.SEEK_SET)
+        info = json.loads(os.read(fd, 65536).decode("utf-8"))
+        pid, command = info.get("pid"), info.get("command")
+    except (OSError, ValueError, AttributeError):  # being written, or not ours
+        pid, command = None, None
+    return LockHolder(folder, pid if isinstance(pid, int) else None,
+                      command if isinstance(command, str) else None)
+
+
+def lock_holder(folder: str | os.PathLike[str]) -> LockHolder | None:
+    """Who holds the lock of ``folder`` now, or None (no lock file, or a stale one)."""
+    if fcntl is None:
+        return None
+    folder = Path(folder)
+    try:
+        fd = os.open(folder / LOCK_NAME, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return _read_holder(folder, fd)
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return None
+    finally:
+        os.close(fd)
+
+
+def _nested_holders(folder: Path) -> list[LockHolder]:
+    """Held locks of the folders around ``folder`` (its parents) and inside it."""
+    folder = folder.resolve()
+    found = [h for h in map(lock_holder, folder.parents) if h is not None]
+    base_depth = len(folder.parts)
+    for here, dirs, files in os.walk(folder):
+        here_path = Path(here)
+        if LOCK_NAME in files and here_path != folder:
+            holder = lock_holder(here_path)
+            if holder is not None:
+                found.append(holder)
+        if len(here_path.parts) - base_depth >= _NESTED_DEPTH:
+            dirs.clear()
+        else:
+            dirs[:] = [d for d in dirs if d not in _NOT_ENTERED and not d.startswith(".")]
+    return found
+
+
+def _utc_now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+class OutDir:
+    """Context manager: the checked, created-if-needed and locked output folder of a command.
+
+    ``command``: what the lock file says is writing (shown to a second command). ``lock``:
+    False for a command that only reads the folder. ``create``: False to refuse a missing
+    folder instead of creating it. ``flag``: the option named in messages.
+    """
+
+    def __init__(self, out: str | os.PathLike[str], *, command: str, lock: bool = True,
+                 create: bool = True, flag: str = "--out") -> None:
+        self.flag = flag
+        self.text = os.fspath(out) if isinstance(out, (str, os.PathLike)) else out
+        self.path = check_out_path(out, flag)
+        self.command = command
+        self._lock, self._create = lock, create
+        self._created: list[Path] = []  # folders this command made, outermost first
+        self._fd: int | None = None
+
+    # -- entering -------------------------------------------------------------------------
+
+    def __enter__(self) -> OutDir:
+        try:
+            self._make_folder()
+            if self._lock:
+                self._acquire()
+        except BaseException:
+            self._leave()
+            raise
+        return self
+
+    def _make_folder(self) -> None:
+        if self.path.is_dir():
+            return
+        if not self._create:
+            raise OutDirError(f"{self.flag} {self.text}: no such folder")
+        missing = [p for p in (self.path, *self.path.parents) if not p.exists()]
+        for folder in reversed(missing):  # outermost first, so each has its parent
+            try:
+                folder.mkdir()
+            except FileExistsError:
+                if not folder.is_dir():
+                    raise OutDirError(f"{self.flag} {self.text}: {folder} exists and is not "
+                                      "a folder") from None
+                continue
+            except OSError as exc:
+                raise OutDirError(f"{self.flag} {self.text} cannot be created: {folder}: "
+                                  f"{exc.strerror or exc}") from exc
+            self._created.append(folder)
+
+    def _refuse_if_busy(self, holders: list[LockHolder]) -> None:
+        for holder in holders:
+            if holder.folder == self.path.resolve():
+                where = f"{self.flag} {self.text} is in use"
+            elif holder.folder in self.path.resolve().parents:
+                where = f"{self.flag} {self.text} is inside {holder.folder}, which is in use"
+            else:
+                where = f"{self.flag} {self.text} contains {holder.folder}, which is in use"
+            raise OutDirBusy(f"{where} by another command ({holder.describe()}); wait for it "
+                             "to end or choose another folder")
+
+    def _acquire(self) -> None:
+        if fcntl is None:
+            return
+        lock_path = self.path / LOCK_NAME
+        for attempt in range(20):
+            try:
+                fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+            except OSError as exc:
+                raise OutDirError(f"{self.flag} {self.text}: cannot write there "
+                                  f"({exc.strerror or exc})") from exc
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = _read_holder(self.path.resolve(), fd)
+                os.close(fd)
+                if attempt < 2:  # perhaps only another command's quick look (lock_holder)
+                    time.sleep(0.05)
+                    continue
+                self._refuse_if_busy([holder])
+            # The holder before us removes the file as it leaves: if the file we locked is no
+            # longer the one at the path, lock the new one instead.
+            try:
+                same = os.path.samestat(os.fstat(fd), os.stat(lock_path))
+            except FileNotFoundError:
+                same = False
+            if not same:
+                os.close(fd)
+                continue
+            self._fd = fd
+            _HELD.add(fd)
+            break
+        else:  # pragma: no cover - twenty lost races in a row
+            raise OutDirBusy(f"{self.flag} {self.text}: its lock keeps changing hands")
+        try:
+            text = json.dumps({"pid": os.getpid(), "command": self.command,
+                               "started_utc": _utc_now()}) + "\n"
+            os.ftruncate(self._fd, 0)
+            os.pwrite(self._fd, text.encode("utf-8"), 0)
+        except OSError as exc:
+            raise OutDirError(f"{self.flag} {self.text}: cannot write there "
+                              f"({exc.strerror or exc})") from exc
+        self._refuse_if_busy(_nested_holders(self.path))
+
+    # -- leaving --------------------------------------------------------------------------
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self._leave()
+
+    def _leave(self) -> None:
+        if self._fd is not None:
+            # Unlink while still holding the lock (see _acquire for the other side).
+            with contextlib.suppress(OSError):
+                os.unlink(self.path / LOCK_NAME)
+            _HELD.discard(self._fd)
+            with contextlib.suppress(OSError):
+                os.close(self._fd)
+            self._fd = None
+        if self._created:
+            self._remove_empty(self._created[0])
+            self._created = []
+
+    @staticmethod
+    def _remove_empty(top: Path) -> None:
+        # Only a tree this command created, and only if nothing at all was written into it:
+        # its (empty) folders go, deepest first; rmdir would refuse anything else anyway.
+        tree = list(os.walk(top, topdown=False))
+        if any(files for _here, _dirs, files in tree):
+            return
+        for here, _dirs, _files in tree:
+            with contextlib.suppress(OSError):
+                os.rmdir(here)
