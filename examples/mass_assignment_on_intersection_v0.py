@@ -14,12 +14,13 @@ from momentum_highway.envs.wrappers import MassAssignment
 env = MassAssignment(gym.make("intersection-v0", config={"spawn_probability": 0.9}),
                      ego_kind="car")
 obs, info = env.reset(seed=1)
-seen = {int(i) for i in info["momentum"]["id"]}
-print(f"at reset: {len(seen)} vehicles, kinds {sorted(set(info['momentum']['kind']))}")
+vehicles = info["momentum"]["vehicles"]  # a VehicleTable: one row per vehicle
+seen = {int(i) for i in vehicles["id"]}
+print(f"at reset: {len(seen)} vehicles, kinds {sorted(set(vehicles['kind']))}")
 for _ in range(8):
     obs, reward, terminated, truncated, info = env.step(1)
-    m = info["momentum"]
-    for vid, kind, mass in zip(m["id"], m["kind"], m["mass"], strict=True):
+    m, vehicles = info["momentum"], info["momentum"]["vehicles"]
+    for vid, kind, mass in zip(vehicles["id"], vehicles["kind"], vehicles["mass"], strict=True):
         if int(vid) not in seen:
             seen.add(int(vid))
             print(f"t={m['time']:4.1f} s  new vehicle {int(vid):2d}: {kind:10s} {mass:7.0f} kg")

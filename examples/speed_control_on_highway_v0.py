@@ -21,13 +21,13 @@ done = False
 while not done:
     obs, reward, terminated, truncated, info = env.step(1)  # IDLE
     done = terminated or truncated
-m = info["momentum"]
-ego = m["ego_index"]
-print(f"{len(m['mass'])} vehicles: " + ", ".join(
-    f"{k} x{m['kind'].count(k)}" for k in sorted(set(m["kind"]))))
+m = info["momentum"]["vehicles"]  # a VehicleTable: column name -> one value per vehicle
+kinds = list(m["kind"])
+print(f"{len(m)} vehicles: " + ", ".join(f"{k} x{kinds.count(k)}" for k in sorted(set(kinds))))
 print(f"{m['compliant'].sum()} compliant vehicles; v* from "
       f"{to_kmh(np.nanmin(m['reference_speed'])):.1f} to "
       f"{to_kmh(np.nanmax(m['reference_speed'])):.1f} km/h")
-print(f"agent ({m['kind'][ego]}, {m['mass'][ego]:.0f} kg): v {to_kmh(m['speed'][ego]):.1f} km/h, "
-      f"advised v* {to_kmh(m['reference_speed'][ego]):.1f} km/h, "
-      f"risk {m['risk_self'][ego] + m['risk_other'][ego]:.2f} m/s*s, crashed={info['crashed']}")
+agent = info["momentum"]["agents"].row(0)  # the controlled vehicle
+print(f"agent ({agent['kind']}, {agent['mass']:.0f} kg): v {to_kmh(agent['speed']):.1f} km/h, "
+      f"advised v* {to_kmh(agent['reference_speed']):.1f} km/h, "
+      f"risk {agent['risk_self'] + agent['risk_other']:.2f} m/s*s, crashed={info['crashed']}")

@@ -306,9 +306,12 @@ def test_wrapper_info_carries_ego_ttc_and_injury_exposure():
         m = info["momentum"]
         k = m["ego_index"]
         assert k >= 0
-        assert m["ego_ttc"] == m["ttc"][k] or (math.isnan(m["ego_ttc"]) and math.isnan(m["ttc"][k]))
-        assert m["ego_ttc"] > 0
-        total = m["ego_injury_exposure"]["self"]
+        ego = m["agents"].row(0)
+        assert ego["row"] == k
+        ttc = m["vehicles"]["ttc"][k]
+        assert ego["ttc"] == ttc or (math.isnan(ego["ttc"]) and math.isnan(ttc))
+        assert ego["ttc"] > 0
+        total = ego["injury_self"]
         assert total >= previous
         previous = total
     env.close()

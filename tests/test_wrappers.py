@@ -57,10 +57,11 @@ def test_every_stock_task_runs_wrapped(env_id):
     infos = _run(env, 3, seed=1)
     base = env.unwrapped
     m = infos[-1]["momentum"]
-    assert len(m["mass"]) == len(base.road.vehicles) > 0
+    table = m["vehicles"]
+    assert len(table) == len(table["mass"]) == len(base.road.vehicles) > 0
     assert all(v.mass > 0 and v.kind for v in base.road.vehicles)
-    assert m["ego_index"] >= 0 and m["ego"][m["ego_index"]]
-    assert m["kind"][m["ego_index"]] == "car"  # the default ego kind
+    assert m["ego_index"] >= 0 and table["ego"][m["ego_index"]]
+    assert table["kind"][m["ego_index"]] == "car"  # the default ego kind
     # Simulated time: one policy step is 1 s whatever the simulation frequency.
     assert m["time"] == pytest.approx(len(infos) - 1)
     assert set(m["refused"]) == {"I", "II", "III"}
@@ -95,8 +96,8 @@ def test_later_spawns_get_masses_and_seeds_repeat():
             *_, info = env.step(1)
             later += [v for v in env.unwrapped.road.vehicles if id(v) not in initial]
             initial |= {id(v) for v in env.unwrapped.road.vehicles}
-        kinds = list(info["momentum"]["kind"])
-        return later, kinds, info["momentum"]["mass"]
+        kinds = list(info["momentum"]["vehicles"]["kind"])
+        return later, kinds, info["momentum"]["vehicles"]["mass"]
 
     later, kinds, masses = episode(7)
     assert later, "intersection-v0 spawned nothing in 8 s"
@@ -116,7 +117,7 @@ def test_ego_kind_is_configurable():
     ego = env.unwrapped.vehicle
     assert (ego.kind, ego.mass, ego.LENGTH) == ("hgv", HGV.mass, HGV.length)
     m = info["momentum"]
-    assert m["kind"][m["ego_index"]] == "hgv"
+    assert m["vehicles"]["kind"][m["ego_index"]] == "hgv"
 
 
 def test_compliant_targets_never_exceed_the_cap_and_the_others_ignore_it():
@@ -144,7 +145,7 @@ def test_compliance_zero_and_one():
     for share in (0.0, 1.0):
         env = MomentumSpeedControl(MassAssignment(gym.make("highway-fast-v0")), compliance=share)
         _, info = env.reset(seed=0)
-        m = info["momentum"]
+        m = info["momentum"]["vehicles"]
         others = ~m["ego"]
         assert np.all(m["compliant"][others] == bool(share))
 
@@ -163,9 +164,9 @@ def test_ego_modes():
     assert ego.target_speed <= ego.reference_speed + 1e-9
     ego, m = ego_after("advice")
     assert ego.MAX_SPEED == CAR.v_max
-    assert np.isfinite(m["reference_speed"][m["ego_index"]])
+    assert np.isfinite(m["vehicles"]["reference_speed"][m["ego_index"]])
     ego, m = ego_after("none")
-    assert np.isnan(m["reference_speed"][m["ego_index"]])
+    assert np.isnan(m["vehicles"]["reference_speed"][m["ego_index"]])
 
 
 def test_info_agrees_with_delta_v_and_exposure_by_hand():
@@ -173,7 +174,7 @@ def test_info_agrees_with_delta_v_and_exposure_by_hand():
                                                        config={"vehicles_count": 30}),
                                               fleet=CAPPING_FLEET))
     infos = _run(env, 5, seed=2)
-    m = infos[-1]["momentum"]
+    m = infos[-1]["momentum"]["vehicles"]
     x, road, v, mass = m["position"], m["road"], m["speed"], m["mass"]
     radius = env.layer.controller.radius
     ds, do = exposure(x, road, v, mass, radius)
@@ -198,10 +199,10 @@ def test_running_risk_is_the_sum_of_tick_exceedances():
                                               fleet=CAPPING_FLEET))
     infos = _run(env, 6, seed=2)
     ctrl = env.layer.controller
-    final = infos[-1]["momentum"]
+    final = infos[-1]["momentum"]["vehicles"]
     expected = {vid: [0.0, 0.0] for vid in final["id"]}
     for info in infos:
-        m = info["momentum"]
+        m = info["momentum"]["vehicles"]
         for k, vid in enumerate(m["id"]):
             if vid in expected:
                 expected[vid][0] += max(0.0, m["dv_self"][k] - ctrl.dv_self_max) * ctrl.period
@@ -309,10 +310,32 @@ def test_risk_weight_lowers_the_reward_by_the_ego_risk():
     (lambda e: MassAssignment(e, risk_weight=-1), "risk_weight"),
     (lambda e: MomentumAccessGate(MassAssignment(e), access=None), "access"),
     (lambda e: MassAssignment(MassAssignment(e)), "only once"),
+    # Every argument of every wrapper: one line naming it and what it may be.
+    (lambda e: MassAssignment(e, seed="abc"), r"seed must be None or an integer >= 0 \(got 'abc'\)"),
+    (lambda e: MassAssignment(e, seed=-1), r"seed must be None or an integer >= 0"),
+    (lambda e: MassAssignment(e, seed=1.5), r"seed must be None or an integer >= 0"),
+    (lambda e: MassAssignment(e, seed=True), r"seed must be None or an integer >= 0"),
+    (lambda e: MomentumAccessGate(MassAssignment(e), seed="abc"), "seed must be None or an"),
+    (lambda e: MomentumSpeedControl(MassAssignment(e), seed=[1]), "seed must be None or an"),
+    (lambda e: MassAssignment(e, ego_kind=[]), "ego_kind must be .* a non-empty sequence"),
+    (lambda e: MassAssignment(e, ego_kind=3), "ego_kind must be"),
+    (lambda e: MassAssignment(e, risk_weight=float("nan")), "risk_weight must be finite"),
+    (lambda e: MomentumAccessGate(MassAssignment(e), access={}), "access must be a"),
+    (lambda e: MomentumSpeedControl(MassAssignment(e), dv_self_max=0), "dv_self_max must be > 0"),
+    (lambda e: MomentumSpeedControl(MassAssignment(e), dv_other_max="x"),
+     "dv_other_max must be a number"),
+    (lambda e: MomentumSpeedControl(MassAssignment(e), period=0), "period must be > 0"),
+    (lambda e: MomentumSpeedControl(MassAssignment(e), period=float("inf")),
+     "period must be finite"),
+    (lambda e: MomentumSpeedControl(MassAssignment(e), compliance=float("nan")),
+     r"compliance must be in \[0.0, 1.0\]"),
+    (lambda e: MomentumSpeedControl(MassAssignment(e), v_min=-1), "v_min must be >= 0"),
+    (lambda e: MomentumSpeedControl(MassAssignment(e), risk_weight=-2), "risk_weight must be >= 0"),
 ])
 def test_bad_input_names_the_parameter(make, match):
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises(ValueError, match=match) as refused:
         make(gym.make("highway-fast-v0"))
+    assert "\n" not in str(refused.value)  # one line
 
 
 def test_speed_control_without_masses_says_what_to_do():
@@ -338,3 +361,52 @@ def test_a_deep_copy_steps_on_its_own():
     assert env.layer.time == pytest.approx(1.0)
     assert clone.momentum_layer.time == pytest.approx(3.0)
     assert clone.momentum_layer.env is clone
+
+
+class _FrameCounter:
+    """Takes highway-env's "record video wrapper" place (``set_record_video_wrapper``), so it
+    sees every simulation frame as RecordVideo would, drawn by highway-env's own ``render()``
+    (not through the wrappers); counts the pixels of each frame in the given colours."""
+
+    def __init__(self, env, colours) -> None:
+        self.env, self.frames_per_sec = env.unwrapped, None
+        self.colours = np.array([(r << 16) | (g << 8) | b for r, g, b in colours])
+        self.stray: list[int] = []
+        self.last = np.zeros(0, dtype=np.uint32)
+
+    def _capture_frame(self) -> None:
+        rgb = self.env.render()[..., :3].astype(np.uint32)
+        packed = (rgb[..., 0] << 16) | (rgb[..., 1] << 8) | rgb[..., 2]
+        self.stray.append(int(np.isin(packed, self.colours).sum()))
+        self.last = packed
+
+
+def test_every_vehicle_is_drawn_in_its_kinds_colour_in_every_frame():
+    # highway-env recolours vehicles behind our back: intersection-v0's RegulatedRoad sets
+    # ``color = None`` on a vehicle that must yield and deletes it when it may go, and then
+    # VehicleGraphics draws highway-env's defaults (light blue for an IDM vehicle, yellow,
+    # red once crashed). None of 120 frames (every simulation frame) may show them.
+    from highway_env.vehicle.graphics import VehicleGraphics
+
+    env = MassAssignment(gym.make("intersection-v0", render_mode="rgb_array", config={
+        "screen_width": 300, "screen_height": 300, "scaling": 5.5 * 1.3 / 2}))
+    counter = _FrameCounter(env, [VehicleGraphics.BLUE, VehicleGraphics.YELLOW,
+                                  VehicleGraphics.RED])
+    env.reset(seed=0)
+    env.unwrapped.set_record_video_wrapper(counter)
+    yielding = 0
+    while len(counter.stray) < 120:
+        *_, terminated, truncated, _ = env.step(1)
+        counter._capture_frame()  # the step's last frame (RecordVideo takes it after step)
+        yielding += sum(bool(getattr(v, "is_yielding", False))
+                        for v in env.unwrapped.road.vehicles)
+        if terminated or truncated:
+            env.reset()
+    env.close()
+    assert yielding > 0  # the case highway-env recolours happened
+    stray = np.array(counter.stray[:120])
+    assert np.count_nonzero(stray) == 0, f"default colours in {np.count_nonzero(stray)} of 120"
+    # and the kinds' own colours are there
+    kinds = {(r << 16) | (g << 8) | b for r, g, b in
+             (k.color for k in env.kinds.fleet.kinds)}
+    assert np.isin(counter.last, list(kinds)).any()

@@ -17,8 +17,10 @@ from momentum_highway.envs.wrappers.access import MomentumAccessGate
 from momentum_highway.envs.wrappers.layer import MomentumLayer, momentum_layer
 from momentum_highway.envs.wrappers.mass import MassAssignment
 from momentum_highway.envs.wrappers.speed import MomentumSpeedControl
+from momentum_highway.envs.wrappers.table import VehicleTable
 
 __all__ = [
+    "VehicleTable",
     "MassAssignment",
     "MomentumAccessGate",
     "MomentumLayer",

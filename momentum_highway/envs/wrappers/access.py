@@ -7,7 +7,7 @@ import numpy as np
 
 from momentum_highway.controllers.access import ErgodicAccessController
 from momentum_highway.envs.wrappers.base import MomentumWrapper
-from momentum_highway.envs.wrappers.layer import part_rng
+from momentum_highway.envs.wrappers.layer import check_seed, part_rng
 from momentum_highway.physics import max_momentum
 from momentum_highway.scenarios import COMBINED_ACCESS, AccessControlConfig
 
@@ -36,7 +36,7 @@ class SpawnGate:
         self.period = access.period
         self.controller = ErgodicAccessController.from_config(access)
         self.names = self.controller.classes.names
-        self.reseed(seed)
+        self.reseed(check_seed("seed", seed))
         self.begin_episode()
 
     def reseed(self, seed: int | None) -> None:
@@ -103,7 +103,8 @@ class MomentumAccessGate(MomentumWrapper):
     vehicle is removed before it acts (it takes "the alternative road": it never enters this
     task). The lag controller and the moving-average filter advance once per ``access.period``
     s of simulated time, towards ``access.reference_veh_per_min`` admitted vehicles per minute.
-    Admission draws use the wrapper's own generator (``seed``, then reset's seed).
+    Admission draws use the wrapper's own generator (``seed``: None or an integer >= 0, then
+    reset's seed).
 
     Masses come from :class:`MassAssignment` on the same env. ``info["momentum"]`` gains
     ``requested``, ``admitted`` and ``refused`` (per class name, since reset) and ``pi``.

@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
+import numpy as np
 
 from momentum_highway._validation import as_nonnegative
 from momentum_highway.envs.rendering import ensure_drawing_viewer
@@ -17,9 +18,11 @@ __all__ = ["MomentumWrapper"]
 class MomentumWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Base of the momentum wrappers; subclasses plug their part into :attr:`layer`.
 
-    ``risk_weight`` (>= 0, default 0: off) subtracts ``risk_weight`` x the risk the agent's
+    ``risk_weight`` (>= 0, default 0: off) subtracts ``risk_weight`` x the risk the agents'
     vehicles accrued during the step (their risk_self + risk_other, m/s * s) from the reward,
-    an RL term for the ego's own exposure; it is counted once per wrapper that sets it.
+    an RL term for the agents' own exposure: from a scalar reward their sum, from a per-agent
+    reward (highway-env's ``MultiAgentWrapper``) each agent's own. It is counted once per
+    wrapper that sets it.
     """
 
     def __init__(self, env: gym.Env, *, risk_weight: float = 0.0, **recorded: Any) -> None:
@@ -34,15 +37,29 @@ class MomentumWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs, self._with_momentum(info)
 
     def step(self, action) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
-        risk_before = self.layer.ego_risk()
+        risk_before = self.layer.agent_risks()
         obs, reward, terminated, truncated, info = self.env.step(action)
         if self.risk_weight:
-            reward = float(reward) - self.risk_weight * (self.layer.ego_risk() - risk_before)
+            risk_after = self.layer.agent_risks()
+            step_risk = (risk_after - risk_before if risk_after.shape == risk_before.shape
+                         else np.array([risk_after.sum() - risk_before.sum()]))
+            reward = self._minus_risk(reward, step_risk)
         return obs, reward, terminated, truncated, self._with_momentum(info)
 
+    def _minus_risk(self, reward, step_risk: np.ndarray):
+        """The reward less ``risk_weight`` x the step's risk: per agent for a per-agent reward."""
+        if isinstance(reward, (tuple, list, np.ndarray)) and len(reward) == step_risk.size:
+            per_agent = [float(r) - self.risk_weight * k
+                         for r, k in zip(reward, step_risk.tolist(), strict=True)]
+            return np.asarray(per_agent) if isinstance(reward, np.ndarray) else type(reward)(
+                per_agent)
+        return float(reward) - self.risk_weight * float(step_risk.sum())
+
     def render(self):
-        # highway-env may have opened (or a close may have dropped) the viewer since reset.
+        # highway-env may have opened (or a close may have dropped) the viewer since reset,
+        # and may have recoloured vehicles since the last frame.
         ensure_drawing_viewer(self.env)
+        self.layer.give_kinds()
         return self.env.render()
 
     def _with_momentum(self, info: dict) -> dict:

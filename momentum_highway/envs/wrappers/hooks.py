@@ -19,7 +19,8 @@ untouched):
 * every simulation frame: our envs (``MomentumEnv``) call their ``frame_hooks`` list; for a
   stock env the road's ``step`` is wrapped each time a scene is built (each reset makes a new
   road), so ``on_frame()`` runs after each ``road.step(dt)``, i.e. on simulated time whatever
-  the policy frequency.
+  the policy frequency, and ``before_frame()`` runs at the start of ``road.step(dt)``: after
+  ``road.act()`` has set every vehicle's action for the frame, before any vehicle moves.
 """
 
 from __future__ import annotations
@@ -39,8 +40,9 @@ class SceneHooks:
     """The hook lists of one highway-env env; append callables to them.
 
     ``reset``: ``f(seed: int | None)``; ``scene``: ``f()``; ``spawn``: ``f(vehicle) -> bool``
-    (False refuses the vehicle; later spawn hooks are not called for it); ``frame``: ``f()``.
-    Hooks run in the order they were added.
+    (False refuses the vehicle; later spawn hooks are not called for it); ``before_frame``
+    and ``frame``: ``f()`` (``before_frame`` only on stock envs). Hooks run in the order they
+    were added.
     """
 
     def __init__(self, env) -> None:
@@ -48,6 +50,7 @@ class SceneHooks:
         self.reset: list[Callable[[int | None], None]] = []
         self.scene: list[Callable[[], None]] = []
         self.spawn: list[Callable[[object], bool]] = []
+        self.before_frame: list[Callable[[], None]] = []
         self.frame: list[Callable[[], None]] = []
         self._install()
 
@@ -86,6 +89,10 @@ class SceneHooks:
                 return False
         return True
 
+    def run_before_frame(self) -> None:
+        for hook in list(self.before_frame):
+            hook()
+
     def run_frame(self) -> None:
         for hook in list(self.frame):
             hook()
@@ -112,8 +119,10 @@ def _hooked_spawn(env, *args, **kwargs):
 
 
 def _hooked_road_step(road, dt: float) -> None:
+    hooks = getattr(road, _ATTRIBUTE)
+    hooks.run_before_frame()
     type(road).step(road, dt)
-    getattr(road, _ATTRIBUTE).run_frame()
+    hooks.run_frame()
 
 
 def scene_hooks(env: gym.Env) -> SceneHooks:

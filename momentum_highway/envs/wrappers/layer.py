@@ -9,33 +9,50 @@ in one fixed order, whatever the order the wrappers were stacked in:
   vehicle, the gate on every vehicle the env created (a refused one is removed), then the
   first control tick;
 * on each vehicle the env spawns during the episode (``_spawn_vehicle``): its kind, the gate;
-* after every simulation frame: kinds for any new vehicle, then, on the simulated-time clock of
-  each (``period``), a gate tick and a speed tick.
+* before every simulation frame, once the vehicles have chosen their actions: the speed
+  actuation (``cap``, ``hold``) bounds the compliant vehicles' accelerations;
+* after every simulation frame: kinds for any new vehicle (and every kind's colour), then, on
+  the simulated-time clock of each (``period``), a gate tick and a speed tick.
 
 A speed tick runs the same code as our envs (``MomentumEnv``): ``vehicle_arrays`` on the
 road's vehicles (S_i is formed per highway-env edge, any lane, as in the paper's SUMO code),
 ``MomentumSpeedController.reference_speeds`` for v*, the speed policy (if any) writes it into
-target speeds, ``metrics.exposure`` for dv_self / dv_other and ``ExposureTracker`` for the
-running risks (time integral of max(0, dv - threshold), sampled once per period).
+target speeds (``target``, ``cap``), ``metrics.exposure`` for dv_self / dv_other and
+``ExposureTracker`` for the running risks (time integral of max(0, dv - threshold), sampled
+once per period).
 
-``info["momentum"]`` (:meth:`MomentumLayer.snapshot`), SI units; per-vehicle entries are
-numpy arrays (``kind``: a tuple of str) over the vehicles on the road, in road order:
+``info["momentum"]`` (:meth:`MomentumLayer.snapshot`), SI units, a dict of:
 
-``id`` (int, unique within the episode), ``kind``, ``mass`` (kg), ``speed`` (m/s),
-``reference_speed`` (v* of the last control tick, m/s; NaN for an ego under ``ego="none"``),
-``target_speed`` (the IDM/agent target, m/s; NaN without one), ``dv_self``, ``dv_other`` (m/s,
-now), ``risk_self``, ``risk_other`` (m/s * s, since the vehicle appeared), ``ego`` (bool: a
-controlled vehicle), ``compliant`` (bool: its target speed follows v*), ``road`` (int code of
-its highway-env edge; S_i never spans two codes), ``position`` (m along its lane);
-``ttc`` (s, now, to the vehicle ahead on its lane or target lane; inf: not closing or none
-ahead, NaN: overlapping it alongside, or before the first frame; ``momentum_highway.safety``);
-scalars ``time`` (simulated s since reset) and ``ego_index`` (row of the first controlled
-vehicle, -1 if none), ``ego_ttc`` (s, the first controlled vehicle's TTC; NaN without one) and
-``ego_injury_exposure`` (``{"self": s, "other": s}``: its time integral of P(MAIS3+) of the
-NHTSA frontal curve at the speed change it would suffer striking the vehicle ahead, and of the
-rear-end curve at the one it would inflict, since reset, sampled every simulation frame; NaN
-without an ego); with a gate, ``requested``, ``admitted``, ``refused`` (per class name,
-``{"I": n, ...}``, since reset) and ``pi`` (the controller output the next decision uses).
+* scalars: ``time`` (simulated s since reset), ``ego_index`` (row of highway-env's first
+  controlled vehicle in ``vehicles``, -1 if none); with a gate, ``requested``, ``admitted``,
+  ``refused`` (dicts of class name -> count since reset, ``{"I": n, ...}``) and ``pi`` (the
+  controller output the next decision uses);
+* ``vehicles``: a :class:`~momentum_highway.envs.wrappers.table.VehicleTable`, one row per
+  vehicle on the road in road order, columns ``id`` (int, unique within the episode), ``kind``
+  (str), ``mass`` (kg), ``speed`` (m/s), ``reference_speed`` (v* of the last control tick, m/s;
+  NaN before the vehicle's first tick and for an agent under ``ego="none"``), ``target_speed``
+  (the IDM/agent target, m/s; NaN without one), ``dv_self``, ``dv_other`` (m/s, now),
+  ``risk_self``, ``risk_other`` (m/s * s, since the vehicle appeared), ``ego`` (bool: a
+  controlled vehicle), ``compliant`` (bool: it follows v*), ``road`` (int code of its
+  highway-env edge; S_i never spans two codes), ``position`` (m along its lane), ``ttc`` (s,
+  now, to the vehicle ahead on its lane or target lane; inf: not closing or none ahead, NaN:
+  overlapping it alongside, or before the first frame; ``momentum_highway.safety``);
+* ``agents``: a ``VehicleTable`` with one row per controlled vehicle, in highway-env's order
+  (``env.controlled_vehicles``; one row for a single-agent task): ``row`` (its row in
+  ``vehicles``, -1 if it is not on the road), ``id``, ``kind``, ``mass``, ``speed``,
+  ``reference_speed`` (its v*: advice, or its cap under ``ego="cap"``), ``ttc``,
+  ``injury_self`` and ``injury_other`` (s: time integral since reset, sampled every simulation
+  frame, of P(MAIS3+) of the NHTSA frontal curve at the speed change it would suffer striking
+  the vehicle ahead, and of the rear-end curve at the one it would inflict), ``risk_self``,
+  ``risk_other``.
+
+The tables are neither dicts nor ndarrays, so gymnasium's vector envs keep one per sub-env in
+an object array: ``info["momentum"]["vehicles"][k]["mass"]`` is sub-env k's masses, with
+``info["momentum"]["_vehicles"][k]`` True when sub-env k reported; the scalars stack into one
+array each (``info["momentum"]["time"][k]``). ``table.to_frame()`` gives a pandas DataFrame.
+No top-level entry is ever NaN: ``check_env`` compares scalars with ``==`` (NaN != NaN), so a
+value that can be undefined (an agent's TTC, its injury exposure) lives in a table, whose
+``==`` counts NaN equal to NaN.
 """
 
 from __future__ import annotations
@@ -49,16 +66,30 @@ from momentum_highway._validation import as_positive
 from momentum_highway.controllers.speed import MomentumSpeedController
 from momentum_highway.envs.common import MomentumEnv, vehicle_arrays
 from momentum_highway.envs.wrappers.hooks import scene_hooks
+from momentum_highway.envs.wrappers.table import VehicleTable
 from momentum_highway.metrics import ExposureTracker, exposure
 from momentum_highway.safety import SafetyAccumulator
 from momentum_highway.scenarios import SpeedControlConfig
 
-__all__ = ["ControlClock", "LayerPart", "MomentumLayer", "momentum_layer", "part_rng"]
+__all__ = ["ControlClock", "LayerPart", "MomentumLayer", "check_seed", "momentum_layer",
+           "part_rng", "task_name"]
 
 SPEED_DEFAULTS = SpeedControlConfig()
 """Thresholds, radius and period of v* and of the exposure when no speed control is set."""
 
 _ATTRIBUTE = "momentum_layer"
+
+
+def check_seed(name: str, seed: object) -> int | None:
+    """``seed`` if it is None or an integer >= 0 (what numpy's SeedSequence takes), else a
+    ValueError naming ``name``; an integral float (``3.0``, from JSON) is taken as an int."""
+    if seed is None:
+        return None
+    integral = isinstance(seed, (int, np.integer)) or (
+        isinstance(seed, (float, np.floating)) and float(seed).is_integer())
+    if isinstance(seed, (bool, np.bool_)) or not integral or seed < 0:
+        raise ValueError(f"{name} must be None or an integer >= 0 (got {seed!r})")
+    return int(seed)
 
 
 def part_rng(seed: int | None, stream: int) -> np.random.Generator:
@@ -68,6 +99,12 @@ def part_rng(seed: int | None, stream: int) -> np.random.Generator:
     changes what another one draws; None seeds from fresh OS entropy.
     """
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(stream,)))
+
+
+def task_name(env) -> str:
+    """The env's registered id (``intersection-v0``), or its class name if it has none."""
+    spec = getattr(env.unwrapped, "spec", None)
+    return spec.id if spec is not None else type(env.unwrapped).__name__
 
 
 class LayerPart(Protocol):
@@ -104,7 +141,8 @@ class MomentumLayer:
 
     def __init__(self, env) -> None:
         self.env = env
-        self.kinds = None  # set by MassAssignment: .assign(vehicle, is_ego)
+        self.task = task_name(env)
+        self.kinds = None  # set by MassAssignment: .assign(vehicle, agent), .ego_kinds
         self.gate = None  # set by MomentumAccessGate: .request(vehicle) -> bool, .tick(), .info()
         self.speed = None  # set by MomentumSpeedControl: .apply(...) per tick, .hold(...) per frame
         self.controller = MomentumSpeedController.from_config(SPEED_DEFAULTS)
@@ -121,6 +159,7 @@ class MomentumLayer:
         hooks.reset.append(self.begin_episode)
         hooks.scene.append(self.on_scene)
         hooks.spawn.append(self.on_spawn)
+        hooks.before_frame.append(self.before_frame)
         hooks.frame.append(self.on_frame)
 
     # --- parts ------------------------------------------------------------------------------
@@ -137,6 +176,11 @@ class MomentumLayer:
         self.controller = controller
         self.v_min = float(v_min)
 
+    @property
+    def dt(self) -> float:
+        """The simulation step (s)."""
+        return 1.0 / self.env.config["simulation_frequency"]
+
     # --- hooks ------------------------------------------------------------------------------
     def begin_episode(self, seed: int | None) -> None:
         for part in self.parts():
@@ -152,6 +196,8 @@ class MomentumLayer:
         self.safety = SafetyAccumulator()
         self.speed_clock = ControlClock(ctrl.period)
         self.gate_clock = ControlClock(self.gate.period) if self.gate is not None else None
+        if self.kinds is not None:
+            self.kinds.ego_kinds.check_count(len(self.env.controlled_vehicles), self.task)
         self.give_kinds()
         if self.gate is not None:
             road = self.env.road
@@ -162,19 +208,25 @@ class MomentumLayer:
         self.speed_tick()
 
     def on_spawn(self, vehicle) -> bool:
+        agent = self.agent_index(vehicle)
         if self.kinds is not None:
-            self.kinds.assign(vehicle, self._is_ego(vehicle))
-        return self.gate is None or self._is_ego(vehicle) or self.gate.request(vehicle)
+            self.kinds.assign(vehicle, agent)
+        return self.gate is None or agent is not None or self.gate.request(vehicle)
+
+    def before_frame(self) -> None:
+        if self.speed is not None:
+            vehicles = self.env.road.vehicles
+            self.speed.actuate(vehicles, [self._is_ego(v) for v in vehicles], self.dt)
 
     def on_frame(self) -> None:
         self.frames += 1
-        self.time = self.frames / self.env.config["simulation_frequency"]
+        self.time = self.frames * self.dt
         self.give_kinds()
         if self.gate is not None and self.gate_clock.due(self.time):
             self.gate.tick()
         if self.speed_clock.due(self.time):
             self.speed_tick()
-        self.safety_step(1.0 / self.env.config["simulation_frequency"])
+        self.safety_step(self.dt)
         if self.speed is not None:
             vehicles = self.env.road.vehicles
             self.speed.hold(vehicles, [self._is_ego(v) for v in vehicles])
@@ -223,18 +275,25 @@ class MomentumLayer:
                          for t, li in zip(targets, lane_of, strict=True)])
 
     # --- vehicles -------------------------------------------------------------------------------
+    def agent_index(self, vehicle) -> int | None:
+        """``vehicle``'s index among the env's controlled vehicles; None for traffic."""
+        return next((i for i, ego in enumerate(self.env.controlled_vehicles) if vehicle is ego),
+                    None)
+
     def _is_ego(self, vehicle) -> bool:
-        return any(vehicle is ego for ego in self.env.controlled_vehicles)
+        return self.agent_index(vehicle) is not None
 
     def give_kinds(self) -> None:
-        """A kind for every vehicle on the road that has no mass yet."""
+        """A kind for every vehicle on the road that has none, and every kind's colour."""
+        if self.kinds is None:
+            for v in self.env.road.vehicles:
+                if getattr(v, "mass", None) is None:
+                    raise ValueError(
+                        "the momentum wrappers need every vehicle to carry a mass: wrap the env "
+                        "in MassAssignment too, e.g. MomentumSpeedControl(MassAssignment(env))")
+            return
         for v in self.env.road.vehicles:
-            if self.kinds is not None:
-                self.kinds.assign(v, self._is_ego(v))
-            elif getattr(v, "mass", None) is None:
-                raise ValueError(
-                    "the momentum wrappers need every vehicle to carry a mass: wrap the env in "
-                    "MassAssignment too, e.g. MomentumSpeedControl(MassAssignment(env))")
+            self.kinds.assign(v, self.agent_index(v))
 
     def _id(self, vehicle) -> int:
         """The vehicle's id in this episode; registers it with the tracker on first sight."""
@@ -246,14 +305,17 @@ class MomentumLayer:
                                   getattr(vehicle, "momentum_class", -1), "")
         return vid
 
-    def ego_risk(self) -> float:
-        """risk_self + risk_other accrued so far by the controlled vehicles (m/s * s)."""
-        total = 0.0
+    def agent_risks(self) -> np.ndarray:
+        """risk_self + risk_other accrued so far by each controlled vehicle (m/s * s)."""
+        risks = []
         for ego in self.env.controlled_vehicles:
             rec = self.tracker.records.get(getattr(ego, "momentum_id", None))
-            if rec is not None:
-                total += rec.risk_self + rec.risk_other
-        return total
+            risks.append(0.0 if rec is None else rec.risk_self + rec.risk_other)
+        return np.array(risks, dtype=float)
+
+    def ego_risk(self) -> float:
+        """risk_self + risk_other accrued so far by all the controlled vehicles (m/s * s)."""
+        return float(self.agent_risks().sum())
 
     # --- info -------------------------------------------------------------------------------
     def snapshot(self) -> dict:
@@ -263,43 +325,62 @@ class MomentumLayer:
         dv_self, dv_other = exposure(x, road, v, m, self.controller.radius)
         ids = [self._id(veh) for veh in vehicles]
         records = [self.tracker.records[i] for i in ids]
-        ego = np.array([self._is_ego(veh) for veh in vehicles], dtype=bool)
-        first = self.env.vehicle  # highway-env's first controlled vehicle (None if none)
-        ego_index = next((k for k, veh in enumerate(vehicles) if veh is first), -1)
 
         def column(name: str) -> np.ndarray:
-            return np.array([float(getattr(veh, name, np.nan)) for veh in vehicles])
+            return np.array([float(getattr(veh, name, np.nan)) for veh in vehicles], dtype=float)
 
-        info = {
-            "time": float(self.time),
+        table = VehicleTable({
             "id": np.array(ids, dtype=int),
-            "kind": tuple(str(veh.kind) for veh in vehicles),
+            "kind": np.array([str(veh.kind) for veh in vehicles], dtype=str),
             "mass": m.astype(float),
             "speed": v.astype(float),
             "reference_speed": column("reference_speed"),
             "target_speed": column("target_speed"),
             "dv_self": np.asarray(dv_self, dtype=float),
             "dv_other": np.asarray(dv_other, dtype=float),
-            "risk_self": np.array([r.risk_self for r in records]),
-            "risk_other": np.array([r.risk_other for r in records]),
-            "ego": ego,
+            "risk_self": np.array([r.risk_self for r in records], dtype=float),
+            "risk_other": np.array([r.risk_other for r in records], dtype=float),
+            "ego": np.array([self._is_ego(veh) for veh in vehicles], dtype=bool),
             "compliant": np.array([bool(getattr(veh, "compliant", False)) for veh in vehicles],
                                   dtype=bool),
             "road": np.asarray(road, dtype=int),
             "position": x.astype(float),
             "ttc": np.array([self.safety.ttc_now(i) for i in ids], dtype=float),
-            "ego_index": int(ego_index),
-            "ego_ttc": float("nan"),
-            "ego_injury_exposure": {"self": float("nan"), "other": float("nan")},
+        })
+        agents = self.agents_table(vehicles)
+        info = {
+            "time": float(self.time),
+            "ego_index": int(agents["row"][0]) if len(agents) else -1,
+            "vehicles": table,
+            "agents": agents,
         }
-        if ego_index >= 0:
-            totals = self.safety.totals(ids[ego_index])
-            info["ego_ttc"] = float(info["ttc"][ego_index])
-            info["ego_injury_exposure"] = {"self": totals["inj_self_s"],
-                                           "other": totals["inj_other_s"]}
         if self.gate is not None:
             info.update(self.gate.info())
         return info
+
+    def agents_table(self, vehicles: list) -> VehicleTable:
+        """One row per controlled vehicle (see the module docstring)."""
+        rows, ids, totals = [], [], []
+        for ego in self.env.controlled_vehicles:
+            rows.append(next((k for k, veh in enumerate(vehicles) if veh is ego), -1))
+            ids.append(self._id(ego))
+            totals.append(self.safety.totals(ids[-1]))
+        agents = self.env.controlled_vehicles
+        records = [self.tracker.records[i] for i in ids]
+        return VehicleTable({
+            "row": np.array(rows, dtype=int),
+            "id": np.array(ids, dtype=int),
+            "kind": np.array([str(ego.kind) for ego in agents], dtype=str),
+            "mass": np.array([ego.mass for ego in agents], dtype=float),
+            "speed": np.array([ego.speed for ego in agents], dtype=float),
+            "reference_speed": np.array([getattr(ego, "reference_speed", np.nan)
+                                         for ego in agents], dtype=float),
+            "ttc": np.array([self.safety.ttc_now(i) for i in ids], dtype=float),
+            "injury_self": np.array([t["inj_self_s"] for t in totals], dtype=float),
+            "injury_other": np.array([t["inj_other_s"] for t in totals], dtype=float),
+            "risk_self": np.array([r.risk_self for r in records], dtype=float),
+            "risk_other": np.array([r.risk_other for r in records], dtype=float),
+        })
 
 
 def momentum_layer(env: gym.Env) -> MomentumLayer:

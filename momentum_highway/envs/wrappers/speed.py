@@ -8,7 +8,7 @@ import numpy as np
 from momentum_highway._validation import as_nonnegative, check_choice, check_in_range
 from momentum_highway.controllers.speed import MomentumSpeedController
 from momentum_highway.envs.wrappers.base import MomentumWrapper
-from momentum_highway.envs.wrappers.layer import SPEED_DEFAULTS, part_rng
+from momentum_highway.envs.wrappers.layer import SPEED_DEFAULTS, check_seed, part_rng
 
 __all__ = ["EGO_MODES", "MomentumSpeedControl", "SpeedPolicy"]
 
@@ -31,7 +31,7 @@ class SpeedPolicy:
     def __init__(self, compliance: float, ego: str, seed: int | None) -> None:
         self.compliance = check_in_range("compliance", compliance, 0.0, 1.0)
         self.ego = check_choice("ego", ego, EGO_MODES)
-        self.reseed(seed)
+        self.reseed(check_seed("seed", seed))
 
     def reseed(self, seed: int | None) -> None:
         self.rng = part_rng(seed, COMPLIANCE_STREAM)
@@ -54,7 +54,8 @@ class SpeedPolicy:
         self.hold(vehicles, is_ego)
 
     def hold(self, vehicles: list, is_ego: list[bool]) -> None:
-        """Every frame: compliant targets at most v*; under ``ego="cap"`` the agent too."""
+        """Every frame: compliant targets at most v*; under ``ego="cap"`` the agent's too."""
+        followers, refs = [], []
         for veh, ego in zip(vehicles, is_ego, strict=True):
             ref = getattr(veh, "reference_speed", None)
             if ref is None or np.isnan(ref):
@@ -63,14 +64,21 @@ class SpeedPolicy:
                 if self.ego == "cap":
                     self._cap_agent(veh, ref)
             elif getattr(veh, "compliant", False):
-                self._follow(veh, ref)
+                followers.append(veh)
+                refs.append(ref)
+        if not followers:
+            return
+        own = []
+        for veh in followers:
+            written = getattr(veh, "momentum_written_target", None)
+            if written is None or veh.target_speed != written:
+                veh.own_target_speed = float(veh.target_speed)
+            own.append(veh.own_target_speed)
+        for veh, target in zip(followers, np.minimum(own, refs).tolist(), strict=True):
+            veh.target_speed = veh.momentum_written_target = target
 
-    @staticmethod
-    def _follow(veh, ref: float) -> None:
-        written = getattr(veh, "momentum_written_target", None)
-        if written is None or veh.target_speed != written:
-            veh.own_target_speed = float(veh.target_speed)
-        veh.target_speed = veh.momentum_written_target = min(veh.own_target_speed, float(ref))
+    def actuate(self, vehicles: list, is_ego: list[bool], dt: float) -> None:
+        """Before every frame: nothing yet (v* acts through the target speeds)."""
 
     @staticmethod
     def _cap_agent(veh, ref: float) -> None:
@@ -86,17 +94,19 @@ class SpeedPolicy:
 class MomentumSpeedControl(MomentumWrapper):
     """Momentum-based speed control (paper Sec. III) on any highway-env task.
 
-    Once per ``period`` s of simulated time (checked after every simulation frame, whatever
-    the policy frequency) every vehicle gets v* = max(v_min, min(v_max, min_j (v_j + r_ij)))
-    over the vehicles ahead of it on the same highway-env edge (any lane), not faster, within
-    ``radius`` m, with the closing-speed caps r_ij from ``dv_self_max`` / ``dv_other_max``
-    (m/s): the same ``MomentumSpeedController`` and ``vehicle_arrays`` as our envs.
+    Once per ``period`` s (> 0) of simulated time (checked after every simulation frame,
+    whatever the policy frequency) every vehicle gets v* = max(v_min, min(v_max, min_j (v_j +
+    r_ij))) over the vehicles ahead of it on the same highway-env edge (any lane), not faster,
+    within ``radius`` m (> 0), with the closing-speed caps r_ij from ``dv_self_max`` /
+    ``dv_other_max`` (m/s, > 0): the same ``MomentumSpeedController`` and ``vehicle_arrays``
+    as our envs. ``v_min`` (m/s, >= 0) is the road minimum.
 
     ``compliance`` (in [0, 1]): the share of the other vehicles, chosen per vehicle with the
-    wrapper's own generator (``seed``, then reset's seed), whose IDM target speed is held at
-    min(own target, v*); the others keep their own target. ``ego``: ``"advice"`` (default)
-    reports the agent's v* in ``info["momentum"]`` only; ``"cap"`` also caps the agent's
-    speed at v*; ``"none"`` leaves the agent out (no v*).
+    wrapper's own generator (``seed``: None or an integer >= 0, then reset's seed), whose IDM
+    target speed is held at min(own target, v*); the others keep their own target.
+
+    ``ego``: ``"advice"`` (default) reports the agents' v* in ``info["momentum"]`` only;
+    ``"cap"`` also caps each agent's speed at its v*; ``"none"`` leaves the agents out.
 
     Masses come from :class:`MassAssignment`, which must wrap the same env (inside or outside
     this wrapper). Adds ``info["momentum"]`` (see ``momentum_highway.envs.wrappers.layer``).
