@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -190,6 +191,12 @@ def cmd_validate_engines(args: argparse.Namespace) -> int:
         if not (Path(folder) / "manifest.json").is_file():
             raise ValueError(f"--reuse {item}: {folder} is not a finished study folder "
                              "(no manifest.json)")
+        from momentum_highway.outdir import lock_holder
+
+        holder = lock_holder(folder)
+        if holder is not None and holder.pid != os.getpid():  # a rerun is rewriting it
+            raise ValueError(f"--reuse {item}: {folder} is being written by "
+                             f"{holder.describe()}; wait for it to end")
         reuse[engine.strip()] = Path(folder)
     result = run_validate_engines(args.out, args.engines, args.study, args.scenarios,
                                   runs=args.runs, duration=args.duration, jobs=args.jobs,
@@ -408,10 +415,19 @@ def _prepare_out(args: argparse.Namespace, argv: list[str] | None):
     out = OutDir(args.out, command=command, lock=False, create=False)
     if not out.path.is_dir():
         raise OutDirError(f"--out {args.out}: no such folder")
-    if not any((out.path / name).is_file() for name in _REPORT_INPUTS):
+    present = [name for name in _REPORT_INPUTS if (out.path / name).is_file()]
+    if not present:
         raise OutDirError(f"--out {args.out} holds no study to report on (none of "
                           f"{', '.join(_REPORT_INPUTS)}); run `momentum-highway reproduce "
                           f"--out {args.out}` first")
+    for name in present:  # a damaged summary must not pass for a study that was not run
+        try:
+            ok = isinstance(json.loads((out.path / name).read_text(encoding="utf-8")), dict)
+        except (OSError, ValueError):
+            ok = False
+        if not ok:
+            raise OutDirError(f"--out {args.out}: {name} is damaged (not a JSON object); "
+                              "rerun the command that wrote it")
     holder = lock_holder(out.path)
     if holder is not None:
         print(f"momentum-highway report: note: {args.out} is still being written by "

@@ -90,9 +90,14 @@ def check_out_path(out: str | os.PathLike[str], flag: str = "--out") -> Path:
     if not text.strip():
         # Path("") is the current folder: an empty value must not write there.
         raise OutDirError(f"{flag} {text!r}: empty path; give a folder (created if missing)")
+    if "\0" in text:
+        raise OutDirError(f"{flag} {text!r}: a path cannot hold a NUL character")
     path = Path(text)
-    if path.exists() and not path.is_dir():
-        raise OutDirError(f"{flag} {text}: exists and is not a folder")
+    try:
+        if path.exists() and not path.is_dir():
+            raise OutDirError(f"{flag} {text}: exists and is not a folder")
+    except OSError as exc:  # a name too long, a loop of links, no permission to look
+        raise OutDirError(f"{flag} {text}: {exc.strerror or exc}") from exc
     return path
 
 

@@ -255,3 +255,69 @@ def test_two_commands_into_one_out_the_second_is_refused(tmp_path, capsys):
         if first.poll() is None:
             first.kill()
             first.wait()
+
+
+@pytest.mark.parametrize("value, words", [("a\0b", "cannot hold a NUL character"),
+                                          ("x" * 300, "File name too long")])
+def test_a_path_that_cannot_exist_is_refused_by_name(value, words, tmp_path, monkeypatch,
+                                                     capsys):
+    monkeypatch.chdir(tmp_path)
+    line = _cli_error(["access", "--runs", "1", *GATE, "--out", value], capsys)
+    assert "--out " in line and words in line
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.fixture
+def curves_study(tmp_path) -> Path:
+    """A folder `report` can read: a reproduce folder whose studies have not run yet."""
+    base = tmp_path / "reproduced"
+    base.mkdir()
+    (base / "reproduce.json").write_text(json.dumps({"size": "quick", "seed": 0}))
+    return base
+
+
+def test_report_refuses_a_damaged_summary(curves_study, capsys):
+    summary = curves_study / "curves" / "summary.json"
+    summary.parent.mkdir()
+    summary.write_text('{"mais3_1pct_frontal_kmh": 2')  # truncated
+    line = _cli_error(["report", "--out", str(curves_study)], capsys)
+    assert line.endswith(f"--out {curves_study}: curves/summary.json is damaged (not a JSON "
+                         "object); rerun the command that wrote it")
+    assert not (curves_study / "report.md").exists()
+
+
+def test_report_on_a_folder_in_use_says_so_and_reports(curves_study, capsys):
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from momentum_highway.outdir import OutDir; "
+         "OutDir(sys.argv[1], command='momentum-highway reproduce').__enter__(); "
+         "time.sleep(120)", str(curves_study)])
+    try:
+        _wait_for_lock(curves_study, holder.pid)
+        assert main(["report", "--out", str(curves_study)]) == 0
+        err = capsys.readouterr().err
+        assert err == (f"momentum-highway report: note: {curves_study} is still being written "
+                       f"by pid {holder.pid}: momentum-highway reproduce; the report covers "
+                       "what is finished so far\n")
+        assert (curves_study / "report.md").is_file()
+        # validate-engines must not read a study folder that is being rewritten.
+        (curves_study / "manifest.json").write_text("{}")
+        line = _cli_error(["validate-engines", "--engines", "highway,batch", "--reuse",
+                           f"batch={curves_study}", "--runs", "1", "--duration", "200",
+                           "--out", str(curves_study.parent / "val")], capsys)
+        assert f"--reuse batch={curves_study}: {curves_study} is being written by pid " \
+               f"{holder.pid}" in line
+        assert not (curves_study.parent / "val").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_report_into_an_unwritable_folder_names_report_md(curves_study, capsys):
+    _make_unwritable(curves_study)
+    try:
+        line = _cli_error(["report", "--out", str(curves_study)], capsys)
+    finally:
+        _make_writable(curves_study)
+    assert line.endswith(f"cannot write {curves_study / 'report.md'}: Operation not permitted") \
+        or "Permission denied" in line
+    assert not list(curves_study.glob(".*.tmp"))

@@ -146,7 +146,9 @@ def check_run(task: RunTask, out_dir: str | os.PathLike[str]) -> RunCheck:
         record.get("seed") != task.seed
         or record.get("engine") != task.engine
         or record.get("study") != task.study
-        or record.get("config") != to_jsonable(task.config)  # tasks built by hand too
+        # make_tasks normalises configs already; tasks built by hand may need it here
+        or (record.get("config") != task.config
+            and record.get("config") != to_jsonable(task.config))
     ):
         return RunCheck("changed", record)
     if record["series"]:

@@ -16,6 +16,7 @@ from typing import Any
 from momentum_highway.metrics import THRESHOLD_TOLERANCE
 from momentum_highway.report.claims import DISAGREES, PARTLY, VERDICTS, evaluate_claims
 from momentum_highway.report.format import fci, fnum, fpct
+from momentum_highway.resultio import atomic_write
 from momentum_highway.units import to_kmh
 
 __all__ = ["build_report"]
@@ -373,8 +374,6 @@ def build_report(out_dir: str | os.PathLike) -> Path:
               "- Small sizes (quick) give wide intervals: read the verdicts of close "
               "comparisons with the CIs beside them.", ""]
     path = base / "report.md"
-    # Temp file + rename: a reader never sees half a report.
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text("\n".join(lines), encoding="utf-8")
-    os.replace(tmp, path)
+    data = "\n".join(lines).encode("utf-8")
+    atomic_write(path, lambda fh: fh.write(data))  # a reader never sees half a report
     return path
