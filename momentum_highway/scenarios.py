@@ -11,11 +11,13 @@ from dataclasses import dataclass, field, replace
 
 from momentum_highway._validation import (
     as_positive,
+    as_scalar,
     check_bool,
     check_choice,
     check_in_range,
     check_positive_int,
 )
+from momentum_highway.actuation import DEFAULT_SPEED_ACTUATION, check_speed_actuation
 from momentum_highway.units import kmh
 from momentum_highway.vehicles import ACCESS_FLEET, COMBINED_FLEET, Fleet
 
@@ -100,8 +102,12 @@ class GateNetwork(_With):
             as_positive(name, getattr(self, name))
         check_in_range("gate_to_split", self.gate_to_split, 0.0, self.approach_length)
         for name in ("approach_lanes", "main_lanes", "alt_lanes"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} must be >= 1 (got {getattr(self, name)!r})")
+            check_positive_int(name, getattr(self, name), MAX_LANES)
+
+
+#: Lanes of one road at most: beyond any real carriageway (the widest carry about a dozen in
+#: one direction); a million lanes never finished building (highway-env's neighbour search).
+MAX_LANES = 16
 
 
 @dataclass(frozen=True)
@@ -204,6 +210,11 @@ class OvertakeScenario(_With):
     lanes: int = 2
     road_length: float = 4000.0
     duration: float = 80.0
+    #: how v* acts on the follower's speed (``momentum_highway.actuation``)
+    speed_actuation: str = DEFAULT_SPEED_ACTUATION
+
+    def __post_init__(self) -> None:
+        check_speed_actuation(self.speed_actuation)
 
 
 OVERTAKE_PRESET = OvertakeScenario()
@@ -280,11 +291,75 @@ class Robustness(_With):
                 and self.mass_noise == 0.0)
 
 
+#: Lane-change settings of the traffic engines, as overrides: key -> (model, the model's own
+#: parameter name, low, high, low_open). MOBIL's are the attributes of highway-env's
+#: ``IDMVehicle`` (highway and batch engines); LC2013's are SUMO vType attributes (SUMO engines).
+#: Each engine reads its own model's keys and ignores the other's.
+LANE_CHANGE_PARAMS: Mapping[str, tuple[str, str, float, float, bool]] = {
+    "mobil_politeness": ("mobil", "POLITENESS", 0.0, 1.0, False),
+    "mobil_min_acc_gain": ("mobil", "LANE_CHANGE_MIN_ACC_GAIN", 0.0, 10.0, False),
+    "mobil_max_braking_imposed": ("mobil", "LANE_CHANGE_MAX_BRAKING_IMPOSED", 0.0, 10.0, True),
+    "mobil_lane_change_delay": ("mobil", "LANE_CHANGE_DELAY", 0.0, 60.0, True),
+    "lc_strategic": ("lc2013", "lcStrategic", 0.0, 100.0, False),
+    "lc_cooperative": ("lc2013", "lcCooperative", 0.0, 1.0, False),
+    "lc_speed_gain": ("lc2013", "lcSpeedGain", 0.0, 100.0, False),
+    "lc_keep_right": ("lc2013", "lcKeepRight", 0.0, 100.0, False),
+    "lc_overtake_right": ("lc2013", "lcOvertakeRight", 0.0, 1.0, False),
+    "lc_speed_gain_right": ("lc2013", "lcSpeedGainRight", 0.0, 100.0, True),
+    "lc_lookahead_left": ("lc2013", "lcLookaheadLeft", 0.0, 100.0, True),
+    "lc_assertive": ("lc2013", "lcAssertive", 0.0, 100.0, True),
+    "lc_sigma": ("lc2013", "lcSigma", 0.0, 1.0, False),
+}
+
+LANE_CHANGE_MODELS: tuple[str, ...] = ("native", "matched")
+
+#: ``lane_change_model="matched"``: the setting under which MOBIL (batch, highway) and LC2013
+#: (SUMO) change lanes at the same rate on the combined study's main road (scenario A; README
+#: "Engines side by side"). LC2013 loses what MOBIL does not have, the keep-right urge, the
+#: ban on passing on the right and its left/right asymmetries (MOBIL is symmetric), and its
+#: speed-gain urge is raised; MOBIL's incentive threshold is raised from highway-env's
+#: 0.2 m/s^2, whose many marginal changes (gains of 0.2-0.7 m/s^2, which LC2013 never makes)
+#: move neither risk nor travel time (measured). Explicit lane-change overrides win.
+MATCHED_LANE_CHANGE: Mapping[str, float] = {
+    "mobil_min_acc_gain": 0.7,
+    "lc_keep_right": 0.0,
+    "lc_overtake_right": 1.0,
+    "lc_speed_gain_right": 1.0,
+    "lc_lookahead_left": 1.0,
+    "lc_speed_gain": 10.0,
+}
+
+
+@dataclass(frozen=True)
+class LaneChangeConfig(_With):
+    """The lane-change behaviour of a run: ``model`` (``native``: each engine's own defaults;
+    ``matched``: :data:`MATCHED_LANE_CHANGE`), then per model the parameters that differ
+    from its defaults (``mobil``: highway-env attribute -> value; ``lc2013``: SUMO attribute
+    -> value)."""
+
+    model: str = "native"
+    mobil: Mapping[str, float] = field(default_factory=dict)
+    lc2013: Mapping[str, float] = field(default_factory=dict)
+
+    @classmethod
+    def from_overrides(cls, overrides: Mapping[str, object]) -> LaneChangeConfig:
+        model = check_choice("lane_change_model", overrides.get("lane_change_model", "native"),
+                             LANE_CHANGE_MODELS)
+        values: dict[str, object] = dict(MATCHED_LANE_CHANGE) if model == "matched" else {}
+        values.update({k: v for k, v in overrides.items() if k in LANE_CHANGE_PARAMS})
+        per_model: dict[str, dict[str, float]] = {"mobil": {}, "lc2013": {}}
+        for key, value in values.items():
+            family, name, low, high, low_open = LANE_CHANGE_PARAMS[key]
+            per_model[family][name] = check_in_range(key, value, low, high, low_open=low_open)
+        return cls(str(model), per_model["mobil"], per_model["lc2013"])
+
+
 #: What a run of a gate study may change of its preset, in SI units (the "preset terms").
 GATE_OVERRIDES: tuple[str, ...] = (
     "gate_position", "access_control", "speed_control", "arrival_probability",
     "approach_lanes", "main_lanes", "dv_self_max", "dv_other_max", "radius", "v_min",
-    "reference_veh_per_min", *ROBUSTNESS_KEYS,
+    "reference_veh_per_min", *ROBUSTNESS_KEYS, "speed_actuation", "lane_change_model",
+    *LANE_CHANGE_PARAMS,
 )
 
 
@@ -311,6 +386,10 @@ class GateSetup:
     warmup: float
     #: compliance, delays, message loss and mass errors (defaults: the paper's ideal case)
     robustness: Robustness = field(default_factory=Robustness)
+    #: how v* is made to act on a vehicle's speed (``momentum_highway.actuation``)
+    speed_actuation: str = DEFAULT_SPEED_ACTUATION
+    #: MOBIL / LC2013 settings of the traffic engines
+    lane_change: LaneChangeConfig = field(default_factory=LaneChangeConfig)
     #: the overrides this setup was resolved with (engines that rebuild from preset terms)
     overrides: Mapping[str, object] = field(default_factory=dict)
 
@@ -357,20 +436,32 @@ def resolve_gate_setup(study: str, scenario: str, overrides: Mapping[str, object
         gate_position = check_in_range("gate_position", gate, 0.0, network.approach_length)
     access = preset.access
     if "reference_veh_per_min" in ov:
-        access = access.with_(reference_veh_per_min=float(
-            as_positive("reference_veh_per_min", ov["reference_veh_per_min"])))
+        access = access.with_(reference_veh_per_min=as_scalar(
+            "reference_veh_per_min", ov["reference_veh_per_min"], as_positive))
     speed = preset.speed
     for key in ("dv_self_max", "dv_other_max", "radius"):
         if key in ov:
-            speed = speed.with_(**{key: float(as_positive(key, ov[key]))})
+            speed = speed.with_(**{key: as_scalar(key, ov[key], as_positive)})
     duration = check_in_range("duration", preset.duration if duration is None else duration,
                               0.0, float("inf"), low_open=True, high_open=True)
     warmup = check_in_range("warmup", preset.warmup if warmup is None else warmup,
                             0.0, float("inf"), high_open=True)
-    if not 0 <= warmup < duration:
-        raise ValueError(f"warmup must be in [0, duration) = [0, {duration}) s (got {warmup})")
+    period = preset.access.period
+    # A run is a whole number of control ticks: a duration between two would be rounded away.
+    ticks = duration / period
+    if abs(ticks - round(ticks)) > 1e-9 * max(1.0, ticks):
+        raise ValueError(f"duration must be a whole number of control periods ({period:g} s) "
+                         f"(got {duration:g} s)")
+    # The analysis starts after the warm-up: it needs at least one control tick after it.
+    if duration < warmup + period:
+        raise ValueError(f"duration must exceed the warmup ({warmup:g} s) by at least one "
+                         f"control period ({period:g} s): duration >= {warmup + period:g} s "
+                         f"(got {duration:g} s)")
     robustness = Robustness(**{k: ov[k] for k in ROBUSTNESS_KEYS if k in ov})
-    robustness.delay_ticks(preset.access.period)
+    robustness.delay_ticks(period)
+    if robustness.advice_delay_s >= duration:
+        raise ValueError(f"advice_delay_s must be shorter than the run, in [0, {duration:g}) s "
+                         f"(got {robustness.advice_delay_s:g}): no advice would ever arrive")
     return GateSetup(
         study=study,
         scenario=scenario,
@@ -389,6 +480,9 @@ def resolve_gate_setup(study: str, scenario: str, overrides: Mapping[str, object
         duration=duration,
         warmup=warmup,
         robustness=robustness,
+        speed_actuation=check_speed_actuation(ov.get("speed_actuation",
+                                                     DEFAULT_SPEED_ACTUATION)),
+        lane_change=LaneChangeConfig.from_overrides(ov),
         overrides=ov,
     )
 
@@ -403,7 +497,8 @@ USER_OVERRIDES: Mapping[str, tuple[str, Callable[[float], float]]] = {
     # The rest are in SI units already; resolve_gate_setup checks their types and ranges.
     **{key: (key, lambda v: v) for key in (
         "radius", "gate_position", "arrival_probability", "reference_veh_per_min",
-        "approach_lanes", "main_lanes", "access_control", "speed_control", *ROBUSTNESS_KEYS)},
+        "approach_lanes", "main_lanes", "access_control", "speed_control", *ROBUSTNESS_KEYS,
+        "speed_actuation", "lane_change_model", *LANE_CHANGE_PARAMS)},
 }
 
 

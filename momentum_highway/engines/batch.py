@@ -59,7 +59,7 @@ gives the same result in any batch.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -67,6 +67,7 @@ from highway_env.road.lane import AbstractLane
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.controller import ControlledVehicle
 
+from momentum_highway.actuation import actuated_acceleration, desired_speed
 from momentum_highway.controllers.speed import MomentumSpeedController, ahead_set
 from momentum_highway.engines.base import Engine, GateEpisode
 from momentum_highway.envs.vehicle import JAM_DISTANCE, max_lane_change_heading
@@ -106,6 +107,18 @@ class IDMParams:
 
 
 IDM_PARAMS = IDMParams()
+
+#: highway-env's MOBIL attribute -> the :class:`IDMParams` field it sets (lane-change overrides).
+_MOBIL_FIELDS = {"POLITENESS": "politeness", "LANE_CHANGE_MIN_ACC_GAIN": "min_acc_gain",
+                 "LANE_CHANGE_MAX_BRAKING_IMPOSED": "max_braking_imposed",
+                 "LANE_CHANGE_DELAY": "lane_change_delay"}
+assert set(_MOBIL_FIELDS.values()) <= {f.name for f in fields(IDMParams)}
+
+
+def idm_params(setup: GateSetup) -> IDMParams:
+    """highway-env's constants with the run's MOBIL overrides (``setup.lane_change.mobil``)."""
+    return replace(IDM_PARAMS, **{_MOBIL_FIELDS[k]: float(v)
+                                  for k, v in setup.lane_change.mobil.items()})
 
 
 def _not_zero(x: np.ndarray, eps: float = 1e-2) -> np.ndarray:
@@ -179,6 +192,10 @@ class _Lanes:
         """Vehicle ahead of each entry on its lane group (-1: none)."""
         return self.next_vehicle[self.position[entry]]
 
+    def follower(self, entry: np.ndarray) -> np.ndarray:
+        """Vehicle behind each entry on its lane group (-1: none)."""
+        return self.prev_vehicle[self.position[entry]]
+
     def query(self, run, group, s):
         """(leader, follower) of a point (run, group, s) not on the lane; -1 where none."""
         base = (run * self.n_groups + group) * self.span
@@ -210,6 +227,8 @@ class _BatchRun:
     SLOT_KEYS = ("kind", "s", "y", "v", "v0", "lane", "tlane", "route", "timer", "vid",
                  "arrival", "t_enter", "risk_self", "risk_other", "lane_changes", "crashed",
                  "compliant", "seen_mass", "lat_v",
+                 # v* in force (NaN: no advice) and how it acts (momentum_highway.actuation)
+                 "vref",
                  # robust speed control: the last received report, the delivered advice
                  "rep_x", "rep_v", "rep_top", "rep_known", "advice")
 
@@ -221,7 +240,8 @@ class _BatchRun:
         #: one trajectory table per run that asked for one (None: not recorded)
         self.recorders = [TrajectoryRecorder() if want else None
                           for want in (trajectories or [False] * len(seeds))]
-        self.p = IDM_PARAMS
+        self.p = idm_params(setup)
+        self.actuation = setup.speed_actuation
         self.proc = GateProcess(setup, list(seeds))
         self.n_runs = self.proc.n_runs
         net = setup.network
@@ -387,6 +407,12 @@ class _BatchRun:
         if decide.size:
             self_a = acc[decide]  # not changing: the own-lane IDM
             new_target = tlane[decide].copy()
+            if p.politeness:
+                # MOBIL's courtesy to the old follower: its acceleration now, behind this
+                # vehicle, and once this vehicle has left, behind this vehicle's leader.
+                old_follow = lanes.follower(decide)
+                of, has_of = np.maximum(old_follow, 0), old_follow >= 0
+                old_follow_gain = np.where(has_of, idm(of, lead[decide]) - idm(of, decide), 0.0)
             for step in (-1, +1):  # left, then right (the right lane wins if both pass)
                 cand = lane[decide] + step
                 ok = (cand >= 0) & (cand < n_road_lanes[decide])
@@ -405,6 +431,11 @@ class _BatchRun:
                 follow_pred = np.where(n_follow >= 0, idm_acceleration(
                     v[nf], v0_all[nf], s[who] - s[nf], v[who], length[nf], length[who], p), 0.0)
                 gain = idm(who, n_lead) - self_a[ok]
+                if p.politeness:
+                    # highway-env's jerk: my gain plus politeness x both followers' changes
+                    new_follow_now = np.where(n_follow >= 0, idm(nf, n_lead), 0.0)
+                    gain = gain + p.politeness * (follow_pred - new_follow_now
+                                                  + old_follow_gain[ok])
                 accept = clear & (follow_pred >= -p.max_braking_imposed) & (gain >= p.min_acc_gain)
                 sub = new_target[ok]
                 sub[accept] = cand[ok][accept]
@@ -412,6 +443,10 @@ class _BatchRun:
             tlane[decide] = new_target
         # --- kinematics (highway-env's order: no reversing, the vehicle's maximum, Euler)
         acc = np.clip(acc, -p.acc_max, p.acc_max)
+        if self.actuation != "target":
+            acc = actuated_acceleration(self.actuation, acc, v, flat["vref"][fi], dt,
+                                        decel_limit=-p.comfort_acc_min,
+                                        accel_limit=p.comfort_acc_max)
         acc = np.where(v + acc * dt < 0.0, -v / dt, acc)
         vmax = self.k_vmax[kind]
         acc = np.where(v > vmax, np.minimum(acc, vmax - v), acc)
@@ -581,6 +616,7 @@ class _BatchRun:
                         "rep_known"):
                 a[key][r, k] = 0.0
             a["advice"][r, k] = np.nan
+            a["vref"][r, k] = np.nan
             a["compliant"][r, k] = proc.compliant[r, tick[fits]]
             a["seen_mass"][r, k] = proc.seen_mass[r, tick[fits]]
             clear[r, ln] = -np.inf  # one vehicle per lane and tick
@@ -639,14 +675,16 @@ class _BatchRun:
         top = np.minimum(self.k_vmax[kind], self.limit[MAIN])
         # S_i of the vehicles as they are now: for the exposure, and for v* on the ideal path.
         in_set = ahead_set(x, road, v, self.controller.radius, ok)
+        # The v* each vehicle follows (NaN: none), and the desired speed its IDM gets from it.
         if self.setup.speed_control and not self.robust:
-            target = self.controller.reference_speeds(x, road, v, take(a["seen_mass"]), top,
-                                                      self.setup.v_min, valid=ok, in_set=in_set)
+            ref = self.controller.reference_speeds(x, road, v, take(a["seen_mass"]), top,
+                                                   self.setup.v_min, valid=ok, in_set=in_set)
         elif self.robust:
-            target = self._robust_targets(a, ok, order, rows, cols, x, v, top, kind)
+            ref = self._robust_advice(a, ok, order, rows, cols, x, v, top, kind)
         else:
-            target = top
-        a["v0"][rows, cols] = target[ok]
+            ref = np.full_like(top, np.nan)
+        a["vref"][rows, cols] = ref[ok]
+        a["v0"][rows, cols] = desired_speed(self.actuation, top[ok], ref[ok])
         dv_self, dv_other = exposure(x, road, v, self.k_mass[kind], self.controller.radius,
                                      valid=ok, in_set=in_set)
         period = self.setup.period
@@ -658,8 +696,9 @@ class _BatchRun:
         self.tick_risk[:, 0] = np.cumsum(risk_s, axis=1)[:, -1]
         self.tick_risk[:, 1] = np.cumsum(risk_o, axis=1)[:, -1]
 
-    def _robust_targets(self, a, ok, order, rows, cols, x, v, top, kind) -> np.ndarray:
-        """The highway engine's robust speed control (envs/common.py), on arrays.
+    def _robust_advice(self, a, ok, order, rows, cols, x, v, top, kind) -> np.ndarray:
+        """The highway engine's robust speed control (envs/common.py), on arrays: the v* each
+        vehicle on main follows, NaN for those that follow none.
 
         Reports are lost with ``message_loss`` (the controller keeps each present vehicle's
         last received one); v* is computed for the vehicles with a report, with the masses
@@ -698,9 +737,9 @@ class _BatchRun:
             a["advice"][rows[got], cols[got]] = old_val[rows[got], cols[got]]
         advice = a["advice"][rows, cols]
         follows = np.isfinite(advice) & (a["compliant"][rows, cols] > 0)
-        target = top.copy()
-        target[ok] = np.where(follows, advice, top[ok])
-        return target
+        ref = np.full_like(top, np.nan)
+        ref[ok] = np.where(follows, advice, np.nan)
+        return ref
 
     def _end_tick(self) -> None:
         proc = self.proc

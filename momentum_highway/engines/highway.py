@@ -35,6 +35,7 @@ def overtake_env_config(scenario: OvertakeScenario) -> dict[str, Any]:
         "radius": scenario.speed.radius, "control_period": scenario.speed.period,
         "v_max": scenario.v_max, "v_min": scenario.v_min, "lanes": scenario.lanes,
         "road_length": scenario.road_length, "duration": scenario.duration,
+        "speed_actuation": scenario.speed_actuation,
     }
 
 

@@ -32,13 +32,12 @@ vehicles whose centre has passed the gate are decided by ``proc.decide`` and a r
 rerouted to alt (``vehicle.setRoute``); speed control and exposure run on the vehicles on
 main; ``proc.end_tick``.
 
-**Speed control writes ``vehicle.setMaxSpeed``, not ``setSpeed``.** v* is a cap: in the paper
-and in the highway engine it becomes the desired speed of the car-following model (the IDM
-target speed), which still brakes for a slower leader and accelerates at its own rate towards
-v*. ``setMaxSpeed`` is exactly that in SUMO: the IDM's free-road term uses it as v0 and
-Krauss its maximum. ``setSpeed`` would override car following: the vehicle would be driven at
-v* (no free acceleration profile, no own choice below it) until released, which is a different
-controller from the paper's Level 2 as the other engines run it.
+**Speed control follows ``speed_actuation``** (:mod:`momentum_highway.actuation`, SUMO's side
+in :mod:`momentum_highway.engines.sumo_actuation`): ``cap`` sets the vehicle's speed factor so
+that its desired speed, which SUMO also enforces as a bound, is v*; ``hold`` commands v* with
+``vehicle.setSpeed`` as the paper's authors do; ``target`` is ``cap`` with Krauss and, with the
+IDM, drives a vehicle above its v* by the IDM's free approach (SUMO alone would stop it at
+v*). Vehicles that follow no advice (robustness options) are released.
 
 **State through subscriptions.** Each vehicle is subscribed at insertion to road, lane, lane
 position and speed; once per period one ``vehicle.getAllSubscriptionResults()`` returns all
@@ -94,6 +93,7 @@ import numpy as np
 
 from momentum_highway.controllers.speed import MomentumSpeedController
 from momentum_highway.engines.base import Engine, GateEpisode, OvertakeEpisode, vehicle_columns
+from momentum_highway.engines.sumo_actuation import SumoActuator
 from momentum_highway.engines.sumo_net import (
     ALT,
     APPROACH,
@@ -250,7 +250,8 @@ class _RobustAdvice:
 
     def caps(self, vids: list[str], x: np.ndarray, v: np.ndarray, top: np.ndarray,
              seen_mass: np.ndarray, compliant: list[bool]) -> tuple[np.ndarray, np.ndarray]:
-        """(the cap each vehicle drives with, its reference speed v*), per vehicle."""
+        """(the v* each vehicle follows, NaN where it follows none; its reference speed v*),
+        per vehicle."""
         n = len(vids)
         lost = (self.rng.random(n) < self.rob.message_loss if self.rob.message_loss > 0
                 else np.zeros(n, bool))
@@ -273,7 +274,7 @@ class _RobustAdvice:
         ref_speed = np.array([self.advice.get(vid, top[i]) for i, vid in enumerate(vids)])
         follows = np.array([vid in self.advice and compliant[i] for i, vid in enumerate(vids)],
                            bool)
-        return np.where(follows, ref_speed, top), ref_speed
+        return np.where(follows, ref_speed, np.nan), ref_speed
 
 
 class _Vehicle:
@@ -438,7 +439,8 @@ class SumoEngine(Engine):
 
     # --------------------------------------------------------------------------- plumbing
     @contextmanager
-    def _simulation(self, net_xml: Mapping[str, str], kinds, seed: int) -> Iterator[Any]:
+    def _simulation(self, net_xml: Mapping[str, str], kinds, seed: int,
+                    lane_change: Mapping[str, float] | None = None) -> Iterator[Any]:
         folder = Path(tempfile.mkdtemp(prefix="momentum-sumo-"))
         try:
             net = build_net(net_xml, folder)
@@ -454,7 +456,7 @@ class SumoEngine(Engine):
                          "--device.ssm.range", repr(SSM_DEVICE_RANGE),
                          "--device.ssm.trajectories", "false",
                          "--device.ssm.file", str(ssm_out)]
-            types.write_text(vtypes_xml(kinds, self.car_following, params))
+            types.write_text(vtypes_xml(kinds, self.car_following, params, lane_change))
             # SUMO's --seed is a signed 32-bit int; the engine stream gives 32 bits.
             sumo_seed = engine_seed(seed) % (2**31 - 1)
             self.last_ssm_device = None
@@ -475,13 +477,15 @@ class SumoEngine(Engine):
 
     @staticmethod
     def _advance(sim, steps: int, crashed: dict[str, str],
-                 frames: _GateFrames | None = None) -> dict[str, Any] | None:
+                 frames: _GateFrames | None = None,
+                 actuator: SumoActuator | None = None) -> dict[str, Any] | None:
         """``steps`` SUMO steps; every vehicle in a collision is recorded with its lane.
 
-        With ``frames``, the subscription results are read after every step and fed to it;
-        the last step's are returned (None without ``frames``).
+        With ``frames``, the subscription results are read after every step and fed to it
+        and to ``actuator``; the last step's are returned (None without ``frames``).
         """
         state = None
+        speed_var = _constants().VAR_SPEED
         for _ in range(steps):
             sim.simulationStep()
             for col in sim.simulation.getCollisions():
@@ -490,6 +494,8 @@ class SumoEngine(Engine):
             if frames is not None:
                 state = sim.vehicle.getAllSubscriptionResults()
                 frames.observe(sim.simulation.getTime(), state)
+                if actuator is not None:
+                    actuator.after_step(state, speed_var)
         return state
 
     # --------------------------------------------------------------------------- gate study
@@ -546,11 +552,16 @@ class SumoEngine(Engine):
                              trajectories is not None)
         sub_vars = _vars(trajectories is not None)
 
-        with self._simulation(gate_net_xml(net_cfg), setup.fleet.kinds, seed) as sim:
+        with self._simulation(gate_net_xml(net_cfg), setup.fleet.kinds, seed,
+                              setup.lane_change.lc2013) as sim:
             sim.route.add("r_main", [APPROACH, MAIN])
             sim.route.add("r_alt", [APPROACH, ALT])
+            lengths: dict[str, float] = {}
+            actuator = SumoActuator(sim, setup.speed_actuation, self.car_following.model,
+                                    self.car_following.step_length, lengths)
             for tick in range(proc.n_ticks):
-                stepped = self._advance(sim, steps, crashed, frames) if tick > 0 else None
+                stepped = (self._advance(sim, steps, crashed, frames, actuator) if tick > 0
+                           else None)
                 t = tick * period
                 state = (stepped if stepped is not None
                          else sim.vehicle.getAllSubscriptionResults())
@@ -566,6 +577,7 @@ class SumoEngine(Engine):
                         tracker.leave(vid, t)
                         veh.exited = True
                         del active[vid]
+                        actuator.forget(vid)
                 # 2. the gate process's tick; at spawn, the new request is decided now.
                 new = bool(proc.begin_tick()[0])
                 if gate_x is None:
@@ -604,6 +616,7 @@ class SumoEngine(Engine):
                                     departSpeed=repr(float(v0)))
                     sim.vehicle.subscribe(veh.vid, sub_vars)
                     frames.add(veh.vid, num, kind)
+                    lengths[veh.vid] = veh.length
                     lane_of[veh.vid] = h
                     vehicles[veh.vid] = active[veh.vid] = veh
                     tracker.register(veh.vid, kind.name, kind.mass, veh.cls,
@@ -649,16 +662,16 @@ class SumoEngine(Engine):
                             # The centre crossed the split between ticks: interpolate back.
                             rec.t_enter = t - min(period, xi / max(vi, 1e-3))
                     if setup.speed_control:
+                        # The v* each vehicle follows (NaN: none), applied as actuated.
                         if robust is None:
-                            caps = speed.reference_speeds(x, road, v, m, top, setup.v_min)
+                            refs = speed.reference_speeds(x, road, v, m, top, setup.v_min)
                         else:
-                            caps, _ = robust.caps(on_main, x, v, top,
+                            refs, _ = robust.caps(on_main, x, v, top,
                                                   np.array([veh.seen_mass for veh in vs]),
                                                   [veh.compliant for veh in vs])
-                        for veh, cap in zip(vs, caps.tolist(), strict=True):
-                            if veh.cap is None or abs(cap - veh.cap) > 1e-9:
-                                sim.vehicle.setMaxSpeed(veh.vid, cap)
-                                veh.cap = cap
+                        for veh, ref, vi in zip(vs, refs.tolist(), v.tolist(), strict=True):
+                            actuator.advise(veh.vid, ref, net_cfg.main_speed, vi)
+                            veh.cap = None if math.isnan(ref) else ref
                     ds, do = exposure(x, road, v, m, setup.speed.radius)
                     tick_risk = tracker.update(t, period, on_main, np.ones(len(vs), bool),
                                                ds, do)
@@ -682,7 +695,7 @@ class SumoEngine(Engine):
             # The last tick's decisions are driven for one period, as the highway and batch
             # engines simulate after every tick: the measures and the trajectories cover
             # n_ticks periods there too, and a vehicle entering at the last tick is on the road.
-            self._advance(sim, steps, crashed, frames)
+            self._advance(sim, steps, crashed, frames, actuator)
 
         rows = []
         n_main_crash = 0
@@ -769,6 +782,9 @@ class SumoEngine(Engine):
                 sim.vehicle.subscribe(vid, _vars(recorder is not None))
             tracker.register("follower", fol_kind.name, fol_kind.mass, -1, "follower")
             tracker.register("leader", lead_kind.name, lead_kind.mass, -1, "leader")
+            actuator = SumoActuator(sim, scenario.speed_actuation, self.car_following.model,
+                                    dt, {"follower": float(fol_kind.length),
+                                         "leader": float(lead_kind.length)})
             sim.simulationStep()  # insert both (SUMO inserts at the next step)
             t0 = sim.simulation.getTime()
             n_frames = int(round(scenario.duration / dt))
@@ -779,6 +795,8 @@ class SumoEngine(Engine):
                 state = sim.vehicle.getAllSubscriptionResults()
                 if "follower" not in state or "leader" not in state:
                     break  # one of them left the road
+                if frame > 0:
+                    actuator.after_step(state, c.VAR_SPEED)
                 x = np.array([state[v][c.VAR_LANEPOSITION] for v in ("follower", "leader")])
                 x = x - lengths / 2
                 v = np.array([state[v][c.VAR_SPEED] for v in ("follower", "leader")])
@@ -800,9 +818,10 @@ class SumoEngine(Engine):
                     caps = speed.reference_speeds(x, road, v, masses, tops, scenario.v_min)
                     ref = float(caps[0]) if scenario.speed_control else float(tops[0])
                     if scenario.speed_control:
-                        sim.vehicle.setMaxSpeed("follower", ref)
+                        actuator.advise("follower", ref, scenario.v_max, float(v[0]))
                         if lead_kind.v_max > 0:
-                            sim.vehicle.setMaxSpeed("leader", float(caps[1]))
+                            actuator.advise("leader", float(caps[1]), scenario.v_max,
+                                            float(v[1]))
                     tracker.update(t, scenario.speed.period, ["follower", "leader"],
                                    np.ones(2, bool), ds, do)
                 trace["t"].append(t)

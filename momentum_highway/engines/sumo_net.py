@@ -156,11 +156,14 @@ def vclass_of(kind: VehicleKind) -> str:
 
 
 def vtypes_xml(kinds: Sequence[VehicleKind], cf: CarFollowing,
-               params: Mapping[str, str] | None = None) -> str:
+               params: Mapping[str, str] | None = None,
+               lane_change: Mapping[str, float] | None = None) -> str:
     """An additional file with one vType per kind: its length, width, maximum speed.
 
     ``params``: generic ``<param key= value=>`` children of every vType (e.g.
     ``has.ssm.device``, which equips each vehicle of the type with SUMO's SSM device).
+    ``lane_change``: LC2013 attributes of every vType (``lcSpeedGain``, ``lcKeepRight``, ...;
+    ``scenarios.LANE_CHANGE_PARAMS``), SUMO's defaults for the others.
 
     The mass is ours (SUMO's ``mass`` feeds only its emission models): the controllers and the
     metrics take it from the kind. ``speedFactor`` 1 without deviation, so that the road limit
@@ -180,6 +183,7 @@ def vtypes_xml(kinds: Sequence[VehicleKind], cf: CarFollowing,
             "speedFactor": 1.0, "speedDev": 0.0,
             "color": ",".join(str(c) for c in kind.color),
             **cf_attrs,
+            **dict(lane_change or {}),
         }
         if cf.model == "IDM":
             # highway-env clips every IDM acceleration at +-ACC_MAX (6 m/s2); SUMO's IDM brakes

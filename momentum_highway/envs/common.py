@@ -13,15 +13,28 @@ import numpy as np
 from highway_env import utils
 from highway_env.envs.common.abstract import AbstractEnv
 
-from momentum_highway._validation import as_nonnegative, as_positive, check_bool
+from momentum_highway._validation import (
+    as_nonnegative,
+    as_positive,
+    as_scalar,
+    check_bool,
+    check_positive_int,
+    warn_unknown_keys,
+)
+from momentum_highway.actuation import (
+    DEFAULT_SPEED_ACTUATION,
+    check_speed_actuation,
+    desired_speed,
+)
 from momentum_highway.controllers.speed import MomentumSpeedController
 from momentum_highway.envs.observation import make_observation
 from momentum_highway.envs.rendering import MomentumViewer
 from momentum_highway.envs.vehicle import MomentumVehicle
+from momentum_highway.memory import check_memory
 from momentum_highway.metrics import ExposureTracker, exposure
 from momentum_highway.safety import SafetyAccumulator
 from momentum_highway.scenarios import DV_OTHER_MAX_PAPER, DV_SELF_MAX_PAPER, Robustness
-from momentum_highway.trajectories import TrajectoryRecorder
+from momentum_highway.trajectories import TrajectoryRecorder, recording_bytes
 
 #: Zones of the surrogate safety measures: the controlled (protected) road, and the rest.
 SAFETY_ZONES: tuple[str, ...] = ("main", "other")
@@ -67,6 +80,8 @@ class MomentumEnv(AbstractEnv):
         config = super().default_config()
         utils.update_config(config, {
             "speed_control": True,
+            # How v* acts on a vehicle: "target", "cap" or "hold" (momentum_highway.actuation)
+            "speed_actuation": DEFAULT_SPEED_ACTUATION,
             "dv_self_max": DV_SELF_MAX_PAPER,  # m/s
             "dv_other_max": DV_OTHER_MAX_PAPER,  # m/s
             "radius": 300.0,  # m
@@ -90,6 +105,51 @@ class MomentumEnv(AbstractEnv):
         })
         return config
 
+    def configure(self, config: dict | None) -> None:
+        # highway-env accepts any key; a misspelt one of ours would be silently ignored.
+        warn_unknown_keys(f"{type(self).__name__} config", config or {}, self.default_config())
+        super().configure(config)
+
+    def _check_config(self) -> None:
+        """The keys every momentum env shares, checked at each reset with name and range."""
+        cfg = self.config
+        for key, default in self.default_config().items():
+            if isinstance(default, bool):  # "no" or 0 must not silently mean on or off
+                check_bool(key, cfg[key])
+        sim = check_positive_int("simulation_frequency", cfg["simulation_frequency"])
+        policy = as_scalar("policy_frequency", cfg["policy_frequency"], as_positive)
+        steps = sim / policy
+        if policy > sim or abs(steps - round(steps)) > 1e-9:
+            # _simulate runs sim // policy frames per agent step: anything else would make
+            # an agent step last 0 frames (time never advances) or not 1/policy_frequency s.
+            raise ValueError(f"policy_frequency must be in (0, simulation_frequency = {sim}] "
+                             f"Hz and divide it into a whole number of frames per agent step "
+                             f"(got {cfg['policy_frequency']!r})")
+        period = as_scalar("control_period", cfg["control_period"], as_positive)
+        frames = period * sim
+        if abs(frames - round(frames)) > 1e-9 or round(frames) < 1:
+            raise ValueError(f"control_period must be a multiple of the frame (1 / {sim} Hz): "
+                             f"control_period * simulation_frequency a positive integer "
+                             f"(got {period!r} s * {sim} Hz)")
+        as_scalar("crash_removal_delay", cfg["crash_removal_delay"], as_nonnegative)
+        for key in ("screen_width", "screen_height"):
+            check_positive_int(key, cfg[key])
+        as_scalar("scaling", cfg["scaling"], as_positive)
+
+    def expected_vehicles(self) -> float:
+        """About how many vehicles the scene holds at once (for memory estimates)."""
+        return 2.0
+
+    def _check_recording_memory(self) -> None:
+        """Refuse a trajectory recording that would not fit (estimate, before recording)."""
+        if not self.config["trajectories"]:
+            return
+        frames = self.duration * self.config["simulation_frequency"] + 1
+        check_memory(recording_bytes(frames, self.expected_vehicles()),
+                     f"duration = {self.duration:g} s with trajectories on: {frames:.3g} "
+                     f"recorded frames of about {self.expected_vehicles():.0f} vehicles",
+                     "a shorter duration, or trajectories off")
+
     # --- spaces -----------------------------------------------------------------------------
     def define_spaces(self) -> None:
         self.observation_type = make_observation(self, self.config["observation"])
@@ -110,23 +170,25 @@ class MomentumEnv(AbstractEnv):
         Subclasses whose numbers come from a preset override it; each value is checked here,
         at reset, with the parameter's name.
         """
+        self._check_config()
         cfg = self.config
         self.speed_enabled = check_bool("speed_control", cfg["speed_control"])
-        self.dv_self_max = float(as_positive("dv_self_max", cfg["dv_self_max"]))
-        self.dv_other_max = float(as_positive("dv_other_max", cfg["dv_other_max"]))
-        self.radius = float(as_positive("radius", cfg["radius"]))
-        self.v_min = float(as_nonnegative("v_min", cfg["v_min"]))
-        self.duration = float(as_positive("duration", cfg["duration"]))
+        self.dv_self_max = as_scalar("dv_self_max", cfg["dv_self_max"], as_positive)
+        self.dv_other_max = as_scalar("dv_other_max", cfg["dv_other_max"], as_positive)
+        self.radius = as_scalar("radius", cfg["radius"], as_positive)
+        self.v_min = as_scalar("v_min", cfg["v_min"], as_nonnegative)
+        self.duration = as_scalar("duration", cfg["duration"], as_positive)
+        step = 1.0 / float(cfg["policy_frequency"])
+        if self.duration < step - 1e-9:
+            raise ValueError(f"duration must be at least one agent step (1 / policy_frequency "
+                             f"= {step:g} s) (got {self.duration:g} s)")
+        self.speed_actuation = check_speed_actuation(cfg["speed_actuation"])
 
     def _reset_control(self) -> None:
+        # Values checked by _check_config (from _resolve).
         period = float(self.config["control_period"])
-        frames = period * self.config["simulation_frequency"]
-        if period <= 0 or abs(frames - round(frames)) > 1e-9:
-            raise ValueError(
-                "control_period * simulation_frequency must be a positive integer "
-                f"(got {period} s * {self.config['simulation_frequency']} Hz)"
-            )
-        self._frames_per_tick = int(round(frames))
+        self._frames_per_tick = int(round(period * self.config["simulation_frequency"]))
+        self._check_recording_memory()
         self._frame = 0
         self.time = 0.0
         self.speed_controller = MomentumSpeedController(
@@ -327,8 +389,15 @@ class MomentumEnv(AbstractEnv):
         v_ref = self.speed_controller.reference_speeds(x, road, v, m, vmax, self.v_min)
         for veh, ref, top in zip(vehicles, v_ref, vmax, strict=True):
             veh.reference_speed = float(ref) if self.speed_enabled else float(top)
-            if isinstance(veh, MomentumVehicle) and not (self.config["agent"] and veh is self.vehicle):
-                veh.target_speed = veh.reference_speed
+            self._actuate(veh, float(top), float(ref) if self.speed_enabled else np.nan)
+
+    def _actuate(self, veh, top: float, ref: float) -> None:
+        """Make a vehicle follow ``ref`` (v*, NaN: none) under ``speed_actuation``; ``top``
+        is its own desired speed (its maximum capped by the lane's limit)."""
+        if isinstance(veh, MomentumVehicle) and not (self.config["agent"] and veh is self.vehicle):
+            veh.speed_actuation = self.speed_actuation
+            veh.actuated_reference = ref
+            veh.target_speed = float(desired_speed(self.speed_actuation, top, ref))
 
     def _apply_robust_speed_control(self, arrays) -> None:
         """Speed control with compliance, an advice delay, lost reports and seen masses.
@@ -381,8 +450,7 @@ class MomentumEnv(AbstractEnv):
             advice = getattr(veh, "advice", None)
             veh.reference_speed = float(top) if advice is None else float(advice)
             follows = advice is not None and getattr(veh, "compliant", True)
-            if isinstance(veh, MomentumVehicle) and not (self.config["agent"] and veh is self.vehicle):
-                veh.target_speed = veh.reference_speed if follows else float(top)
+            self._actuate(veh, float(top), veh.reference_speed if follows else np.nan)
         self.speed_control_log = {
             "time": self.time,
             "observed": [veh.vid for veh in vehicles],

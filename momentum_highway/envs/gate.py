@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from highway_env import utils
 
-from momentum_highway._validation import as_positive
+from momentum_highway._validation import as_positive, as_scalar
 from momentum_highway.envs.common import MomentumEnv
 from momentum_highway.envs.momentum_road import MomentumRoad
 from momentum_highway.envs.networks import (
@@ -30,7 +30,12 @@ from momentum_highway.envs.networks import (
 from momentum_highway.envs.rendering import draw_text_box
 from momentum_highway.envs.vehicle import JAM_DISTANCE, MomentumVehicle
 from momentum_highway.gate_process import GateProcess, child_stream, run_streams
-from momentum_highway.scenarios import GATE_OVERRIDES, get_scenario, resolve_gate_setup
+from momentum_highway.scenarios import (
+    GATE_OVERRIDES,
+    LANE_CHANGE_PARAMS,
+    get_scenario,
+    resolve_gate_setup,
+)
 from momentum_highway.units import to_kmh
 
 
@@ -73,6 +78,11 @@ class GateEnv(MomentumEnv):
             "mass_misreport": None,  # share of the heaviest kinds declaring a lighter mass
             "mass_misreport_factor": None,  # declared / true mass, (0, 1]
             "mass_noise": None,  # relative sigma of the masses the controllers see
+            "speed_actuation": None,  # "target", "cap" or "hold" (momentum_highway.actuation)
+            # Lane changes (scenarios.LANE_CHANGE_PARAMS): "native" or "matched", and
+            # MOBIL's politeness, gain threshold, imposed-braking limit, decision delay
+            "lane_change_model": None,
+            **{key: None for key in LANE_CHANGE_PARAMS},
             "duration": None,  # s
             "observation": {"type": "MomentumGate"},
             "action": {"type": "DiscreteMetaAction"},
@@ -87,13 +97,15 @@ class GateEnv(MomentumEnv):
 
     # --- configuration -------------------------------------------------------------------
     def _resolve(self) -> None:
+        self._check_config()
         cfg = self.config
         overrides = {k: cfg[k] for k in GATE_OVERRIDES if cfg.get(k) is not None}
         duration = cfg["duration"]
         if duration is not None:
-            duration = float(as_positive("duration", duration))
-        setup = resolve_gate_setup(self.study, cfg["scenario"] or self.default_scenario,
-                                   overrides, duration, warmup=0.0)
+            duration = as_scalar("duration", duration, as_positive)
+        # Only None means the class default: "" is a wrong name, refused as such.
+        scenario = self.default_scenario if cfg["scenario"] is None else cfg["scenario"]
+        setup = resolve_gate_setup(self.study, scenario, overrides, duration, warmup=0.0)
         self.setup = setup
         self.scenario = get_scenario(self.study, setup.scenario)
         self.network_cfg = setup.network
@@ -109,9 +121,18 @@ class GateEnv(MomentumEnv):
         self.duration = setup.duration
         self.gate_x = setup.gate_x
         self.robustness = setup.robustness
+        self.speed_actuation = setup.speed_actuation
         if cfg["control_period"] != setup.period:
             raise ValueError("control_period must equal the access controller's period "
-                             f"({setup.period} s)")
+                             f"({setup.period} s) (got {cfg['control_period']!r})")
+
+    def expected_vehicles(self) -> float:
+        """Twice the free-flow occupancy: arrivals per second x the time to cross the
+        approach and the longer of main and alt (queues and crashes add some)."""
+        net = self.network_cfg
+        crossing = net.approach_length / net.approach_speed + max(
+            net.main_length / net.main_speed, net.alt_length / net.alt_speed)
+        return 2.0 * self.arrival_probability / self.setup.period * crossing + 2.0
 
     # --- scene -----------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -210,6 +231,11 @@ class GateEnv(MomentumEnv):
             v.compliant = bool(proc.compliant[0, arrival])
             v.seen_mass = float(proc.seen_mass[0, arrival])
             v.gate_decided = False
+            for name, value in self.setup.lane_change.mobil.items():
+                setattr(v, name, value)  # MOBIL overrides, on the instance
+            if "LANE_CHANGE_DELAY" in self.setup.lane_change.mobil:
+                # highway-env's initial timer phase, with the overridden delay
+                v.timer = (np.sum(v.position) * np.pi) % v.LANE_CHANGE_DELAY
             self.road.vehicles.append(v)
             self.register_vehicle(v, "approach", v.momentum_class)
             self._arrival_of[v.vid] = v.arrival

@@ -52,6 +52,7 @@ from highway_env import utils
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
+from momentum_highway.actuation import actuated_acceleration
 from momentum_highway.vehicles import VehicleKind
 
 JAM_DISTANCE = 5.0
@@ -137,7 +138,18 @@ class MomentumVehicle(IDMVehicle):
             return
         super().act(action)
 
+    #: how the speed controller's v* acts on this vehicle (``momentum_highway.actuation``);
+    #: under ``target`` it is only the IDM's desired speed (``target_speed``)
+    speed_actuation: str = "target"
+    #: the v* the actuation bounds the speed with (NaN: no advice in force)
+    actuated_reference: float = float("nan")
+
     def step(self, dt: float) -> None:
+        if self.action and self.speed_actuation != "target":
+            self.action["acceleration"] = float(actuated_acceleration(
+                self.speed_actuation, self.action["acceleration"], self.speed,
+                self.actuated_reference, dt, decel_limit=-self.COMFORT_ACC_MIN,
+                accel_limit=self.COMFORT_ACC_MAX))
         # highway-env's IDM can brake through zero and reverse; a road vehicle stops instead.
         if self.action and self.speed + self.action["acceleration"] * dt < 0.0:
             self.action["acceleration"] = -self.speed / dt
