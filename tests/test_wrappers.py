@@ -330,6 +330,8 @@ def test_risk_weight_lowers_the_reward_by_the_ego_risk():
     (lambda e: MomentumSpeedControl(MassAssignment(e), compliance=float("nan")),
      r"compliance must be in \[0.0, 1.0\]"),
     (lambda e: MomentumSpeedControl(MassAssignment(e), v_min=-1), "v_min must be >= 0"),
+    (lambda e: MomentumSpeedControl(MassAssignment(e), speed_actuation="max"),
+     r"speed_actuation must be one of \['cap', 'hold', 'target'\]"),
     (lambda e: MomentumSpeedControl(MassAssignment(e), risk_weight=-2), "risk_weight must be >= 0"),
 ])
 def test_bad_input_names_the_parameter(make, match):

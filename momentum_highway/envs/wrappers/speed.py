@@ -4,13 +4,20 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
+from highway_env.vehicle.behavior import IDMVehicle
 
 from momentum_highway._validation import as_nonnegative, check_choice, check_in_range
+from momentum_highway.actuation import (
+    DEFAULT_SPEED_ACTUATION,
+    actuated_acceleration,
+    check_speed_actuation,
+    desired_speed,
+)
 from momentum_highway.controllers.speed import MomentumSpeedController
 from momentum_highway.envs.wrappers.base import MomentumWrapper
 from momentum_highway.envs.wrappers.layer import SPEED_DEFAULTS, check_seed, part_rng
 
-__all__ = ["EGO_MODES", "MomentumSpeedControl", "SpeedPolicy"]
+__all__ = ["EGO_MODES", "MomentumSpeedControl", "SpeedPolicy", "comfort_limits"]
 
 COMPLIANCE_STREAM = 2
 """Stream of the episode's seed that compliance is drawn from (see ``layer.part_rng``)."""
@@ -18,19 +25,34 @@ COMPLIANCE_STREAM = 2
 EGO_MODES = ("advice", "cap", "none")
 
 
-class SpeedPolicy:
-    """Who follows v*: a ``compliance`` share of the other vehicles, and the agent per ``ego``.
+def comfort_limits(vehicle) -> tuple[float, float]:
+    """(b, a_max) in m/s^2: the magnitude of the vehicle's comfortable deceleration and its
+    comfortable acceleration, read from its behaviour class (``IDMVehicle``'s 5 and 3 for a
+    class without them). Read at each use: ``intersection-v0`` sets its traffic class's
+    ``COMFORT_ACC_MIN`` / ``COMFORT_ACC_MAX`` to -3 / 6 when it builds a scene."""
+    b = abs(float(getattr(vehicle, "COMFORT_ACC_MIN", IDMVehicle.COMFORT_ACC_MIN)))
+    a_max = float(getattr(vehicle, "COMFORT_ACC_MAX", IDMVehicle.COMFORT_ACC_MAX))
+    return b, a_max
 
-    A compliant vehicle's target speed is min(its own target, v*) at every frame, with v* of
-    the last control tick. Its own target is what the env (or its behaviour model) last set:
-    a change the wrapper did not write (``intersection-v0`` sets 0 for a vehicle that must
-    yield, and the lane's limit once it may go) becomes the vehicle's own target, so the
-    momentum cap only ever lowers what the task asks for.
+
+class SpeedPolicy:
+    """Who follows v*, and how: a ``compliance`` share of the other vehicles, the agent per
+    ``ego``, each compliant vehicle under ``speed_actuation`` (``momentum_highway.actuation``).
+
+    Under ``target`` and ``cap`` a compliant vehicle's target speed is min(its own target, v*)
+    at every frame, with v* of the last control tick. Its own target is what the env (or its
+    behaviour model) last set: a change the wrapper did not write (``intersection-v0`` sets 0
+    for a vehicle that must yield, and the lane's limit once it may go) becomes the vehicle's
+    own target, so the momentum cap only ever lowers what the task asks for. Under ``hold``
+    the target stays the vehicle's own. Under ``cap`` and ``hold`` the acceleration its
+    behaviour model chose for the frame is then bounded (:meth:`actuate`).
     """
 
-    def __init__(self, compliance: float, ego: str, seed: int | None) -> None:
+    def __init__(self, compliance: float, ego: str, seed: int | None,
+                 speed_actuation: str = DEFAULT_SPEED_ACTUATION) -> None:
         self.compliance = check_in_range("compliance", compliance, 0.0, 1.0)
         self.ego = check_choice("ego", ego, EGO_MODES)
+        self.actuation = check_speed_actuation(speed_actuation)
         self.reseed(check_seed("seed", seed))
 
     def reseed(self, seed: int | None) -> None:
@@ -54,7 +76,7 @@ class SpeedPolicy:
         self.hold(vehicles, is_ego)
 
     def hold(self, vehicles: list, is_ego: list[bool]) -> None:
-        """Every frame: compliant targets at most v*; under ``ego="cap"`` the agent's too."""
+        """Every frame: compliant targets per the actuation; under ``ego="cap"`` the agent's."""
         followers, refs = [], []
         for veh, ego in zip(vehicles, is_ego, strict=True):
             ref = getattr(veh, "reference_speed", None)
@@ -66,7 +88,7 @@ class SpeedPolicy:
             elif getattr(veh, "compliant", False):
                 followers.append(veh)
                 refs.append(ref)
-        if not followers:
+        if not followers or self.actuation == "hold":
             return
         own = []
         for veh in followers:
@@ -74,11 +96,34 @@ class SpeedPolicy:
             if written is None or veh.target_speed != written:
                 veh.own_target_speed = float(veh.target_speed)
             own.append(veh.own_target_speed)
-        for veh, target in zip(followers, np.minimum(own, refs).tolist(), strict=True):
+        for veh, target in zip(followers, desired_speed(self.actuation, own, refs).tolist(),
+                               strict=True):
             veh.target_speed = veh.momentum_written_target = target
 
     def actuate(self, vehicles: list, is_ego: list[bool], dt: float) -> None:
-        """Before every frame: nothing yet (v* acts through the target speeds)."""
+        """Before every frame, once the vehicles have chosen their actions: under ``cap`` and
+        ``hold``, bound each compliant vehicle's acceleration for the frame by v*.
+
+        Works on any highway-env vehicle class, since every one stores what it will apply in
+        ``action["acceleration"]`` before the road steps it; its own limits (b, a_max) come
+        from :func:`comfort_limits`. One vectorised call per set of limits.
+        """
+        if self.actuation == "target":
+            return
+        groups: dict[tuple[float, float], list] = {}
+        for veh, ego in zip(vehicles, is_ego, strict=True):
+            if ego or not getattr(veh, "compliant", False) or veh.crashed:
+                continue
+            action = getattr(veh, "action", None)
+            if isinstance(action, dict) and "acceleration" in action:
+                groups.setdefault(comfort_limits(veh), []).append(veh)
+        for (b, a_max), group in groups.items():
+            acc = actuated_acceleration(
+                self.actuation, [float(v.action["acceleration"]) for v in group],
+                [v.speed for v in group], [v.reference_speed for v in group], dt,
+                decel_limit=b, accel_limit=a_max)
+            for veh, a in zip(group, acc.tolist(), strict=True):
+                veh.action["acceleration"] = a
 
     @staticmethod
     def _cap_agent(veh, ref: float) -> None:
@@ -102,8 +147,19 @@ class MomentumSpeedControl(MomentumWrapper):
     as our envs. ``v_min`` (m/s, >= 0) is the road minimum.
 
     ``compliance`` (in [0, 1]): the share of the other vehicles, chosen per vehicle with the
-    wrapper's own generator (``seed``: None or an integer >= 0, then reset's seed), whose IDM
-    target speed is held at min(own target, v*); the others keep their own target.
+    wrapper's own generator (``seed``: None or an integer >= 0, then reset's seed), that
+    follow v*; the others keep their own behaviour. ``speed_actuation`` says how a compliant
+    vehicle follows it (``momentum_highway.actuation``; dt = 1 / simulation_frequency, b and
+    a_max its behaviour class's comfortable limits, 5 and 3 m/s^2 for highway-env's IDM):
+
+    * ``"target"`` (default): v* is the desired speed of its car-following model, target
+      speed = min(own target, v*);
+    * ``"cap"``: as ``"target"``, and v* also bounds its speed: after its behaviour model has
+      chosen the frame's acceleration a, a = min(a, max((v* - v) / dt, -b)); above v* it
+      brakes to v* at least at b and never drives above it;
+    * ``"hold"``: its speed is commanded to v*, up or down, within its limits and the safe
+      speed to its leader: its target stays its own and a = min(a, clip((v* - v) / dt, -b,
+      a_max)), a carrying the model's leader term.
 
     ``ego``: ``"advice"`` (default) reports the agents' v* in ``info["momentum"]`` only;
     ``"cap"`` also caps each agent's speed at its v*; ``"none"`` leaves the agents out.
@@ -116,12 +172,14 @@ class MomentumSpeedControl(MomentumWrapper):
                  dv_other_max: float = SPEED_DEFAULTS.dv_other_max,
                  radius: float = SPEED_DEFAULTS.radius, period: float = SPEED_DEFAULTS.period,
                  compliance: float = 1.0, ego: str = "advice", v_min: float = 0.0,
-                 seed: int | None = None, *, risk_weight: float = 0.0) -> None:
+                 seed: int | None = None, *, speed_actuation: str = DEFAULT_SPEED_ACTUATION,
+                 risk_weight: float = 0.0) -> None:
         self.controller = MomentumSpeedController(dv_self_max, dv_other_max, radius, period)
-        self.policy = SpeedPolicy(compliance, ego, seed)
+        self.policy = SpeedPolicy(compliance, ego, seed, speed_actuation)
         self.v_min = float(as_nonnegative("v_min", v_min))
         super().__init__(env, risk_weight=risk_weight, dv_self_max=dv_self_max,
                          dv_other_max=dv_other_max, radius=radius, period=period,
-                         compliance=compliance, ego=ego, v_min=v_min, seed=seed)
+                         compliance=compliance, ego=ego, v_min=v_min, seed=seed,
+                         speed_actuation=speed_actuation)
         self.layer.plug("speed", self.policy, "MomentumSpeedControl")
         self.layer.set_speed_controller(self.controller, self.v_min)
