@@ -195,8 +195,9 @@ class OutDir:
                 folder.mkdir()
             except FileExistsError:
                 if not folder.is_dir():
-                    raise OutDirError(f"{self.flag} {self.text}: {folder} exists and is not "
-                                      "a folder") from None
+                    what = (f"is a link to {os.readlink(folder)}, which does not exist"
+                            if folder.is_symlink() else "exists and is not a folder")
+                    raise OutDirError(f"{self.flag} {self.text}: {folder} {what}") from None
                 continue
             except OSError as exc:
                 raise OutDirError(f"{self.flag} {self.text} cannot be created: {folder}: "

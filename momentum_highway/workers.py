@@ -10,8 +10,9 @@ initializer), in two ways, because a parent killed with SIGKILL runs no cleanup 
 
 The workers of a Dask LocalCluster get the same through :func:`watch_parent` once they are up.
 
-A SUMO child started by a worker over TraCI quits by itself when its client's socket closes
-("peer shutdown"), so it needs nothing of its own. Workers also ignore SIGINT: Ctrl-C in a
+A SUMO child started over TraCI quits by itself when its client's socket closes ("peer
+shutdown"), but one killed before it accepted the connection would wait for it forever: it
+is started through :func:`die_with_this_process`. Workers also ignore SIGINT: Ctrl-C in a
 terminal reaches the whole process group, and the parent, which owns the results, is the one
 that stops the experiment (and the workers, with :func:`stop_pool`).
 """
@@ -22,16 +23,16 @@ import asyncio
 import concurrent.futures as cf
 import contextlib
 import ctypes
-import ctypes.util
 import os
 import signal
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from typing import Any
 
-__all__ = ["PARENT_POLL_S", "bind_to_parent", "stop_local_cluster", "stop_pool",
-           "watch_parent"]
+__all__ = ["PARENT_POLL_S", "bind_to_parent", "die_with_this_process", "stop_local_cluster",
+           "stop_pool", "watch_parent"]
 
 #: How often a worker checks that its parent is still alive (s).
 PARENT_POLL_S = 0.5
@@ -44,10 +45,34 @@ def _set_parent_death_signal(sig: int) -> bool:
     if not sys.platform.startswith("linux"):
         return False
     try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or None, use_errno=True)
+        libc = ctypes.CDLL(None, use_errno=True)  # the process's own symbols: libc's prctl
         return libc.prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0) == 0
-    except (OSError, AttributeError):  # no libc / no prctl: the watchdog thread remains
+    except (OSError, AttributeError):  # no prctl: the watchdog thread remains
         return False
+
+
+# Run by a bare interpreter (-S -E: no site, no package import, a few ms) between fork and
+# the program: asks for SIGKILL when the parent dies, checks the parent is still the one
+# meant, then becomes the program (same pid, so whoever waits for it still can).
+_LAUNCHER = f"""import os, sys
+if sys.platform.startswith("linux"):
+    import ctypes
+    ctypes.CDLL(None).prctl({_PR_SET_PDEATHSIG}, {int(signal.SIGKILL)}, 0, 0, 0)
+    if os.getppid() != int(sys.argv[1]):
+        os._exit(1)
+os.execvp(sys.argv[2], sys.argv[2:])
+"""
+
+
+def die_with_this_process(cmd: Sequence[str]) -> list[str]:
+    """``cmd`` wrapped so that the program it starts is killed when this process dies.
+
+    For children started by code that is not ours, without a ``preexec_fn`` to hook
+    (``traci.start`` runs SUMO with its own ``Popen``): a SUMO that has not yet accepted its
+    TraCI connection would otherwise wait for it forever after its client was killed.
+    Outside Linux the program just runs (it ends when its TraCI socket closes).
+    """
+    return [sys.executable, "-S", "-E", "-c", _LAUNCHER, str(os.getpid()), *map(str, cmd)]
 
 
 def _alive(pid: int) -> bool:

@@ -61,13 +61,27 @@ def _signal(proc: subprocess.Popen, name: str) -> None:
         proc.send_signal(sig)
 
 
-def _survivors(procs: list[psutil.Process], t0: float) -> tuple[list[int], float]:
-    """Pids still alive at t0 + DEADLINE_S (polling), and when the last one went."""
+def _running(p: psutil.Process) -> bool:
+    try:
+        return p.is_running() and p.status() != psutil.STATUS_ZOMBIE
+    except psutil.Error:
+        return False
+
+
+def _survivors(procs: list[psutil.Process], t0: float) -> tuple[list[str], float]:
+    """What is still alive at t0 + DEADLINE_S (polling), and when the last one went."""
     alive = list(procs)
     while alive and time.time() - t0 < DEADLINE_S:
-        alive = [p for p in alive if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+        alive = [p for p in alive if _running(p)]
         time.sleep(0.02)
-    return [p.pid for p in alive], time.time() - t0
+    described = []
+    for p in alive:
+        try:
+            described.append(f"{p.pid} ({p.name()}, parent {p.ppid()}: "
+                             f"{' '.join(p.cmdline())[:120]})")
+        except psutil.Error:
+            pass
+    return described, time.time() - t0
 
 
 def _kill_all(procs: list[psutil.Process]) -> None:
@@ -148,8 +162,9 @@ def test_no_sumo_process_outlives_the_main_process(name, tmp_path):
     ours: list[psutil.Process] = []
     try:
         _wait_until(lambda: len(_named(main, "sumo")) >= 2, 300, "two sumo processes")
+        # At once: a SUMO still loading has not accepted its TraCI connection yet, the case
+        # where it would otherwise wait for its dead client forever.
         ours = _named(main, "sumo") + _named(main, "python")
-        time.sleep(1.0)
         t0 = time.time()
         _signal(proc, name)
         proc.wait(timeout=30)

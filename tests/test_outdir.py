@@ -321,3 +321,12 @@ def test_report_into_an_unwritable_folder_names_report_md(curves_study, capsys):
     assert line.endswith(f"cannot write {curves_study / 'report.md'}: Operation not permitted") \
         or "Permission denied" in line
     assert not list(curves_study.glob(".*.tmp"))
+
+
+def test_a_link_to_a_missing_folder_is_refused_by_name(tmp_path, capsys):
+    link = tmp_path / "link"
+    link.symlink_to(tmp_path / "gone" / "away")
+    line = _cli_error(["access", "--runs", "1", *GATE, "--out", str(link)], capsys)
+    assert line.endswith(f"--out {link}: {link} is a link to {tmp_path / 'gone' / 'away'}, "
+                         "which does not exist")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link"]

@@ -181,7 +181,10 @@ def sumo_session(net: Path, additional: Path, step_length: float, seed: int, *,
         # The child needs SUMO_HOME for its data files; set it for the child only.
         os.environ.setdefault("SUMO_HOME", sumo_environ()["SUMO_HOME"])
         label = f"momentum-{os.getpid()}"
-        sim.start(cmd, label=label)
+        # Bound to this process: a SUMO whose client dies before connecting would wait forever.
+        from momentum_highway.workers import die_with_this_process
+
+        sim.start(die_with_this_process(cmd), label=label)
     else:
         sim = libsumo
         sim.start(cmd)

@@ -23,7 +23,7 @@ Why it is built this way:
   folder) stops the experiment with :class:`~momentum_highway.resultio.ResultWriteError`
   naming it; every run finished before stays.
 * **No orphans.** Local worker processes die with this process however it ends (SIGKILL
-  included; :mod:`~momentum_highway.experiments.workers`), and an interrupted experiment
+  included; :mod:`momentum_highway.workers`), and an interrupted experiment
   (KeyboardInterrupt, or SIGTERM turned into one by :mod:`momentum_highway.interrupts`)
   kills its running workers instead of waiting for them.
 * **Failure isolation.** An exception in one run is recorded in that run's JSON (type,
@@ -69,12 +69,6 @@ from momentum_highway.experiments.runfiles import (
     read_series,
     run_files,
 )
-from momentum_highway.experiments.workers import (
-    bind_to_parent,
-    stop_local_cluster,
-    stop_pool,
-    watch_parent,
-)
 from momentum_highway.resultio import (
     ResultWriteError,
     atomic_write,
@@ -82,6 +76,12 @@ from momentum_highway.resultio import (
     write_json_atomic,
     write_npz_atomic,
     write_npz_checked,
+)
+from momentum_highway.workers import (
+    bind_to_parent,
+    stop_local_cluster,
+    stop_pool,
+    watch_parent,
 )
 
 __all__ = [
