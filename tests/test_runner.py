@@ -409,6 +409,20 @@ def test_load_records_rebuilds_from_folder(tmp_path):
     assert load_records(tmp_path) == res.records  # tasks are scenario-major, run-sorted
 
 
+def test_load_records_names_and_leaves_out_a_damaged_record(tmp_path, capsys):
+    res = run_experiment(_tasks(runs=3), toy_run, tmp_path, jobs=1, progress=False)
+    bad = run_files(tmp_path, "A", 1)[0]
+    _truncate(bad)
+    odd = run_files(tmp_path, "B", 2)[0]
+    odd.write_text('{"scenario": "B", "run": null}')
+    capsys.readouterr()
+    assert load_records(tmp_path) == [r for r in res.records
+                                      if (r["scenario"], r["run"]) not in (("A", 1), ("B", 2))]
+    assert capsys.readouterr().err.splitlines() == [
+        f"warning: {bad}: not a readable run record; left out",
+        f"warning: {odd}: not a readable run record; left out"]
+
+
 def test_manifest_has_the_reproducibility_keys(tmp_path):
     tasks = _tasks(runs=2)
     res = run_experiment(tasks, toy_run, tmp_path, jobs=1, progress=False)

@@ -457,15 +457,20 @@ def write_runs_csv(records: Iterable[Mapping[str, Any]], path: str | os.PathLike
 def load_records(out_dir: str | os.PathLike[str]) -> list[dict[str, Any]]:
     """Every run record stored under ``out_dir/runs``, sorted by (scenario, run).
 
-    Lets reports and figures be rebuilt from a result folder without rerunning anything.
+    Lets reports and figures be rebuilt from a result folder without rerunning anything. A
+    file that is not a readable run record is left out with one warning line naming it
+    (rerunning the command that wrote the folder redoes that run).
     """
     runs_dir = Path(out_dir) / "runs"
     records = []
     for path in sorted(runs_dir.glob("*/run_*.json")):
         record = read_record(path)
-        if record is not None:
-            records.append(record)
-    records.sort(key=lambda r: (str(r.get("scenario")), int(r.get("run", -1))))
+        if record is None or not isinstance(record.get("scenario"), str) \
+                or isinstance(record.get("run"), bool) or not isinstance(record.get("run"), int):
+            print(f"warning: {path}: not a readable run record; left out", file=sys.stderr)
+            continue
+        records.append(record)
+    records.sort(key=lambda r: (r["scenario"], r["run"]))
     return records
 
 
