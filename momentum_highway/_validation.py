@@ -6,6 +6,10 @@ coming out of a simulator fails where it enters, not ten calls later.
 
 from __future__ import annotations
 
+import difflib
+import warnings
+from collections.abc import Callable, Iterable, Mapping
+
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -41,11 +45,21 @@ def as_nonnegative(name: str, value: ArrayLike) -> np.ndarray:
     return arr
 
 
+def as_scalar(name: str, value: object, check: Callable[[str, ArrayLike], np.ndarray] = as_finite
+              ) -> float:
+    """One number, checked by ``check`` (:func:`as_finite`, :func:`as_positive`, ...); a list
+    or an array is refused with the parameter's name, not a numpy TypeError."""
+    arr = check(name, value)
+    if arr.ndim != 0:
+        raise ValueError(f"{name} must be a single number (got {value!r})")
+    return float(arr)
+
+
 def check_in_range(
     name: str, value: float, low: float, high: float, *, low_open: bool = False,
     high_open: bool = False,
 ) -> float:
-    value = float(as_float_array(name, value))
+    value = as_scalar(name, value, as_float_array)
     lo_ok = value > low if low_open else value >= low
     hi_ok = value < high if high_open else value <= high
     if not (np.isfinite(value) and lo_ok and hi_ok):
@@ -56,7 +70,11 @@ def check_in_range(
 
 
 def check_choice(name: str, value: object, choices) -> object:
-    if value not in choices:
+    try:
+        known = value in choices
+    except TypeError:  # a list or a dict: unhashable, so certainly not a name
+        known = False
+    if not known:
         raise ValueError(f"{name} must be one of {sorted(choices)} (got {value!r})")
     return value
 
@@ -68,10 +86,75 @@ def check_bool(name: str, value: object) -> bool:
     raise ValueError(f"{name} must be true or false (got {value!r})")
 
 
-def check_positive_int(name: str, value: object) -> int:
-    # 2.0 (from JSON, say) is an integer; 1.5, True and "2" are not.
+def check_positive_int(name: str, value: object, high: int | None = None) -> int:
+    """An integer >= 1 (and <= ``high`` if given); 2.0 (from JSON, say) is one, 1.5, True and
+    "2" are not."""
     integral = isinstance(value, (int, np.integer)) or (
         isinstance(value, (float, np.floating)) and float(value).is_integer())
-    if isinstance(value, (bool, np.bool_)) or not integral or value < 1:
-        raise ValueError(f"{name} must be an integer >= 1 (got {value!r})")
+    if (isinstance(value, (bool, np.bool_)) or not integral or value < 1
+            or (high is not None and value > high)):
+        allowed = ">= 1" if high is None else f"in [1, {high}]"
+        raise ValueError(f"{name} must be an integer {allowed} (got {value!r})")
     return int(value)
+
+
+def check_shapes(what: str, **arrays: np.ndarray) -> tuple[int, ...]:
+    """The common shape of ``arrays``, or a ValueError naming each one's shape."""
+    try:
+        return np.broadcast_shapes(*(np.shape(a) for a in arrays.values()))
+    except ValueError:
+        shapes = ", ".join(f"{k} {np.shape(a)}" for k, a in arrays.items())
+        raise ValueError(f"{what} must have matching shapes (got {shapes})") from None
+
+
+def check_same_shape(**arrays: np.ndarray) -> tuple[int, ...]:
+    """The one shape all ``arrays`` have (no broadcasting), or a ValueError naming them."""
+    shapes = {k: np.shape(a) for k, a in arrays.items()}
+    if len(set(shapes.values())) > 1:
+        got = ", ".join(f"{k} {v}" for k, v in shapes.items())
+        raise ValueError(f"{', '.join(shapes)} must have the same shape (got {got})")
+    return next(iter(shapes.values()))
+
+
+def split_list(name: str, value: str, key: Callable[[str], object] | None = None) -> list[str]:
+    """``"a, b,c"`` -> ``["a", "b", "c"]``; an empty item (``"a,,b"``, ``"a,"``) or one
+    listed twice (compared by ``key``, e.g. ``str.upper``) is refused, naming ``name``.
+
+    Why refuse, not drop: ``A,,B`` is a typo for something; a dropped item means a study
+    quietly runs less than was asked.
+    """
+    items = [s.strip() for s in str(value).split(",")]
+    if not any(items):
+        raise ValueError(f"{name}: no value given (got {value!r})")
+    if "" in items:
+        raise ValueError(f"{name}: empty item in {value!r} (a doubled, leading or trailing "
+                         "comma)")
+    keys = [key(i) if key else i for i in items]
+    twice = sorted({str(k) for k in keys if keys.count(k) > 1})
+    if twice:
+        raise ValueError(f"{name}: {', '.join(twice)} listed twice in {value!r}")
+    return items
+
+
+class UnknownConfigKeyWarning(UserWarning):
+    """A config key the env does not know (ignored); escalate with
+    ``warnings.simplefilter("error", UnknownConfigKeyWarning)`` to make it an error."""
+
+
+def warn_unknown_keys(what: str, given: Mapping[str, object], known: Iterable[str]) -> list[str]:
+    """Warn once per key of ``given`` not in ``known``, naming the closest known key.
+
+    Why a warning, not an error, even for a near miss of one of our own keys: highway-env
+    users pass one config to several tasks and wrappers on purpose (``lanes_count`` of
+    highway-v0 is a near miss of our ``lanes``), and highway-env itself ignores unknown keys.
+    The warning names the key and the likely intended one in the first line the user sees.
+    Returns the unknown keys.
+    """
+    known = list(known)
+    unknown = [k for k in given if k not in known]
+    for key in unknown:
+        close = difflib.get_close_matches(str(key), known, n=1, cutoff=0.6)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        warnings.warn(f"{what}: unknown key {key!r} is ignored{hint}", UnknownConfigKeyWarning,
+                      stacklevel=3)
+    return unknown

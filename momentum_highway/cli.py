@@ -29,6 +29,7 @@ def cmd_overtake(args: argparse.Namespace) -> int:
     from momentum_highway.experiments.runner import write_json_atomic
     from momentum_highway.plots import plot_overtake, plot_overtake_grid
 
+    _check_overtake_args(args)
     out = Path(args.out)
     speed_control = not args.no_speed_control
     config = {"duration": args.duration} if args.duration is not None else None
@@ -61,6 +62,30 @@ def cmd_overtake(args: argparse.Namespace) -> int:
     print(f"wrote {fig}" + (f", {result['summary']['video']}" if video else "")
           + f" and {out / 'summary.json'}")
     return 0
+
+
+def _check_overtake_args(args: argparse.Namespace) -> None:
+    """Refuse flags that contradict each other or do nothing here; fill in the defaults."""
+    def given(*flags: str) -> list[str]:
+        return [f for f in flags if getattr(args, f.lstrip("-").replace("-", "_"))
+                not in (None, False)]
+
+    if args.all:
+        ignored = given("--leader", "--follower", "--video")
+        if ignored:
+            raise ValueError(f"{' and '.join(ignored)} pick one scene; --all runs all nine "
+                             "(videos of the grid: --videos)")
+    else:
+        ignored = given("--videos", "--jobs")
+        if ignored:
+            raise ValueError(f"{' and '.join(ignored)} only apply with --all (one scene "
+                             "runs here: --video PATH for its video)")
+    conflict = given("--video", "--videos")
+    if conflict and args.no_video:
+        raise ValueError(f"{conflict[0]} and --no-video conflict: give one of the two")
+    args.leader = args.leader or "hgv"
+    args.follower = args.follower or "car"
+    args.jobs = args.jobs or 1
 
 
 def _print_where(out: Path, summary: dict) -> None:
@@ -119,10 +144,12 @@ def cmd_combined(args: argparse.Namespace) -> int:
 
 
 def cmd_robustness(args: argparse.Namespace) -> int:
+    from momentum_highway._validation import split_list
     from momentum_highway.experiments.gate_study import parse_scenarios
     from momentum_highway.experiments.robustness import SWEEPS, run_robustness
 
-    options = None if args.options is None else [o.strip() for o in args.options.split(",")]
+    # An empty item or an option twice is refused, not dropped or swept twice.
+    options = None if args.options is None else split_list("--options", args.options)
     unknown = sorted(set(options or []) - set(SWEEPS))
     if unknown:
         raise ValueError(f"--options: unknown {unknown}; allowed: {','.join(SWEEPS)}")
@@ -289,8 +316,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_curves)
 
     p = sub.add_parser("overtake", help="overtake scene(s) of the speed-control case study")
-    p.add_argument("--leader", default="hgv", choices=["hgv", "motorcycle", "stranded"])
-    p.add_argument("--follower", default="car", choices=["motorcycle", "car", "hgv"])
+    # None: not given (hgv / car for one scene; --all refuses them, it runs all nine).
+    p.add_argument("--leader", default=None, choices=["hgv", "motorcycle", "stranded"],
+                   help="the slow vehicle ahead (default hgv)")
+    p.add_argument("--follower", default=None, choices=["motorcycle", "car", "hgv"],
+                   help="the vehicle that overtakes (default car)")
     p.add_argument("--no-speed-control", action="store_true",
                    help="drive at the speed limit (the uncontrolled baseline)")
     p.add_argument("--all", action="store_true", help="the 3 x 3 grid and the paper's figure")
@@ -302,7 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=_positive_float, default=None,
                    help="simulated seconds (default: the preset's)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--jobs", type=_positive_int, default=1,
+    p.add_argument("--jobs", type=_positive_int, default=None,
                    help="with --all: worker processes (default 1)")
     _add_scheduler_arg(p)
     _add_engine_arg(p)

@@ -38,11 +38,22 @@ from typing import NamedTuple
 import numpy as np
 
 from momentum_highway.controllers.access import ErgodicAccessController
+from momentum_highway.memory import check_memory, memory_limit
 from momentum_highway.physics import MomentumClasses
 from momentum_highway.scenarios import GateSetup
 
-__all__ = ["PROCESS_HISTORY_KEYS", "GateProcess", "RunStreams", "child_stream", "engine_seed",
+__all__ = ["PROCESS_HISTORY_KEYS", "RUN_TICK_BYTES", "GateProcess", "RunStreams",
+           "check_gate_memory", "child_stream", "engine_seed", "gate_process_bytes",
            "run_streams"]
+
+#: Bytes a run holds per control tick: the process's draws, queue and decisions (75), its
+#: history of ~22 columns (176) and the controller's doubling history (up to 160), the
+#: episode's copy of the series and the engine's columns; 600 measured (gate engine, combined
+#: D, 8 runs x 20000 s, peak RSS), rounded up.
+RUN_TICK_BYTES = 640
+#: Bytes per tick of advice in transit per run (``advice_delay_s``): the batch engine's
+#: buffers hold (value, vid) for 32 vehicle slots at first, 16 bytes each.
+ADVICE_TICK_BYTES = 32 * 16
 
 #: Columns the process writes into every tick's history row.
 PROCESS_HISTORY_KEYS: tuple[str, ...] = (
@@ -80,6 +91,27 @@ def engine_seed(seed: int) -> int:
     return int(run_streams(seed).engine.generate_state(1, dtype=np.uint32)[0])
 
 
+def gate_process_bytes(setup: GateSetup, n_runs: int) -> float:
+    """Estimated peak bytes of ``n_runs`` runs of ``setup`` in one process (see
+    :data:`RUN_TICK_BYTES`); float, so an absurd duration cannot overflow it."""
+    ticks = float(setup.duration) / setup.period + 1.0
+    delay = setup.robustness.advice_delay_s / setup.period
+    return n_runs * (ticks * RUN_TICK_BYTES + (delay + 1.0) * ADVICE_TICK_BYTES)
+
+
+def check_gate_memory(setup: GateSetup, n_runs: int = 1) -> None:
+    """ValueError naming ``duration`` (and the runs per process) unless the per-tick arrays
+    of ``n_runs`` runs of ``setup`` fit in memory (:func:`momentum_highway.memory.check_memory`).
+    """
+    need = gate_process_bytes(setup, n_runs)
+    limit = memory_limit()
+    runs = f"{n_runs} runs stepped together" if n_runs > 1 else "one run"
+    most = (f"at most about {limit / (n_runs * RUN_TICK_BYTES) * setup.period:.3g} s fits"
+            if limit else "")
+    check_memory(need, f"duration = {setup.duration:g} s ({setup.duration / setup.period:.3g} "
+                       f"control ticks, {runs}): the gate process's per-tick arrays", most)
+
+
 class GateProcess:
     """Level 1 of ``setup`` for ``len(seeds)`` runs in lockstep.
 
@@ -96,6 +128,7 @@ class GateProcess:
         seeds = [seeds] if isinstance(seeds, (int, np.integer)) else list(seeds)
         if not seeds:
             raise ValueError("seeds must name at least one run")
+        check_gate_memory(setup, len(seeds))  # before the first per-tick array
         self.setup = setup
         self.n_runs = len(seeds)
         self.n_ticks = setup.n_ticks

@@ -15,8 +15,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
-from momentum_highway._validation import as_finite
-from momentum_highway.controllers.speed import ahead_set, neutralise_padding, pair_mass_shares
+from momentum_highway._validation import as_finite, as_nonnegative, as_positive, as_scalar
+from momentum_highway.controllers.speed import (
+    ahead_set,
+    check_vehicle_arrays,
+    neutralise_padding,
+    pair_mass_shares,
+)
 
 
 def exposure(
@@ -33,6 +38,7 @@ def exposure(
     ``in_set``: the sets S_i if already computed (``ahead_set`` of the same arrays), so an
     engine that also runs speed control on them forms them once.
     """
+    check_vehicle_arrays(position, road, speed, mass, valid, in_set)
     position, speed, mass = neutralise_padding(valid, position, speed, mass)
     speed = as_finite("speed", speed)
     self_share, other_share = pair_mass_shares(mass)
@@ -99,6 +105,7 @@ def exceedance(dv: ArrayLike, threshold: float, dt: float) -> np.ndarray:
     cap accrues no risk; each sample left out is at most ``THRESHOLD_TOLERANCE * dt``.
     """
     dv = np.asarray(dv, dtype=float)
+    dt = as_scalar("dt", dt, as_nonnegative)
     return np.where(exceeds(dv, threshold), dv - threshold, 0.0) * dt
 
 
@@ -131,6 +138,10 @@ class ExposureTracker:
     dv_other_max: float
     records: dict[int, VehicleRecord] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        self.dv_self_max = as_scalar("dv_self_max", self.dv_self_max, as_positive)
+        self.dv_other_max = as_scalar("dv_other_max", self.dv_other_max, as_positive)
+
     def register(self, vid: int, kind: str, mass: float, momentum_class: int, route: str) -> None:
         self.records[vid] = VehicleRecord(kind, float(mass), int(momentum_class), route)
 
@@ -155,7 +166,9 @@ class ExposureTracker:
             risk_o.tolist(), np.asarray(dv_self).tolist(), np.asarray(dv_other).tolist(),
             strict=True,
         ):
-            rec = self.records[vid]
+            rec = self.records.get(vid)
+            if rec is None:
+                raise ValueError(f"ids: vehicle {vid} was never registered (register it first)")
             if not on or rec.t_exit is not None:
                 continue
             if rec.t_enter is None:

@@ -16,7 +16,13 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from momentum_highway._validation import as_finite, as_nonnegative, as_positive
+from momentum_highway._validation import (
+    as_finite,
+    as_float_array,
+    as_nonnegative,
+    as_positive,
+    check_shapes,
+)
 
 _ROMAN = ("I", "II", "III", "IV", "V", "VI", "VII", "VIII", "IX", "X")
 
@@ -26,6 +32,8 @@ def class_names(n: int) -> list[str]:
 
     Past X the classes are numbered, because the paper never uses more than a handful.
     """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+        raise ValueError(f"n must be an integer >= 0 (got {n!r})")
     return [_ROMAN[k] if k < len(_ROMAN) else str(k + 1) for k in range(int(n))]
 
 
@@ -37,7 +45,9 @@ def delta_v(m_i: ArrayLike, m_j: ArrayLike, v_i: ArrayLike, v_j: ArrayLike):
     """Speed change (dv_i, dv_j) in m/s of the striking vehicle i and the struck vehicle j."""
     m_i = as_positive("m_i", m_i)
     m_j = as_positive("m_j", m_j)
-    closing = np.abs(as_finite("v_i", v_i) - as_finite("v_j", v_j))
+    v_i, v_j = as_finite("v_i", v_i), as_finite("v_j", v_j)
+    check_shapes("m_i, m_j, v_i and v_j", m_i=m_i, m_j=m_j, v_i=v_i, v_j=v_j)
+    closing = np.abs(v_i - v_j)
     total = m_i + m_j
     return _out(m_j / total * closing), _out(m_i / total * closing)
 
@@ -53,6 +63,8 @@ def closing_speed_cap(
     m_j = as_positive("m_j", m_j)
     dv_self_max = as_positive("dv_self_max", dv_self_max)
     dv_other_max = as_positive("dv_other_max", dv_other_max)
+    check_shapes("m_i, m_j, dv_self_max and dv_other_max", m_i=m_i, m_j=m_j,
+                 dv_self_max=dv_self_max, dv_other_max=dv_other_max)
     total = m_i + m_j
     return _out(np.minimum(total / m_j * dv_self_max, total / m_i * dv_other_max))
 
@@ -72,14 +84,17 @@ def reference_speed(
     (see :class:`momentum_highway.controllers.MomentumSpeedController`); pass ``v_j = inf``
     (and any mass) when S_i is empty to get ``v_max``.
     """
-    v_j = np.asarray(v_j, dtype=float)
-    if np.any(np.isnan(v_j)):
-        raise ValueError(f"v_j must not be NaN (got {v_j!r})")
+    v_j = as_float_array("v_j", v_j)
+    # +inf stands for an empty S_i (see above); NaN or -inf is no speed.
+    if np.any(np.isnan(v_j) | (v_j == -np.inf)):
+        raise ValueError(f"v_j must be a speed (finite, or inf for no vehicle ahead), got "
+                         f"{v_j!r}")
     v_min = as_nonnegative("v_min", v_min)
     v_max = as_positive("v_max", v_max)
     if np.any(v_min > v_max):
         raise ValueError(f"v_min must be <= v_max (got v_min={v_min}, v_max={v_max})")
     cap = closing_speed_cap(m_i, m_j, dv_self_max, dv_other_max)
+    check_shapes("v_j, v_min, v_max and the masses", v_j=v_j, v_min=v_min, v_max=v_max, cap=cap)
     return _out(np.maximum(v_min, np.minimum(v_max, v_j + cap)))
 
 
@@ -88,6 +103,8 @@ def max_momentum(mass: ArrayLike, v_vehicle_max: ArrayLike, v_road_max: ArrayLik
     mass = as_positive("mass", mass)
     v_vehicle_max = as_positive("v_vehicle_max", v_vehicle_max)
     v_road_max = as_positive("v_road_max", v_road_max)
+    check_shapes("mass, v_vehicle_max and v_road_max", mass=mass, v_vehicle_max=v_vehicle_max,
+                 v_road_max=v_road_max)
     return _out(mass * np.minimum(v_vehicle_max, v_road_max))
 
 
@@ -99,7 +116,10 @@ class MomentumClasses:
     """
 
     def __init__(self, boundaries: Sequence[float]):
-        b = as_positive("boundaries", boundaries).ravel()
+        b = as_positive("boundaries", boundaries)
+        if b.ndim > 1:
+            raise ValueError(f"boundaries must be a 1-D sequence (got {boundaries!r})")
+        b = b.ravel()
         if b.size == 0 or np.any(np.diff(b) <= 0):
             raise ValueError(f"boundaries must be non-empty and strictly increasing (got {boundaries!r})")
         self.boundaries = b

@@ -9,6 +9,8 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 
+import numpy as np
+
 from momentum_highway._validation import (
     as_positive,
     as_scalar,
@@ -32,6 +34,21 @@ class _With:
         return replace(self, **changes)
 
 
+def check_logistic(delta_l: float, delta_u: float, lam: float, pi0: float
+                   ) -> tuple[float, float, float, float]:
+    """The four numbers of a logistic admission function, checked: delta_l and delta_u in
+    [0, 1] with delta_l + delta_u <= 1 (p stays a probability), lam > 0, pi0 finite."""
+    delta_l = check_in_range("delta_l", delta_l, 0.0, 1.0)
+    delta_u = check_in_range("delta_u", delta_u, 0.0, 1.0)
+    if delta_l + delta_u > 1.0 + 1e-12:
+        raise ValueError(
+            f"delta_l + delta_u must be <= 1: the probability range [delta_l, delta_l + "
+            f"delta_u] must lie in [0, 1] (got delta_l={delta_l}, delta_u={delta_u},"
+            f" delta_l + delta_u={delta_l + delta_u})"
+        )
+    return delta_l, delta_u, as_scalar("lam", lam, as_positive), as_scalar("pi0", pi0)
+
+
 @dataclass(frozen=True)
 class LogisticParams(_With):
     """p = delta_l + delta_u / (1 + exp(-lam (pi - pi0)))."""
@@ -40,6 +57,9 @@ class LogisticParams(_With):
     delta_u: float
     lam: float
     pi0: float
+
+    def __post_init__(self) -> None:
+        check_logistic(self.delta_l, self.delta_u, self.lam, self.pi0)
 
 
 @dataclass(frozen=True)
@@ -58,7 +78,13 @@ class AccessControlConfig(_With):
     period: float = 1.0
 
     def __post_init__(self) -> None:
-        as_positive("reference_veh_per_min", self.reference_veh_per_min)
+        as_scalar("reference_veh_per_min", self.reference_veh_per_min, as_positive)
+        as_scalar("alpha", self.alpha)
+        as_scalar("kappa", self.kappa)
+        # The lag controller's pole: |beta| < 1, or the ergodicity result does not hold.
+        check_in_range("beta", self.beta, -1.0, 1.0, low_open=True, high_open=True)
+        check_positive_int("filter_window", self.filter_window)
+        as_scalar("period", self.period, as_positive)
         if len(self.logistics) != len(self.class_boundaries) + 1:
             raise ValueError(
                 f"logistics must have one entry per class ({len(self.class_boundaries) + 1}), "
@@ -74,10 +100,8 @@ class SpeedControlConfig(_With):
     period: float = 1.0
 
     def __post_init__(self) -> None:
-        as_positive("dv_self_max", self.dv_self_max)
-        as_positive("dv_other_max", self.dv_other_max)
-        as_positive("radius", self.radius)
-        as_positive("period", self.period)
+        for name in ("dv_self_max", "dv_other_max", "radius", "period"):
+            as_scalar(name, getattr(self, name), as_positive)
 
 
 @dataclass(frozen=True)
@@ -110,6 +134,13 @@ class GateNetwork(_With):
 MAX_LANES = 16
 
 
+def check_run_length(duration: float, warmup: float) -> None:
+    """A preset's duration > 0 and warm-up >= 0 (finite); how they relate is checked where a
+    run is resolved (:func:`resolve_gate_setup`), since a run may override either."""
+    check_in_range("duration", duration, 0.0, float("inf"), low_open=True, high_open=True)
+    check_in_range("warmup", warmup, 0.0, float("inf"), high_open=True)
+
+
 @dataclass(frozen=True)
 class AccessScenario(_With):
     """Paper Sec. II-D: demand level x the ergodic gate."""
@@ -126,6 +157,9 @@ class AccessScenario(_With):
     duration: float = 1000.0
     warmup: float = 100.0
     paper_runs: int = 1000
+
+    def __post_init__(self) -> None:
+        check_run_length(self.duration, self.warmup)
 
     @property
     def arrival_probability(self) -> float:
@@ -181,6 +215,8 @@ class CombinedScenario(_With):
 
     def __post_init__(self) -> None:
         check_in_range("arrival_probability", self.arrival_probability, 0.0, 1.0)
+        check_run_length(self.duration, self.warmup)
+
 
 
 _REDUCED = COMBINED_ACCESS.reference_veh_per_min / 60.0
@@ -215,6 +251,13 @@ class OvertakeScenario(_With):
 
     def __post_init__(self) -> None:
         check_speed_actuation(self.speed_actuation)
+        for name in ("v_max", "road_length", "duration"):
+            as_scalar(name, getattr(self, name), as_positive)
+        check_in_range("v_min", self.v_min, 0.0, self.v_max)
+        if not isinstance(self.lanes, (int, np.integer)) or isinstance(self.lanes, bool) \
+                or not 2 <= self.lanes <= MAX_LANES:
+            raise ValueError(f"lanes must be an integer in [2, {MAX_LANES}] to overtake "
+                             f"(got {self.lanes!r})")
 
 
 OVERTAKE_PRESET = OvertakeScenario()
@@ -447,16 +490,16 @@ def resolve_gate_setup(study: str, scenario: str, overrides: Mapping[str, object
     warmup = check_in_range("warmup", preset.warmup if warmup is None else warmup,
                             0.0, float("inf"), high_open=True)
     period = preset.access.period
-    # A run is a whole number of control ticks: a duration between two would be rounded away.
-    ticks = duration / period
-    if abs(ticks - round(ticks)) > 1e-9 * max(1.0, ticks):
-        raise ValueError(f"duration must be a whole number of control periods ({period:g} s) "
-                         f"(got {duration:g} s)")
     # The analysis starts after the warm-up: it needs at least one control tick after it.
     if duration < warmup + period:
         raise ValueError(f"duration must exceed the warmup ({warmup:g} s) by at least one "
                          f"control period ({period:g} s): duration >= {warmup + period:g} s "
-                         f"(got {duration:g} s)")
+                         f"(got {duration:.10g} s)")
+    # A run is a whole number of control ticks: a duration between two would be rounded away.
+    ticks = duration / period
+    if abs(ticks - round(ticks)) > 1e-9 * max(1.0, ticks):
+        raise ValueError(f"duration must be a whole number of control periods ({period:g} s) "
+                         f"(got {duration:.10g} s)")
     robustness = Robustness(**{k: ov[k] for k in ROBUSTNESS_KEYS if k in ov})
     robustness.delay_ticks(period)
     if robustness.advice_delay_s >= duration:

@@ -42,7 +42,14 @@ from numpy.typing import ArrayLike
 
 from momentum_highway._validation import as_float_array
 
-__all__ = ["TRAJECTORY_KEYS", "TrajectoryRecorder", "load_trajectories"]
+__all__ = ["FRAME_BYTES", "ROW_BYTES", "TRAJECTORY_KEYS", "TrajectoryRecorder",
+           "load_trajectories", "recording_bytes"]
+
+#: Peak bytes of a recording, per recorded step and per row (while recording, then
+#: ``table()``'s concatenation): 3.2 kB per step of 2 vehicles, 0.45 kB per row with 20
+#: (measured with tracemalloc, 2000 steps), rounded up.
+FRAME_BYTES = 3300
+ROW_BYTES = 320
 
 TRAJECTORY_KEYS: tuple[str, ...] = (
     "t", "id", "kind", "mass", "length", "road", "lane", "target_lane", "x", "v", "a", "heading",
@@ -51,6 +58,11 @@ TRAJECTORY_KEYS: tuple[str, ...] = (
 _DTYPES = {"t": float, "id": np.int64, "kind": str, "mass": float, "length": float,
            "road": str, "lane": np.int64, "target_lane": np.int64, "x": float, "v": float,
            "a": float, "heading": float}
+
+
+def recording_bytes(steps: float, vehicles: float) -> float:
+    """Estimated peak bytes of recording ``steps`` steps of ``vehicles`` vehicles each."""
+    return steps * (FRAME_BYTES + ROW_BYTES * vehicles)
 
 
 class TrajectoryRecorder:
@@ -65,7 +77,10 @@ class TrajectoryRecorder:
                heading: ArrayLike, *, length: ArrayLike = np.nan,
                target_lane: ArrayLike | None = None) -> None:
         """Add one step: one entry per vehicle (scalars broadcast)."""
-        ids = np.asarray(ids, dtype=np.int64).ravel()
+        try:
+            ids = np.asarray(ids, dtype=np.int64).ravel()
+        except (TypeError, ValueError):
+            raise ValueError(f"ids must be integers, one per vehicle (got {ids!r})") from None
         n = ids.size
         t = float(as_float_array("t", t))
         if not np.isfinite(t):

@@ -472,3 +472,225 @@ def test_run_access_study_non_numeric_duration(tmp_path):
         run_access_study(tmp_path, ["A"], runs=1, duration="abc", jobs=1, engine="gate",
                          progress=False, render_frame=False)
     assert not (tmp_path / "summary.json").exists()
+
+
+# --- issue 14: frequencies, memory, unknown keys, conflicting flags, lists, controllers ------
+# Each case crashed (ZeroDivisionError, MemoryError, AttributeError, ...) or was silently
+# accepted on main 1cabc9f; now each is one ValueError line naming the parameter.
+
+def _one_line(exc: pytest.ExceptionInfo) -> str:
+    msg = str(exc.value)
+    assert "\n" not in msg.strip(), msg
+    return msg
+
+
+@pytest.mark.parametrize("env_id", ALL_IDS)
+@pytest.mark.parametrize("config, name", [
+    ({"simulation_frequency": 0}, "simulation_frequency"),
+    ({"simulation_frequency": "15"}, "simulation_frequency"),
+    ({"policy_frequency": 0}, "policy_frequency"),
+    ({"simulation_frequency": 1, "policy_frequency": 5}, "policy_frequency"),  # time stood still
+    ({"simulation_frequency": 15, "policy_frequency": 2}, "policy_frequency"),  # 7/15 s steps
+    ({"control_period": True}, "control_period"),
+    ({"control_period": float("nan")}, "control_period"),
+])
+def test_env_frequencies_refused(env_id, config, name):
+    with pytest.raises(ValueError, match=name) as exc:
+        _make_and_reset(env_id, config)
+    _one_line(exc)
+
+
+@pytest.mark.parametrize("env_id, key, value", [
+    (OVERTAKE, "agent", "yes"), (ACCESS, "overlay", "no"), (COMBINED, "fast_neighbours", 0),
+    (OVERTAKE, "show_trajectories", "no"), (ACCESS, "crash_removal_delay", "abc"),
+    (COMBINED, "crash_removal_delay", -1), (OVERTAKE, "screen_width", 0),
+    (ACCESS, "scaling", 0), (OVERTAKE, "lane_change_min_acc_gain", float("nan")),
+    (OVERTAKE, "lanes", 10**6), (ACCESS, "main_lanes", 10**6), (COMBINED, "approach_lanes", 10**6),
+    (OVERTAKE, "road_length", 10), (OVERTAKE, "leader", ["hgv"]), (ACCESS, "scenario", ""),
+    (COMBINED, "dv_other_max", [1, 2]), (ACCESS, "duration", 0.3), (COMBINED, "duration", 10.5),
+    (OVERTAKE, "duration", 0.5),
+])
+def test_env_values_that_crashed_or_passed(env_id, key, value):
+    with pytest.raises(ValueError, match=key) as exc:
+        _make_and_reset(env_id, {key: value})
+    _one_line(exc)
+
+
+@pytest.mark.parametrize("env_id", ALL_IDS)
+def test_env_memory_is_estimated_and_refused_before_allocating(env_id):
+    # main 1cabc9f: MemoryError "Unable to allocate 931. GiB" at reset (gate envs).
+    with pytest.raises(ValueError, match="duration") as exc:
+        _make_and_reset(env_id, {"duration": 1e12})
+    msg = _one_line(exc)
+    assert "GiB" in msg and "fits" in msg
+
+
+@pytest.mark.parametrize("env_id", ALL_IDS)
+def test_env_unknown_key_warns_with_the_closest_known_key(env_id):
+    from momentum_highway import UnknownConfigKeyWarning
+
+    with pytest.warns(UnknownConfigKeyWarning, match="did you mean 'speed_control'"):
+        env = gym.make(env_id, config={"speed_controll": False, "duration": 5})
+    try:
+        with pytest.warns(UnknownConfigKeyWarning, match="'dv_self_maxx'.*'dv_self_max'"):
+            env.reset(seed=0, options={"config": {"dv_self_maxx": 1.0}})
+    finally:
+        env.close()
+
+
+def test_env_known_keys_do_not_warn(recwarn):
+    _make_and_reset(COMBINED, {"scenario": "B", "duration": 5, "radius": 200.0})
+    assert not [w for w in recwarn if "unknown key" in str(w.message)]
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["access", "--runs", "1", "--duration", "100.0001", "--jobs", "1", "--engine", "gate",
+      "--no-frame"], ["duration", ">= 101 s", "100.0001"]),
+    (["combined", "--runs", "1", "--duration", "150.5", "--jobs", "1", "--engine", "gate",
+      "--no-frame"], ["duration", "whole number"]),
+    (["access", "--runs", "1", "--duration", "1e12", "--jobs", "1", "--engine", "gate",
+      "--no-frame"], ["duration", "GiB"]),
+    (["access", "--runs", str(10**9), "--duration", "150", "--jobs", "1", "--engine", "gate",
+      "--no-frame"], ["--runs", "GiB"]),
+    (["access", "--scenarios", "A,,B", *QUICK], ["scenarios", "empty item"]),
+    (["overtake", "--duration", "2", "--no-video", "--video", "x.gif"], ["--video", "--no-video"]),
+    (["overtake", "--duration", "2", "--no-video", "--videos"], ["--videos", "--all"]),
+    (["overtake", "--all", "--duration", "2", "--leader", "motorcycle"], ["--leader", "--all"]),
+    (["overtake", "--all", "--duration", "2", "--video", "x.gif"], ["--video", "--all"]),
+    (["overtake", "--duration", "2", "--no-video", "--jobs", "2"], ["--jobs", "--all"]),
+    (["overtake", "--all", "--videos", "--no-video", "--duration", "2"], ["--videos", "conflict"]),
+    (["overtake", "--duration", "2", "--no-video", "--seed", "-1"], ["seed", ">= 0"]),
+    (["overtake", "--duration", "0.5", "--no-video"], ["duration", "control period"]),
+    (["overtake", "--duration", "1e12", "--no-video"], ["duration", "GiB"]),
+    (["overtake", "--duration", "2", "--no-video", "--trajectories", "--engine", "batch"],
+     ["--trajectories", "batch"]),
+    (["robustness", "--options", "compliance,compliance", "--runs", "1", "--duration", "150",
+      "--jobs", "1", "--engine", "gate"], ["--options", "twice"]),
+    (["robustness", "--options", "compliance", "--runs", "1", "--duration", "1e12",
+      "--jobs", "1", "--engine", "gate"], ["duration", "GiB"]),
+    (["validate-engines", "--engines", "highway,,gate", "--study", "access", "--runs", "1",
+      "--duration", "150", "--jobs", "1"], ["--engines", "empty item"]),
+    (["sweep", "--study", "access", "--param", "dv_self_max_kmh=15,,30", "--scenarios", "A",
+      "--runs", "1", "--duration", "150", "--jobs", "1", "--engine", "gate"],
+     ["dv_self_max_kmh", "empty item"]),
+    (["sweep", "--study", "combined", "--param", "main_lanes=1000", "--scenarios", "D",
+      "--runs", "1", "--duration", "150", "--jobs", "1", "--engine", "gate"],
+     ["main_lanes", "16"]),
+    (["sweep", "--study", "access", "--scenarios", "A", "--runs", "1", "--duration", "150",
+      "--jobs", "1", "--engine", "gate",
+      *[a for k in ("radius", "reference_veh_per_min", "v_min_kmh") for a in
+        ("--param", f"{k}=" + ",".join(str(1 + i / 100) for i in range(1000)))]],
+     ["grid", "GiB"]),
+])
+def test_cli_refuses_before_any_run(argv, words, tmp_path, capsys):
+    out = tmp_path / "out"
+    err = _cli_value_error([*argv, "--out", str(out)], capsys)
+    for word in words:
+        assert word in err, err
+    assert not (out / "runs").exists() and not (out / "summary.json").exists()
+
+
+def _controller(**kw):
+    from momentum_highway.controllers.access import ErgodicAccessController
+    from momentum_highway.scenarios import ACCESS_CONTROL_PAPER
+
+    ctl = ErgodicAccessController.from_config(ACCESS_CONTROL_PAPER)
+    args = {"reference": 9.0, "controller": ctl.controller, "filter": ctl.filter,
+            "classes": ctl.classes, "admissions": ctl.admissions, **kw}
+    return ErgodicAccessController(**args)
+
+
+def _batched():
+    from momentum_highway.controllers.access import ErgodicAccessController
+    from momentum_highway.scenarios import ACCESS_CONTROL_PAPER
+
+    return ErgodicAccessController.from_config(ACCESS_CONTROL_PAPER, 2)
+
+
+def _api_cases():
+    import numpy as np
+
+    from momentum_highway.controllers.access import (
+        LogisticAdmission,
+        LTIController,
+        MovingAverageFilter,
+    )
+    from momentum_highway.controllers.speed import MomentumSpeedController, ahead_set
+    from momentum_highway.experiments.robustness import sweep_tasks as robustness_tasks
+    from momentum_highway.experiments.sweep import sweep_points
+    from momentum_highway.metrics import ExposureTracker, exceedance, exposure
+    from momentum_highway.physics import MomentumClasses, class_names, reference_speed
+    from momentum_highway.scenarios import (
+        AccessControlConfig,
+        CombinedScenario,
+        LogisticParams,
+        OvertakeScenario,
+        SpeedControlConfig,
+    )
+    from momentum_highway.trajectories import TrajectoryRecorder
+
+    rng = np.random.default_rng(0)
+    speed = MomentumSpeedController(6.44, 8.57)
+    ok = ([0.0, 10.0], [0, 0], [30.0, 20.0], [1.0, 1.0], [36.0, 36.0])
+    return [
+        ("admissions", lambda: _controller(admissions=[0.5, 0.5, 0.5])),
+        ("admissions", lambda: _controller(admissions=None)),
+        ("classes", lambda: _controller(classes=[1e4, 1e5])),
+        ("controller", lambda: _controller(controller=object())),
+        ("filter", lambda: _controller(filter=3)),
+        ("rng", lambda: _controller().step(np.array([1e3]), 42)),
+        ("rng", lambda: _batched().step([[1e3], [1e3]], [1, 2])),
+        ("run_index", lambda: _batched().step([1e3], rng, run_index=5)),
+        ("run_index", lambda: _batched().step([1e3], rng, run_index="0")),
+        ("valid", lambda: _batched().step_batch(np.ones((2, 1)), np.full((2, 1), 0.5),
+                                                np.full((2, 1), 0.1))),
+        ("rng_uniforms", lambda: _batched().step_batch(np.ones((2, 1)), np.ones((2, 1), bool),
+                                                       np.full((2, 1), np.nan))),
+        ("rho_max", lambda: _batched().step_batch([["a"], ["b"]], np.ones((2, 1), bool),
+                                                  np.full((2, 1), 0.1))),
+        ("lam", lambda: LogisticAdmission(0.1, 0.1, [1, 2], 0)),
+        ("delta_l", lambda: LogisticAdmission([0.1, 0.2], 0.1, 1, 0)),
+        ("params", lambda: LogisticAdmission.from_params(42)),
+        ("pi", lambda: LogisticAdmission(0.1, 0.1, 1, 0).probability("abc")),
+        ("batch_shape", lambda: LTIController([1], [1, -0.5], batch_shape=2.5)),
+        ("GiB", lambda: LTIController([1, 2, 3], [1, -0.5], batch_shape=(10**6, 10**6))),
+        ("window", lambda: MovingAverageFilter(10**10)),
+        ("dv_self_max", lambda: MomentumSpeedController([1, 2], 1)),
+        ("cfg", lambda: MomentumSpeedController.from_config({})),
+        ("position, road, speed, mass", lambda: speed.reference_speeds(
+            [0, 10, 20], [0, 0], [30, 20, 10], [1, 1, 1], [36, 36, 36])),
+        ("vehicle axis", lambda: speed.reference_speeds(0.0, 0, 30.0, 1.0, 36.0)),
+        ("road", lambda: speed.reference_speeds(ok[0], [0, np.nan], *ok[2:])),
+        ("v_max", lambda: speed.reference_speeds(*ok[:4], [36.0, 36.0, 36.0])),
+        ("in_set", lambda: speed.reference_speeds(*ok, in_set=np.ones((3, 3), bool))),
+        ("radius", lambda: ahead_set([0, 10], [0, 0], [30, 20], "x")),
+        ("radius", lambda: exposure(*ok[:4], radius=float("nan"))),
+        ("dt", lambda: exceedance([1.0], 0.5, float("nan"))),
+        ("registered", lambda: ExposureTracker(1.0, 1.0).update(0, 1, [5], [True], [1], [1])),
+        ("v_j", lambda: reference_speed(float("-inf"), 1, 1, 0, 30, 6, 8)),
+        ("v_j", lambda: reference_speed("abc", 1, 1, 0, 30, 6, 8)),
+        ("boundaries", lambda: MomentumClasses([[1, 2], [3, 4]])),
+        ("n", lambda: class_names(-1)),
+        ("delta_l", lambda: LogisticParams(float("nan"), 0.1, 1.0, 0.0)),
+        ("beta", lambda: AccessControlConfig(reference_veh_per_min=9.0, beta=1.0)),
+        ("filter_window", lambda: AccessControlConfig(reference_veh_per_min=9.0,
+                                                      filter_window=0)),
+        ("dv_self_max", lambda: SpeedControlConfig(dv_self_max=[1, 2])),
+        ("duration", lambda: OvertakeScenario(duration=-1)),
+        ("lanes", lambda: OvertakeScenario(lanes=1)),
+        ("duration", lambda: CombinedScenario("X", True, True, duration=-5)),
+        ("ids", lambda: TrajectoryRecorder().record(0.0, "abc", "a", 1, "r", 0, 1, 1, 0, 0)),
+        ("compliance", lambda: robustness_tasks("combined", "D", {"compliance": []}, 1, 150.0,
+                                                0, "gate")),
+        ("compliance", lambda: robustness_tasks("combined", "D", {"compliance": [0.5, 0.5]}, 1,
+                                                150.0, 0, "gate")),
+        ("radius", lambda: sweep_points("access", {"radius": [200.0, 200.0]}, ["A"])),
+    ]
+
+
+@pytest.mark.parametrize("k", range(len(_api_cases())))
+def test_controllers_and_physics_refuse_bad_input_with_one_line(k):
+    name, call = _api_cases()[k]
+    with pytest.raises(ValueError, match=name) as exc:
+        call()
+    _one_line(exc)

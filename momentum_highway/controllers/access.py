@@ -21,15 +21,21 @@ batched engine and SUMO drive the same code. Every stateful block carries an opt
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from momentum_highway._validation import as_finite, as_positive, check_in_range
+from momentum_highway._validation import (
+    as_finite,
+    as_float_array,
+    as_positive,
+    as_scalar,
+)
+from momentum_highway.memory import check_memory
 from momentum_highway.physics import MomentumClasses
-from momentum_highway.scenarios import AccessControlConfig, LogisticParams
+from momentum_highway.scenarios import AccessControlConfig, LogisticParams, check_logistic
 
 __all__ = [
     "LTIController",
@@ -42,10 +48,22 @@ __all__ = [
 
 
 def _batch_shape(batch_shape: Sequence[int] | int) -> tuple[int, ...]:
-    shape = (batch_shape,) if isinstance(batch_shape, (int, np.integer)) else tuple(batch_shape)
+    try:
+        shape = ((batch_shape,) if isinstance(batch_shape, (int, np.integer))
+                 else tuple(batch_shape))
+    except TypeError:  # 2.5, None: not a shape
+        shape = (batch_shape,)
     if any(not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1 for n in shape):
         raise ValueError(f"batch_shape must be a tuple of ints >= 1 (got {batch_shape!r})")
     return tuple(int(n) for n in shape)
+
+
+def _check_state_memory(name: str, values_per_run: float, batch_shape: tuple[int, ...]) -> None:
+    """Refuse a block whose state arrays (8-byte floats) would not fit, before allocating."""
+    runs = math.prod(batch_shape)
+    check_memory(8.0 * values_per_run * runs,
+                 f"{name} ({values_per_run:.3g} values per run x {runs:.3g} runs)",
+                 "a shorter filter or a smaller batch_shape")
 
 
 def _coefficients(name: str, value: ArrayLike) -> np.ndarray:
@@ -81,6 +99,7 @@ class _DiscreteLTI:
 
     def __init__(self, b: np.ndarray, a: np.ndarray, batch_shape: Sequence[int] | int):
         n = max(b.size, a.size)
+        _check_state_memory("the LTI state", n, _batch_shape(batch_shape))
         self._b = np.pad(b, (0, n - b.size)) / a[0]
         self._a = np.pad(a, (0, n - a.size)) / a[0]
         self.batch_shape = _batch_shape(batch_shape)
@@ -177,9 +196,9 @@ class LagController(LTIController):
     def __init__(
         self, alpha: float, beta: float, kappa: float, batch_shape: Sequence[int] | int = ()
     ):
-        alpha = float(as_finite("alpha", alpha))
-        beta = float(as_finite("beta", beta))
-        kappa = float(as_finite("kappa", kappa))
+        alpha = as_scalar("alpha", alpha)
+        beta = as_scalar("beta", beta)
+        kappa = as_scalar("kappa", kappa)
         if abs(beta) >= 1.0:
             why = " (beta = 1 is the PI pole at z = 1)" if beta == 1.0 else ""
             raise ValueError(
@@ -226,8 +245,10 @@ class MovingAverageFilter(FIRFilter):
     ):
         if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1:
             raise ValueError(f"window must be an int >= 1 (got {window!r})")
+        # taps, b and a (3 x window) before the state: the taps are allocated first.
+        _check_state_memory(f"window = {window}: the moving average", 3.0 * window, ())
         self.window = int(window)
-        self.scale = float(as_positive("scale", scale))
+        self.scale = as_scalar("scale", scale, as_positive)
         super().__init__(np.full(self.window, self.scale / self.window), batch_shape)
 
     def __repr__(self) -> str:
@@ -252,19 +273,13 @@ class LogisticAdmission:
     """
 
     def __init__(self, delta_l: float, delta_u: float, lam: float, pi0: float):
-        self.delta_l = check_in_range("delta_l", delta_l, 0.0, 1.0)
-        self.delta_u = check_in_range("delta_u", delta_u, 0.0, 1.0)
-        if self.delta_l + self.delta_u > 1.0 + 1e-12:
-            raise ValueError(
-                f"delta_l + delta_u must be <= 1: the probability range [delta_l, delta_l + "
-                f"delta_u] must lie in [0, 1] (got delta_l={self.delta_l}, delta_u={self.delta_u},"
-                f" delta_l + delta_u={self.delta_l + self.delta_u})"
-            )
-        self.lam = float(as_positive("lam", lam))
-        self.pi0 = float(as_finite("pi0", pi0))
+        self.delta_l, self.delta_u, self.lam, self.pi0 = check_logistic(
+            delta_l, delta_u, lam, pi0)
 
     @classmethod
     def from_params(cls, params: LogisticParams) -> LogisticAdmission:
+        if not isinstance(params, LogisticParams):
+            raise ValueError(f"params must be a scenarios.LogisticParams (got {params!r})")
         return cls(params.delta_l, params.delta_u, params.lam, params.pi0)
 
     @property
@@ -274,7 +289,7 @@ class LogisticAdmission:
 
     def probability(self, pi: ArrayLike):
         """p(pi), broadcasting over ``pi``; +-inf are allowed (they give the bounds), NaN is not."""
-        pi = np.asarray(pi, dtype=float)
+        pi = as_float_array("pi", pi)
         if np.any(np.isnan(pi)):
             raise ValueError(f"pi must not be NaN (got {pi!r})")
         with np.errstate(over="ignore", invalid="ignore"):
@@ -284,6 +299,13 @@ class LogisticAdmission:
     def __repr__(self) -> str:
         return (f"LogisticAdmission(delta_l={self.delta_l}, delta_u={self.delta_u}, "
                 f"lam={self.lam}, pi0={self.pi0})")
+
+
+def _check_generator(name: str, rng: object) -> None:
+    # One uniform per vehicle is drawn from it: 42 or a seed would fail deep inside.
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"{name} must be a numpy.random.Generator, e.g. "
+                         f"np.random.default_rng(seed) (got {rng!r})")
 
 
 def _drive(block: SISOSystem, u: np.ndarray, active: np.ndarray | None) -> np.ndarray:
@@ -374,15 +396,27 @@ class ErgodicAccessController:
         admissions: Sequence[LogisticAdmission],
         batch_shape: Sequence[int] | int = (),
     ):
-        self.reference = float(as_positive("reference", reference))
+        self.reference = as_scalar("reference", reference, as_positive)
         self.batch_shape = _batch_shape(batch_shape)
+        if not isinstance(classes, MomentumClasses):
+            raise ValueError(f"classes must be a physics.MomentumClasses (got {classes!r})")
+        if isinstance(admissions, (str, bytes)) or not isinstance(admissions, Iterable):
+            raise ValueError(f"admissions must be a sequence of LogisticAdmission, one per "
+                             f"class (got {admissions!r})")
         admissions = tuple(admissions)
+        for k, adm in enumerate(admissions):
+            if not callable(getattr(adm, "probability", None)):
+                raise ValueError(f"admissions[{k}] must be a LogisticAdmission (anything with "
+                                 f"probability(pi)), got {adm!r}")
         if len(admissions) != classes.n_classes:
             raise ValueError(
                 f"admissions must have one LogisticAdmission per momentum class "
                 f"({classes.n_classes}), got {len(admissions)}"
             )
         for name, block in (("controller", controller), ("filter", filter)):
+            if not isinstance(block, SISOSystem):  # batch_shape, step(u), reset()
+                raise ValueError(f"{name} must be a SISO block with batch_shape, step(u) and "
+                                 f"reset(), e.g. an LTIController (got {block!r})")
             shape = tuple(getattr(block, "batch_shape", self.batch_shape))
             if shape != self.batch_shape:
                 raise ValueError(
@@ -393,6 +427,9 @@ class ErgodicAccessController:
         self.classes = classes
         self.admissions = admissions
         self.n_runs = math.prod(self.batch_shape)
+        # The history starts with room for 256 steps: (4 + 2 x classes) values per step.
+        _check_state_memory("the access controller's history", 256 * (4 + 2 * self.n_classes),
+                            self.batch_shape)
         self._history = _History(self.n_runs, classes.n_classes)
         self._pi_now = np.zeros(self.batch_shape)
 
@@ -425,7 +462,7 @@ class ErgodicAccessController:
 
     def probabilities(self, pi: ArrayLike) -> np.ndarray:
         """Admission probability of every class at ``pi``: shape (*pi.shape, n_classes)."""
-        pi = np.asarray(pi, dtype=float)
+        pi = as_float_array("pi", pi)
         return np.stack([adm.probability(pi) for adm in self.admissions], axis=-1)
 
     def reset(self) -> None:
@@ -472,9 +509,11 @@ class ErgodicAccessController:
         where ``valid`` is False are ignored (their rho_max may be anything, even NaN). Pre-drawn
         uniforms make a batch reproducible against unbatched runs fed the same numbers.
         """
-        rho = np.asarray(rho_max, dtype=float)
-        valid = np.asarray(valid, dtype=bool)
-        u = np.asarray(rng_uniforms, dtype=float)
+        rho = as_float_array("rho_max", rho_max)
+        if np.asarray(valid).dtype != bool:  # 0.5 would silently count as True
+            raise ValueError(f"valid must be booleans (got dtype {np.asarray(valid).dtype})")
+        valid = np.asarray(valid)
+        u = as_float_array("rng_uniforms", rng_uniforms)
         want = (*self.batch_shape, rho.shape[-1] if rho.ndim else -1)
         for name, arr in (("rho_max", rho), ("valid", valid), ("rng_uniforms", u)):
             if arr.ndim != len(self.batch_shape) + 1 or arr.shape != rho.shape \
@@ -485,6 +524,8 @@ class ErgodicAccessController:
                 )
         if np.any(valid & ~np.isfinite(rho)) or np.any(valid & (rho < 0)):
             raise ValueError("rho_max must be finite and >= 0 where valid")
+        if np.any(valid & ~((u >= 0) & (u < 1))):  # NaN would silently refuse every vehicle
+            raise ValueError("rng_uniforms must be in [0, 1) where valid")
         return self._advance(rho, valid, u, None)
 
     def step(
@@ -509,13 +550,13 @@ class ErgodicAccessController:
             if run_index is not None:
                 raise ValueError("run_index must be None for an unbatched controller")
             rho = self._arrivals(rho_max)
+            _check_generator("rng", rng)
             return self._advance(rho, np.ones(rho.shape, bool), rng.random(rho.size), None)
 
         n = self.n_runs
         if run_index is not None:
-            idx = run_index if isinstance(run_index, tuple) else (run_index,)
-            flat_i = (int(np.ravel_multi_index(idx, self.batch_shape)) if len(idx) > 1
-                      else int(np.arange(n)[idx[0]]))
+            flat_i = self._flat_index(run_index)
+            _check_generator("rng", rng)
             per_run = [np.empty(0)] * n
             per_run[flat_i] = self._arrivals(rho_max)
             draws = [np.empty(0)] * n
@@ -526,9 +567,16 @@ class ErgodicAccessController:
             per_run = [self._arrivals(r) for r in rho_max]
             if len(per_run) != n:
                 raise ValueError(f"rho_max must hold one array per run ({n}), got {len(per_run)}")
-            rngs = [rng] * n if isinstance(rng, np.random.Generator) else list(rng)
+            if isinstance(rng, np.random.Generator):
+                rngs = [rng] * n
+            elif isinstance(rng, Iterable):
+                rngs = list(rng)
+            else:
+                rngs = [rng]
             if len(rngs) != n:
                 raise ValueError(f"rng must be one Generator or one per run ({n}), got {len(rngs)}")
+            for k, g in enumerate(rngs):
+                _check_generator(f"rng[{k}]", g)
             draws = [g.random(r.size) for g, r in zip(rngs, per_run, strict=True)]
             active = None
         m = max(r.size for r in per_run)
@@ -545,9 +593,26 @@ class ErgodicAccessController:
             return flat[flat_i, : per_run[flat_i].size].copy()
         return [flat[j, : r.size].copy() for j, r in enumerate(per_run)]
 
+    def _flat_index(self, run_index: int | tuple[int, ...]) -> int:
+        """The flat run number of ``run_index`` (an int, or a tuple into batch_shape)."""
+        idx = run_index if isinstance(run_index, tuple) else (run_index,)
+        shape = self.batch_shape or (1,)
+        ok = (len(idx) in (1, len(shape))
+              and all(isinstance(i, (int, np.integer)) and not isinstance(i, bool) for i in idx))
+        if ok and len(idx) == 1:
+            ok = -self.n_runs <= idx[0] < self.n_runs
+        elif ok:
+            ok = all(-m <= i < m for i, m in zip(idx, shape, strict=True))
+        if not ok:
+            raise ValueError(f"run_index must be an int in [0, {self.n_runs}) or a tuple into "
+                             f"batch_shape {self.batch_shape} (got {run_index!r})")
+        if len(idx) > 1:
+            return int(np.ravel_multi_index(idx, shape))
+        return int(np.arange(self.n_runs)[idx[0]])
+
     @staticmethod
     def _arrivals(rho_max: ArrayLike) -> np.ndarray:
-        rho = np.asarray(rho_max, dtype=float)
+        rho = as_float_array("rho_max", rho_max)
         if rho.ndim > 1:
             raise ValueError(f"rho_max of one run must be 1-D (got shape {rho.shape})")
         rho = rho.reshape(-1)
@@ -611,10 +676,8 @@ class ErgodicAccessController:
             if idx not in ((), (0,)):
                 raise ValueError("an unbatched controller has only run 0")
             flat_i = 0
-        elif len(idx) > 1:
-            flat_i = int(np.ravel_multi_index(idx, self.batch_shape))
         else:
-            flat_i = int(np.arange(self.n_runs)[idx[0]])
+            flat_i = self._flat_index(run_index)
         return {key: self._history.get_run(key, flat_i) for key in self._history.data}
 
     def __repr__(self) -> str:

@@ -15,7 +15,39 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from momentum_highway._validation import as_finite, as_nonnegative, as_positive
+from momentum_highway._validation import (
+    as_finite,
+    as_nonnegative,
+    as_positive,
+    as_scalar,
+    check_same_shape,
+    check_shapes,
+)
+
+
+def check_vehicle_arrays(position: ArrayLike, road: ArrayLike, speed: ArrayLike,
+                         mass: ArrayLike, valid: ArrayLike | None = None,
+                         in_set: ArrayLike | None = None) -> tuple[int, ...]:
+    """The shape (..., n) of one row of vehicles; a ValueError naming the array otherwise.
+
+    ``position``, ``road``, ``speed``, ``mass`` (and ``valid``) must have one shape with a
+    vehicle axis last; ``in_set`` (the sets S_i), that shape plus n; a road code must be a
+    number or a name, never NaN (a NaN road would silently pair with nobody).
+    """
+    arrays = {"position": position, "road": road, "speed": speed, "mass": mass}
+    if valid is not None:
+        arrays["valid"] = valid
+    shape = check_same_shape(**arrays)
+    if len(shape) < 1:
+        raise ValueError(f"position, road, speed and mass must have a vehicle axis (got "
+                         f"shape {shape}: one vehicle is an array of length 1)")
+    road = np.asarray(road)
+    if road.dtype.kind == "f" and np.any(np.isnan(road)):
+        raise ValueError(f"road must be a road code, not NaN (got {road!r})")
+    if in_set is not None and np.shape(in_set) != (*shape, shape[-1]):
+        raise ValueError(f"in_set must have shape {(*shape, shape[-1])} (S_i of every vehicle "
+                         f"i), got {np.shape(in_set)}")
+    return shape
 
 
 def ahead_set(
@@ -31,6 +63,7 @@ def ahead_set(
     (0 < x_j - x_i <= radius) and not faster than i. The authors' code uses "not faster"
     (v_j <= v_i); a vehicle at equal speed closes at zero, so it only caps i at v_j + r_ij.
     """
+    radius = as_scalar("radius", radius, as_positive)
     x = as_finite("position", position)
     v = as_finite("speed", speed)
     road = np.asarray(road)
@@ -83,13 +116,20 @@ class MomentumSpeedController:
         radius: float = 300.0,
         period: float = 1.0,
     ) -> None:
-        self.dv_self_max = float(as_positive("dv_self_max", dv_self_max))
-        self.dv_other_max = float(as_positive("dv_other_max", dv_other_max))
-        self.radius = float(as_positive("radius", radius))
-        self.period = float(as_positive("period", period))
+        self.dv_self_max = as_scalar("dv_self_max", dv_self_max, as_positive)
+        self.dv_other_max = as_scalar("dv_other_max", dv_other_max, as_positive)
+        self.radius = as_scalar("radius", radius, as_positive)
+        self.period = as_scalar("period", period, as_positive)
 
     @classmethod
     def from_config(cls, cfg) -> MomentumSpeedController:
+        """From a :class:`~momentum_highway.scenarios.SpeedControlConfig` (or anything with
+        its four fields)."""
+        missing = [k for k in ("dv_self_max", "dv_other_max", "radius", "period")
+                   if not hasattr(cfg, k)]
+        if missing:
+            raise ValueError(f"cfg must be a scenarios.SpeedControlConfig (no {missing} in "
+                             f"{cfg!r})")
         return cls(cfg.dv_self_max, cfg.dv_other_max, cfg.radius, cfg.period)
 
     def closing_caps(self, mass: ArrayLike) -> np.ndarray:
@@ -110,8 +150,10 @@ class MomentumSpeedController:
     ) -> np.ndarray:
         """v* for every vehicle (same shape as ``speed``); ``in_set``: the sets S_i if already
         formed (:func:`ahead_set` of the same arrays and ``self.radius``)."""
+        check_vehicle_arrays(position, road, speed, mass, valid, in_set)
         position, speed, mass = neutralise_padding(valid, position, speed, mass)
         speed = as_finite("speed", speed)
+        check_shapes("speed, v_max and v_min", speed=speed, v_max=v_max, v_min=v_min)
         v_max = np.broadcast_to(as_nonnegative("v_max", v_max), speed.shape)
         # A vehicle is never asked for more than it can do: a road minimum above a vehicle's
         # maximum (a stranded car on a 60 km/h-minimum highway) gives way to the maximum.

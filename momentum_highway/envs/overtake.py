@@ -14,6 +14,7 @@ from highway_env import utils
 from momentum_highway._validation import (
     as_nonnegative,
     as_positive,
+    as_scalar,
     check_choice,
     check_in_range,
 )
@@ -22,9 +23,28 @@ from momentum_highway.envs.momentum_road import MomentumRoad
 from momentum_highway.envs.networks import highway
 from momentum_highway.envs.rendering import draw_text_box, speed_lines
 from momentum_highway.envs.vehicle import MomentumVehicle, attach_kind
-from momentum_highway.scenarios import OVERTAKE_PRESET
+from momentum_highway.memory import check_memory, memory_limit
+from momentum_highway.scenarios import MAX_LANES, OVERTAKE_PRESET
 from momentum_highway.units import to_kmh
 from momentum_highway.vehicles import OVERTAKE_FOLLOWERS, OVERTAKE_LEADERS
+
+#: m: where the follower starts, and how far before the road's end the scene ends.
+X_FOLLOWER = 50.0
+END_MARGIN = 50.0
+#: Bytes of the trace per simulation frame: 8 Python lists of floats (32 B a value) and their
+#: arrays at the end (8 B), rounded up.
+TRACE_BYTES_PER_FRAME = 320
+
+
+def check_trace_memory(duration: float, simulation_frequency: float) -> None:
+    """Refuse a scene whose trace (one row per frame) would not fit, before running it."""
+    frames = duration * simulation_frequency + 1
+    limit = memory_limit()
+    most = "" if limit is None else (
+        f"at most about {limit / TRACE_BYTES_PER_FRAME / simulation_frequency:.3g} s fits")
+    check_memory(frames * TRACE_BYTES_PER_FRAME,
+                 f"duration = {duration:g} s at {simulation_frequency:g} Hz: {frames:.3g} "
+                 "frames of the overtake trace", most)
 
 
 class OvertakeEnv(MomentumEnv):
@@ -77,17 +97,38 @@ class OvertakeEnv(MomentumEnv):
         check_choice("leader", cfg["leader"], OVERTAKE_LEADERS)
         check_choice("follower", cfg["follower"], OVERTAKE_FOLLOWERS)
         check_choice("follower_lane", cfg["follower_lane"], {"left", "right"})
-        self.v_max = float(as_positive("v_max", cfg["v_max"]))
+        self.v_max = as_scalar("v_max", cfg["v_max"], as_positive)
         check_in_range("v_min", self.v_min, 0.0, self.v_max)
-        self.lanes = int(cfg["lanes"])
-        if self.lanes < 2 or self.lanes != cfg["lanes"]:
-            raise ValueError(f"lanes must be an integer >= 2 to overtake (got {cfg['lanes']!r})")
-        self.road_length = float(as_positive("road_length", cfg["road_length"]))
+        lanes = cfg["lanes"]
+        if isinstance(lanes, (bool, np.bool_)) or not isinstance(lanes, (int, float, np.number)) \
+                or not 2 <= lanes <= MAX_LANES or lanes != int(lanes):
+            raise ValueError(f"lanes must be an integer in [2, {MAX_LANES}] to overtake "
+                             f"(got {lanes!r})")
+        self.lanes = int(lanes)
+        self.road_length = as_scalar("road_length", cfg["road_length"], as_positive)
         self.initial_gap = cfg["initial_gap"]
         if self.initial_gap is not None:
             self.initial_gap = check_in_range("initial_gap", self.initial_gap, 0.0,
                                               self.road_length, low_open=True)
-        self.approach_time = float(as_nonnegative("approach_time", cfg["approach_time"]))
+        self.approach_time = as_scalar("approach_time", cfg["approach_time"], as_nonnegative)
+        # The same range as the gate studies' mobil_min_acc_gain (m/s^2).
+        self.lane_change_min_acc_gain = check_in_range(
+            "lane_change_min_acc_gain", cfg["lane_change_min_acc_gain"], 0.0, 10.0)
+        # The leader must start on the road, short of where the scene ends (50 m before the end).
+        start = X_FOLLOWER + self._gap()
+        if start > self.road_length - END_MARGIN:
+            raise ValueError(f"road_length must exceed the leader's start ({start:g} m) by "
+                             f"{END_MARGIN:g} m: road_length > {start + END_MARGIN:g} m "
+                             f"(got {self.road_length:g} m)")
+        check_trace_memory(self.duration, cfg["simulation_frequency"])
+
+    def _gap(self) -> float:
+        """Initial gap follower -> leader (m): the config's, or the approach time's."""
+        if self.initial_gap is not None:
+            return self.initial_gap
+        _, leader_speed = OVERTAKE_LEADERS[self.config["leader"]]
+        v_follow = min(OVERTAKE_FOLLOWERS[self.config["follower"]].v_max, self.v_max)
+        return self.radius + (v_follow - leader_speed) * self.approach_time
 
     def _reset(self) -> None:
         cfg = self.config
@@ -104,11 +145,8 @@ class OvertakeEnv(MomentumEnv):
         leader_kind, leader_speed = OVERTAKE_LEADERS[cfg["leader"]]
         follower_kind = OVERTAKE_FOLLOWERS[cfg["follower"]]
         v_follow = min(follower_kind.v_max, self.v_max)
-        gap = self.initial_gap
-        if gap is None:
-            gap = self.radius + (v_follow - leader_speed) * self.approach_time
-        x_follower = 50.0
-        x_leader = x_follower + gap
+        x_follower = X_FOLLOWER
+        x_leader = x_follower + self._gap()
 
         self.leader = MomentumVehicle(self.road, lane.position(x_leader, 0), lane.heading_at(0),
                                       leader_speed, kind=leader_kind, enable_lane_change=False)
@@ -120,7 +158,7 @@ class OvertakeEnv(MomentumEnv):
         else:
             self.follower = MomentumVehicle(self.road, follower_lane.position(x_follower, 0),
                                             0.0, v_follow, kind=follower_kind)
-            self.follower.LANE_CHANGE_MIN_ACC_GAIN = float(cfg["lane_change_min_acc_gain"])
+            self.follower.LANE_CHANGE_MIN_ACC_GAIN = self.lane_change_min_acc_gain
         self.road.vehicles.extend([self.follower, self.leader])
         self.controlled_vehicles = [self.follower]
         self.register_vehicle(self.leader, "leader")
@@ -194,7 +232,7 @@ class OvertakeEnv(MomentumEnv):
 
     def _is_terminated(self) -> bool:
         f = self.follower
-        return bool(f.crashed or f.position[0] > self.road_length - 50.0)
+        return bool(f.crashed or f.position[0] > self.road_length - END_MARGIN)
 
     def _info(self, obs, action=None) -> dict:
         info = super()._info(obs, action)

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from momentum_highway._validation import check_positive_int
+from momentum_highway._validation import check_positive_int, split_list
 from momentum_highway.engines import check_engine, get_engine
 from momentum_highway.experiments.runner import (
     ExperimentResult,
@@ -36,10 +36,15 @@ from momentum_highway.experiments.runner import (
     write_runs_csv,
 )
 from momentum_highway.experiments.summaries import gate_scalars
+from momentum_highway.gate_process import check_gate_memory
+from momentum_highway.memory import check_memory
 from momentum_highway.scenarios import GATE_STUDIES, resolve_gate_setup
 
 __all__ = [
+    "TASK_BYTES",
     "GateStudy",
+    "check_run_memory",
+    "check_task_count",
     "gate_task_config",
     "gate_tasks",
     "one_run_per_process",
@@ -62,16 +67,37 @@ def parse_scenarios(value: str | Sequence[str] | None, allowed: Iterable[str]) -
     allowed = list(allowed)
     if value is None:
         return allowed
-    items = value.split(",") if isinstance(value, str) else list(value)
-    names = [s.strip().upper() for s in items if s.strip()]
-    if not names:
+    text = value if isinstance(value, str) else ",".join(map(str, value))
+    if not text.strip():
         raise ValueError(f"no scenario given; allowed: {','.join(allowed)}")
+    # Names are case-insensitive ("a" is A); an empty item or one listed twice is refused.
+    names = [s.upper() for s in split_list("scenarios", text, key=str.upper)]
     bad = [n for n in names if n not in allowed]
     if bad:
         raise ValueError(f"unknown scenario(s) {','.join(bad)}; allowed: {','.join(allowed)}")
-    if len(set(names)) != len(names):
-        raise ValueError(f"scenario listed twice in {value!r}")
     return names
+
+
+#: Bytes a run costs the process that runs a study, beyond the run's own arrays: its task
+#: (0.45 kB, measured over 1e5 tasks), its record once done (4-15 kB of scalars) and its
+#: row of runs.csv; rounded up.
+TASK_BYTES = 16 * 1024
+
+
+def check_task_count(n_tasks: int, what: str) -> None:
+    """Refuse a study whose tasks and records alone would not fit, before building them."""
+    check_memory(n_tasks * TASK_BYTES, f"{what} = {n_tasks:.3g} runs (their tasks and records)",
+                 "fewer runs")
+
+
+def check_run_memory(configs: Iterable[Mapping[str, Any]], runs: int, engine: str) -> None:
+    """Refuse a task config whose per-tick arrays would not fit in one process: as many runs
+    at once as the engine steps together (``batch_size``), before any run starts."""
+    together = max(1, min(int(runs), int(get_engine(engine).batch_size or 1)))
+    for cfg in configs:
+        setup = resolve_gate_setup(cfg["study"], cfg["scenario"], cfg["overrides"],
+                                   cfg["duration"], cfg["warmup"])
+        check_gate_memory(setup, together)
 
 
 def gate_task_config(study: str, scenario: str, duration: float | None = None,
@@ -95,7 +121,9 @@ def gate_tasks(study: str, scenarios: Sequence[str] | str | None, runs: int,
     check_engine(engine)
     check_positive_int("runs", runs)
     names = parse_scenarios(scenarios, GATE_STUDIES[study])
+    check_task_count(runs * len(names), f"--runs {runs} x {len(names)} scenario(s)")
     configs = {n: gate_task_config(study, n, duration, warmup, overrides) for n in names}
+    check_run_memory(configs.values(), runs, engine)
     if trajectories is not None:
         eng = get_engine(engine)
         if not eng.records_trajectories:

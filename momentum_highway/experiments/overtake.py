@@ -9,6 +9,7 @@ atomically, resumable, in worker processes).
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -16,8 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from momentum_highway._validation import as_positive, check_bool, check_choice
+from momentum_highway._validation import as_positive, as_scalar, check_bool, check_choice
 from momentum_highway.engines import OvertakeEpisode, check_engine, get_engine
+from momentum_highway.envs.overtake import OvertakeEnv, check_trace_memory
 from momentum_highway.experiments.runner import (
     RunResult,
     RunTask,
@@ -58,9 +60,15 @@ def overtake_scenario(leader: str = "hgv", follower: str = "car", speed_control:
     for key, value in overrides.items():
         if key != "v_min":  # the only number that may be zero; the env checks its range
             as_positive(key, value)
-    speed = OVERTAKE_PRESET.speed.with_(**{k: float(overrides[k]) for k in _SPEED_KEYS
+    speed = OVERTAKE_PRESET.speed.with_(**{k: as_scalar(k, overrides[k]) for k in _SPEED_KEYS
                                            if k in overrides})
-    scene = {k: float(overrides[k]) for k in _SCENE_KEYS if k in overrides}
+    scene = {k: as_scalar(k, overrides[k]) for k in _SCENE_KEYS if k in overrides}
+    duration = scene.get("duration", OVERTAKE_PRESET.duration)
+    # One control period at least: v* is set once per period, the summary needs a sample.
+    if duration < speed.period:
+        raise ValueError(f"duration must be at least one control period ({speed.period:g} s) "
+                         f"(got {duration:g} s)")
+    check_trace_memory(duration, OvertakeEnv.default_config()["simulation_frequency"])
     return dataclasses.replace(OVERTAKE_PRESET, leader=leader, follower=follower,
                                speed_control=check_bool("speed_control", speed_control),
                                speed=speed, **scene)
@@ -139,10 +147,14 @@ def run_overtake(leader: str = "hgv", follower: str = "car", speed_control: bool
     """
     scenario = overtake_scenario(leader, follower, speed_control, config)
     eng = get_engine(check_engine(engine))
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0 (got {seed!r})")
     if trajectories is None:
         episode = eng.run_overtake(scenario, seed, video=video)
-    elif not eng.records_trajectories:
-        raise ValueError(f"--trajectories: engine {engine!r} records no trajectories")
+    elif (not eng.records_trajectories
+          or "trajectories" not in inspect.signature(eng.run_overtake).parameters):
+        # An engine may record the gate studies' trajectories but not the overtake's.
+        raise ValueError(f"--trajectories: engine {engine!r} records no overtake trajectories")
     else:
         episode = eng.run_overtake(scenario, seed, video=video, trajectories=trajectories)
     return {"trace": episode.trace, "summary": summarise_episode(episode, scenario)}

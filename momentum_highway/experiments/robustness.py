@@ -20,6 +20,8 @@ from typing import Any
 from momentum_highway._validation import check_positive_int
 from momentum_highway.engines import check_engine, get_engine
 from momentum_highway.experiments.gate_study import (
+    check_run_memory,
+    check_task_count,
     gate_task_config,
     one_run_per_process,
     run_gate_batch,
@@ -62,10 +64,17 @@ def sweep_tasks(study: str, base: str, sweeps: Mapping[str, Sequence[float]], ru
     """One task per (option, value, run), every point with the seeds of ``base``."""
     check_engine(engine)
     check_positive_int("runs", runs)
+    for option, values in sweeps.items():
+        if not values or len(set(values)) != len(values):
+            raise ValueError(f"sweep {option}: give its values once each, at least one (got "
+                             f"{list(values)!r})")
+    n_points = sum(len(values) for values in sweeps.values())
+    check_task_count(runs * n_points, f"--runs {runs} x {n_points} sweep points")
     tasks = []
     for option, values in sweeps.items():
         for value in values:
             config = gate_task_config(study, base, duration, None, {option: value})
+            check_run_memory([config], runs, engine)
             for run in range(runs):
                 tasks.append(RunTask(study=study, scenario=point_name(option, value), run=run,
                                      seed=derive_seed(seed, base, run), config=config,

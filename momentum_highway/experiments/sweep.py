@@ -30,10 +30,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from momentum_highway._validation import check_positive_int
+from momentum_highway._validation import check_positive_int, split_list
 from momentum_highway.engines import check_engine, get_engine
 from momentum_highway.experiments.gate_study import (
     GateStudy,
+    check_run_memory,
+    check_task_count,
     gate_task_config,
     one_run_per_process,
     parse_scenarios,
@@ -120,9 +122,9 @@ def parse_param(text: str) -> tuple[str, list[Any]]:
     key = key.strip()
     if key not in USER_OVERRIDES:
         raise ValueError(f"--param: unknown parameter {key!r}; allowed: {allowed}")
-    items = [v for v in values.split(",") if v.strip()]
-    if not items:
+    if not values.strip():
         raise ValueError(f"--param {key}: no value given (KEY=v1,v2,...)")
+    items = split_list(f"--param {key}", values)
     parsed = [_parse_value(key, v) for v in items]
     if len({(type(v), v) for v in parsed}) != len(parsed):
         raise ValueError(f"--param {key}: a value is listed twice in {values!r}")
@@ -170,6 +172,8 @@ def sweep_points(study: str, params: Mapping[str, Sequence[Any]], scenarios: Seq
     for key, values in params.items():
         if not values:
             raise ValueError(f"--param {key}: no value given")
+        if len({(type(v), v) for v in values}) != len(values):
+            raise ValueError(f"--param {key}: a value is listed twice in {list(values)!r}")
         for value in values:
             si: dict[str, Any] = {}
             try:
@@ -287,8 +291,13 @@ def run_sweep(out: str | Path, study: str, params: Mapping[str, Sequence[Any]],
     if unknown:
         raise ValueError(f"--param: unknown parameter(s) {unknown}; allowed: "
                          f"{', '.join(USER_OVERRIDES)}")
+    # Count before enumerating: a grid of 1e9 points would take hours just to list.
+    n_points = math.prod(len(v) for v in params.values())
+    check_task_count(n_points * len(names) * runs,
+                     f"the grid ({n_points:.3g} points) x {len(names)} scenario(s) x --runs {runs}")
     points = sweep_points(study, params, names, duration, warmup)
     tasks = sweep_tasks(study, points, names, runs, duration, warmup, seed, engine)
+    check_run_memory((t.config for t in tasks if t.run == 0), runs, engine)
     eng = get_engine(engine)
     t0 = time.perf_counter()
     result = run_experiment(tasks, run_gate_task, out, jobs=jobs, progress=progress,

@@ -23,6 +23,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from momentum_highway._validation import split_list
 from momentum_highway.engines import check_engine, get_engine
 from momentum_highway.experiments.compare import paired_difference
 from momentum_highway.experiments.gate_study import parse_scenarios
@@ -66,14 +67,12 @@ _TRAFFIC_KEYS = {k for k, _, _ in _TRAFFIC}
 
 def parse_engines(value: str | Sequence[str]) -> list[str]:
     """``"highway,batch"`` -> checked engine names (at least two, none twice)."""
-    items = value.split(",") if isinstance(value, str) else list(value)
-    names = [s.strip() for s in items if s.strip()]
+    text = value if isinstance(value, str) else ",".join(map(str, value))
+    names = split_list("--engines", text)
     for n in names:
         check_engine(n)
     if len(names) < 2:
         raise ValueError(f"--engines needs at least two engines, comma separated (got {value!r})")
-    if len(set(names)) != len(names):
-        raise ValueError(f"an engine is listed twice in {value!r}")
     return names
 
 

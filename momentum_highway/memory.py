@@ -1,0 +1,54 @@
+"""Refuse a run whose arrays would not fit in memory, before allocating them.
+
+Arrays sized by a run's duration, frequency or number of runs (the gate process's per-tick
+draws and history, a controller's state, an env's trace, the tasks of a study) are estimated
+by the code that allocates them and checked here, so ``duration: 1e12`` fails at once with
+the estimate and the parameter, not as a ``MemoryError`` (or the OOM killer) later.
+"""
+
+from __future__ import annotations
+
+import os
+
+__all__ = ["GIB", "MEMORY_FRACTION", "available_bytes", "check_memory", "memory_limit"]
+
+GIB = 2**30
+#: Share of the memory available now that one allocation may claim: the rest is headroom for
+#: the interpreter, the simulator and whatever else the run creates besides its big arrays.
+MEMORY_FRACTION = 0.8
+
+
+def available_bytes() -> int | None:
+    """Memory available now (Linux ``MemAvailable``, else free physical pages); None: unknown."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def memory_limit() -> float | None:
+    """Bytes one run may allocate: :data:`MEMORY_FRACTION` of what is available (None: no
+    limit known, so nothing is refused)."""
+    free = available_bytes()
+    return None if free is None else MEMORY_FRACTION * free
+
+
+def check_memory(nbytes: float, what: str, advice: str) -> None:
+    """ValueError unless ``nbytes`` fit in :func:`memory_limit`.
+
+    ``what`` names the parameter and what it sizes ("duration = 1e+12 s: 1 run x 1e12
+    ticks of the gate process"), ``advice`` what to change ("at most about 5e7 s fits").
+    """
+    limit = memory_limit()
+    if limit is None or nbytes <= limit:
+        return
+    raise ValueError(f"{what} would need about {nbytes / GIB:.3g} GiB of memory, more than "
+                     f"the {limit / GIB:.3g} GiB available to it ({MEMORY_FRACTION:.0%} of "
+                     f"what is free now); {advice}")
