@@ -98,7 +98,7 @@ def cmd_access(args: argparse.Namespace) -> int:
 
     summary = run_access_study(args.out, args.scenarios, runs=args.runs, duration=args.duration,
                                jobs=args.jobs, seed=args.seed, engine=args.engine,
-                               scheduler=args.scheduler,
+                               scheduler=args.scheduler, overrides=_overrides(args),
                                render_frame=not args.no_frame,
                                trajectories=args.trajectories)
     for name, e in summary["scenarios"].items():
@@ -125,7 +125,7 @@ def cmd_combined(args: argparse.Namespace) -> int:
 
     summary = run_combined_study(args.out, args.scenarios, runs=args.runs,
                                  duration=args.duration, jobs=args.jobs, seed=args.seed,
-                                 scheduler=args.scheduler,
+                                 scheduler=args.scheduler, overrides=_overrides(args),
                                  engine=args.engine, render_frame=not args.no_frame,
                                  trajectories=args.trajectories)
     for name, e in summary["scenarios"].items():
@@ -207,6 +207,12 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _overrides(args: argparse.Namespace) -> dict:
+    from momentum_highway.experiments.sweep import parse_overrides
+
+    return parse_overrides(args.param)
+
+
 def cmd_validate_engines(args: argparse.Namespace) -> int:
     from momentum_highway.experiments.validate import run_validate_engines
 
@@ -214,7 +220,7 @@ def cmd_validate_engines(args: argparse.Namespace) -> int:
     for item in args.reuse or []:
         engine, sep, folder = item.partition("=")
         if not sep or not engine or not folder:
-            raise ValueError(f"--reuse takes ENGINE=FOLDER (got {item!r})")
+            raise ValueError(f"--reuse takes VARIANT=FOLDER (got {item!r})")
         if not (Path(folder) / "manifest.json").is_file():
             raise ValueError(f"--reuse {item}: {folder} is not a finished study folder "
                              "(no manifest.json)")
@@ -227,9 +233,10 @@ def cmd_validate_engines(args: argparse.Namespace) -> int:
         reuse[engine.strip()] = Path(folder)
     result = run_validate_engines(args.out, args.engines, args.study, args.scenarios,
                                   runs=args.runs, duration=args.duration, jobs=args.jobs,
-                                  seed=args.seed, scheduler=args.scheduler, reuse=reuse)
+                                  seed=args.seed, scheduler=args.scheduler, reuse=reuse,
+                                  actuations=args.actuations, overrides=_overrides(args))
     for engine, crit in result["criteria"].items():
-        print(f"{engine} against {result['reference']}: {crit['passed']} of {crit['total']} "
+        print(f"{engine} against {crit['reference']}: {crit['passed']} of {crit['total']} "
               "agreement checks pass")
         for c in crit["checks"]:
             if not c["passed"]:
@@ -300,7 +307,15 @@ def _add_study_args(p: argparse.ArgumentParser, scenarios: str, runs: int,
     _add_run_args(p)
     p.add_argument("--no-frame", action="store_true", help="skip the rendered network frame")
     _add_trajectories_arg(p)
+    _add_param_arg(p)
     p.add_argument("--out", required=True, help="output folder (reruns resume in it)")
+
+
+def _add_param_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--param", action="append", default=None, metavar="KEY=VALUE",
+                   help="a preset override in user units, repeatable (the keys of sweep "
+                        "--param, e.g. speed_actuation=cap, lane_change_model=matched, "
+                        "v_min_kmh=60)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -376,9 +391,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="local worker processes (default: all available cores)")
     _add_scheduler_arg(p)
     p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
-    p.add_argument("--reuse", action="append", metavar="ENGINE=FOLDER",
-                   help="compare against this finished study folder of ENGINE (same study, "
-                        "root seed and duration) instead of running ENGINE again; repeatable")
+    p.add_argument("--actuations", default=None, metavar="LIST",
+                   help="the matrix: run every engine once per speed actuation (comma list "
+                        "of target, cap, hold) into OUT/<engine>/<actuation>; one engine is "
+                        "then enough")
+    _add_param_arg(p)
+    p.add_argument("--reuse", action="append", metavar="VARIANT=FOLDER",
+                   help="compare against this finished study folder of a variant (ENGINE, or "
+                        "ENGINE:ACTUATION with --actuations; same study, root seed and "
+                        "duration) instead of running it again; repeatable")
     p.add_argument("--out", required=True, help="output folder (reruns resume in it)")
     p.set_defaults(func=cmd_validate_engines)
 

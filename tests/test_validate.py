@@ -72,5 +72,38 @@ def test_reuse_a_finished_study_folder(combined_validation, tmp_path):
     assert d_new["difference"] == pytest.approx(d_old["difference"])
     assert main(["validate-engines", "--engines", "highway,batch", "--reuse",
                  f"highway={tmp_path / 'nothing'}", "--out", str(tmp_path / "x")]) == 2
-    with pytest.raises(ValueError, match="not in --engines"):
+    with pytest.raises(ValueError, match="not among the variants"):
         run_validate_engines(tmp_path / "y", "highway,batch", reuse={"sumo": out})
+
+
+def test_matrix_of_engines_and_actuations(tmp_path):
+    pytest.importorskip("libsumo")
+    out = tmp_path / "matrix"
+    assert main(["validate-engines", "--engines", "batch,sumo", "--actuations", "target,cap",
+                 "--scenarios", "A,B", "--runs", "2", "--duration", "200", "--jobs", "2",
+                 "--out", str(out)]) == 0
+    result = json.loads((out / "validation.json").read_text())
+    assert result["engines"] == ["batch:target", "batch:cap", "sumo:target", "sumo:cap"]
+    assert result["reference_of"] == {"sumo:target": "batch:target", "sumo:cap": "batch:cap"}
+    assert result["baseline_of"] == {"batch:cap": "batch:target", "sumo:cap": "sumo:target"}
+    for engine in ("batch", "sumo"):
+        for act in ("target", "cap"):
+            manifest = json.loads((out / engine / act / "manifest.json").read_text())
+            configs = manifest["config"]
+            assert all(c["overrides"]["speed_actuation"] == act for c in configs.values())
+    a, b = result["scenarios"]["A"], result["scenarios"]["B"]
+    for label in ("batch:cap", "sumo:cap"):
+        # Without speed control (A) the actuation has nothing to act on: the same runs,
+        # number for number; with it (B) the runs differ.
+        assert a["risk_self"]["vs_baseline"][label]["difference"] == 0.0
+        assert a["travel_time_s"]["vs_baseline"][label]["difference"] == 0.0
+        assert b["travel_time_s"]["vs_baseline"][label]["difference"] != 0.0
+    text = (out / "validation.md").read_text()
+    assert "## The matrix: engine x speed actuation" in text and "Claim 8" in text
+    assert "## Scenario B, cap" in text
+    assert set(result["travel_time_claims"]) == set(result["engines"])
+    # The actuation is the matrix's to set, not --param's as well.
+    assert main(["validate-engines", "--engines", "batch", "--actuations", "target,cap",
+                 "--param", "speed_actuation=cap", "--out", str(tmp_path / "x")]) == 2
+    assert main(["validate-engines", "--engines", "batch", "--actuations", "target,,cap",
+                 "--out", str(tmp_path / "y")]) == 2

@@ -34,9 +34,13 @@ SIZES: Mapping[str, Mapping[str, Any]] = {
                         "duration": ACCESS_SCENARIOS["A"].duration},
         # Every robustness option swept on combined D (paired seeds), beyond the paper.
         "robustness": {"runs": 2, "duration": 600.0},
-        # The combined study again on the other engines (those installed), paired with the
-        # size's own combined runs: do the paper's conclusions hold in every simulator?
-        "engines": {"engines": ["highway", "batch", "sumo", "sumo-krauss"], "runs": 3},
+        # The combined study again on the other engines (those installed) and under every
+        # speed actuation (the matrix), paired with the size's own combined runs: do the
+        # paper's conclusions hold in every simulator, and which depend on the actuation?
+        # (The highway engine is paired with the batch engine by validate-engines; at this
+        # size the matrix runs the engines that take seconds per run.)
+        "engines": {"engines": ["batch", "sumo", "sumo-krauss"], "runs": 3,
+                    "actuations": ["target", "cap", "hold"]},
         "overtake": True,
         "curves": True,
     },
@@ -48,7 +52,10 @@ SIZES: Mapping[str, Mapping[str, Any]] = {
         "access_gate": {"scenarios": ["A", "B", "C"], "runs": ACCESS_SCENARIOS["A"].paper_runs,
                         "duration": ACCESS_SCENARIOS["A"].duration},
         "robustness": {"runs": 10, "duration": 1800.0},
-        "engines": {"engines": ["batch", "sumo", "sumo-krauss"], "runs": 10},
+        # The size's engine runs every actuation at the study's size; SUMO 6 runs (the
+        # matrix fits the 30 minutes of the whole reproduction on 2 cores).
+        "engines": {"engines": ["batch", "sumo", "sumo-krauss"], "runs": 6,
+                    "actuations": ["target", "cap", "hold"], "full_size": ["batch"]},
         "overtake": True,
         "curves": True,
     },
@@ -217,15 +224,8 @@ def reproduce(out: str | os.PathLike, size: str = "quick", jobs: int | None = No
             scheduler=scheduler, progress=progress))
     cross = plan.get("engines")
     if cross and comb:
-        others = [e for e in cross["engines"] if e != engine and _installed(e)]
-        if others:
-            from momentum_highway.experiments.validate import run_validate_engines
-
-            stage("engines", lambda: run_validate_engines(
-                base / "engines", [engine, *others], "combined", comb["scenarios"],
-                runs=min(int(cross["runs"]), int(comb["runs"])),
-                duration=float(comb["duration"]), jobs=jobs, seed=seed, progress=progress,
-                scheduler=scheduler, reuse={engine: base / "combined"}))
+        stage("engines", lambda: _engine_matrix(base, engine, cross, comb, jobs, seed,
+                                                progress, scheduler))
     meta["wall_time_s"] = time.perf_counter() - t_start
     write_json_atomic(meta, base / "reproduce.json")
     report = build_report(base)
@@ -234,6 +234,49 @@ def reproduce(out: str | os.PathLike, size: str = "quick", jobs: int | None = No
                              if "runs" not in p.parts)
     write_json_atomic(meta, base / "reproduce.json")
     return meta
+
+
+def _engine_matrix(base: Path, engine: str, cross: Mapping[str, Any], comb: Mapping[str, Any],
+                   jobs: int | None, seed: int, progress: bool,
+                   scheduler: str | None) -> dict[str, Any] | None:
+    """The combined study on every installed engine x speed actuation (``engines/``).
+
+    The first engine listed (the size's engine first if it is listed) is the reference.
+    When the size's engine is in the matrix, its first actuation is the size's own combined
+    runs (the studies' default actuation, ``target``), and if it is in ``full_size`` its
+    other actuations run at the study's size too (``engines/<engine>/<actuation>``, reused,
+    so their claims have the study's intervals); every other variant runs ``runs`` runs.
+    All are paired by seed.
+    """
+    from momentum_highway.actuation import DEFAULT_SPEED_ACTUATION
+    from momentum_highway.experiments.combined import run_combined_study
+    from momentum_highway.experiments.validate import run_validate_engines, variant_label
+
+    listed = [e for e in cross["engines"] if _installed(e)]
+    engines = [engine, *(e for e in listed if e != engine)] if engine in listed else listed
+    actuations = list(cross.get("actuations") or [DEFAULT_SPEED_ACTUATION])
+    if not engines or (len(engines) < 2 and len(actuations) < 2):
+        return None
+    if actuations[0] != DEFAULT_SPEED_ACTUATION:
+        raise ValueError(f"the matrix's first actuation must be the studies' own "
+                         f"({DEFAULT_SPEED_ACTUATION!r}), got {actuations[0]!r}")
+    out = base / "engines"
+    reuse = {}
+    if engine in listed:
+        reuse[variant_label(engine, actuations[0])] = base / "combined"
+    for act in actuations[1:] if engine in listed else []:
+        if engine in cross.get("full_size", ()):
+            folder = out / engine / act
+            run_combined_study(folder, comb["scenarios"], runs=int(comb["runs"]),
+                               duration=float(comb["duration"]), jobs=jobs, seed=seed,
+                               engine=engine, scheduler=scheduler, progress=progress,
+                               render_frame=False, overrides={"speed_actuation": act})
+            reuse[variant_label(engine, act)] = folder
+    return run_validate_engines(
+        out, engines, "combined", comb["scenarios"],
+        runs=min(int(cross["runs"]), int(comb["runs"])), duration=float(comb["duration"]),
+        jobs=jobs, seed=seed, progress=progress, scheduler=scheduler, reuse=reuse,
+        actuations=actuations)
 
 
 def _overtake(out: Path, seed: int, jobs: int | None, progress: bool,

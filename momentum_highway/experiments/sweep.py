@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from momentum_highway._validation import check_positive_int, split_list
+from momentum_highway.actuation import SPEED_ACTUATIONS
 from momentum_highway.engines import check_engine, get_engine
 from momentum_highway.experiments.gate_study import (
     GateStudy,
@@ -53,13 +54,14 @@ from momentum_highway.experiments.runner import (
 from momentum_highway.physics import class_names
 from momentum_highway.scenarios import (
     GATE_STUDIES,
+    LANE_CHANGE_MODELS,
     USER_OVERRIDES,
     resolve_gate_setup,
     user_overrides,
 )
 
-__all__ = ["HEADLINE_METRICS", "SweepPoint", "metric_value", "parse_param", "point_label",
-           "run_sweep", "sweep_points"]
+__all__ = ["HEADLINE_METRICS", "SweepPoint", "metric_value", "parse_overrides", "parse_param",
+           "point_label", "run_sweep", "sweep_points"]
 
 #: Headline metrics of each study, as plotted; ``composition``/``admitted_share`` are per
 #: class (one panel per class).
@@ -70,6 +72,9 @@ HEADLINE_METRICS: Mapping[str, tuple[str, ...]] = {
 }
 _PER_CLASS = ("composition", "admitted_share")
 _BOOL_KEYS = ("access_control", "speed_control")
+#: Keys whose values are words, and the words each allows.
+_WORD_KEYS: Mapping[str, tuple[str, ...]] = {"speed_actuation": SPEED_ACTUATIONS,
+                                            "lane_change_model": LANE_CHANGE_MODELS}
 _INT_KEYS = ("approach_lanes", "main_lanes")
 _TRUE = ("true", "yes", "on", "1")
 _FALSE = ("false", "no", "off", "0")
@@ -96,6 +101,11 @@ def _parse_value(key: str, text: str) -> float | int | bool | str:
         raise ValueError(f"--param {key}: {word!r} is not a flag; use true or false")
     if key == "gate_position" and word.lower() == "spawn":
         return "spawn"
+    if key in _WORD_KEYS:
+        if word not in _WORD_KEYS[key]:
+            raise ValueError(f"--param {key}: {word!r} is not one of "
+                             f"{', '.join(_WORD_KEYS[key])}")
+        return word
     try:
         number = float(word)
     except ValueError:
@@ -129,6 +139,21 @@ def parse_param(text: str) -> tuple[str, list[Any]]:
     if len({(type(v), v) for v in parsed}) != len(parsed):
         raise ValueError(f"--param {key}: a value is listed twice in {values!r}")
     return key, parsed
+
+
+def parse_overrides(items: Sequence[str] | None) -> dict[str, Any]:
+    """``["speed_actuation=cap", "v_min_kmh=60"]`` (``--param KEY=VALUE`` of the study
+    commands) -> preset terms in SI units: one value per key, each key once."""
+    values: dict[str, Any] = {}
+    for text in items or []:
+        key, parsed = parse_param(text)
+        if len(parsed) != 1:
+            raise ValueError(f"--param {key}: give one value here (got {len(parsed)}); a grid "
+                             "of values is what the sweep command runs")
+        if key in values:
+            raise ValueError(f"--param {key} is given twice")
+        values[key] = parsed[0]
+    return user_overrides(values)
 
 
 def _fmt(value: Any) -> str:

@@ -323,7 +323,8 @@ def build_report(out_dir: str | os.PathLike) -> Path:
     if engines:
         from momentum_highway.experiments.validate import report_section
 
-        lines += ["## The combined study in every engine", ""]
+        lines += ["## The combined study in every engine and speed actuation"
+                  if engines.get("actuations") else "## The combined study in every engine", ""]
         lines += report_section(engines, "engines/validation.md")
     rob = _load(base / "robustness" / "summary.json")
     if rob:
