@@ -333,6 +333,13 @@ def test_risk_weight_lowers_the_reward_by_the_ego_risk():
     (lambda e: MomentumSpeedControl(MassAssignment(e), speed_actuation="max"),
      r"speed_actuation must be one of \['cap', 'hold', 'target'\]"),
     (lambda e: MomentumSpeedControl(MassAssignment(e), risk_weight=-2), "risk_weight must be >= 0"),
+    (lambda e: MassAssignment(e, risk_weight=[1, 2]), "risk_weight must be a single number"),
+    (lambda e: MomentumSpeedControl(MassAssignment(e), v_min=[1, 2]),
+     "v_min must be a single number"),
+    (lambda e: MomentumSpeedControl(MassAssignment(e), radius=[300, 200]),
+     "radius must be a single number"),
+    (lambda e: MomentumSpeedControl(MassAssignment(e), compliance=[0.5]),
+     "compliance must be a single number"),
 ])
 def test_bad_input_names_the_parameter(make, match):
     with pytest.raises(ValueError, match=match) as refused:

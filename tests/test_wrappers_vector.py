@@ -3,10 +3,13 @@ different numbers of vehicles: ``info["momentum"]`` keeps one ``VehicleTable`` p
 
 from __future__ import annotations
 
+import pickle
+
 import gymnasium as gym
 import highway_env  # noqa: F401  (registers the stock ids)
 import numpy as np
 import pytest
+from gymnasium.utils.env_checker import data_equivalence
 
 import momentum_highway  # noqa: F401  (registers our ids)
 from momentum_highway.envs.wrappers import (
@@ -112,3 +115,22 @@ def test_our_envs_vectorise(env_id):
         *_, info = envs.step(envs.action_space.sample())
     assert info and all(v.shape == (2,) and v.dtype != object for v in info.values())
     envs.close()
+
+
+def test_vehicle_table_is_read_only_nan_aware_and_pickles():
+    table = VehicleTable({"id": [3, 4], "kind": ["car", "hgv"], "ttc": [np.nan, 2.5]})
+    assert len(table) == 2 and table.columns == ("id", "kind", "ttc")
+    assert table.row(1) == {"id": 4, "kind": "hgv", "ttc": 2.5}
+    with pytest.raises(ValueError, match="read-only"):
+        table["ttc"][0] = 1.0
+    # check_env compares infos with data_equivalence: NaN equals NaN in a table (not in a
+    # bare ndarray, which it compares with np.allclose).
+    again = VehicleTable({"id": [3, 4], "kind": ["car", "hgv"], "ttc": [np.nan, 2.5]})
+    assert data_equivalence({"v": table}, {"v": again})
+    assert not data_equivalence({"v": table["ttc"]}, {"v": again["ttc"]})
+    assert table != VehicleTable({"id": [3, 4], "kind": ["car", "hgv"], "ttc": [np.nan, 2.0]})
+    # An async vector env pickles infos across processes: the copy is equal and read-only too.
+    copy = pickle.loads(pickle.dumps(table))
+    assert copy == table and not copy["ttc"].flags.writeable
+    with pytest.raises(ValueError, match="one length"):
+        VehicleTable({"id": [1, 2], "mass": [1.0]})

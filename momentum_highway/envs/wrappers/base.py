@@ -8,7 +8,7 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 
-from momentum_highway._validation import as_nonnegative
+from momentum_highway._validation import as_nonnegative, as_scalar
 from momentum_highway.envs.rendering import ensure_drawing_viewer
 from momentum_highway.envs.wrappers.layer import MomentumLayer, momentum_layer
 
@@ -28,7 +28,7 @@ class MomentumWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def __init__(self, env: gym.Env, *, risk_weight: float = 0.0, **recorded: Any) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, risk_weight=risk_weight, **recorded)
         gym.Wrapper.__init__(self, env)
-        self.risk_weight = float(as_nonnegative("risk_weight", risk_weight))
+        self.risk_weight = as_scalar("risk_weight", risk_weight, as_nonnegative)
         self.layer: MomentumLayer = momentum_layer(env)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):

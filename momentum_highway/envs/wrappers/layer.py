@@ -392,8 +392,9 @@ def momentum_layer(env: gym.Env) -> MomentumLayer:
     base = env.unwrapped
     if isinstance(base, MomentumEnv):
         raise ValueError(
-            f"{type(base).__name__} runs its own momentum control (config keys 'speed_control', "
-            "'access_control'); the wrappers are for stock highway-env tasks")
+            f"{task_name(base)} ({type(base).__name__}) runs its own momentum control (config "
+            "keys 'speed_control', 'access_control'); the wrappers are for stock highway-env "
+            "tasks")
     layer = getattr(base, _ATTRIBUTE, None)
     if layer is None:
         layer = MomentumLayer(base)

@@ -6,7 +6,12 @@ import gymnasium as gym
 import numpy as np
 from highway_env.vehicle.behavior import IDMVehicle
 
-from momentum_highway._validation import as_nonnegative, check_choice, check_in_range
+from momentum_highway._validation import (
+    as_nonnegative,
+    as_scalar,
+    check_choice,
+    check_in_range,
+)
 from momentum_highway.actuation import (
     DEFAULT_SPEED_ACTUATION,
     actuated_acceleration,
@@ -176,7 +181,7 @@ class MomentumSpeedControl(MomentumWrapper):
                  risk_weight: float = 0.0) -> None:
         self.controller = MomentumSpeedController(dv_self_max, dv_other_max, radius, period)
         self.policy = SpeedPolicy(compliance, ego, seed, speed_actuation)
-        self.v_min = float(as_nonnegative("v_min", v_min))
+        self.v_min = as_scalar("v_min", v_min, as_nonnegative)
         super().__init__(env, risk_weight=risk_weight, dv_self_max=dv_self_max,
                          dv_other_max=dv_other_max, radius=radius, period=period,
                          compliance=compliance, ego=ego, v_min=v_min, seed=seed,
