@@ -173,11 +173,17 @@ def test_reproduce_report_mentions_every_claim(access_summary, combined_cli, bas
     for phrase in ("all requests are approved", "close to zero", "60 %", "1/3",
                    "drastically", "most effective", "Travel times", "than E", "than without (F)"):
         assert phrase in report
-    # The combined study again on the other engines, paired with the highway runs.
+    # The combined study again on the other engines and speed actuations (the matrix),
+    # paired with the highway runs, which take part under their own actuation only.
     engines = json.loads((base / "engines" / "validation.json").read_text())
-    assert engines["reference"] == "highway" and "batch" in engines["engines"]
-    assert engines["folders"]["highway"] == "../combined"  # reused, not re-simulated
-    assert "## The combined study in every engine" in report
+    assert engines["reference"] == "highway:target"
+    assert "batch:cap" in engines["engines"] and "highway:cap" not in engines["engines"]
+    # Under cap the first engine that runs it (batch) is the reference of the others.
+    assert "batch:cap" not in engines["reference_of"]
+    assert all(engines["reference_of"][f"{e}:cap"] == "batch:cap"
+               for e in ("sumo", "sumo-krauss") if f"{e}:cap" in engines["engines"])
+    assert engines["folders"]["highway:target"] == "../combined"  # reused, not re-simulated
+    assert "## The combined study in every engine and speed actuation" in report
     assert "](access/control_error.png)" in report
     assert "](combined/risk_exceedance.png)" in report
     assert "](curves/injury_frontal.png)" in report

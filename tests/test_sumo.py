@@ -39,9 +39,11 @@ from momentum_highway.units import kmh  # noqa: E402
 
 @pytest.fixture(scope="module")
 def combined_d():
-    """Combined D (both controls) for 240 s on SUMO's IDM, with the per-tick log."""
+    """Combined D (both controls) for 240 s on SUMO's IDM, v* as a hard cap, with the per-tick
+    log."""
     engine = SumoEngine(record=True)
-    episode = engine.run_gate(resolve_gate_setup("combined", "D", duration=240.0), 5)
+    episode = engine.run_gate(resolve_gate_setup("combined", "D", {"speed_actuation": "cap"},
+                                                 duration=240.0), 5)
     return episode, engine.last_log
 
 
@@ -134,8 +136,9 @@ def test_vehicles_on_main_follow_the_caps(combined_d):
     on_main = (log["road"] == "main") & np.isfinite(log["cap"])
     assert on_main.sum() > 100
     assert np.nanmin(log["cap"][on_main]) < kmh(100)  # speed control did cap someone
-    # A cap in force for two periods is respected (time to brake from 130 km/h to the lowest
-    # v* at highway-env's 6 m/s2); tolerance 0.05 m/s.
+    # A cap in force for three periods is respected: braking from 130 km/h to the lowest v*
+    # (a motorcycle behind a 60 km/h HGV: 16.67 + 6.54 = 23.2 m/s) at the IDM's decel of
+    # 5 m/s2 takes 2.6 s (the IDM's own braking, up to 6 m/s2, only shortens it); 0.05 m/s.
     caps: dict[int, list[float]] = {}
     held = []
     for vid, road, speed, cap in zip(log["vid"].tolist(), log["road"].tolist(),
@@ -143,7 +146,7 @@ def test_vehicles_on_main_follow_the_caps(combined_d):
         if road != "main" or not np.isfinite(cap):
             continue
         seen = caps.setdefault(vid, [])
-        if seen[-2:] == [cap, cap]:
+        if seen[-3:] == [cap, cap, cap]:
             held.append(speed - cap)
         seen.append(cap)
     assert len(held) > 100

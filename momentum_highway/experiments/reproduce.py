@@ -37,9 +37,9 @@ SIZES: Mapping[str, Mapping[str, Any]] = {
         # The combined study again on the other engines (those installed) and under every
         # speed actuation (the matrix), paired with the size's own combined runs: do the
         # paper's conclusions hold in every simulator, and which depend on the actuation?
-        # (The highway engine is paired with the batch engine by validate-engines; at this
-        # size the matrix runs the engines that take seconds per run.)
-        "engines": {"engines": ["batch", "sumo", "sumo-krauss"], "runs": 3,
+        # (The size's highway runs take part with their own actuation, target; the other
+        # engines run every actuation, in seconds per run.)
+        "engines": {"engines": ["highway", "batch", "sumo", "sumo-krauss"], "runs": 3,
                     "actuations": ["target", "cap", "hold"]},
         "overtake": True,
         "curves": True,
@@ -243,10 +243,10 @@ def _engine_matrix(base: Path, engine: str, cross: Mapping[str, Any], comb: Mapp
 
     The first engine listed (the size's engine first if it is listed) is the reference.
     When the size's engine is in the matrix, its first actuation is the size's own combined
-    runs (the studies' default actuation, ``target``), and if it is in ``full_size`` its
-    other actuations run at the study's size too (``engines/<engine>/<actuation>``, reused,
-    so their claims have the study's intervals); every other variant runs ``runs`` runs.
-    All are paired by seed.
+    runs (the studies' default actuation, ``target``); if it is in ``full_size`` its other
+    actuations run at the study's size too (``engines/<engine>/<actuation>``, reused, so
+    their claims have the study's intervals), else it takes part with that one actuation
+    only. Every other variant runs ``runs`` runs. All are paired by seed.
     """
     from momentum_highway.actuation import DEFAULT_SPEED_ACTUATION
     from momentum_highway.experiments.combined import run_combined_study
@@ -264,19 +264,21 @@ def _engine_matrix(base: Path, engine: str, cross: Mapping[str, Any], comb: Mapp
     reuse = {}
     if engine in listed:
         reuse[variant_label(engine, actuations[0])] = base / "combined"
-    for act in actuations[1:] if engine in listed else []:
-        if engine in cross.get("full_size", ()):
+    for act in actuations[1:] if engine in cross.get("full_size", ()) else []:
+        if engine in listed:
             folder = out / engine / act
             run_combined_study(folder, comb["scenarios"], runs=int(comb["runs"]),
                                duration=float(comb["duration"]), jobs=jobs, seed=seed,
                                engine=engine, scheduler=scheduler, progress=progress,
                                render_frame=False, overrides={"speed_actuation": act})
             reuse[variant_label(engine, act)] = folder
+    only = ({engine: actuations[:1]} if engine in listed
+            and engine not in cross.get("full_size", ()) else {})
     return run_validate_engines(
         out, engines, "combined", comb["scenarios"],
         runs=min(int(cross["runs"]), int(comb["runs"])), duration=float(comb["duration"]),
         jobs=jobs, seed=seed, progress=progress, scheduler=scheduler, reuse=reuse,
-        actuations=actuations)
+        actuations=actuations, actuations_of=only)
 
 
 def _overtake(out: Path, seed: int, jobs: int | None, progress: bool,

@@ -628,14 +628,19 @@ def run_validate_engines(out: str | Path, engines: Sequence[str] | str = ("highw
                          seed: int = 0, progress: bool = True, scheduler: str | None = None,
                          reuse: Mapping[str, str | Path] | None = None,
                          actuations: Sequence[str] | str | None = None,
-                         overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+                         overrides: Mapping[str, Any] | None = None,
+                         actuations_of: Mapping[str, Sequence[str]] | None = None
+                         ) -> dict[str, Any]:
     """Run ``study`` on every engine into ``out/<engine>`` and compare them; writes
     ``validation.json``, ``validation.md`` and ``validation.png``; returns the JSON.
 
     ``actuations`` (e.g. ``"target,cap,hold"``): the matrix; every engine runs once per
     speed actuation into ``out/<engine>/<actuation>`` (one engine is then enough).
     ``overrides``: preset terms applied to every run (e.g. ``lane_change_model``); with
-    ``actuations`` they may not set ``speed_actuation``.
+    ``actuations`` they may not set ``speed_actuation``. ``actuations_of``: engine -> the
+    actuations it runs, for an engine that runs only some (``reproduce`` pairs its highway
+    study, run once, with the matrix); each variant's reference is the first engine that
+    runs its actuation.
 
     ``reuse``: variant label (the engine, or ``engine:actuation``) -> a finished study folder
     of it with the same root seed and duration (``reproduce`` passes its own study folder);
@@ -653,13 +658,24 @@ def run_validate_engines(out: str | Path, engines: Sequence[str] | str = ("highw
     if acts and "speed_actuation" in overrides:
         raise ValueError("give the speed actuation either as --actuations or as --param "
                          "speed_actuation, not both")
-    variants = [(e, a) for e in engine_list for a in (acts or [None])]
+    limited = {e: parse_actuations(v) for e, v in (actuations_of or {}).items()}
+    if limited and not acts:
+        raise ValueError("actuations_of needs actuations")
+    for e, subset in limited.items():
+        if e not in engine_list or not set(subset) <= set(acts):
+            raise ValueError(f"actuations_of: {e}: {subset} is not a subset of the "
+                             f"actuations {acts} of an engine of {engine_list}")
+    variants = [(e, a) for a in (acts or [None]) for e in engine_list
+                if a is None or a in limited.get(e, acts)]
+    variants.sort(key=lambda v: engine_list.index(v[0]))
     labels = [variant_label(e, a) for e, a in variants]
     engine_of = {variant_label(e, a): e for e, a in variants}
-    reference_of = {variant_label(e, a): variant_label(engine_list[0], a)
-                    for e, a in variants if e != engine_list[0]}
+    first_of = {a: next(e for e, b in variants if b == a) for _, a in variants}
+    reference_of = {variant_label(e, a): variant_label(first_of[a], a)
+                    for e, a in variants if e != first_of[a]}
     baseline_of = ({variant_label(e, a): variant_label(e, acts[0])
-                    for e, a in variants if a != acts[0]} if acts else {})
+                    for e, a in variants if a != acts[0] and (e, acts[0]) in variants}
+                   if acts else {})
     unknown = sorted(set(reuse or {}) - set(labels))
     if unknown:
         raise ValueError(f"reuse names {unknown}, which are not among the variants "
