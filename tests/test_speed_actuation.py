@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from momentum_highway.envs.wrappers import MassAssignment, MomentumSpeedControl
+from momentum_highway.envs.wrappers.speed import comfort_limits
 from momentum_highway.vehicles import CAR, HGV, MOTORCYCLE, equal_fleet
 
 HZ = 5  # simulation frequency (highway-fast-v0's); one policy step per frame below
@@ -131,7 +132,7 @@ def test_hold_accelerates_at_the_idms_own_rate_up_to_v_star():
 
 def test_modes_in_traffic():
     # highway-fast-v0 with motorcycles and 30 km/h trucks: v* binds for many vehicles. Above
-    # its v*, a compliant vehicle under cap and hold never brakes less than b in a frame (it
+    # its v*, a compliant vehicle under cap and hold never brakes less than b in a step (it
     # is at v* or decelerating at least at b); under target it may (the IDM's gentle approach).
     # Hold leaves the task's own target speeds alone; target and cap lower them to v*.
     crawler = HGV.with_(name="crawler", v_max=30 / 3.6)
@@ -156,7 +157,10 @@ def test_modes_in_traffic():
                 v0, ref = before[id(v)]
                 if ref == v.reference_speed:  # no control tick inside this step
                     # Above max(ref, v0 - b t), the vehicle braked less than b while above v*.
-                    worst = max(worst, v.speed - max(ref, v0 - 5.0 * frames * dt))
+                    # b is its class's (5 for IDMVehicle, 3 once an intersection-v0 in this
+                    # process has rewritten the class's COMFORT_ACC_MIN).
+                    b = comfort_limits(v)[0]
+                    worst = max(worst, v.speed - max(ref, v0 - b * frames * dt))
                 if mode == "hold":
                     assert v.target_speed == own[id(v)]
                 else:
