@@ -160,3 +160,30 @@ def test_same_seed_same_episode():
     b = run_gate("momentum-combined-v0", {"scenario": "D", "duration": 60}, seed=5)
     for key, value in a.history_arrays().items():
         np.testing.assert_array_equal(value, b.history_arrays()[key], err_msg=key)
+
+
+def test_intersection_env_does_not_retune_our_vehicles():
+    """highway-env's IntersectionEnv writes COMFORT_ACC_MAX 6, COMFORT_ACC_MIN -3 and
+    DISTANCE_WANTED 7 onto IDMVehicle, process-wide; our vehicles keep highway-env's own."""
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    from momentum_highway.engines import get_engine
+    from momentum_highway.envs.vehicle import IDM_CONSTANTS, MomentumVehicle
+    from momentum_highway.scenarios import resolve_gate_setup
+
+    setup = resolve_gate_setup("combined", "B", duration=60.0, warmup=0.0)
+    before = get_engine("highway").run_gate(setup, 3)
+    saved = {k: getattr(IDMVehicle, k) for k in IDM_CONSTANTS}
+    env = gym.make("intersection-v0")
+    try:
+        env.reset(seed=0)
+        assert IDMVehicle.COMFORT_ACC_MIN == -3  # what highway-env does to its own class
+        assert (MomentumVehicle.COMFORT_ACC_MIN, MomentumVehicle.COMFORT_ACC_MAX,
+                MomentumVehicle.DISTANCE_WANTED) == (-5.0, 3.0, IDM_CONSTANTS["DISTANCE_WANTED"])
+        after = get_engine("highway").run_gate(setup, 3)
+    finally:
+        env.close()
+        for k, v in saved.items():
+            setattr(IDMVehicle, k, v)
+    np.testing.assert_array_equal(before.vehicles["travel_time_s"], after.vehicles["travel_time_s"])
+    np.testing.assert_array_equal(before.vehicles["risk_self"], after.vehicles["risk_self"])

@@ -64,13 +64,16 @@ from pathlib import Path
 
 import numpy as np
 from highway_env.road.lane import AbstractLane
-from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.controller import ControlledVehicle
 
 from momentum_highway.actuation import actuated_acceleration, desired_speed
 from momentum_highway.controllers.speed import MomentumSpeedController, ahead_set
 from momentum_highway.engines.base import Engine, GateEpisode
-from momentum_highway.envs.vehicle import JAM_DISTANCE, max_lane_change_heading
+from momentum_highway.envs.vehicle import (
+    IDM_CONSTANTS,
+    JAM_DISTANCE,
+    max_lane_change_heading,
+)
 from momentum_highway.gate_process import GateProcess, child_stream, run_streams
 from momentum_highway.metrics import exceedance, exposure
 from momentum_highway.safety import SafetyAccumulator
@@ -93,16 +96,16 @@ SAFETY_ZONES = ("main", "other")
 class IDMParams:
     """highway-env's IDM/MOBIL constants (read from its classes, so they cannot drift)."""
 
-    comfort_acc_max: float = IDMVehicle.COMFORT_ACC_MAX
-    comfort_acc_min: float = IDMVehicle.COMFORT_ACC_MIN
-    acc_max: float = IDMVehicle.ACC_MAX
-    time_wanted: float = IDMVehicle.TIME_WANTED
-    delta: float = IDMVehicle.DELTA
+    comfort_acc_max: float = IDM_CONSTANTS["COMFORT_ACC_MAX"]
+    comfort_acc_min: float = IDM_CONSTANTS["COMFORT_ACC_MIN"]
+    acc_max: float = IDM_CONSTANTS["ACC_MAX"]
+    time_wanted: float = IDM_CONSTANTS["TIME_WANTED"]
+    delta: float = IDM_CONSTANTS["DELTA"]
     jam_distance: float = JAM_DISTANCE
-    politeness: float = IDMVehicle.POLITENESS
-    min_acc_gain: float = IDMVehicle.LANE_CHANGE_MIN_ACC_GAIN
-    max_braking_imposed: float = IDMVehicle.LANE_CHANGE_MAX_BRAKING_IMPOSED
-    lane_change_delay: float = IDMVehicle.LANE_CHANGE_DELAY
+    politeness: float = IDM_CONSTANTS["POLITENESS"]
+    min_acc_gain: float = IDM_CONSTANTS["LANE_CHANGE_MIN_ACC_GAIN"]
+    max_braking_imposed: float = IDM_CONSTANTS["LANE_CHANGE_MAX_BRAKING_IMPOSED"]
+    lane_change_delay: float = IDM_CONSTANTS["LANE_CHANGE_DELAY"]
     kp_lateral: float = ControlledVehicle.KP_LATERAL
 
 

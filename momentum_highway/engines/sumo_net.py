@@ -117,15 +117,13 @@ def idm_parameters() -> dict[str, float]:
     T = TIME_WANTED, delta = DELTA, and our bumper-to-bumper jam distance
     (:data:`momentum_highway.envs.vehicle.JAM_DISTANCE`) as SUMO's ``minGap``.
     """
-    from highway_env.vehicle.behavior import IDMVehicle
-
-    from momentum_highway.envs.vehicle import JAM_DISTANCE
+    from momentum_highway.envs.vehicle import IDM_CONSTANTS, JAM_DISTANCE
 
     return {
-        "accel": float(IDMVehicle.COMFORT_ACC_MAX),
-        "decel": float(-IDMVehicle.COMFORT_ACC_MIN),
-        "tau": float(IDMVehicle.TIME_WANTED),
-        "delta": float(IDMVehicle.DELTA),
+        "accel": IDM_CONSTANTS["COMFORT_ACC_MAX"],
+        "decel": -IDM_CONSTANTS["COMFORT_ACC_MIN"],
+        "tau": IDM_CONSTANTS["TIME_WANTED"],
+        "delta": IDM_CONSTANTS["DELTA"],
         "minGap": float(JAM_DISTANCE),
     }
 
@@ -146,9 +144,9 @@ _VCLASS = {"motorcycle": "motorcycle", "car": "passenger", "hgv": "truck",
 
 
 def _IDM_ACC_MAX() -> float:  # noqa: N802 (highway-env's constant's name)
-    from highway_env.vehicle.behavior import IDMVehicle
+    from momentum_highway.envs.vehicle import IDM_CONSTANTS
 
-    return float(IDMVehicle.ACC_MAX)
+    return IDM_CONSTANTS["ACC_MAX"]
 
 
 def vclass_of(kind: VehicleKind) -> str:

@@ -61,6 +61,16 @@ JAM_DISTANCE = 5.0
 STOCK_MAX_HEADING = np.pi / 4
 """highway-env's clip of the lane-change heading command (rad, relative to the lane)."""
 
+#: highway-env's IDM and MOBIL constants, as its classes define them at import, pinned on
+#: :class:`MomentumVehicle` (below): highway-env's ``IntersectionEnv`` writes its own values
+#: (COMFORT_ACC_MAX 6, COMFORT_ACC_MIN -3, DISTANCE_WANTED 7) onto ``IDMVehicle`` itself,
+#: for the whole process, whenever it builds a scene, and a subclass would inherit them.
+IDM_CONSTANTS: dict[str, float] = {
+    name: float(getattr(IDMVehicle, name)) for name in (
+        "ACC_MAX", "COMFORT_ACC_MAX", "COMFORT_ACC_MIN", "DISTANCE_WANTED", "TIME_WANTED",
+        "DELTA", "POLITENESS", "LANE_CHANGE_MIN_ACC_GAIN", "LANE_CHANGE_MAX_BRAKING_IMPOSED",
+        "LANE_CHANGE_DELAY")}
+
 
 def max_lane_change_heading(length: float, width: float, half_lane_width: float) -> float:
     """Largest heading (rad, relative to the lane) at which a body covers one lane width.
@@ -321,3 +331,7 @@ class MomentumVehicle(IDMVehicle):
                     best, best_d = (_from, _to, k), d
         return best if best is not None else self.road.network.get_closest_lane_index(
             self.position, self.heading)
+
+
+for _name, _value in IDM_CONSTANTS.items():
+    setattr(MomentumVehicle, _name, _value)
