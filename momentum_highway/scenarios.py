@@ -356,6 +356,30 @@ LANE_CHANGE_PARAMS: Mapping[str, tuple[str, str, float, float, bool]] = {
 
 LANE_CHANGE_MODELS: tuple[str, ...] = ("native", "matched")
 
+#: SUMO vType attributes set on every kind, as overrides of the SUMO engines (the others
+#: ignore them): key -> (SUMO attribute, low, high, low_open). Unset, the engine ``sumo``
+#: takes highway-env's IDM values and ``sumo-krauss`` SUMO's defaults for the kind's vClass
+#: (a motorcycle accelerates at 6 and brakes at 10 m/s^2 there), with ``speedDev`` 0. The
+#: authors' script gives every type accel 2, decel 4.5 and SUMO's default speedDev 0.1: these
+#: keys switch such differences on one at a time (README "Engines side by side").
+SUMO_VTYPE_PARAMS: Mapping[str, tuple[str, float, float, bool]] = {
+    "sumo_accel": ("accel", 0.0, 20.0, True),
+    "sumo_decel": ("decel", 0.0, 20.0, True),
+    "sumo_sigma": ("sigma", 0.0, 1.0, False),
+    "sumo_tau": ("tau", 0.0, 10.0, True),
+    "sumo_min_gap": ("minGap", 0.0, 20.0, False),
+    "sumo_speed_dev": ("speedDev", 0.0, 1.0, False),
+}
+
+
+def sumo_vtype_overrides(overrides: Mapping[str, object]) -> dict[str, float]:
+    """The :data:`SUMO_VTYPE_PARAMS` among ``overrides`` as SUMO attributes, range-checked."""
+    out = {}
+    for key, (attribute, low, high, low_open) in SUMO_VTYPE_PARAMS.items():
+        if key in overrides:
+            out[attribute] = check_in_range(key, overrides[key], low, high, low_open=low_open)
+    return out
+
 #: ``lane_change_model="matched"``: the setting under which MOBIL (batch, highway) and LC2013
 #: (SUMO) change lanes at the same rate on the combined study's main road (scenario A; README
 #: "Engines side by side"). LC2013 loses what MOBIL does not have, the keep-right urge, the
@@ -402,7 +426,7 @@ GATE_OVERRIDES: tuple[str, ...] = (
     "gate_position", "access_control", "speed_control", "arrival_probability",
     "approach_lanes", "main_lanes", "dv_self_max", "dv_other_max", "radius", "v_min",
     "reference_veh_per_min", *ROBUSTNESS_KEYS, "speed_actuation", "lane_change_model",
-    *LANE_CHANGE_PARAMS,
+    *LANE_CHANGE_PARAMS, *SUMO_VTYPE_PARAMS,
 )
 
 
@@ -433,6 +457,8 @@ class GateSetup:
     speed_actuation: str = DEFAULT_SPEED_ACTUATION
     #: MOBIL / LC2013 settings of the traffic engines
     lane_change: LaneChangeConfig = field(default_factory=LaneChangeConfig)
+    #: SUMO vType attributes of every kind (SUMO engines; :data:`SUMO_VTYPE_PARAMS`)
+    sumo_vtype: Mapping[str, float] = field(default_factory=dict)
     #: the overrides this setup was resolved with (engines that rebuild from preset terms)
     overrides: Mapping[str, object] = field(default_factory=dict)
 
@@ -526,6 +552,7 @@ def resolve_gate_setup(study: str, scenario: str, overrides: Mapping[str, object
         speed_actuation=check_speed_actuation(ov.get("speed_actuation",
                                                      DEFAULT_SPEED_ACTUATION)),
         lane_change=LaneChangeConfig.from_overrides(ov),
+        sumo_vtype=sumo_vtype_overrides(ov),
         overrides=ov,
     )
 
@@ -541,7 +568,7 @@ USER_OVERRIDES: Mapping[str, tuple[str, Callable[[float], float]]] = {
     **{key: (key, lambda v: v) for key in (
         "radius", "gate_position", "arrival_probability", "reference_veh_per_min",
         "approach_lanes", "main_lanes", "access_control", "speed_control", *ROBUSTNESS_KEYS,
-        "speed_actuation", "lane_change_model", *LANE_CHANGE_PARAMS)},
+        "speed_actuation", "lane_change_model", *LANE_CHANGE_PARAMS, *SUMO_VTYPE_PARAMS)},
 }
 
 

@@ -80,6 +80,7 @@ def test_access_study_on_the_cluster_equals_a_local_run(cluster, tmp_path):
     _assert_same_folders(tmp_path / "local", tmp_path / "dask")
 
 
+@pytest.mark.slow  # the access study on the cluster checks the same equality in seconds
 def test_combined_highway_runs_on_the_cluster_equal_local_processes(cluster, tmp_path):
     kw = dict(scenarios="D", runs=2, duration=100.0, warmup=0.0, seed=1, engine="highway",
               progress=False, render_frame=False)

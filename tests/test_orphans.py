@@ -28,9 +28,18 @@ DEADLINE_S = 5.0
 SIGNALS = ["SIGKILL", "SIGTERM", "SIGINT"]
 
 
+def _default_signals() -> None:
+    # A job a shell starts has SIGINT and SIGTERM at their default actions. A test runner
+    # started in the background may ignore them, and an ignored disposition is inherited
+    # across exec (our CLI then rightly leaves it alone): reset them, as a shell would.
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_DFL)
+
+
 def _start(cmd: list[str], err: Path, env: dict | None = None) -> subprocess.Popen:
     return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=open(err, "w"),
-                            start_new_session=True, env={**os.environ, **(env or {})})
+                            start_new_session=True, env={**os.environ, **(env or {})},
+                            preexec_fn=_default_signals)
 
 
 def _named(proc: psutil.Process, name: str) -> list[psutil.Process]:

@@ -35,8 +35,9 @@ def test_every_point_runs_with_the_base_scenarios_seeds():
 
 
 def test_misreport_sweep_admits_more_heavy_vehicles(tmp_path):
+    # The batch engine: the gate and its classes are the same as in highway-env, in seconds.
     doc = run_robustness(tmp_path, sweeps={"mass_misreport": (0.0, 1.0)}, runs=2,
-                         duration=300.0, jobs=2, progress=False)
+                         duration=300.0, jobs=2, progress=False, engine="batch")
     honest, lying = doc["sweeps"]["mass_misreport"]
     assert honest["runs"] == lying["runs"] == 2
     # HGVs declaring 0.1 x their mass are classed II at the gate, so more of them get in.

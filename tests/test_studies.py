@@ -159,6 +159,8 @@ def test_reproduce_report_mentions_every_claim(access_summary, combined_cli, bas
              "combined": dict(COMBINED_ARGS, render_frame=False),
              "access_gate": dict(ACCESS_ARGS, runs=40),
              "robustness": {"runs": 1, "duration": 150.0, "options": ["mass_misreport"]},
+             # The matrix without SUMO's IDM (0.2 s steps): Krauss (1 s steps) stands in.
+             "engines": {"engines": ["highway", "batch", "sumo-krauss"]},
              "overtake": False}
     meta = reproduce(base, sizes=sizes, jobs=2, progress=False)
     acc = json.loads((base / "access" / "summary.json").read_text())
@@ -183,6 +185,8 @@ def test_reproduce_report_mentions_every_claim(access_summary, combined_cli, bas
     assert all(engines["reference_of"][f"{e}:cap"] == "batch:cap"
                for e in ("sumo", "sumo-krauss") if f"{e}:cap" in engines["engines"])
     assert engines["folders"]["highway:target"] == "../combined"  # reused, not re-simulated
+    # Krauss's target is its cap by construction: run once, as cap.
+    assert "sumo-krauss:target" not in engines["engines"]
     assert "## The combined study in every engine and speed actuation" in report
     assert "](access/control_error.png)" in report
     assert "](combined/risk_exceedance.png)" in report

@@ -72,7 +72,7 @@ def test_network_is_built_from_the_preset(tmp_path):
 
 
 def test_one_vtype_per_kind_with_highway_envs_idm():
-    from highway_env.vehicle.behavior import IDMVehicle
+    from momentum_highway.envs.vehicle import IDM_CONSTANTS
 
     setup = resolve_gate_setup("combined", "A")
     root = ET.fromstring(vtypes_xml(setup.fleet.kinds, CAR_FOLLOWING["idm"]))
@@ -83,14 +83,36 @@ def test_one_vtype_per_kind_with_highway_envs_idm():
         assert float(t.get("length")) == kind.length
         assert float(t.get("maxSpeed")) == pytest.approx(kind.v_max)
         assert t.get("carFollowModel") == "IDM"
-        assert float(t.get("tau")) == IDMVehicle.TIME_WANTED
-        assert float(t.get("accel")) == IDMVehicle.COMFORT_ACC_MAX
-        assert float(t.get("decel")) == -IDMVehicle.COMFORT_ACC_MIN
+        # The pinned constants, not IDMVehicle's attributes: an IntersectionEnv made earlier
+        # in the same process has rewritten those (COMFORT_ACC_MAX 6, COMFORT_ACC_MIN -3).
+        assert float(t.get("tau")) == IDM_CONSTANTS["TIME_WANTED"] == 1.5
+        assert float(t.get("accel")) == IDM_CONSTANTS["COMFORT_ACC_MAX"] == 3.0
+        assert float(t.get("decel")) == -IDM_CONSTANTS["COMFORT_ACC_MIN"] == 5.0
         assert "mass" not in t.attrib  # the mass is ours, not SUMO's
-    assert idm_parameters()["delta"] == IDMVehicle.DELTA
+    assert idm_parameters()["delta"] == IDM_CONSTANTS["DELTA"] == 4.0
     krauss = ET.fromstring(vtypes_xml(setup.fleet.kinds, CAR_FOLLOWING["krauss"]))
     assert {t.get("carFollowModel") for t in krauss.iter("vType")} == {"Krauss"}
     assert all("tau" not in t.attrib for t in krauss.iter("vType"))  # SUMO's defaults
+
+
+def test_sumo_vtype_overrides_reach_every_vtype():
+    """sumo_accel / sumo_decel / sumo_speed_dev (the authors' vType values) win over the
+    defaults of both settings; the IDM's emergencyDecel stays at least the decel."""
+    from momentum_highway.scenarios import user_overrides
+
+    setup = resolve_gate_setup("combined", "D", overrides=user_overrides(
+        {"sumo_accel": 2, "sumo_decel": 7.5, "sumo_speed_dev": 0.1}))
+    assert setup.sumo_vtype == {"accel": 2.0, "decel": 7.5, "speedDev": 0.1}
+    for cf in ("krauss", "idm"):
+        root = ET.fromstring(vtypes_xml(setup.fleet.kinds, CAR_FOLLOWING[cf], None,
+                                        setup.sumo_vtype))
+        for t in root.iter("vType"):
+            assert (t.get("accel"), t.get("decel"), t.get("speedDev")) == ("2.0", "7.5", "0.1")
+            if cf == "idm":
+                assert float(t.get("emergencyDecel")) == 7.5  # above the IDM's ACC_MAX 6
+    assert resolve_gate_setup("combined", "D").sumo_vtype == {}
+    with pytest.raises(ValueError, match=r"sumo_decel must be in \(0.0, 20.0\]"):
+        resolve_gate_setup("combined", "D", overrides={"sumo_decel": 0.0})
 
 
 # ---------------------------------------------------------------- the gate study

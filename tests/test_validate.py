@@ -14,7 +14,7 @@ from momentum_highway.experiments.validate import METRICS, parse_engines, run_va
 @pytest.fixture(scope="module")
 def combined_validation(tmp_path_factory):
     out = tmp_path_factory.mktemp("validate")
-    result = run_validate_engines(out, "highway,batch,gate", "combined", "A,D", runs=2,
+    result = run_validate_engines(out, "highway,batch,gate", "combined", "C,D", runs=2,
                                   duration=150.0, jobs=2, progress=False)
     return out, result
 
@@ -25,7 +25,7 @@ def test_writes_table_figure_and_study_folders(combined_validation):
         assert (out / engine / "summary.json").is_file()
     saved = json.loads((out / "validation.json").read_text())
     assert saved["engines"] == ["highway", "batch", "gate"] and saved["reference"] == "highway"
-    assert set(saved["scenarios"]) == {"A", "D"}
+    assert set(saved["scenarios"]) == {"C", "D"}
     assert set(saved["scenarios"]["D"]) == {k for k, _, _ in METRICS["combined"]}
     image = imageio.imread(out / "validation.png")
     assert image.ndim == 3 and image.std() > 0
@@ -61,7 +61,7 @@ def test_engine_list_is_checked(tmp_path):
 def test_reuse_a_finished_study_folder(combined_validation, tmp_path):
     out, first = combined_validation
     # The highway runs already exist: compare the batch engine with them without rerunning.
-    assert main(["validate-engines", "--engines", "highway,batch", "--scenarios", "A,D",
+    assert main(["validate-engines", "--engines", "highway,batch", "--scenarios", "C,D",
                  "--runs", "2", "--duration", "150", "--jobs", "1",
                  "--reuse", f"highway={out / 'highway'}", "--out", str(tmp_path)]) == 0
     again = json.loads((tmp_path / "validation.json").read_text())

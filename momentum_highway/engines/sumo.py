@@ -443,7 +443,7 @@ class SumoEngine(Engine):
     # --------------------------------------------------------------------------- plumbing
     @contextmanager
     def _simulation(self, net_xml: Mapping[str, str], kinds, seed: int,
-                    lane_change: Mapping[str, float] | None = None) -> Iterator[Any]:
+                    vtype: Mapping[str, float] | None = None) -> Iterator[Any]:
         folder = Path(tempfile.mkdtemp(prefix="momentum-sumo-"))
         try:
             net = build_net(net_xml, folder)
@@ -459,7 +459,7 @@ class SumoEngine(Engine):
                          "--device.ssm.range", repr(SSM_DEVICE_RANGE),
                          "--device.ssm.trajectories", "false",
                          "--device.ssm.file", str(ssm_out)]
-            types.write_text(vtypes_xml(kinds, self.car_following, params, lane_change))
+            types.write_text(vtypes_xml(kinds, self.car_following, params, vtype))
             # SUMO's --seed is a signed 32-bit int; the engine stream gives 32 bits.
             sumo_seed = engine_seed(seed) % (2**31 - 1)
             self.last_ssm_device = None
@@ -556,7 +556,7 @@ class SumoEngine(Engine):
         sub_vars = _vars(trajectories is not None)
 
         with self._simulation(gate_net_xml(net_cfg), setup.fleet.kinds, seed,
-                              setup.lane_change.lc2013) as sim:
+                              {**setup.lane_change.lc2013, **setup.sumo_vtype}) as sim:
             sim.route.add("r_main", [APPROACH, MAIN])
             sim.route.add("r_alt", [APPROACH, ALT])
             lengths: dict[str, float] = {}

@@ -155,13 +155,14 @@ def vclass_of(kind: VehicleKind) -> str:
 
 def vtypes_xml(kinds: Sequence[VehicleKind], cf: CarFollowing,
                params: Mapping[str, str] | None = None,
-               lane_change: Mapping[str, float] | None = None) -> str:
+               vtype: Mapping[str, float] | None = None) -> str:
     """An additional file with one vType per kind: its length, width, maximum speed.
 
     ``params``: generic ``<param key= value=>`` children of every vType (e.g.
     ``has.ssm.device``, which equips each vehicle of the type with SUMO's SSM device).
-    ``lane_change``: LC2013 attributes of every vType (``lcSpeedGain``, ``lcKeepRight``, ...;
-    ``scenarios.LANE_CHANGE_PARAMS``), SUMO's defaults for the others.
+    ``vtype``: attributes of every vType that win over ours and SUMO's defaults: LC2013's
+    (``lcSpeedGain``, ``lcKeepRight``, ...; ``scenarios.LANE_CHANGE_PARAMS``) and others
+    (``accel``, ``decel``, ``speedDev``, ...; ``scenarios.SUMO_VTYPE_PARAMS``).
 
     The mass is ours (SUMO's ``mass`` feeds only its emission models): the controllers and the
     metrics take it from the kind. ``speedFactor`` 1 without deviation, so that the road limit
@@ -181,13 +182,13 @@ def vtypes_xml(kinds: Sequence[VehicleKind], cf: CarFollowing,
             "speedFactor": 1.0, "speedDev": 0.0,
             "color": ",".join(str(c) for c in kind.color),
             **cf_attrs,
-            **dict(lane_change or {}),
+            **dict(vtype or {}),
         }
         if cf.model == "IDM":
             # highway-env clips every IDM acceleration at +-ACC_MAX (6 m/s2); SUMO's IDM brakes
             # down to emergencyDecel (9 m/s2 by default), which matters where v* drops below
             # the current speed (a cap 10 m/s lower is reached in 1.1 s instead of 1.7 s).
-            attrs["emergencyDecel"] = max(float(cf_attrs["decel"]), _IDM_ACC_MAX())
+            attrs["emergencyDecel"] = max(float(attrs["decel"]), _IDM_ACC_MAX())
         body = " ".join(f"{k}={quoteattr(_fmt(v))}" for k, v in attrs.items())
         lines.append(f"    <vType {body}>{children}\n    </vType>" if children
                      else f"    <vType {body}/>")

@@ -23,6 +23,10 @@ from momentum_highway.scenarios import ACCESS_SCENARIOS, COMBINED_SCENARIOS, res
 
 __all__ = ["DEFAULT_ENGINE", "SIZES", "estimate_wall_time", "reproduce"]
 
+#: Krauss's desired speed is its speed bound (no free-road approach as in the IDM), so its
+#: ``target`` is ``cap`` by construction (engines.sumo_actuation): the matrix runs it once.
+_KRAUSS_ACTS: Mapping[str, list[str]] = {"sumo-krauss": ["cap", "hold"]}
+
 SIZES: Mapping[str, Mapping[str, Any]] = {
     # Measured on 2 cores: ~1 min access + ~2.5 min combined + ~15 s overtake/curves/report.
     "quick": {
@@ -40,7 +44,7 @@ SIZES: Mapping[str, Mapping[str, Any]] = {
         # (The size's highway runs take part with their own actuation, target; the other
         # engines run every actuation, in seconds per run.)
         "engines": {"engines": ["highway", "batch", "sumo", "sumo-krauss"], "runs": 3,
-                    "actuations": ["target", "cap", "hold"]},
+                    "actuations": ["target", "cap", "hold"], "actuations_of": _KRAUSS_ACTS},
         "overtake": True,
         "curves": True,
     },
@@ -55,7 +59,8 @@ SIZES: Mapping[str, Mapping[str, Any]] = {
         # The size's engine runs every actuation at the study's size; SUMO 6 runs (the
         # matrix fits the 30 minutes of the whole reproduction on 2 cores).
         "engines": {"engines": ["batch", "sumo", "sumo-krauss"], "runs": 6,
-                    "actuations": ["target", "cap", "hold"], "full_size": ["batch"]},
+                    "actuations": ["target", "cap", "hold"], "full_size": ["batch"],
+                    "actuations_of": _KRAUSS_ACTS},
         "overtake": True,
         "curves": True,
     },
@@ -272,8 +277,9 @@ def _engine_matrix(base: Path, engine: str, cross: Mapping[str, Any], comb: Mapp
                                engine=engine, scheduler=scheduler, progress=progress,
                                render_frame=False, overrides={"speed_actuation": act})
             reuse[variant_label(engine, act)] = folder
-    only = ({engine: actuations[:1]} if engine in listed
-            and engine not in cross.get("full_size", ()) else {})
+    only = {e: list(acts) for e, acts in cross.get("actuations_of", {}).items() if e in listed}
+    if engine in listed and engine not in cross.get("full_size", ()):
+        only[engine] = actuations[:1]
     return run_validate_engines(
         out, engines, "combined", comb["scenarios"],
         runs=min(int(cross["runs"]), int(comb["runs"])), duration=float(comb["duration"]),
