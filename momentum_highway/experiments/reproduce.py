@@ -277,7 +277,9 @@ def _engine_matrix(base: Path, engine: str, cross: Mapping[str, Any], comb: Mapp
                                engine=engine, scheduler=scheduler, progress=progress,
                                render_frame=False, overrides={"speed_actuation": act})
             reuse[variant_label(engine, act)] = folder
-    only = {e: list(acts) for e, acts in cross.get("actuations_of", {}).items() if e in listed}
+    only = {e: [a for a in acts if a in actuations]
+            for e, acts in cross.get("actuations_of", {}).items() if e in listed}
+    only = {e: acts for e, acts in only.items() if acts}
     if engine in listed and engine not in cross.get("full_size", ()):
         only[engine] = actuations[:1]
     return run_validate_engines(
