@@ -56,11 +56,14 @@ SIZES: Mapping[str, Mapping[str, Any]] = {
         "access_gate": {"scenarios": ["A", "B", "C"], "runs": ACCESS_SCENARIOS["A"].paper_runs,
                         "duration": ACCESS_SCENARIOS["A"].duration},
         "robustness": {"runs": 10, "duration": 1800.0},
-        # The size's engine runs every actuation at the study's size; SUMO 6 runs (the
-        # matrix fits the 30 minutes of the whole reproduction on 2 cores).
-        "engines": {"engines": ["batch", "sumo", "sumo-krauss"], "runs": 6,
-                    "actuations": ["target", "cap", "hold"], "full_size": ["batch"],
-                    "actuations_of": _KRAUSS_ACTS},
+        # 6 runs x 1800 s per variant (the size at which issue 15's agreement criteria were
+        # set): SUMO's IDM at 0.2 s steps costs about 35 s per simulated hour, so the matrix
+        # keeps the whole reproduction within 30 minutes on 2 cores. SUMO's IDM runs target
+        # and cap (the actuations the engines disagreed under); hold, the authors' setting,
+        # runs where they ran it, on Krauss.
+        "engines": {"engines": ["batch", "sumo", "sumo-krauss"], "runs": 6, "duration": 1800.0,
+                    "actuations": ["target", "cap", "hold"],
+                    "actuations_of": {"sumo": ["target", "cap"], **_KRAUSS_ACTS}},
         "overtake": True,
         "curves": True,
     },
@@ -247,11 +250,13 @@ def _engine_matrix(base: Path, engine: str, cross: Mapping[str, Any], comb: Mapp
     """The combined study on every installed engine x speed actuation (``engines/``).
 
     The first engine listed (the size's engine first if it is listed) is the reference.
-    When the size's engine is in the matrix, its first actuation is the size's own combined
-    runs (the studies' default actuation, ``target``); if it is in ``full_size`` its other
-    actuations run at the study's size too (``engines/<engine>/<actuation>``, reused, so
-    their claims have the study's intervals), else it takes part with that one actuation
-    only. Every other variant runs ``runs`` runs. All are paired by seed.
+    When the size's engine is in the matrix and the matrix has the study's duration (no
+    ``duration`` of its own), its first actuation is the size's own combined runs (the
+    studies' default actuation, ``target``); if it is in ``full_size`` its other actuations
+    run at the study's size too (``engines/<engine>/<actuation>``, reused, so their claims
+    have the study's intervals), else it takes part with that one actuation only. Every other
+    variant runs ``runs`` runs of ``duration`` (default: the study's); ``actuations_of``
+    limits an engine to some actuations. All are paired by seed.
     """
     from momentum_highway.actuation import DEFAULT_SPEED_ACTUATION
     from momentum_highway.experiments.combined import run_combined_study
@@ -266,10 +271,14 @@ def _engine_matrix(base: Path, engine: str, cross: Mapping[str, Any], comb: Mapp
         raise ValueError(f"the matrix's first actuation must be the studies' own "
                          f"({DEFAULT_SPEED_ACTUATION!r}), got {actuations[0]!r}")
     out = base / "engines"
+    duration = float(cross.get("duration", comb["duration"]))
+    # The size's own runs take part only if they have the matrix's duration.
+    own = engine in listed and duration == float(comb["duration"])
+    full_size = cross.get("full_size", ()) if own else ()
     reuse = {}
-    if engine in listed:
+    if own:
         reuse[variant_label(engine, actuations[0])] = base / "combined"
-    for act in actuations[1:] if engine in cross.get("full_size", ()) else []:
+    for act in actuations[1:] if engine in full_size else []:
         if engine in listed:
             folder = out / engine / act
             run_combined_study(folder, comb["scenarios"], runs=int(comb["runs"]),
@@ -280,11 +289,12 @@ def _engine_matrix(base: Path, engine: str, cross: Mapping[str, Any], comb: Mapp
     only = {e: [a for a in acts if a in actuations]
             for e, acts in cross.get("actuations_of", {}).items() if e in listed}
     only = {e: acts for e, acts in only.items() if acts}
-    if engine in listed and engine not in cross.get("full_size", ()):
+    if own and engine not in full_size:
         only[engine] = actuations[:1]
     return run_validate_engines(
         out, engines, "combined", comb["scenarios"],
-        runs=min(int(cross["runs"]), int(comb["runs"])), duration=float(comb["duration"]),
+        runs=int(cross["runs"]) if not own else min(int(cross["runs"]), int(comb["runs"])),
+        duration=duration,
         jobs=jobs, seed=seed, progress=progress, scheduler=scheduler, reuse=reuse,
         actuations=actuations, actuations_of=only)
 
