@@ -185,7 +185,9 @@ def reproduce(out: str | os.PathLike, size: str = "quick", jobs: int | None = No
         meta["estimated_wall_time_s"] = est
         print(f"expected wall time with {min(jobs or _cores(), _cores())} worker(s): "
               f"access {_hms(est.get('access', 0))}, combined {_hms(est.get('combined', 0))}, "
-              f"total about {_hms(est['total'])} (plus ~1 min for overtake, curves, figures). "
+              f"total about {_hms(est['total'])}, a low estimate (the first 200 s of a run "
+              "are its cheapest); the robustness sweep and the engine matrix come on top and "
+              "are not estimated. "
               "Interrupt any time; rerunning the same command resumes.", flush=True)
 
     def stage(name: str, fn) -> Any:
