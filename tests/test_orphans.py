@@ -152,7 +152,10 @@ def test_no_pool_worker_outlives_the_main_process(name, tmp_path):
         assert record is not None and record["status"] == "ok", path
         npz = path.with_suffix(".npz")
         assert FileDigest.of_file(npz) == FileDigest.from_json(record["npz"]), npz
-    assert not list(out.rglob("*.tmp"))
+    if name != "SIGKILL":
+        # SIGKILL may land inside an atomic write: its temp file stays (as after a power
+        # cut), never a half-written result; the runs above are whole either way.
+        assert not list(out.rglob("*.tmp"))
     assert lock_holder(out) is None
 
 
