@@ -253,10 +253,119 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _env_options(args: argparse.Namespace):
+    from momentum_highway.rl.envs import EnvOptions
+
+    try:
+        config = json.loads(args.config) if args.config else {}
+    except ValueError as exc:
+        raise ValueError(f"--config must be a JSON object of the task's config keys, e.g. "
+                         f"'{{\"duration\": 20}}' ({exc})") from None
+    ego_mode = args.ego_mode or ("cap" if args.shield else "advice")
+    return EnvOptions(env_id=args.env, config=config, fleet=args.fleet, ego_kind=args.ego_kind,
+                      ego_mode=ego_mode, compliance=args.compliance,
+                      speed_actuation=args.speed_actuation, gate=args.gate,
+                      risk_weight=args.risk_weight, shield=args.shield,
+                      shield_tolerance=args.shield_tolerance)
+
+
+def _print_evaluation(summary: dict) -> None:
+    def fmt(key: str, scale: float = 1.0) -> str:
+        entry = summary.get(key) or {}
+        value, ci = entry.get("value"), entry.get("ci95")
+        if value is None:
+            return "n/a"
+        text = f"{value * scale:.3g}"
+        return text + (f" [{ci[0] * scale:.3g}, {ci[1] * scale:.3g}]" if ci else "")
+
+    print(f"{summary['policy']} on {summary['env']}: {summary.get('episodes', 0)} episodes, "
+          f"ego collisions/episode {fmt('ego_collisions_per_episode')}, per 100 km "
+          f"{fmt('ego_collisions_per_100km')}, injury exposure self "
+          f"{fmt('ego_injury_self_per_hour')} s/h, others {fmt('ego_injury_other_per_hour')} "
+          f"s/h, mean speed {fmt('mean_speed', 3.6)} km/h, return "
+          f"{fmt('return_per_episode')}")
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from momentum_highway.rl.evaluate import evaluate
+    from momentum_highway.rl.policies import parse_policy
+
+    spec = parse_policy(args.policy)
+    options = _env_options(args)
+    summary = evaluate(args.out, options, spec, episodes=args.episodes, seed=args.seed,
+                       jobs=args.jobs or 1)
+    _print_evaluation(summary)
+    print(f"outputs in {args.out}: summary.json, runs.csv, manifest.json, evaluation.png, "
+          f"per-episode files under {Path(args.out) / 'runs'}")
+    return 0 if summary["n_failed"] == 0 else 1
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from momentum_highway.rl.train import train
+
+    options = _env_options(args)
+    summary = train(args.out, options, algo=args.algo, timesteps=args.timesteps,
+                    seed=args.seed, n_envs=args.n_envs, jobs=args.jobs or 1,
+                    checkpoint_every=args.checkpoint_every, eval_episodes=args.eval_episodes,
+                    eval_seed=args.eval_seed)
+    print(f"trained {summary['algo']} for {summary['trained_steps']} steps in "
+          f"{summary['train_wall_time_s']:.0f} s"
+          + (f" (resumed from {summary['resumed_from']})" if summary["resumed_from"] else ""))
+    import json as _json
+
+    evaluation = _json.loads((Path(args.out) / "evaluation" / "summary.json").read_text())
+    _print_evaluation(evaluation)
+    print(f"outputs in {args.out}: model.zip, train.json, train_summary.json, checkpoints/, "
+          "evaluation/")
+    return 0
+
+
+def _add_env_args(p: argparse.ArgumentParser) -> None:
+    """The task and our wrappers on it (evaluate and train)."""
+    from momentum_highway.actuation import SPEED_ACTUATIONS
+    from momentum_highway.envs.wrappers.speed import EGO_MODES
+    from momentum_highway.rl.envs import FLEETS
+
+    p.add_argument("--env", default="highway-fast-v0",
+                   help="any highway-env task id, or one of ours (default highway-fast-v0)")
+    p.add_argument("--config", default=None, metavar="JSON",
+                   help="the task's config overrides as a JSON object, e.g. "
+                        "'{\"duration\": 20}'")
+    p.add_argument("--fleet", default="combined", choices=sorted(FLEETS),
+                   help="the kinds the vehicles are drawn from (default combined: the combined "
+                        "study's motorcycles, cars, HGVs, slow HGVs)")
+    p.add_argument("--ego-kind", default="car",
+                   help="the ego's kind: car, hgv, motorcycle, ... or fleet (default car)")
+    p.add_argument("--ego-mode", default=None, choices=list(EGO_MODES),
+                   help="v* for the ego: advice (reported; default), cap (its speed capped at "
+                        "v*; --shield implies it), none")
+    p.add_argument("--compliance", type=float, default=0.0,
+                   help="share of the other vehicles that follow v*, in [0, 1] (default 0: "
+                        "highway-env's traffic as it is, with masses)")
+    p.add_argument("--speed-actuation", default="target", choices=list(SPEED_ACTUATIONS),
+                   help="how compliant vehicles follow v* (default target)")
+    p.add_argument("--gate", action="store_true",
+                   help="the access gate where the task creates vehicles")
+    p.add_argument("--shield", action="store_true",
+                   help="the speed shield: the ego's actions cannot take it above v*")
+    p.add_argument("--shield-tolerance", type=float, default=0.5,
+                   help="m/s above v* before the shield brakes (default 0.5)")
+    p.add_argument("--risk-weight", type=float, default=0.0,
+                   help="reward minus W x the ego's risk of the step (m/s * s), W >= 0 "
+                        "(default 0: the task's reward)")
+
+
 def _positive_int(text: str) -> int:
     value = int(text)
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be an integer >= 1 (got {text})")
+    return value
+
+
+def _nonnegative_int(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0 (got {text})")
     return value
 
 
@@ -432,6 +541,47 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("report", help="rebuild report.md of a reproduce folder from its results")
     p.add_argument("--out", required=True, help="the reproduce output folder")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("evaluate", help="any policy (idm, random, a Stable-Baselines3 model, "
+                       "a function) on any highway-env task: collisions, injury exposure, "
+                       "TTC measures, speed and return with 95 %% intervals")
+    p.add_argument("--policy", required=True,
+                   help="idm, random, sb3:ALGO:PATH (a saved Stable-Baselines3 model) or "
+                        "module:callable (a function from observation to action)")
+    _add_env_args(p)
+    p.add_argument("--episodes", type=_positive_int, default=20,
+                   help="seeded episodes (default 20); episode k has the same traffic for "
+                        "every policy evaluated with the same --seed")
+    p.add_argument("--seed", type=_nonnegative_int, default=0, help="root seed (default 0)")
+    p.add_argument("--jobs", type=_positive_int, default=None,
+                   help="worker processes (default 1); the numbers do not depend on it")
+    p.add_argument("--out", required=True, help="output folder (reruns resume in it)")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("train", help="train a Stable-Baselines3 agent (dqn, ppo) with the "
+                       "wrappers, optionally shielded or with the risk reward; checkpointed, "
+                       "resumable, evaluated at the end (needs the rl extra)")
+    p.add_argument("--algo", default="dqn", choices=["dqn", "ppo"],
+                   help="the algorithm (default dqn, highway-env's quickstart settings)")
+    _add_env_args(p)
+    p.add_argument("--timesteps", type=_positive_int, default=20_000,
+                   help="training steps (default 20000)")
+    p.add_argument("--seed", type=_nonnegative_int, default=0,
+                   help="training seed (default 0)")
+    p.add_argument("--n-envs", type=_positive_int, default=1,
+                   help="vectorised envs (default 1)")
+    p.add_argument("--jobs", type=_positive_int, default=None,
+                   help="1: DummyVecEnv in this process (default); more: SubprocVecEnv, one "
+                        "process per env")
+    p.add_argument("--checkpoint-every", type=_positive_int, default=None,
+                   help="steps between checkpoints (default a tenth of --timesteps, >= 100)")
+    p.add_argument("--eval-episodes", type=_positive_int, default=20,
+                   help="episodes of the evaluation of the final model (default 20)")
+    p.add_argument("--eval-seed", type=_nonnegative_int, default=0,
+                   help="root seed of the evaluation (default 0: the traffic evaluate "
+                        "--seed 0 sees)")
+    p.add_argument("--out", required=True, help="output folder (a rerun resumes the training)")
+    p.set_defaults(func=cmd_train)
     return parser
 
 
@@ -440,7 +590,7 @@ _REPORT_INPUTS = ("access/summary.json", "combined/summary.json", "overtake/summ
                   "curves/summary.json", "reproduce.json")
 #: Commands whose finished runs stay in --out and are resumed by the same command.
 _RESUMABLE = frozenset({"access", "combined", "robustness", "sweep", "reproduce",
-                        "validate-engines", "overtake"})
+                        "validate-engines", "overtake", "evaluate", "train"})
 
 
 def _resumable(args: argparse.Namespace) -> bool:

@@ -1,0 +1,352 @@
+"""``momentum-highway evaluate``: any policy on any highway-env task, judged with the field's
+safety measures and our injury-weighted exposure.
+
+Each episode is one run of :func:`momentum_highway.experiments.runner.run_experiment`: its seed
+comes from the root seed and the episode index only (``derive_seed(seed, "episodes", k)``), so
+two policies evaluated with the same ``--seed`` see the same traffic in episode k (kinds,
+compliance and the task's own draws all come from that seed) and their per-episode numbers
+can be paired (:func:`paired_differences`); and the numbers do not depend on ``--jobs``. Every
+episode lands in ``OUT/runs/episodes/run_<k>.json`` as soon as it ends, so a rerun resumes.
+
+Per episode (``runs.csv``), SI units:
+
+* ``ego_crashed`` (0/1), ``other_collisions`` (collisions among the other vehicles: the
+  vehicles that crashed in a frame, not counting the ego's partner, in pairs, rounded up);
+* ``time_s`` (simulated), ``distance_m`` (integral of the ego's speed), ``mean_speed_mps``,
+  ``return`` (the sum of the task's rewards, with the risk term if set), ``steps``;
+* ``ego_inj_self_s``, ``ego_inj_other_s``: the ego's injury-weighted exposure
+  (:mod:`momentum_highway.safety`: the time integral of P(MAIS3+), NHTSA frontal curve for
+  itself, rear-end curve for the vehicle it would strike), s;
+* ``ego_ttc_conflicts``, ``ego_tet_s``, ``ego_tit_s2``, ``ego_min_ttc_s``: the ego as
+  follower (TTC* = 3 s; min TTC empty if it never closed on a leader);
+* ``behind_ttc_conflicts``, ``behind_min_ttc_s``: the vehicles following the ego (conflict
+  events with the ego as leader); their min TTC is that of their conflict events, so it is
+  empty when none came under TTC*;
+* ``max_speed_above_vstar_mps``: the largest amount by which the ego's speed after a step
+  exceeded the v* in force during the step (its cap min(v*, v_max)); ``shield_interventions``.
+
+``summary.json`` pools the episodes with 95 % intervals: a t interval for per-episode means,
+a percentile bootstrap over episodes (2000 resamples, fixed generator) for rates per distance
+or per hour driven (collisions per 100 km, injury exposure per hour).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from momentum_highway.experiments.runner import (
+    RunResult,
+    RunTask,
+    make_tasks,
+    run_experiment,
+    write_json_atomic,
+    write_manifest,
+)
+from momentum_highway.experiments.summaries import mean_ci95
+from momentum_highway.rl.envs import EnvOptions, is_momentum_env, make_env
+from momentum_highway.rl.policies import PolicySpec, load_policy
+from momentum_highway.rl.shield import ego_cap
+
+__all__ = ["EPISODE_SCENARIO", "STUDY", "evaluate", "paired_differences", "plot_arms",
+           "run_episode", "summarise_episodes"]
+
+STUDY = "evaluate"
+#: The one scenario name of the episode tasks: the seeds of episode k depend on it.
+EPISODE_SCENARIO = "episodes"
+BOOTSTRAP_RESAMPLES = 2000
+
+
+class EpisodeMonitor:
+    """Per simulation frame: the ego's distance, crashes of the ego and of the others."""
+
+    def __init__(self, env) -> None:
+        from momentum_highway.envs.wrappers.hooks import scene_hooks
+
+        self.base = env.unwrapped
+        self.dt = 1.0 / self.base.config["simulation_frequency"]
+        scene_hooks(env).frame.append(self.on_frame)
+        self.begin()
+
+    def begin(self) -> None:
+        self.time = 0.0
+        self.distance = 0.0
+        self.ego_crashed = False
+        self.other_collisions = 0
+        self._crashed: list = []  # vehicles seen crashed (kept alive: no id reuse)
+
+    def on_frame(self) -> None:
+        base = self.base
+        ego = base.vehicle
+        self.time += self.dt
+        if ego is not None:
+            self.distance += max(float(ego.speed), 0.0) * self.dt
+        agents = list(base.controlled_vehicles)
+        new = [v for v in base.road.vehicles if v.crashed
+               and not any(v is c for c in self._crashed)]
+        if not new:
+            return
+        self._crashed.extend(new)
+        new_others = [v for v in new if not any(v is a for a in agents)]
+        if ego is not None and any(v is ego for v in new) and new_others:
+            # The ego's partner: the other vehicle that crashed with it, the nearest.
+            partner = min(new_others, key=lambda v: float(np.linalg.norm(v.position
+                                                                        - ego.position)))
+            new_others = [v for v in new_others if v is not partner]
+        if ego is not None and ego.crashed:
+            self.ego_crashed = True
+        self.other_collisions += math.ceil(len(new_others) / 2)
+
+
+def _safety_source(env) -> tuple[Any, int]:
+    """The episode's SafetyAccumulator and the ego's id in it."""
+    base = env.unwrapped
+    if is_momentum_env(base.spec.id if base.spec is not None else ""):
+        return base.safety, int(base.vehicle.vid)
+    from momentum_highway.envs.wrappers.layer import momentum_layer
+
+    return momentum_layer(env).safety, int(base.vehicle.momentum_id)
+
+
+def _ego_safety(safety, ego_id: int) -> dict[str, Any]:
+    table = safety.vehicle_table()
+    rows = np.flatnonzero(table["id"] == ego_id)
+    zones = safety.zones
+    out: dict[str, Any] = {}
+    if rows.size:
+        r = int(rows[0])
+
+        def total(stat: str) -> float:
+            return float(sum(table[f"{stat}_{z}"][r] for z in zones))
+
+        min_ttc = min(float(table[f"min_ttc_s_{z}"][r]) for z in zones)
+        out.update(ego_inj_self_s=total("inj_self_s"), ego_inj_other_s=total("inj_other_s"),
+                   ego_tet_s=total("tet_s"), ego_tit_s2=total("tit_s2"),
+                   ego_ttc_conflicts=int(total("conflicts")),
+                   ego_min_ttc_s=min_ttc if math.isfinite(min_ttc) else None)
+    events = safety.events()
+    behind = (events["leader"] == ego_id) & events["ttc_conflict"]
+    out["behind_ttc_conflicts"] = int(behind.sum())
+    out["behind_min_ttc_s"] = float(events["min_ttc_s"][behind].min()) if behind.any() else None
+    return out
+
+
+def run_episode(task: RunTask) -> RunResult:
+    """One seeded episode of ``task.config`` (``env``: EnvOptions, ``policy``: PolicySpec)."""
+    options = EnvOptions.from_json(task.config["env"])
+    spec = PolicySpec.from_json(task.config["policy"])
+    env = make_env(options, idm_ego=spec.kind == "idm")
+    try:
+        monitor = EpisodeMonitor(env)
+        policy = load_policy(spec, env)
+        obs, _info = env.reset(seed=task.seed)
+        env.action_space.seed(task.seed)
+        monitor.begin()
+        base = env.unwrapped
+        total_reward, steps, excess = 0.0, 0, -math.inf
+        interventions, done = 0, False
+        while not done:
+            cap = ego_cap(base.vehicle)
+            obs, reward, terminated, truncated, info = env.step(policy(obs))
+            total_reward += float(np.sum(reward))
+            steps += 1
+            interventions += int(bool(info.get("shield", False)))
+            if math.isfinite(cap):
+                excess = max(excess, float(base.vehicle.speed) - cap)
+            done = bool(terminated or truncated)
+        safety, ego_id = _safety_source(env)
+        ego = base.vehicle
+        scalars: dict[str, Any] = {
+            "policy": spec.label,
+            "env": options.env_id,
+            "ego_kind": str(getattr(ego, "kind", "")),
+            "ego_mass_kg": float(getattr(ego, "mass", math.nan)),
+            "steps": steps,
+            "time_s": monitor.time,
+            "distance_m": monitor.distance,
+            "mean_speed_mps": monitor.distance / monitor.time if monitor.time > 0 else None,
+            "return": total_reward,
+            "ego_crashed": int(monitor.ego_crashed or bool(ego.crashed)),
+            "other_collisions": monitor.other_collisions,
+            "max_speed_above_vstar_mps": excess if math.isfinite(excess) else None,
+            "shield_interventions": interventions,
+        }
+        scalars.update(_ego_safety(safety, ego_id))
+        return RunResult(scalars=scalars)
+    finally:
+        env.close()
+
+
+# --------------------------------------------------------------------------------------------
+# Summaries
+# --------------------------------------------------------------------------------------------
+
+
+def _values(runs: Sequence[Mapping[str, Any]], key: str) -> np.ndarray:
+    vals = [r["scalars"].get(key) for r in runs]
+    return np.array([math.nan if v is None else float(v) for v in vals], dtype=float)
+
+
+def _bootstrap_ratio(num: np.ndarray, den: np.ndarray, scale: float
+                     ) -> tuple[float | None, list[float] | None]:
+    """scale x sum(num) / sum(den) and its 95 % percentile bootstrap over episodes."""
+    if num.size == 0 or den.sum() <= 0:
+        return None, None
+    value = scale * float(num.sum() / den.sum())
+    if num.size < 2:
+        return value, None
+    rng = np.random.default_rng(0)
+    idx = rng.integers(0, num.size, size=(BOOTSTRAP_RESAMPLES, num.size))
+    d = den[idx].sum(axis=1)
+    ratios = scale * num[idx].sum(axis=1) / np.where(d > 0, d, np.nan)
+    lo, hi = np.nanpercentile(ratios, [2.5, 97.5])
+    return value, [float(lo), float(hi)]
+
+
+def _entry(value, interval, unit: str) -> dict[str, Any]:
+    return {"value": value, "ci95": interval, "unit": unit}
+
+
+def summarise_episodes(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """The pooled measures of successful episode records, each ``{value, ci95, unit}``."""
+    if not runs:
+        return {"episodes": 0}
+    dist = _values(runs, "distance_m")
+    hours = _values(runs, "time_s") / 3600.0
+
+    def mean(key: str, unit: str, nonneg: bool = True) -> dict[str, Any]:
+        return _entry(*mean_ci95([None if math.isnan(v) else v for v in _values(runs, key)],
+                                 nonnegative=nonneg), unit)
+
+    def per_hour(key: str) -> dict[str, Any]:
+        return _entry(*_bootstrap_ratio(np.nan_to_num(_values(runs, key)), hours, 1.0),
+                      "s per h driven")
+
+    ttc = _values(runs, "ego_min_ttc_s")
+    behind = _values(runs, "behind_min_ttc_s")
+    return {
+        "episodes": len(runs),
+        "hours_driven": float(hours.sum()),
+        "km_driven": float(dist.sum() / 1000.0),
+        "ego_collisions_per_episode": mean("ego_crashed", "per episode"),
+        "ego_collisions_per_100km": _entry(*_bootstrap_ratio(
+            _values(runs, "ego_crashed"), dist, 1e5), "per 100 km"),
+        "other_collisions_per_episode": mean("other_collisions", "per episode"),
+        "ego_injury_self_per_hour": per_hour("ego_inj_self_s"),
+        "ego_injury_other_per_hour": per_hour("ego_inj_other_s"),
+        "ego_ttc_conflicts_per_episode": mean("ego_ttc_conflicts", "per episode"),
+        "ego_tet_per_episode": mean("ego_tet_s", "s per episode"),
+        "ego_min_ttc": {"min": float(np.nanmin(ttc)) if np.isfinite(ttc).any() else None,
+                        "median": float(np.nanmedian(ttc)) if np.isfinite(ttc).any() else None,
+                        "unit": "s (episodes where the ego closed on a leader)"},
+        "behind_ttc_conflicts_per_episode": mean("behind_ttc_conflicts", "per episode"),
+        "behind_min_ttc": {"min": float(np.nanmin(behind)) if np.isfinite(behind).any()
+                           else None, "unit": "s (conflict events, TTC < 3 s)"},
+        "mean_speed": mean("mean_speed_mps", "m/s"),
+        "distance_per_episode": mean("distance_m", "m"),
+        "return_per_episode": mean("return", "per episode", nonneg=False),
+        "max_speed_above_vstar": {"max": float(np.nanmax(_values(
+            runs, "max_speed_above_vstar_mps"))) if np.isfinite(_values(
+                runs, "max_speed_above_vstar_mps")).any() else None, "unit": "m/s"},
+        "shield_interventions_per_episode": mean("shield_interventions", "per episode"),
+    }
+
+
+def paired_differences(runs_a: Sequence[Mapping[str, Any]], runs_b: Sequence[Mapping[str, Any]],
+                       keys: Sequence[str] = ("ego_crashed", "ego_inj_self_s",
+                                              "ego_inj_other_s", "mean_speed_mps", "return")
+                       ) -> dict[str, Any]:
+    """Mean and 95 % t interval of b - a over the episodes both evaluated with the same seed."""
+    by_seed = {r["seed"]: r for r in runs_a}
+    pairs = [(by_seed[r["seed"]], r) for r in runs_b if r["seed"] in by_seed]
+    out: dict[str, Any] = {"pairs": len(pairs)}
+    for key in keys:
+        diffs = []
+        for a, b in pairs:
+            va, vb = a["scalars"].get(key), b["scalars"].get(key)
+            if va is not None and vb is not None:
+                diffs.append(float(vb) - float(va))
+        value, interval = mean_ci95(diffs)
+        out[key] = {"mean_difference": value, "ci95": interval}
+    return out
+
+
+#: The panels of the figure: summary key, axis label.
+FIGURE_PANELS: tuple[tuple[str, str], ...] = (
+    ("ego_collisions_per_episode", "ego collisions / episode"),
+    ("ego_collisions_per_100km", "ego collisions / 100 km"),
+    ("ego_injury_self_per_hour", "injury exposure, self (s/h)"),
+    ("ego_injury_other_per_hour", "injury exposure, others (s/h)"),
+    ("mean_speed", "mean speed (m/s)"),
+    ("return_per_episode", "return / episode"),
+)
+
+
+def plot_arms(summaries: Mapping[str, Mapping[str, Any]], path: str | Path):
+    """One panel per measure of :data:`FIGURE_PANELS`, one point with its 95 % interval per
+    arm (policy); returns the path written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(summaries)
+    fig, axes = plt.subplots(2, 3, figsize=(11, 5.5), constrained_layout=True)
+    for ax, (key, label) in zip(axes.ravel(), FIGURE_PANELS, strict=True):
+        for i, name in enumerate(names):
+            entry = summaries[name].get(key) or {}
+            value, ci = entry.get("value"), entry.get("ci95")
+            if value is None:
+                continue
+            err = None if ci is None else [[value - ci[0]], [ci[1] - value]]
+            ax.errorbar([i], [value], yerr=err, fmt="o", capsize=4)
+        ax.set_xticks(range(len(names)), names, rotation=20, ha="right", fontsize=8)
+        ax.set_title(label, fontsize=9)
+        ax.grid(alpha=0.3)
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def evaluate(out: str | Path, options: EnvOptions, policy: PolicySpec, *, episodes: int = 20,
+             seed: int = 0, jobs: int | None = 1, progress: bool = True) -> dict[str, Any]:
+    """Evaluate ``policy`` for ``episodes`` seeded episodes; write ``summary.json``,
+    ``runs.csv``, ``manifest.json`` and ``evaluation.png`` into ``out``; return the summary.
+
+    Episodes already in ``out`` with the same seed, env and policy are kept (resume).
+    """
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"--episodes must be an integer >= 1 (got {episodes!r})")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"--seed must be an integer >= 0 (got {seed!r})")
+    out = Path(out)
+    t0 = time.perf_counter()
+    config = {"env": options.to_json(), "policy": policy.to_json()}
+    tasks = make_tasks(STUDY, {EPISODE_SCENARIO: config}, episodes, seed, engine="highway")
+    result = run_experiment(tasks, run_episode, out, jobs=jobs, progress=progress,
+                            desc=f"evaluate {policy.label}")
+    result.write_csv(out / "runs.csv")
+    ok = result.ok_records()
+    summary = {
+        "env": options.env_id,
+        "policy": policy.label,
+        "options": options.to_json(),
+        "root_seed": seed,
+        "n_failed": result.n_failed,
+        "failures": [r.get("error", {}).get("message") for r in result.records
+                     if r.get("status") != "ok"][:5],
+        **summarise_episodes(ok),
+    }
+    figure = plot_arms({policy.label: summary}, out / "evaluation.png")
+    summary["figures"] = [figure.name]
+    summary["wall_time_s"] = time.perf_counter() - t0
+    write_json_atomic(summary, out / "summary.json")
+    write_manifest(out, study=STUDY, engine="highway", config=config, root_seed=seed,
+                   tasks=tasks, wall_time=summary["wall_time_s"])
+    return summary
