@@ -104,6 +104,7 @@ from numpy.typing import ArrayLike
 
 from momentum_highway._validation import as_float_array, as_positive, check_choice
 from momentum_highway.injury import LEVELS, NHTSA_FRONTAL, NHTSA_REAR
+from momentum_highway.ssm_kernel import accumulate_step, curve_coefficients
 
 __all__ = [
     "DRAC_THRESHOLD",
@@ -339,40 +340,6 @@ def following_pairs(road: ArrayLike, lane: ArrayLike, x: ArrayLike, length: Arra
 _ID_SHIFT = np.int64(1) << np.int64(40)
 
 
-def _reduce_at(op: np.ufunc, n: int, fill: float, index: np.ndarray, values: np.ndarray,
-               canonical: bool = False) -> np.ndarray:
-    """``op.at(full(n, fill), index, values)``, fast for rows laid out as following_pairs
-    gives them: row k < n belongs to vehicle k, and the rows after them (lane changes) to
-    distinct vehicles (``canonical``: known to be so). Any other layout takes ``op.at``; the
-    result is the same."""
-    out = np.full(n, fill)
-    if canonical:
-        out = op(out, values[:n])
-        extra = index[n:]
-        if extra.size:
-            out[extra] = op(out[extra], values[n:])
-        return out
-    if index.size >= n and np.array_equal(index[:n], np.arange(n)):
-        extra = index[n:]
-        if extra.size < 2 or np.all(np.diff(extra) > 0) or np.unique(extra).size == extra.size:
-            out = op(out, values[:n])
-            if extra.size:
-                out[extra] = op(out[extra], values[n:])
-            return out
-    op.at(out, index, values)
-    return out
-
-
-def _probability_where_positive(curve: Any, dv: np.ndarray) -> np.ndarray:
-    """``curve.probability(dv)`` where dv > 0, else 0 (no collision course, no exposure);
-    evaluated on the positive entries only."""
-    out = np.zeros(dv.shape)
-    pos = np.flatnonzero(dv > 0)
-    if pos.size:
-        out[pos] = curve.probability(dv[pos])
-    return out
-
-
 def _flat_rows(ids: ArrayLike, run: ArrayLike | None
                ) -> tuple[np.ndarray, tuple[int, ...], ArrayLike | None]:
     """``ids`` flattened (int64), their shape, and the run of each row: as given, or for 2-D
@@ -400,8 +367,8 @@ class SafetyAccumulator:
         self.ttc_threshold = float(as_positive("ttc_threshold", ttc_threshold))
         self.drac_threshold = float(as_positive("drac_threshold", drac_threshold))
         self.level = str(check_choice("level", level, set(LEVELS)))
-        self._frontal = NHTSA_FRONTAL[self.level]
-        self._rear = NHTSA_REAR[self.level]
+        self._frontal_coef = curve_coefficients(NHTSA_FRONTAL[self.level])
+        self._rear_coef = curve_coefficients(NHTSA_REAR[self.level])
         self._n = 0
         self._sorted_keys = np.zeros(0, np.int64)
         self._sorted_slots = np.zeros(0, np.int64)
@@ -501,8 +468,7 @@ class SafetyAccumulator:
                                 run_k, ids_k)
         slot = self._slots(run_k, ids_k)
         f, ld = pairs["follower"], pairs["leader"]
-        self._accumulate(t, dt, slot, f, ld, pairs["gap"], v_k, m_k, zone_k, run_k, ids_k,
-                         canonical=True)
+        self._accumulate(t, dt, slot, f, ld, pairs["gap"], v_k, m_k, zone_k, run_k, ids_k)
 
     def update_pairs(self, t: float, dt: float, follower: ArrayLike, leader: ArrayLike,
                      gap: ArrayLike, v_follower: ArrayLike, v_leader: ArrayLike,
@@ -566,8 +532,7 @@ class SafetyAccumulator:
     def _accumulate(self, t: float, dt: float, slot: np.ndarray, f: np.ndarray, ld: np.ndarray,
                     gap: np.ndarray, v: np.ndarray, m: np.ndarray, zone: np.ndarray,
                     run: np.ndarray, ids: np.ndarray, *, row_vf=None, row_vl=None, row_mf=None,
-                    row_ml=None, row_zone=None, counts_time=None,
-                    canonical: bool = False) -> None:
+                    row_ml=None, row_zone=None, counts_time=None) -> None:
         """The one step of every update: ``n`` vehicles (``slot``, ``v``, ``m``, ``zone``,
         ``run``, ``ids``) and pair rows (``f``, ``ld``: vehicle indices, ``ld = -1`` none)."""
         if zone.size and (zone.min() < 0 or zone.max() >= len(self.zones)):
@@ -585,58 +550,13 @@ class SafetyAccumulator:
         mf = m[f] if row_mf is None else row_mf
         ml = np.where(has, m[ldc], 1.0) if row_ml is None else row_ml
         rz = zone[f] if row_zone is None else row_zone
-        closing = vf - vl
-        ok = has & (gap > 0)
-        safe_gap = np.where(ok, gap, 1.0)
-        pos = closing > 0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ttc = np.where(ok & pos, safe_gap / np.where(pos, closing, 1.0), np.inf)
-        ttc = np.where(has & ~ok, np.nan, ttc)
-        cl = np.maximum(closing, 0.0)
-        dr = np.where(ok, cl * cl / (2.0 * safe_gap), np.nan)
-        share_f = ml / (mf + ml)
-        # Bodies overlapping along the lane (gap <= 0) are alongside: no collision course.
-        dv_f = np.where(ok, share_f * cl, 0.0)
-        dv_l = np.where(ok, (1.0 - share_f) * cl, 0.0)
-
+        counts = np.ones(n, bool) if counts_time is None else counts_time
+        rows = accumulate_step(n, f, ld, gap, vf, vl, mf, ml, rz, counts, slot, zone, dt,
+                               self.ttc_threshold, self._frontal_coef, self._rear_coef,
+                               self._stats, self._min_ttc, self._max_drac, self._last_ttc)
+        ttc, dr, closing = rows.ttc, rows.drac, rows.closing
+        dv_f, dv_l = rows.dv_follower, rows.dv_leader
         thr = self.ttc_threshold
-        ttc_rows = np.where(np.isnan(ttc), np.inf, ttc)
-        ttc_min = _reduce_at(np.minimum, n, np.inf, f, ttc_rows, canonical)
-        dr_max = _reduce_at(np.fmax, n, np.nan, f, dr, canonical)
-        dvf_max = _reduce_at(np.maximum, n, 0.0, f, dv_f, canonical)
-        dvl_max = _reduce_at(np.maximum, n, 0.0, f, dv_l, canonical)
-        recv = np.zeros(n)
-        hit = np.flatnonzero(has & (dv_l > 0))
-        np.maximum.at(recv, ld[hit], dv_l[hit])
-
-        sel = np.arange(n) if counts_time is None else np.nonzero(counts_time)[0]
-        s, z = slot[sel], zone[sel]
-        st = self._stats
-        tm = ttc_min[sel]
-        under = tm < thr
-        # One (slot, zone) cell per vehicle and step: flat indices, plain fancy updates.
-        cell = s * len(self.zones) + z
-
-        def add(stat: str, values) -> None:
-            flat = st[stat].reshape(-1)
-            flat[cell] += values
-
-        add("time_s", dt)
-        add("tet_s", np.where(under, dt, 0.0))
-        add("tit_s2", np.where(under, (thr - np.where(under, tm, 0.0)) * dt, 0.0))
-        min_ttc, max_drac = self._min_ttc.reshape(-1), self._max_drac.reshape(-1)
-        min_ttc[cell] = np.minimum(min_ttc[cell], tm)
-        max_drac[cell] = np.fmax(max_drac[cell], dr_max[sel])
-        self._last_ttc[s] = tm
-        dvs, dvo = dvf_max[sel], dvl_max[sel]
-        add("inj_self_s", _probability_where_positive(self._frontal, dvs) * dt)
-        add("inj_other_s", _probability_where_positive(self._rear, dvo) * dt)
-        got = recv > 0
-        if got.any():
-            # Booked in the zone of the encounter (the follower's); one zone per leader.
-            lz = np.zeros(n, np.int64)
-            lz[ldc[has]] = rz[has]
-            st["inj_received_s"][slot[got], lz[got]] += self._rear.probability(recv[got]) * dt
 
         conflict = has & ((ttc < thr) | (dr > self.drac_threshold))
         current: set[tuple[int, int, int]] = set()

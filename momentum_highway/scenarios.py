@@ -372,6 +372,38 @@ SUMO_VTYPE_PARAMS: Mapping[str, tuple[str, float, float, bool]] = {
 }
 
 
+#: The fleet's physical make-up, as overrides: key -> (kinds it sets, attribute, low, high).
+#: ``mass_<kind>`` sets the mass of that kind and its variants (``mass_hgv`` the slow HGVs
+#: too), ``vehicle_length`` every kind's length. The authors' SUMO route file has 200 /
+#: 2000 / 40000 kg and 1 m for every type: these keys switch that difference on.
+FLEET_PARAMS: Mapping[str, tuple[str | None, str, float, float]] = {
+    "mass_motorcycle": ("motorcycle", "mass", 1.0, 1e6),
+    "mass_car": ("car", "mass", 1.0, 1e6),
+    "mass_hgv": ("hgv", "mass", 1.0, 1e6),
+    "vehicle_length": (None, "length", 0.1, 30.0),
+}
+
+
+def fleet_with_overrides(fleet: Fleet, overrides: Mapping[str, object]) -> Fleet:
+    """``fleet`` with the :data:`FLEET_PARAMS` among ``overrides`` applied, range-checked.
+
+    A ``mass_<kind>`` key that names no kind of the fleet is refused (it would do nothing).
+    """
+    kinds = list(fleet.kinds)
+    for key, (kind, attribute, low, high) in FLEET_PARAMS.items():
+        if key not in overrides:
+            continue
+        value = check_in_range(key, overrides[key], low, high, low_open=False)
+        hit = [i for i, k in enumerate(kinds)
+               if kind is None or k.name == kind or k.name.startswith(kind + "_")]
+        if not hit:
+            raise ValueError(f"{key}: the {fleet.name} fleet has no {kind} (its kinds: "
+                             f"{', '.join(k.name for k in kinds)})")
+        for i in hit:
+            kinds[i] = kinds[i].with_(**{attribute: value})
+    return fleet if kinds == list(fleet.kinds) else replace(fleet, kinds=tuple(kinds))
+
+
 def sumo_vtype_overrides(overrides: Mapping[str, object]) -> dict[str, float]:
     """The :data:`SUMO_VTYPE_PARAMS` among ``overrides`` as SUMO attributes, range-checked."""
     out = {}
@@ -426,7 +458,7 @@ GATE_OVERRIDES: tuple[str, ...] = (
     "gate_position", "access_control", "speed_control", "arrival_probability",
     "approach_lanes", "main_lanes", "dv_self_max", "dv_other_max", "radius", "v_min",
     "reference_veh_per_min", *ROBUSTNESS_KEYS, "speed_actuation", "lane_change_model",
-    *LANE_CHANGE_PARAMS, *SUMO_VTYPE_PARAMS,
+    *LANE_CHANGE_PARAMS, *SUMO_VTYPE_PARAMS, *FLEET_PARAMS,
 )
 
 
@@ -535,7 +567,7 @@ def resolve_gate_setup(study: str, scenario: str, overrides: Mapping[str, object
         study=study,
         scenario=scenario,
         network=network,
-        fleet=preset.fleet,
+        fleet=fleet_with_overrides(preset.fleet, ov),
         access=access,
         speed=speed,
         arrival_probability=check_in_range(
@@ -568,7 +600,8 @@ USER_OVERRIDES: Mapping[str, tuple[str, Callable[[float], float]]] = {
     **{key: (key, lambda v: v) for key in (
         "radius", "gate_position", "arrival_probability", "reference_veh_per_min",
         "approach_lanes", "main_lanes", "access_control", "speed_control", *ROBUSTNESS_KEYS,
-        "speed_actuation", "lane_change_model", *LANE_CHANGE_PARAMS, *SUMO_VTYPE_PARAMS)},
+        "speed_actuation", "lane_change_model", *LANE_CHANGE_PARAMS, *SUMO_VTYPE_PARAMS,
+        *FLEET_PARAMS)},
 }
 
 

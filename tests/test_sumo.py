@@ -381,3 +381,31 @@ def test_overtake_runs_on_sumo(tmp_path):
     assert main(["overtake", "--engine", "sumo", "--leader", "motorcycle", "--follower", "hgv",
                  "--no-video", "--out", str(out)]) == 0
     assert json.loads((out / "summary.json").read_text())["overtaken"] is True
+
+
+def test_fleet_overrides_set_the_authors_masses_and_lengths_in_every_engine():
+    """mass_<kind> / vehicle_length (the authors' route file: 200 / 2000 / 40000 kg, 1 m)
+    reach the vTypes, the batch engine's vehicles and the speed controller's masses; the slow
+    HGVs follow mass_hgv; the momentum classes stay those of the paper's fleet."""
+    from momentum_highway.engines import get_engine
+    from momentum_highway.scenarios import user_overrides
+
+    authors = {"mass_motorcycle": 200, "mass_car": 2000, "mass_hgv": 40000, "vehicle_length": 1}
+    setup = resolve_gate_setup("combined", "D", overrides=user_overrides(authors),
+                               duration=120.0, warmup=0.0)
+    assert [(k.name, k.mass, k.length) for k in setup.fleet.kinds] == [
+        ("motorcycle", 200.0, 1.0), ("car", 2000.0, 1.0), ("hgv", 40000.0, 1.0),
+        ("hgv_slow", 40000.0, 1.0)]
+    assert setup.fleet.shares == resolve_gate_setup("combined", "D").fleet.shares
+    root = ET.fromstring(vtypes_xml(setup.fleet.kinds, CAR_FOLLOWING["krauss"], None))
+    assert {t.get("length") for t in root.iter("vType")} == {"1.0"}
+    episode = get_engine("batch").run_gate(setup, seed=3)
+    masses = set(np.asarray(episode.vehicles["mass"]).tolist())
+    assert masses and masses <= {200.0, 2000.0, 40000.0}
+    kind_class = dict(zip(episode.vehicles["kind"].tolist(),
+                          np.asarray(episode.vehicles["class"]).tolist(), strict=True))
+    assert kind_class == {"motorcycle": 0, "car": 1, "hgv": 2, "hgv_slow": 2}
+    with pytest.raises(ValueError, match=r"mass_hgv must be in \[1.0, 1000000.0\]"):
+        resolve_gate_setup("combined", "D", overrides={"mass_hgv": 0.0})
+    with pytest.raises(ValueError, match=r"vehicle_length must be in \[0.1, 30.0\]"):
+        resolve_gate_setup("combined", "D", overrides={"vehicle_length": 40.0})

@@ -178,7 +178,8 @@ def travel_times_by_class(out_dir: str | Path, records: Sequence[Mapping[str, An
     chunks: dict[int, list[np.ndarray]] = {}
     n_classes = 0
     for r in ok_records(records, scenario):
-        s = load_run_series(out_dir, r)
+        s = load_run_series(out_dir, r, ("requests", "veh_travel_time_s", "veh_t_enter_main",
+                                          "veh_crashed", "veh_class"))
         if not s:
             continue
         n_classes = max(n_classes, np.shape(s["requests"])[1])

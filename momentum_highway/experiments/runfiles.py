@@ -20,7 +20,7 @@ import json
 import os
 import zipfile
 import zlib
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -160,9 +160,12 @@ def check_run(task: RunTask, out_dir: str | os.PathLike[str]) -> RunCheck:
     return RunCheck("done", record)
 
 
-def read_series(out_dir: str | os.PathLike[str],
-                record: Mapping[str, Any]) -> dict[str, np.ndarray]:
+def read_series(out_dir: str | os.PathLike[str], record: Mapping[str, Any],
+                keys: Iterable[str] | None = None) -> dict[str, np.ndarray]:
     """The ``.npz`` series of one finished run record (empty dict if it stored none).
+
+    ``keys``: only these series (those the run stored; None: all). A summary that needs 6 of
+    a run's 72 arrays reads 6: over the paper's 3000 access runs that is a minute saved.
 
     Checked against the digest in the record first; a damaged file raises
     :class:`DamagedRunError` naming it (rerunning the command that wrote the folder redoes
@@ -176,7 +179,8 @@ def read_series(out_dir: str | os.PathLike[str],
     if damage is None:
         try:
             with np.load(npz_path, allow_pickle=False) as data:
-                return {key: data[key] for key in data.files}
+                names = data.files if keys is None else [k for k in keys if k in data.files]
+                return {key: data[key] for key in names}
         except FileNotFoundError:
             damage = "missing"
         except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:

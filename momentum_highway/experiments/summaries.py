@@ -197,19 +197,25 @@ def safety_scalars(series: Mapping[str, np.ndarray], names: Sequence[str]) -> di
     return out
 
 
-def load_run_series(out_dir: str | Path, record: Mapping[str, Any]) -> dict[str, np.ndarray]:
-    """The ``.npz`` series of one run record (empty dict if it stored none).
+def load_run_series(out_dir: str | Path, record: Mapping[str, Any],
+                    keys: Iterable[str] | None = None) -> dict[str, np.ndarray]:
+    """The ``.npz`` series of one run record (empty dict if it stored none); ``keys``: only
+    those series.
 
     A damaged file raises :class:`~momentum_highway.experiments.runfiles.DamagedRunError`
     naming it (a ValueError: the command line prints it as one line).
     """
-    return read_series(out_dir, record)
+    return read_series(out_dir, record, keys)
 
 
 def ok_records(records: Iterable[Mapping[str, Any]], scenario: str) -> list[Mapping[str, Any]]:
     return [r for r in records if r.get("scenario") == scenario and r.get("status") == "ok"]
 
 
+
+
+#: The series :func:`aggregate_series` reads of each run.
+_AGGREGATED = ("t", "period", "requests", "admitted", "on_main", "e")
 
 
 def aggregate_series(out_dir: str | Path, records: Sequence[Mapping[str, Any]],
@@ -227,7 +233,7 @@ def aggregate_series(out_dir: str | Path, records: Sequence[Mapping[str, Any]],
     n_t = None
     period = 1.0
     for r in runs:
-        s = load_run_series(out_dir, r)
+        s = load_run_series(out_dir, r, _AGGREGATED)
         if not s:
             continue
         period = float(s.get("period", period))
