@@ -61,6 +61,7 @@ nav:
       - Studies and figures: guide/studies.md
       - Engines: guide/engines.md
       - Surrogate safety measures: guide/safety.md
+      - Learning agents: guide/learning-agents.md
       - Robustness and sweeps: guide/robustness-sweeps.md
       - Dask clusters: guide/dask.md
       - Modelling choices: guide/modelling.md

@@ -67,13 +67,66 @@ def run_study(out: str | Path, *, seeds: int = 1, timesteps: int = 2000, episode
     return doc
 
 
+def _cell(entry: dict[str, Any] | None, scale: float = 1.0, digits: str = ".3g") -> str:
+    if not entry or entry.get("value") is None:
+        return "n/a"
+    value, ci = entry["value"] * scale, entry.get("ci95")
+    text = format(value, digits)
+    return text + (f" [{ci[0] * scale:{digits}}, {ci[1] * scale:{digits}}]" if ci else "")
+
+
+def finished_arms(out: str | Path) -> dict[str, list]:
+    """The successful episodes of every arm finished so far in ``out`` (all seeds pooled)."""
+    out = Path(out)
+    runs: dict[str, list] = {}
+    if (out / "idm" / "summary.json").is_file():
+        runs["idm"] = [r for r in load_records(out / "idm") if r.get("status") == "ok"]
+    # The study's arms, then any other arm folder (a model judged with other options, say).
+    others = sorted(p.name for p in out.iterdir() if p.is_dir() and p.name not in ARMS)
+    for arm in [*ARMS, *others]:
+        for folder in sorted((out / arm).glob("seed_*/evaluation")):
+            if (folder / "summary.json").is_file():
+                runs.setdefault(arm, []).extend(
+                    r for r in load_records(folder) if r.get("status") == "ok")
+    return runs
+
+
+def markdown_table(out: str | Path) -> str:
+    """The docs table of the arms finished in ``out``: value [95 % interval] per measure, and
+    the paired difference to the IDM ego."""
+    runs = finished_arms(out)
+    rows = ["| arm | models x episodes | ego collisions / episode | per 100 km | injury "
+            "exposure self (s/h) | others (s/h) | mean speed (km/h) | return / episode | "
+            "paired return - IDM |", "|---|---|---|---|---|---|---|---|---|"]
+    for arm, episodes in runs.items():
+        s = summarise_episodes(episodes)
+        models = len({r["config"]["policy"].get("path") for r in episodes})
+        paired = ("" if arm == "idm" or "idm" not in runs else
+                  _cell({"value": (d := paired_differences(runs["idm"], episodes)["return"])[
+                      "mean_difference"], "ci95": d["ci95"]}))
+        rows.append(f"| {arm} | {models} x {len(episodes) // max(models, 1)} | "
+                    f"{_cell(s['ego_collisions_per_episode'])} | "
+                    f"{_cell(s['ego_collisions_per_100km'])} | "
+                    f"{_cell(s['ego_injury_self_per_hour'])} | "
+                    f"{_cell(s['ego_injury_other_per_hour'])} | "
+                    f"{_cell(s['mean_speed'], 3.6)} | {_cell(s['return_per_episode'])} | "
+                    f"{paired} |")
+    plot_arms({arm: summarise_episodes(e) for arm, e in runs.items()}, Path(out) / "study.png")
+    return "\n".join(rows)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m momentum_highway.rl.study")
     parser.add_argument("--out", required=True)
     parser.add_argument("--seeds", type=int, default=1)
     parser.add_argument("--timesteps", type=int, default=2000)
     parser.add_argument("--episodes", type=int, default=30)
+    parser.add_argument("--table", action="store_true",
+                        help="only print the table of the arms finished so far in --out")
     args = parser.parse_args(argv)
+    if args.table:
+        print(markdown_table(args.out))
+        return 0
     doc = run_study(args.out, seeds=args.seeds, timesteps=args.timesteps,
                     episodes=args.episodes)
     print(f"study done in {doc['wall_time_s']:.0f} s: {Path(args.out) / 'study.json'}")
