@@ -104,7 +104,14 @@ from numpy.typing import ArrayLike
 
 from momentum_highway._validation import as_float_array, as_positive, check_choice
 from momentum_highway.injury import LEVELS, NHTSA_FRONTAL, NHTSA_REAR
-from momentum_highway.ssm_kernel import accumulate_step, curve_coefficients
+from momentum_highway.ssm_kernel import (
+    accumulate_step,
+    check_vehicle_rows,
+    curve_coefficients,
+    lane_order,
+    leaders_in_order,
+    vehicle_rows,
+)
 
 __all__ = [
     "DRAC_THRESHOLD",
@@ -257,29 +264,6 @@ def injury_weighted_exposure(dv: ArrayLike, dt: float, kind: str = "frontal",
 # --------------------------------------------------------------------------------------------
 
 
-def _lane_order(run: np.ndarray, road: np.ndarray, lane: np.ndarray, x: np.ndarray,
-                ids: np.ndarray) -> np.ndarray:
-    """``np.lexsort((ids, x, lane, road, run))``, by one quicksort of a composite key.
-
-    The key orders (run, road, lane) groups by an integer part and x within them; where two
-    keys are equal (the same x on one lane, or x closer than the key's resolution) the exact
-    lexsort decides, so the order is always lexsort's. Five times faster for many runs.
-    """
-    if x.size < 2:
-        return np.lexsort((ids, x, lane, road, run))
-    x0 = x - x.min()
-    span = 2.0 ** np.ceil(np.log2(float(x0.max()) + 1.0))
-    n_lanes = int(lane.max() - lane.min()) + 1
-    n_roads = int(road.max()) + 1
-    group = (run * n_roads + road) * n_lanes + (lane - lane.min())
-    key = group * span + x0
-    order = np.argsort(key)
-    ks = key[order]
-    if np.any(ks[1:] == ks[:-1]) or float(group.max() + 1) * span >= 2.0 ** 52:
-        return np.lexsort((ids, x, lane, road, run))
-    return order
-
-
 def following_pairs(road: ArrayLike, lane: ArrayLike, x: ArrayLike, length: ArrayLike,
                     target_lane: ArrayLike | None = None, run: ArrayLike | None = None,
                     ids: ArrayLike | None = None) -> dict[str, np.ndarray]:
@@ -304,6 +288,14 @@ def following_pairs(road: ArrayLike, lane: ArrayLike, x: ArrayLike, length: Arra
                          f"{lane.size}, {n})")
     if not np.all(np.isfinite(x)):
         raise ValueError("x must be finite")
+    return _pairs(road, lane, x, length, target_lane, run, ids)
+
+
+def _pairs(road: np.ndarray, lane: np.ndarray, x: np.ndarray, length: np.ndarray,
+           target_lane: ArrayLike | None, run: ArrayLike | None, ids: ArrayLike | None
+           ) -> dict[str, np.ndarray]:
+    """:func:`following_pairs` of checked 1-D inputs (``lane`` int64)."""
+    n = x.size
     run_a = np.zeros(n, np.int64) if run is None else np.asarray(run).ravel().astype(np.int64)
     ids_a = np.arange(n) if ids is None else np.asarray(ids).ravel()
     member = np.arange(n)
@@ -311,25 +303,18 @@ def following_pairs(road: ArrayLike, lane: ArrayLike, x: ArrayLike, length: Arra
     if target_lane is not None:
         tl = np.asarray(target_lane).ravel().astype(np.int64)
         changing = (tl >= 0) & (tl != lane)
-        member = np.concatenate([member, np.nonzero(changing)[0]])
-        member_lane = np.concatenate([lane, tl[changing]])
+        if changing.any():
+            extra = np.flatnonzero(changing)
+            member = np.concatenate([member, extra])
+            member_lane = np.concatenate([lane, tl[extra]])
     if np.issubdtype(road.dtype, np.integer):
         road_code = road.astype(np.int64) - (int(road.min()) if n else 0)
     else:
         road_code = np.unique(road, return_inverse=True)[1].ravel()
     r, rd, ln, xm = run_a[member], road_code[member], member_lane, x[member]
-    order = _lane_order(r, rd, ln, xm, ids_a[member])
-    nxt = np.full(member.size, -1, np.int64)
-    if member.size > 1:
-        a, b = order[:-1], order[1:]
-        same = (r[a] == r[b]) & (rd[a] == rd[b]) & (ln[a] == ln[b])
-        nxt[a[same]] = member[b[same]]
+    order = lane_order(r, rd, ln, xm, ids_a[member])
+    leader, gap = leaders_in_order(order, member, r, rd, ln, x, length)
     follower = member
-    leader = nxt
-    gap = np.full(member.size, np.nan)
-    has = leader >= 0
-    gap[has] = (x[leader[has]] - x[follower[has]]
-                - 0.5 * (length[follower[has]] + length[leader[has]]))
     return {"follower": follower, "leader": leader, "gap": gap}
 
 
@@ -450,22 +435,24 @@ class SafetyAccumulator:
         every = bool(keep.all())
 
         def flat(a, dtype=None):
-            a = np.broadcast_to(np.asarray(a, dtype=dtype), shape).ravel()
+            a = np.asarray(a, dtype=dtype)
+            if a.shape != shape:
+                a = np.broadcast_to(a, shape)
+            a = a.ravel()
             return a if every else a[keep]
 
         ids_k = ids_a if every else ids_a[keep]
         run_k = np.zeros(ids_k.size, np.int64) if run is None else flat(run, np.int64)
         zone_k = np.zeros(ids_k.size, np.int64) if zone is None else flat(zone, np.int64)
-        v_k = flat(as_float_array("v", v))
-        m_k = flat(as_float_array("mass", mass))
-        if not np.all(np.isfinite(v_k)):
-            raise ValueError("v must be finite")
-        if not np.all(m_k > 0):
-            raise ValueError("mass must be > 0")
-        pairs = following_pairs(flat(road), flat(lane), flat(as_float_array("x", x)),
-                                flat(as_float_array("length", length)),
-                                None if target_lane is None else flat(target_lane),
-                                run_k, ids_k)
+        x_k, v_k = flat(as_float_array("x", x)), flat(as_float_array("v", v))
+        m_k, len_k = flat(as_float_array("mass", mass)), flat(as_float_array("length", length))
+        check_vehicle_rows(x_k, v_k, m_k, len_k)
+        lane_k, road_k = flat(lane).astype(np.int64), flat(road)
+        if lane_k.size != x_k.size or road_k.size != x_k.size:
+            raise ValueError(f"road, lane and x must have one entry per vehicle (got "
+                             f"{road_k.size}, {lane_k.size}, {x_k.size})")
+        pairs = _pairs(road_k, lane_k, x_k, len_k,
+                       None if target_lane is None else flat(target_lane), run_k, ids_k)
         slot = self._slots(run_k, ids_k)
         f, ld = pairs["follower"], pairs["leader"]
         self._accumulate(t, dt, slot, f, ld, pairs["gap"], v_k, m_k, zone_k, run_k, ids_k)
@@ -543,24 +530,19 @@ class SafetyAccumulator:
         if n == 0:
             self._close_missing(set())
             return
-        has = ld >= 0
-        ldc = np.where(has, ld, 0)
-        vf = v[f] if row_vf is None else row_vf
-        vl = np.where(has, v[ldc], vf) if row_vl is None else row_vl
-        mf = m[f] if row_mf is None else row_mf
-        ml = np.where(has, m[ldc], 1.0) if row_ml is None else row_ml
-        rz = zone[f] if row_zone is None else row_zone
+        if row_vf is None:
+            vf, vl, mf, ml, rz = vehicle_rows(f, ld, v, m, zone)
+        else:
+            vf, vl, mf, ml, rz = row_vf, row_vl, row_mf, row_ml, row_zone
         counts = np.ones(n, bool) if counts_time is None else counts_time
         rows = accumulate_step(n, f, ld, gap, vf, vl, mf, ml, rz, counts, slot, zone, dt,
-                               self.ttc_threshold, self._frontal_coef, self._rear_coef,
-                               self._stats, self._min_ttc, self._max_drac, self._last_ttc)
+                               self.ttc_threshold, self.drac_threshold, self._frontal_coef,
+                               self._rear_coef, self._stats, self._min_ttc, self._max_drac,
+                               self._last_ttc)
         ttc, dr, closing = rows.ttc, rows.drac, rows.closing
         dv_f, dv_l = rows.dv_follower, rows.dv_leader
-        thr = self.ttc_threshold
-
-        conflict = has & ((ttc < thr) | (dr > self.drac_threshold))
         current: set[tuple[int, int, int]] = set()
-        for k in np.nonzero(conflict)[0].tolist():
+        for k in rows.conflicts.tolist():
             fi, li = int(f[k]), int(ld[k])
             key = (int(run[fi]), int(ids[fi]), int(ids[li]))
             current.add(key)

@@ -23,7 +23,8 @@ import numpy as np
 from momentum_highway.injury import InjuryCurve
 from momentum_highway.units import MPH
 
-__all__ = ["StepRows", "accumulate_step", "curve_coefficients"]
+__all__ = ["StepRows", "accumulate_step", "check_vehicle_rows", "curve_coefficients",
+           "lane_order", "leaders_in_order", "vehicle_rows"]
 
 
 def curve_coefficients(curve: InjuryCurve) -> tuple[float, float, float]:
@@ -46,7 +47,7 @@ def _probability(dv: float, b0: float, b1: float, limit: float) -> float:
 
 @numba.njit(cache=True)
 def _step(n, f, ld, gap, vf, vl, mf, ml, row_zone, counts_time, slot, zone, dt, ttc_threshold,
-          frontal, rear, time_s, tet_s, tit_s2, inj_self_s, inj_other_s, inj_received_s,
+          drac_threshold, frontal, rear, time_s, tet_s, tit_s2, inj_self_s, inj_other_s, inj_received_s,
           min_ttc, max_drac, last_ttc):  # pragma: no cover - compiled
     rows = f.size
     ttc = np.empty(rows)
@@ -115,24 +116,32 @@ def _step(n, f, ld, gap, vf, vl, mf, ml, row_zone, counts_time, slot, zone, dt, 
         if received[j] > 0.0:
             inj_received_s[slot[j], leader_zone[j]] += _probability(
                 received[j], rear[0], rear[1], rear[2]) * dt
-    return ttc, dr, closing, dv_f, dv_l
+    n_conflicts = 0
+    conflicts = np.empty(rows, np.int64)
+    for k in range(rows):
+        if ld[k] >= 0 and (ttc[k] < ttc_threshold or dr[k] > drac_threshold):
+            conflicts[n_conflicts] = k
+            n_conflicts += 1
+    return ttc, dr, closing, dv_f, dv_l, conflicts[:n_conflicts]
 
 
 class StepRows:
-    """Per-row results of one step (the rows of the pair arrays), for the conflict events."""
+    """Per-row results of one step (the rows of the pair arrays), for the conflict events:
+    ``conflicts`` are the rows in conflict (TTC or DRAC past its threshold), in row order."""
 
-    __slots__ = ("closing", "drac", "dv_follower", "dv_leader", "ttc")
+    __slots__ = ("closing", "conflicts", "drac", "dv_follower", "dv_leader", "ttc")
 
-    def __init__(self, ttc, drac, closing, dv_follower, dv_leader) -> None:
+    def __init__(self, ttc, drac, closing, dv_follower, dv_leader, conflicts) -> None:
         self.ttc, self.drac, self.closing = ttc, drac, closing
         self.dv_follower, self.dv_leader = dv_follower, dv_leader
+        self.conflicts = conflicts
 
 
 def accumulate_step(n: int, follower: np.ndarray, leader: np.ndarray, gap: np.ndarray,
                     v_follower: np.ndarray, v_leader: np.ndarray, m_follower: np.ndarray,
                     m_leader: np.ndarray, row_zone: np.ndarray, counts_time: np.ndarray,
                     slot: np.ndarray, zone: np.ndarray, dt: float, ttc_threshold: float,
-                    frontal: tuple[float, float, float], rear: tuple[float, float, float],
+                    drac_threshold: float, frontal: tuple[float, float, float], rear: tuple[float, float, float],
                     stats: dict[str, np.ndarray], min_ttc: np.ndarray, max_drac: np.ndarray,
                     last_ttc: np.ndarray) -> StepRows:
     """Add one step of ``n`` vehicles to the per-(slot, zone) totals, in place.
@@ -144,14 +153,133 @@ def accumulate_step(n: int, follower: np.ndarray, leader: np.ndarray, gap: np.nd
     ``stats``: the accumulator's ``time_s, tet_s, tit_s2, inj_self_s, inj_other_s,
     inj_received_s`` arrays of shape (slots, zones).
     """
-    out = _step(int(n), follower.astype(np.int64, copy=False),
-                leader.astype(np.int64, copy=False), gap.astype(np.float64, copy=False),
-                v_follower.astype(np.float64, copy=False), v_leader.astype(np.float64, copy=False),
-                m_follower.astype(np.float64, copy=False), m_leader.astype(np.float64, copy=False),
-                row_zone.astype(np.int64, copy=False), counts_time.astype(np.bool_, copy=False),
-                slot.astype(np.int64, copy=False), zone.astype(np.int64, copy=False), float(dt),
-                float(ttc_threshold), np.asarray(frontal, np.float64),
-                np.asarray(rear, np.float64), stats["time_s"], stats["tet_s"], stats["tit_s2"],
-                stats["inj_self_s"], stats["inj_other_s"], stats["inj_received_s"], min_ttc,
-                max_drac, last_ttc)
+    i64 = lambda a: np.ascontiguousarray(a, np.int64)  # noqa: E731
+    f64 = lambda a: np.ascontiguousarray(a, np.float64)  # noqa: E731
+    out = _step(int(n), i64(follower), i64(leader), f64(gap), f64(v_follower), f64(v_leader),
+                f64(m_follower), f64(m_leader), i64(row_zone),
+                np.ascontiguousarray(counts_time, np.bool_), i64(slot), i64(zone), float(dt),
+                float(ttc_threshold), float(drac_threshold), f64(frontal), f64(rear), stats["time_s"], stats["tet_s"],
+                stats["tit_s2"], stats["inj_self_s"], stats["inj_other_s"],
+                stats["inj_received_s"], min_ttc, max_drac, last_ttc)
     return StepRows(*out)
+
+
+@numba.njit(cache=True)
+def _lane_order(run, road, lane, x):  # pragma: no cover - compiled
+    n = x.size
+    x_min, x_max = np.inf, -np.inf
+    lane_min, lane_max, road_max = lane[0], lane[0], road[0]
+    for k in range(n):
+        x_min = min(x_min, x[k])
+        x_max = max(x_max, x[k])
+        lane_min = min(lane_min, lane[k])
+        lane_max = max(lane_max, lane[k])
+        road_max = max(road_max, road[k])
+    span = 2.0 ** math.ceil(math.log2(x_max - x_min + 1.0))
+    n_lanes = lane_max - lane_min + 1
+    key = np.empty(n)
+    group_max = 0
+    for k in range(n):
+        group = (run[k] * (road_max + 1) + road[k]) * n_lanes + (lane[k] - lane_min)
+        group_max = max(group_max, group)
+        key[k] = group * span + (x[k] - x_min)
+    order = np.argsort(key)
+    if (group_max + 1) * span >= 2.0 ** 52:
+        return order, False
+    for k in range(1, n):
+        if key[order[k]] == key[order[k - 1]]:
+            return order, False
+    return order, True
+
+
+def lane_order(run: np.ndarray, road: np.ndarray, lane: np.ndarray, x: np.ndarray,
+               ids: np.ndarray) -> np.ndarray:
+    """``np.lexsort((ids, x, lane, road, run))`` (int arrays, ``road`` codes from 0, float x).
+
+    One sort of a composite key (the (run, road, lane) group, then x within it); where two
+    keys are equal (the same x on one lane, or x closer than the key's resolution) the exact
+    lexsort decides, so the order is always lexsort's.
+    """
+    if x.size < 2:
+        return np.lexsort((ids, x, lane, road, run))
+    order, exact = _lane_order(np.ascontiguousarray(run, np.int64),
+                               np.ascontiguousarray(road, np.int64),
+                               np.ascontiguousarray(lane, np.int64),
+                               np.ascontiguousarray(x, np.float64))
+    return order if exact else np.lexsort((ids, x, lane, road, run))
+
+
+def leaders_in_order(order: np.ndarray, member: np.ndarray, run: np.ndarray,
+                     road: np.ndarray, lane: np.ndarray, x: np.ndarray,
+                     length: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For rows sorted by ``order`` (lane groups, then x): each row's leader (the next row of
+    its group, as an index into ``member``'s vehicles; -1 none) and the bumper-to-bumper gap
+    to it (NaN without a leader). ``x``/``length`` are per vehicle, the rest per row."""
+    i64 = lambda a: np.ascontiguousarray(a, np.int64)  # noqa: E731
+    return _leaders(i64(order), i64(member), i64(run), i64(road), i64(lane),
+                    np.ascontiguousarray(x, np.float64), np.ascontiguousarray(length, np.float64))
+
+
+@numba.njit(cache=True)
+def _leaders(order, member, run, road, lane, x, length):  # pragma: no cover - compiled
+    rows = order.size
+    leader = np.full(rows, -1, np.int64)
+    gap = np.full(rows, np.nan)
+    for k in range(rows - 1):
+        a, b = order[k], order[k + 1]
+        if run[a] == run[b] and road[a] == road[b] and lane[a] == lane[b]:
+            fa, lb = member[a], member[b]
+            leader[a] = lb
+            gap[a] = x[lb] - x[fa] - 0.5 * (length[fa] + length[lb])
+    return leader, gap
+
+
+@numba.njit(cache=True)
+def _vehicle_rows(f, ld, v, m, zone):  # pragma: no cover - compiled
+    rows = f.size
+    vf, vl, mf, ml = np.empty(rows), np.empty(rows), np.empty(rows), np.empty(rows)
+    rz = np.empty(rows, np.int64)
+    for k in range(rows):
+        vf[k], mf[k], rz[k] = v[f[k]], m[f[k]], zone[f[k]]
+        if ld[k] >= 0:
+            vl[k], ml[k] = v[ld[k]], m[ld[k]]
+        else:  # no leader: not closing, and a mass that keeps the shares finite
+            vl[k], ml[k] = vf[k], 1.0
+    return vf, vl, mf, ml, rz
+
+
+def vehicle_rows(follower: np.ndarray, leader: np.ndarray, v: np.ndarray, mass: np.ndarray,
+                 zone: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Per pair row, from per-vehicle arrays: the follower's and leader's speed and mass and
+    the follower's zone (a row without a leader gets the follower's speed and mass 1)."""
+    i64 = lambda a: np.ascontiguousarray(a, np.int64)  # noqa: E731
+    return _vehicle_rows(i64(follower), i64(leader), np.ascontiguousarray(v, np.float64),
+                         np.ascontiguousarray(mass, np.float64), i64(zone))
+
+
+@numba.njit(cache=True)
+def _first_bad(x, v, mass, length):  # pragma: no cover - compiled
+    for k in range(x.size):
+        if not math.isfinite(x[k]):
+            return 1
+        if not math.isfinite(v[k]):
+            return 2
+        if not mass[k] > 0.0:
+            return 3
+        if not (length[k] > 0.0 and math.isfinite(length[k])):
+            return 4
+    return 0
+
+
+#: What :func:`check_vehicle_rows` reports, by the code of :func:`_first_bad`.
+_BAD_ROWS = {1: "x must be finite", 2: "v must be finite", 3: "mass must be > 0",
+             4: "length must be finite and > 0"}
+
+
+def check_vehicle_rows(x: np.ndarray, v: np.ndarray, mass: np.ndarray,
+                       length: np.ndarray) -> None:
+    """Raise ValueError naming the first of x, v, mass, length with a bad value (one pass)."""
+    f64 = lambda a: np.ascontiguousarray(a, np.float64)  # noqa: E731
+    code = _first_bad(f64(x), f64(v), f64(mass), f64(length))
+    if code:
+        raise ValueError(_BAD_ROWS[code])
