@@ -8,8 +8,10 @@ import pytest
 
 from momentum_highway.cli import main
 from momentum_highway.experiments.robustness import (
+    SWEEPS,
     find_crossing,
     point_name,
+    point_scenario,
     run_robustness,
     sweep_tasks,
 )
@@ -27,11 +29,24 @@ def test_find_crossing_interpolates_linearly():
 def test_every_point_runs_with_the_base_scenarios_seeds():
     tasks = sweep_tasks("combined", "D", {"compliance": (1.0, 0.5), "mass_noise": (0.1,)}, 2,
                         200.0, 7, "highway")
-    assert [t.scenario for t in tasks] == ["compliance=1", "compliance=1", "compliance=0.5",
+    assert [t.scenario for t in tasks] == ["ideal", "ideal", "compliance=0.5",
                                            "compliance=0.5", "mass_noise=0.1", "mass_noise=0.1"]
     assert {t.seed for t in tasks if t.run == 1} == {derive_seed(7, "D", 1)}
     assert tasks[2].config["overrides"] == {"compliance": 0.5}
+    assert tasks[0].config["overrides"] == {}  # the preset itself
     assert point_name("advice_delay_s", 2.0) == "advice_delay_s=2"
+
+
+def test_the_ideal_value_of_every_option_is_one_point_run_once():
+    """compliance=1, advice_delay_s=0, message_loss=0, ... are the same run: 19 points of the
+    full sweep's 23 values, and each option's curve starts at that one point."""
+    full = sweep_tasks("combined", "D", SWEEPS, 1, 200.0, 0, "batch")
+    assert len(full) == sum(len(v) for v in SWEEPS.values()) - (len(SWEEPS) - 1)
+    assert [t.scenario for t in full].count("ideal") == 1
+    assert point_scenario("compliance", 1.0) == point_scenario("mass_noise", 0.0) == "ideal"
+    assert point_scenario("compliance", 0.75) == "compliance=0.75"
+    with pytest.raises(ValueError, match="compliance"):
+        point_scenario("compliance", 1.5)
 
 
 def test_misreport_sweep_admits_more_heavy_vehicles(tmp_path):

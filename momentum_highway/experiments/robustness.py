@@ -39,7 +39,7 @@ from momentum_highway.experiments.summaries import mean_ci95, ok_records, ratio,
 from momentum_highway.physics import class_names
 from momentum_highway.scenarios import Robustness
 
-__all__ = ["SWEEPS", "find_crossing", "robustness_findings", "run_robustness",
+__all__ = ["IDEAL_POINT", "SWEEPS", "find_crossing", "point_scenario", "robustness_findings", "run_robustness",
            "summarise_sweeps"]
 
 #: Option -> values swept (SI units). The first value of each is the paper's ideal case.
@@ -59,26 +59,42 @@ def point_name(option: str, value: float) -> str:
     return f"{option}={value:g}"
 
 
+#: The sweep point at which every option has its ideal value (the paper's case): one point,
+#: run once and shared by every option's curve, not once per option.
+IDEAL_POINT = "ideal"
+
+
+def point_scenario(option: str, value: float) -> str:
+    """The scenario (folder) a sweep point runs as: :data:`IDEAL_POINT` where ``value`` is the
+    option's ideal value, else :func:`point_name`."""
+    ideal = Robustness(**{option: float(value)}) == Robustness()
+    return IDEAL_POINT if ideal else point_name(option, value)
+
+
 def sweep_tasks(study: str, base: str, sweeps: Mapping[str, Sequence[float]], runs: int,
                 duration: float | None, seed: int, engine: str) -> list[RunTask]:
-    """One task per (option, value, run), every point with the seeds of ``base``."""
+    """One task per (sweep point, run), every point with the seeds of ``base``; the options'
+    ideal values are one point, :data:`IDEAL_POINT`."""
     check_engine(engine)
     check_positive_int("runs", runs)
     for option, values in sweeps.items():
         if not values or len(set(values)) != len(values):
             raise ValueError(f"sweep {option}: give its values once each, at least one (got "
                              f"{list(values)!r})")
-    n_points = sum(len(values) for values in sweeps.values())
-    check_task_count(runs * n_points, f"--runs {runs} x {n_points} sweep points")
-    tasks = []
+    points: dict[str, dict[str, float]] = {}
     for option, values in sweeps.items():
         for value in values:
-            config = gate_task_config(study, base, duration, None, {option: value})
-            check_run_memory([config], runs, engine)
-            for run in range(runs):
-                tasks.append(RunTask(study=study, scenario=point_name(option, value), run=run,
-                                     seed=derive_seed(seed, base, run), config=config,
-                                     engine=engine))
+            name = point_scenario(option, value)
+            points.setdefault(name, {} if name == IDEAL_POINT else {option: value})
+    check_task_count(runs * len(points), f"--runs {runs} x {len(points)} sweep points")
+    tasks = []
+    for name, overrides in points.items():
+        config = gate_task_config(study, base, duration, None, overrides)
+        check_run_memory([config], runs, engine)
+        for run in range(runs):
+            tasks.append(RunTask(study=study, scenario=name, run=run,
+                                 seed=derive_seed(seed, base, run), config=config,
+                                 engine=engine))
     return tasks
 
 
@@ -90,7 +106,7 @@ def summarise_sweeps(records: Sequence[Mapping[str, Any]],
     for option, values in sweeps.items():
         rows = []
         for value in values:
-            runs = ok_records(records, point_name(option, value))
+            runs = ok_records(records, point_scenario(option, value))
             entry: dict[str, Any] = {"value": float(value), "runs": len(runs)}
             for key in _METRICS:
                 mean, ci = mean_ci95([r["scalars"].get(key) for r in runs], nonnegative=True)
