@@ -165,7 +165,7 @@ def accumulate_step(n: int, follower: np.ndarray, leader: np.ndarray, gap: np.nd
 
 
 @numba.njit(cache=True)
-def _lane_order(run, road, lane, x):  # pragma: no cover - compiled
+def _lane_key(run, road, lane, x):  # pragma: no cover - compiled
     n = x.size
     x_min, x_max = np.inf, -np.inf
     lane_min, lane_max, road_max = lane[0], lane[0], road[0]
@@ -183,30 +183,36 @@ def _lane_order(run, road, lane, x):  # pragma: no cover - compiled
         group = (run[k] * (road_max + 1) + road[k]) * n_lanes + (lane[k] - lane_min)
         group_max = max(group_max, group)
         key[k] = group * span + (x[k] - x_min)
-    order = np.argsort(key)
-    if (group_max + 1) * span >= 2.0 ** 52:
-        return order, False
-    for k in range(1, n):
+    return key, (group_max + 1) * span < 2.0 ** 52
+
+
+@numba.njit(cache=True)
+def _distinct_in_order(key, order):  # pragma: no cover - compiled
+    for k in range(1, order.size):
         if key[order[k]] == key[order[k - 1]]:
-            return order, False
-    return order, True
+            return False
+    return True
 
 
 def lane_order(run: np.ndarray, road: np.ndarray, lane: np.ndarray, x: np.ndarray,
                ids: np.ndarray) -> np.ndarray:
     """``np.lexsort((ids, x, lane, road, run))`` (int arrays, ``road`` codes from 0, float x).
 
-    One sort of a composite key (the (run, road, lane) group, then x within it); where two
-    keys are equal (the same x on one lane, or x closer than the key's resolution) the exact
-    lexsort decides, so the order is always lexsort's.
+    One sort of a composite key (the (run, road, lane) group, then x within it; numpy's sort,
+    three times faster than a compiled one for thousands of rows); where two keys are equal
+    (the same x on one lane, or x closer than the key's resolution) the exact lexsort decides,
+    so the order is always lexsort's.
     """
     if x.size < 2:
         return np.lexsort((ids, x, lane, road, run))
-    order, exact = _lane_order(np.ascontiguousarray(run, np.int64),
-                               np.ascontiguousarray(road, np.int64),
-                               np.ascontiguousarray(lane, np.int64),
-                               np.ascontiguousarray(x, np.float64))
-    return order if exact else np.lexsort((ids, x, lane, road, run))
+    key, fits = _lane_key(np.ascontiguousarray(run, np.int64),
+                          np.ascontiguousarray(road, np.int64),
+                          np.ascontiguousarray(lane, np.int64),
+                          np.ascontiguousarray(x, np.float64))
+    order = np.argsort(key)
+    if fits and _distinct_in_order(key, order):
+        return order
+    return np.lexsort((ids, x, lane, road, run))
 
 
 def leaders_in_order(order: np.ndarray, member: np.ndarray, run: np.ndarray,

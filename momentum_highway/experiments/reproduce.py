@@ -55,13 +55,17 @@ SIZES: Mapping[str, Mapping[str, Any]] = {
                      "duration": COMBINED_SCENARIOS["A"].duration},
         "access_gate": {"scenarios": ["A", "B", "C"], "runs": ACCESS_SCENARIOS["A"].paper_runs,
                         "duration": ACCESS_SCENARIOS["A"].duration},
-        "robustness": {"runs": 10, "duration": 1800.0},
-        # 6 runs x 1800 s per variant (the size at which issue 15's agreement criteria were
-        # set): SUMO's IDM at 0.2 s steps costs about 35 s per simulated hour, so the matrix
-        # keeps the whole reproduction within 30 minutes on 2 cores. SUMO's IDM runs target
-        # and cap (the actuations the engines disagreed under); hold, the authors' setting,
-        # runs where they ran it, on Krauss.
-        "engines": {"engines": ["batch", "sumo", "sumo-krauss"], "runs": 6, "duration": 1800.0,
+        # Beyond the paper, sized so the whole reproduction stays within 30 minutes on 2
+        # cores. The batch engine's cost is per distinct setup and frame, nearly flat in the
+        # number of runs stepped together: shorter runs, not fewer, are what saves time.
+        "robustness": {"runs": 10, "duration": 600.0},
+        # The engine matrix at 6 runs x 600 s per variant, for the same budget (SUMO's IDM at
+        # 0.2 s steps costs about 15 s per simulated hour; six short runs give tighter
+        # intervals than three long ones at that cost). ``validate-engines`` gives the 6 x
+        # 1800 s matrix at which issue 15's agreement criteria were measured. SUMO's IDM runs
+        # target and cap (the actuations the engines disagreed under); hold, the authors'
+        # setting, runs where they ran it, on Krauss.
+        "engines": {"engines": ["batch", "sumo", "sumo-krauss"], "runs": 6, "duration": 600.0,
                     "actuations": ["target", "cap", "hold"],
                     "actuations_of": {"sumo": ["target", "cap"], **_KRAUSS_ACTS}},
         "overtake": True,

@@ -567,7 +567,7 @@ def report_section(result: Mapping[str, Any], link: str) -> list[str]:
         failed = [c for c in crit["checks"] if not c["passed"]]
         ref = crit.get("reference", result["reference"])
         lines.append(f"- {e} against {ref}: {crit['passed']} of {crit['total']} agreement "
-                     "checks pass" + (": " + "; ".join(
+                     "checks pass" + ("; these fail: " + "; ".join(
                          f"{c['scenario']} {c['check']} ({_fmt(c['value']) if not isinstance(c['value'], dict) else c['value']})"
                          for c in failed) if failed else "") + ".")
     lines.append("")
