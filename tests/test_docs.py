@@ -197,7 +197,7 @@ def test_readme_commands_are_the_two_at_its_top():
     assert [b.code.strip() for b in first] == [
         "pip install -e . && momentum-highway overtake --leader hgv --follower car "
         "--out out/overtake",
-        'pip install -e ".[dev,dist,sumo]" && python -m pytest',
+        'pip install -e ".[dev,dist,sumo,rl]" && python -m pytest',
     ]
     assert text.index("```bash") < text.index("\n## ")
     # The second is what CI runs: the same install (CI adds --quiet), then the same tests.

@@ -110,6 +110,20 @@ def _max_excess(env: gym.Env, episodes: int) -> float:
     return worst
 
 
+@pytest.fixture
+def stock_idm_constants(monkeypatch):
+    """highway-env's own IDM constants on ``IDMVehicle``: ``intersection-v0``, built earlier in
+    the same process by another test, leaves COMFORT_ACC_MAX at 6 m/s^2, the traffic of these
+    episodes changes, and the largest excess becomes 0.59 m/s (the bound is measured on
+    stock traffic; docs/guide/learning-agents.md)."""
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    from momentum_highway.envs.vehicle import IDM_CONSTANTS
+
+    for name, value in IDM_CONSTANTS.items():
+        monkeypatch.setattr(IDMVehicle, name, value)
+
+
 def _random_episodes(episodes: int) -> None:
     unshielded = make_env(EnvOptions(config=SHORT, ego_mode="advice"))
     # The check can fail: advised only, the random ego does drive above its v*.
@@ -117,10 +131,10 @@ def _random_episodes(episodes: int) -> None:
     assert _max_excess(_shielded(SHORT), episodes) <= TOL
 
 
-def test_shielded_random_ego_stays_under_v_star():
+def test_shielded_random_ego_stays_under_v_star(stock_idm_constants):
     _random_episodes(20)
 
 
 @pytest.mark.slow
-def test_shielded_random_ego_stays_under_v_star_100_episodes():
+def test_shielded_random_ego_stays_under_v_star_100_episodes(stock_idm_constants):
     _random_episodes(100)
