@@ -530,7 +530,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("reproduce", help="every study, then report.md beside the paper's claims")
     p.add_argument("--size", default="quick", choices=["quick", "paper"],
-                   help="quick: a few minutes on 2 cores; paper: the paper's run counts "
+                   help="quick: about 25 minutes on 2 cores (highway engine); paper: the paper's run counts "
                         "(prints the expected time first)")
     _add_run_args(p)
     # None: the size's engine (highway for quick, the batch engine for paper).

@@ -1,9 +1,9 @@
 """``momentum-highway reproduce``: every study of the paper, then ``report.md``.
 
 Why two sizes: ``paper`` is what the paper ran (1000 runs x 1000 s per access scenario,
-100 runs x 3600 s per combined scenario), many core-hours; ``quick`` is sized, by measurement
-on a 2-core machine, to finish in a few minutes while still showing every effect the paper
-claims (with wide intervals). Before a ``paper`` run the expected wall time is printed from a
+100 runs x 3600 s per combined scenario) on the batch engine, 24 minutes on 2 cores; ``quick``
+is a few short runs on the highway-env engine itself (25 minutes on 2 cores, measured) that
+still show every effect the paper claims (with wide intervals). Before a ``paper`` run the expected wall time is printed from a
 short calibration run, so nobody starts a day-long job by accident. Every study resumes
 through the runner: rerunning the same command after an interruption only runs what is missing.
 """
@@ -28,7 +28,8 @@ __all__ = ["DEFAULT_ENGINE", "SIZES", "estimate_wall_time", "reproduce"]
 _KRAUSS_ACTS: Mapping[str, list[str]] = {"sumo-krauss": ["cap", "hold"]}
 
 SIZES: Mapping[str, Mapping[str, Any]] = {
-    # Measured on 2 cores: ~1 min access + ~2.5 min combined + ~15 s overtake/curves/report.
+    # Measured on 2 cores (highway engine): access 161 s, combined 321 s, robustness 629 s,
+    # engine matrix 330 s, 1523 s in all: the highway engine's cost, not the run counts.
     "quick": {
         "access": {"scenarios": ["A", "B", "C"], "runs": 6, "duration": 400.0},
         "combined": {"scenarios": list("ABCDEF"), "runs": 3, "duration": 600.0},
