@@ -286,6 +286,21 @@ def _print_evaluation(summary: dict) -> None:
           f"{fmt('return_per_episode')}")
 
 
+def _print_pairing(paired: dict) -> None:
+    def fmt(key: str, scale: float = 1.0) -> str:
+        entry = paired.get(key) or {}
+        value, ci = entry.get("mean_difference"), entry.get("ci95")
+        if value is None:
+            return "n/a"
+        return f"{value * scale:+.3g}" + (f" [{ci[0] * scale:+.3g}, {ci[1] * scale:+.3g}]"
+                                          if ci else "")
+
+    print(f"paired with {paired['policy']} ({paired['folder']}), {paired['pairs']} episodes, "
+          f"this - that: collisions/episode {fmt('ego_crashed')}, injury exposure self "
+          f"{fmt('ego_inj_self_s')} s/episode, others {fmt('ego_inj_other_s')} s/episode, "
+          f"mean speed {fmt('mean_speed_mps', 3.6)} km/h, return {fmt('return')}")
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from momentum_highway.rl.evaluate import evaluate
     from momentum_highway.rl.policies import parse_policy
@@ -293,8 +308,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     spec = parse_policy(args.policy)
     options = _env_options(args)
     summary = evaluate(args.out, options, spec, episodes=args.episodes, seed=args.seed,
-                       jobs=args.jobs or 1)
+                       jobs=args.jobs or 1, paired_with=args.paired_with)
     _print_evaluation(summary)
+    if "paired_with" in summary:
+        _print_pairing(summary["paired_with"])
     print(f"outputs in {args.out}: summary.json, runs.csv, manifest.json, evaluation.png, "
           f"per-episode files under {Path(args.out) / 'runs'}")
     return 0 if summary["n_failed"] == 0 else 1
@@ -556,6 +573,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=_positive_int, default=None,
                    help="worker processes (default 1); the numbers do not depend on it")
     p.add_argument("--out", required=True, help="output folder (reruns resume in it)")
+    p.add_argument("--paired-with", default=None, metavar="DIR",
+                   help="the --out folder of an earlier evaluate on the same --env and --seed: "
+                        "also report the per-episode differences to it, with 95 %% intervals")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("train", help="train a Stable-Baselines3 agent (dqn, ppo) with the "

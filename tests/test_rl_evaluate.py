@@ -99,6 +99,28 @@ def test_policies_see_the_same_traffic_and_resume(tmp_path):
     assert paired["pairs"] == 3 and paired["return"]["mean_difference"] is not None
 
 
+def test_paired_with_on_the_command_line(tmp_path, capsys):
+    base = ["evaluate", "--episodes", "3", "--config", SHORT, "--seed", "4"]
+    assert main([*base, "--policy", "idm", "--out", str(tmp_path / "idm")]) == 0
+    assert main([*base, "--policy", "random", "--out", str(tmp_path / "rnd"),
+                 "--paired-with", str(tmp_path / "idm")]) == 0
+    assert "paired with idm" in capsys.readouterr().out
+    paired = json.loads((tmp_path / "rnd" / "summary.json").read_text())["paired_with"]
+    idm, rnd = _rows(tmp_path / "idm"), _rows(tmp_path / "rnd")
+    by_seed = {r["seed"]: float(r["return"]) for r in idm}
+    diffs = [float(r["return"]) - by_seed[r["seed"]] for r in rnd]
+    assert paired["pairs"] == 3 and paired["policy"] == "idm"
+    assert paired["return"]["mean_difference"] == pytest.approx(sum(diffs) / 3)
+    # Another root seed is other traffic: refused in one line naming the flag.
+    code = main([*base[:-1], "5", "--policy", "random", "--out", str(tmp_path / "x"),
+                 "--paired-with", str(tmp_path / "idm")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "\n" not in err and "--paired-with" in err and "--seed 4" in err
+    assert main([*base, "--policy", "random", "--out", str(tmp_path / "y"),
+                 "--paired-with", str(tmp_path / "nothing")]) == 2
+    assert "no evaluation there" in capsys.readouterr().err
+
+
 def test_callable_policy(tmp_path, monkeypatch):
     (tmp_path / "my_policies.py").write_text("def slow_down(obs):\n    return 4  # SLOWER\n\n\n"
                                              "def speed_up(obs):\n    return 3  # FASTER\n")

@@ -1,5 +1,6 @@
-"""The speed shield: its rules on hand-made states, and on random-policy episodes the shielded
-ego never exceeds the v* in force by more than the tolerance."""
+"""The speed shield: its rules on hand-made states, and on random-policy episodes, frame by
+frame, the capped and shielded ego never drives itself above its v* and ends every control
+step within the tolerance of it, whatever IDM constants the process holds."""
 
 from __future__ import annotations
 
@@ -9,11 +10,19 @@ import numpy as np
 import pytest
 
 from momentum_highway.envs.wrappers import MassAssignment, MomentumSpeedControl
+from momentum_highway.envs.wrappers.hooks import scene_hooks
+from momentum_highway.envs.wrappers.speed import comfort_limits
 from momentum_highway.rl.envs import EnvOptions, make_env
-from momentum_highway.rl.shield import SpeedShield, shield_acceleration, shield_meta_action
+from momentum_highway.rl.shield import (
+    SpeedShield,
+    ego_cap,
+    shield_acceleration,
+    shield_meta_action,
+)
 
 TOL = 0.5
-SHORT = {"duration": 10}
+SHORT_FREQUENCY = 5  # highway-fast-v0's simulation frequency (Hz)
+SHORT = {"duration": 10, "simulation_frequency": SHORT_FREQUENCY}
 
 
 @pytest.mark.parametrize(("action", "speed", "v_star", "expected"), [
@@ -92,49 +101,83 @@ def test_refuses_without_cap_mode_and_unsupported_actions():
         _shielded({"action": {"type": "DiscreteAction"}})
 
 
-def _max_excess(env: gym.Env, episodes: int) -> float:
-    """Largest speed - (v* in force during the step) after any step of random episodes."""
-    worst = -np.inf
-    for episode in range(episodes):
-        _, info = env.reset(seed=episode)
-        env.action_space.seed(episode)
-        agents = info["momentum"]["agents"]
-        cap = min(agents["reference_speed"][0], env.unwrapped.vehicle.v_max)
-        done = False
-        while not done:
-            _, _, terminated, truncated, info = env.step(env.action_space.sample())
-            agents = info["momentum"]["agents"]
-            worst = max(worst, float(agents["speed"][0] - cap))
-            cap = min(agents["reference_speed"][0], env.unwrapped.vehicle.v_max)
-            done = terminated or truncated
-    return worst
+class FrameLog:
+    """Per simulation frame of the ego: its speed before and after the frame, the cap
+    min(v*, v_max) in force during it, its braking limit b, and whether it had crashed."""
+
+    def __init__(self, env: gym.Env) -> None:
+        self.env, self.rows, self.step_ends = env, [], []
+        hooks = scene_hooks(env)
+        hooks.before_frame.append(self._before)
+        hooks.frame.append(self._after)
+
+    def _before(self) -> None:
+        ego = self.env.unwrapped.vehicle
+        self._pending = (float(ego.speed), ego_cap(ego), comfort_limits(ego)[0])
+
+    def _after(self) -> None:
+        ego = self.env.unwrapped.vehicle
+        self.rows.append((*self._pending, float(ego.speed), bool(ego.crashed)))
+
+    def run(self, episodes: int) -> np.ndarray:
+        """Random-policy episodes; rows (speed before, cap, b, speed after, crashed)."""
+        for episode in range(episodes):
+            self.env.reset(seed=episode)
+            self.env.action_space.seed(episode)
+            done = False
+            while not done:
+                *_, terminated, truncated, _ = self.env.step(self.env.action_space.sample())
+                self.step_ends.append(len(self.rows) - 1)
+                done = terminated or truncated
+        return np.array(self.rows, dtype=float)
 
 
-@pytest.fixture
-def stock_idm_constants(monkeypatch):
-    """highway-env's own IDM constants on ``IDMVehicle``: ``intersection-v0``, built earlier in
-    the same process by another test, leaves COMFORT_ACC_MAX at 6 m/s^2, the traffic of these
-    episodes changes, and the largest excess becomes 0.59 m/s (the bound is measured on
-    stock traffic; docs/guide/learning-agents.md)."""
+@pytest.fixture(params=["stock", "intersection"])
+def idm_constants(request, monkeypatch):
+    """highway-env's IDM constants as shipped, and as ``intersection-v0`` leaves them
+    process-wide once it has built a scene (COMFORT_ACC_MAX 6, COMFORT_ACC_MIN -3): the
+    traffic, and so every v* drop the ego meets, differs; the guarantee must not."""
     from highway_env.vehicle.behavior import IDMVehicle
 
     from momentum_highway.envs.vehicle import IDM_CONSTANTS
 
     for name, value in IDM_CONSTANTS.items():
         monkeypatch.setattr(IDMVehicle, name, value)
+    if request.param == "intersection":
+        monkeypatch.setattr(IDMVehicle, "COMFORT_ACC_MAX", 6.0)
+        monkeypatch.setattr(IDMVehicle, "COMFORT_ACC_MIN", -3.0)
+    return request.param
 
 
-def _random_episodes(episodes: int) -> None:
-    unshielded = make_env(EnvOptions(config=SHORT, ego_mode="advice"))
-    # The check can fail: advised only, the random ego does drive above its v*.
-    assert _max_excess(unshielded, episodes) > TOL
-    assert _max_excess(_shielded(SHORT), episodes) <= TOL
+def _random_episodes(episodes: int, action: str = "DiscreteMetaAction") -> None:
+    config = {**SHORT, "action": {"type": action}}
+    unshielded = FrameLog(make_env(EnvOptions(config=config, ego_mode="advice"))).run(episodes)
+    # The check can fail: advised only, the random ego does drive itself above its v*.
+    rose = unshielded[:, 3] > unshielded[:, 0]
+    assert (unshielded[rose, 3] - unshielded[rose, 1]).max() > TOL
+
+    log = FrameLog(make_env(EnvOptions(config=config, ego_mode="cap", shield=True)))
+    frames = log.run(episodes)
+    before, cap, b, after, crashed = frames.T
+    live = crashed == 0
+    dt = 1.0 / SHORT_FREQUENCY
+    # Every frame: the ego ends at most at its cap, or, above it after v* dropped at a tick,
+    # at least b * dt slower than it began; it never speeds up past its cap.
+    assert np.all(after[live] <= np.maximum(cap[live], before[live] - b[live] * dt) + 1e-9)
+    # Every control step ends within the tolerance of the cap in force.
+    ends = frames[log.step_ends]
+    assert np.all(ends[:, 3] - ends[:, 1] <= TOL)
+    assert (after - cap).max() > TOL  # the cap does drop below the ego at ticks
 
 
-def test_shielded_random_ego_stays_under_v_star(stock_idm_constants):
+def test_shielded_random_ego_stays_under_v_star(idm_constants):
     _random_episodes(20)
 
 
+def test_shielded_continuous_ego_stays_under_v_star(idm_constants):
+    _random_episodes(10, "ContinuousAction")
+
+
 @pytest.mark.slow
-def test_shielded_random_ego_stays_under_v_star_100_episodes(stock_idm_constants):
+def test_shielded_random_ego_stays_under_v_star_100_episodes(idm_constants):
     _random_episodes(100)

@@ -22,8 +22,11 @@ Per episode (``runs.csv``), SI units:
 * ``behind_ttc_conflicts``, ``behind_min_ttc_s``: the vehicles following the ego (conflict
   events with the ego as leader); their min TTC is that of their conflict events, so it is
   empty when none came under TTC*;
-* ``max_speed_above_vstar_mps``: the largest amount by which the ego's speed after a step
-  exceeded the v* in force during the step (its cap min(v*, v_max)); ``shield_interventions``.
+* ``max_speed_above_vstar_mps``: the largest amount by which the ego's speed after a
+  simulation frame exceeded the cap min(v*, v_max) in force during the frame (v* dropping at
+  a control tick below the ego's speed counts); ``max_rise_above_vstar_mps``: the same over
+  the frames in which the ego sped up, i.e. how far above its cap its own driving took it
+  (under ``ego_mode="cap"`` at most 0, up to rounding); ``shield_interventions``.
 
 ``summary.json`` pools the episodes with 95 % intervals: a t interval for per-episode means,
 a percentile bootstrap over episodes (2000 resamples, fixed generator) for rates per distance
@@ -43,6 +46,7 @@ import numpy as np
 from momentum_highway.experiments.runner import (
     RunResult,
     RunTask,
+    load_records,
     make_tasks,
     run_experiment,
     write_json_atomic,
@@ -53,7 +57,8 @@ from momentum_highway.rl.envs import EnvOptions, is_momentum_env, make_env
 from momentum_highway.rl.policies import PolicySpec, load_policy
 from momentum_highway.rl.shield import ego_cap
 
-__all__ = ["EPISODE_SCENARIO", "STUDY", "evaluate", "paired_differences", "plot_arms",
+__all__ = ["EPISODE_SCENARIO", "STUDY", "evaluate", "load_baseline", "paired_differences",
+           "plot_arms",
            "run_episode", "summarise_episodes"]
 
 STUDY = "evaluate"
@@ -63,15 +68,23 @@ BOOTSTRAP_RESAMPLES = 2000
 
 
 class EpisodeMonitor:
-    """Per simulation frame: the ego's distance, crashes of the ego and of the others."""
+    """Per simulation frame: the ego's distance, crashes of the ego and of the others, and
+    the ego's speed against the cap min(v*, v_max) in force during the frame (the one set
+    before the frame: a control tick at the frame's end only acts on the next)."""
 
     def __init__(self, env) -> None:
         from momentum_highway.envs.wrappers.hooks import scene_hooks
 
         self.base = env.unwrapped
         self.dt = 1.0 / self.base.config["simulation_frequency"]
-        scene_hooks(env).frame.append(self.on_frame)
+        hooks = scene_hooks(env)
+        hooks.before_frame.append(self.before_frame)
+        hooks.frame.append(self.on_frame)
         self.begin()
+
+    def before_frame(self) -> None:
+        ego = self.base.vehicle
+        self._cap_speed = None if ego is None else (ego_cap(ego), float(ego.speed))
 
     def begin(self) -> None:
         self.time = 0.0
@@ -79,6 +92,9 @@ class EpisodeMonitor:
         self.ego_crashed = False
         self.other_collisions = 0
         self._crashed: list = []  # vehicles seen crashed (kept alive: no id reuse)
+        self._cap_speed: tuple[float, float] | None = None
+        self.max_above_cap = -math.inf
+        self.max_rise_above_cap = -math.inf
 
     def on_frame(self) -> None:
         base = self.base
@@ -86,6 +102,12 @@ class EpisodeMonitor:
         self.time += self.dt
         if ego is not None:
             self.distance += max(float(ego.speed), 0.0) * self.dt
+        if ego is not None and self._cap_speed is not None and math.isfinite(self._cap_speed[0]):
+            cap, speed_before = self._cap_speed
+            excess = float(ego.speed) - cap
+            self.max_above_cap = max(self.max_above_cap, excess)
+            if float(ego.speed) > speed_before:
+                self.max_rise_above_cap = max(self.max_rise_above_cap, excess)
         agents = list(base.controlled_vehicles)
         new = [v for v in base.road.vehicles if v.crashed
                and not any(v is c for c in self._crashed)]
@@ -101,6 +123,10 @@ class EpisodeMonitor:
         if ego is not None and ego.crashed:
             self.ego_crashed = True
         self.other_collisions += math.ceil(len(new_others) / 2)
+
+
+def _finite_or_none(value: float) -> float | None:
+    return value if math.isfinite(value) else None
 
 
 def _safety_source(env) -> tuple[Any, int]:
@@ -148,16 +174,13 @@ def run_episode(task: RunTask) -> RunResult:
         env.action_space.seed(task.seed)
         monitor.begin()
         base = env.unwrapped
-        total_reward, steps, excess = 0.0, 0, -math.inf
+        total_reward, steps = 0.0, 0
         interventions, done = 0, False
         while not done:
-            cap = ego_cap(base.vehicle)
             obs, reward, terminated, truncated, info = env.step(policy(obs))
             total_reward += float(np.sum(reward))
             steps += 1
             interventions += int(bool(info.get("shield", False)))
-            if math.isfinite(cap):
-                excess = max(excess, float(base.vehicle.speed) - cap)
             done = bool(terminated or truncated)
         safety, ego_id = _safety_source(env)
         ego = base.vehicle
@@ -173,7 +196,8 @@ def run_episode(task: RunTask) -> RunResult:
             "return": total_reward,
             "ego_crashed": int(monitor.ego_crashed or bool(ego.crashed)),
             "other_collisions": monitor.other_collisions,
-            "max_speed_above_vstar_mps": excess if math.isfinite(excess) else None,
+            "max_speed_above_vstar_mps": _finite_or_none(monitor.max_above_cap),
+            "max_rise_above_vstar_mps": _finite_or_none(monitor.max_rise_above_cap),
             "shield_interventions": interventions,
         }
         scalars.update(_ego_safety(safety, ego_id))
@@ -210,6 +234,12 @@ def _bootstrap_ratio(num: np.ndarray, den: np.ndarray, scale: float
 
 def _entry(value, interval, unit: str) -> dict[str, Any]:
     return {"value": value, "ci95": interval, "unit": unit}
+
+
+def _largest(runs: Sequence[Mapping[str, Any]], key: str) -> dict[str, Any]:
+    values = _values(runs, key)
+    return {"max": float(np.nanmax(values)) if np.isfinite(values).any() else None,
+            "unit": "m/s"}
 
 
 def summarise_episodes(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
@@ -250,11 +280,30 @@ def summarise_episodes(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         "mean_speed": mean("mean_speed_mps", "m/s"),
         "distance_per_episode": mean("distance_m", "m"),
         "return_per_episode": mean("return", "per episode", nonneg=False),
-        "max_speed_above_vstar": {"max": float(np.nanmax(_values(
-            runs, "max_speed_above_vstar_mps"))) if np.isfinite(_values(
-                runs, "max_speed_above_vstar_mps")).any() else None, "unit": "m/s"},
+        "max_speed_above_vstar": _largest(runs, "max_speed_above_vstar_mps"),
+        "max_rise_above_vstar": _largest(runs, "max_rise_above_vstar_mps"),
         "shield_interventions_per_episode": mean("shield_interventions", "per episode"),
     }
+
+
+def load_baseline(folder: str | Path, env_id: str, seed: int
+                  ) -> tuple[str, list[dict[str, Any]]]:
+    """The policy label and successful episodes of the evaluation in ``folder``, checked to
+    pair with an evaluation of ``env_id`` under root seed ``seed`` (ValueError otherwise)."""
+    import json
+
+    path = Path(folder) / "summary.json"
+    try:
+        other = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        raise ValueError(f"--paired-with {folder}: no evaluation there (no readable "
+                         "summary.json); give the --out folder of an earlier evaluate") from None
+    if other.get("env") != env_id or other.get("root_seed") != seed:
+        raise ValueError(f"--paired-with {folder} was evaluated on {other.get('env')} with "
+                         f"--seed {other.get('root_seed')}; pairing needs the same --env and "
+                         f"--seed (here {env_id}, --seed {seed})")
+    runs = [r for r in load_records(folder) if r.get("status") == "ok"]
+    return str(other.get("policy")), runs
 
 
 def paired_differences(runs_a: Sequence[Mapping[str, Any]], runs_b: Sequence[Mapping[str, Any]],
@@ -315,16 +364,21 @@ def plot_arms(summaries: Mapping[str, Mapping[str, Any]], path: str | Path):
 
 
 def evaluate(out: str | Path, options: EnvOptions, policy: PolicySpec, *, episodes: int = 20,
-             seed: int = 0, jobs: int | None = 1, progress: bool = True) -> dict[str, Any]:
+             seed: int = 0, jobs: int | None = 1, progress: bool = True,
+             paired_with: str | Path | None = None) -> dict[str, Any]:
     """Evaluate ``policy`` for ``episodes`` seeded episodes; write ``summary.json``,
     ``runs.csv``, ``manifest.json`` and ``evaluation.png`` into ``out``; return the summary.
 
     Episodes already in ``out`` with the same seed, env and policy are kept (resume).
+    ``paired_with``: the folder of another evaluation on the same env with the same seed;
+    ``summary["paired_with"]`` then holds the per-episode differences this - that
+    (:func:`paired_differences`).
     """
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"--episodes must be an integer >= 1 (got {episodes!r})")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"--seed must be an integer >= 0 (got {seed!r})")
+    baseline = None if paired_with is None else load_baseline(paired_with, options.env_id, seed)
     out = Path(out)
     t0 = time.perf_counter()
     config = {"env": options.to_json(), "policy": policy.to_json()}
@@ -343,6 +397,10 @@ def evaluate(out: str | Path, options: EnvOptions, policy: PolicySpec, *, episod
                      if r.get("status") != "ok"][:5],
         **summarise_episodes(ok),
     }
+    if baseline is not None:
+        label, runs = baseline
+        summary["paired_with"] = {"folder": str(paired_with), "policy": label,
+                                  **paired_differences(runs, ok)}
     figure = plot_arms({policy.label: summary}, out / "evaluation.png")
     summary["figures"] = [figure.name]
     summary["wall_time_s"] = time.perf_counter() - t0

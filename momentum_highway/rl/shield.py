@@ -1,10 +1,11 @@
 """The speed advice as a shield: the ego's own action cannot take it above its v*.
 
-``MomentumSpeedControl(ego="cap")`` already caps the ego's speed in the vehicle model (its
-``MAX_SPEED`` and target speed are v*). :class:`SpeedShield` adds the cap to the *actions*, so
-the agent sees which actions were changed (``info["shield"]``) and a learner is never
-rewarded for an action it could not take. With v* the ego's cap, min(its v*, its v_max), and
-``tolerance`` (m/s, default 0.5):
+``MomentumSpeedControl(ego="cap")`` already caps the ego's speed in the vehicle model, at
+every frame: its target speed is lowered to its cap and its acceleration bounded so that no
+action takes it past the cap within a frame (``SpeedPolicy.actuate``). :class:`SpeedShield`
+adds the cap to the *actions*, so the agent sees which actions were changed
+(``info["shield"]``) and a learner is never credited for an action it could not take. With
+v* the ego's cap, min(its v*, its v_max), and ``tolerance`` (m/s, default 0.5):
 
 * ``DiscreteMetaAction`` (highway-env's default): at or above v* (speed >= v*), FASTER becomes
   IDLE; above v* + tolerance, every action becomes SLOWER (a lane change is refused while the
@@ -15,10 +16,11 @@ rewarded for an action it could not take. With v* the ego's cap, min(its v*, its
   Steering is untouched.
 
 :func:`shield_meta_action` and :func:`shield_acceleration` are the rules on their own, for
-hand-made states. The guarantee the tests check, on random-policy episodes: after every
-policy step the ego's speed is at most the v* in force during that step + ``tolerance``. v*
-itself may drop at a control tick (a slower vehicle comes into range) below the speed the ego
-has; the ego then brakes towards it from the next step on.
+hand-made states. The guarantee the tests check, frame by frame on random-policy episodes
+whatever IDM constants the process holds: the ego never speeds up past the v* in force
+(after a frame its speed is at most max(v*, its speed before - b dt), b its comfortable
+braking), and every control step ends at most ``tolerance`` above v*. v* itself may drop at
+a control tick below the speed the ego has; the ego then brakes at least at b.
 """
 
 from __future__ import annotations

@@ -35,34 +35,69 @@ ARMS: dict[str, dict[str, Any] | None] = {
 }
 
 
-def run_study(out: str | Path, *, seeds: int = 1, timesteps: int = 2000, episodes: int = 30,
-              eval_seed: int = 0, env_id: str = "highway-fast-v0") -> dict[str, Any]:
+def _study_task(out: Path, arm: str, seed: int, timesteps: int, episodes: int,
+                eval_seed: int, env_id: str, progress: bool) -> str:
+    """One unit of the study: the IDM ego's evaluation, or one arm's training seed trained
+    and evaluated (each resumes in its own folder)."""
+    extra = ARMS[arm]
+    if extra is None:
+        evaluate(out / arm, EnvOptions(env_id=env_id), PolicySpec("idm"), episodes=episodes,
+                 seed=eval_seed, jobs=1, progress=progress)
+        return arm
     from momentum_highway.rl.train import train
+
+    train(out / arm / f"seed_{seed}", EnvOptions(env_id=env_id, **extra), algo="dqn",
+          timesteps=timesteps, seed=seed, eval_episodes=episodes, eval_seed=eval_seed,
+          progress=progress)
+    return f"{arm} seed {seed}"
+
+
+def run_study(out: str | Path, *, seeds: int = 1, timesteps: int = 2000, episodes: int = 30,
+              eval_seed: int = 0, env_id: str = "highway-fast-v0",
+              jobs: int = 1) -> dict[str, Any]:
+    """Run (or resume) the study in ``out``; ``jobs`` trainings at a time, each in its own
+    process (every training and evaluation is seeded on its own, so the numbers do not depend
+    on ``jobs``)."""
+    for name, value in (("--seeds", seeds), ("--timesteps", timesteps),
+                        ("--episodes", episodes), ("--jobs", jobs)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be an integer >= 1 (got {value!r})")
+    from tqdm.auto import tqdm
 
     out = Path(out)
     t0 = time.perf_counter()
-    runs: dict[str, list] = {}
-    evaluate(out / "idm", EnvOptions(env_id=env_id), PolicySpec("idm"), episodes=episodes,
-             seed=eval_seed, jobs=1)
-    runs["idm"] = [r for r in load_records(out / "idm") if r.get("status") == "ok"]
-    per_seed: dict[str, list] = {}
-    for seed in range(seeds):
-        for arm, extra in ARMS.items():
-            if extra is None:
-                continue
-            folder = out / arm / f"seed_{seed}"
-            train(folder, EnvOptions(env_id=env_id, **extra), algo="dqn", timesteps=timesteps,
-                  seed=seed, eval_episodes=episodes, eval_seed=eval_seed)
-            ok = [r for r in load_records(folder / "evaluation") if r.get("status") == "ok"]
-            runs.setdefault(arm, []).extend(ok)
-            per_seed.setdefault(arm, []).append(summarise_episodes(ok))
+    # Seed 0 of every arm first, so a study stopped early has every arm.
+    units = [("idm", 0)] + [(arm, seed) for seed in range(seeds)
+                            for arm, extra in ARMS.items() if extra is not None]
+    args = [(out, arm, seed, timesteps, episodes, eval_seed, env_id) for arm, seed in units]
+    with tqdm(total=len(units), desc="study", unit="model") as bar:
+        if jobs == 1:
+            for a in args:
+                bar.set_postfix_str(_study_task(*a, True))
+                bar.update()
+        else:
+            import concurrent.futures
+            import multiprocessing
+
+            with concurrent.futures.ProcessPoolExecutor(
+                    max_workers=min(jobs, len(units)),
+                    mp_context=multiprocessing.get_context("spawn")) as pool:
+                for done in concurrent.futures.as_completed(
+                        [pool.submit(_study_task, *a, False) for a in args]):
+                    bar.set_postfix_str(done.result())
+                    bar.update()
+    runs = finished_arms(out)
+    per_seed = {arm: [summarise_episodes(
+        [r for r in load_records(out / arm / f"seed_{seed}" / "evaluation")
+         if r.get("status") == "ok"]) for seed in range(seeds)]
+        for arm, extra in ARMS.items() if extra is not None}
     summaries = {arm: summarise_episodes(r) for arm, r in runs.items()}
     paired = {arm: paired_differences(runs["idm"], r) for arm, r in runs.items() if arm != "idm"}
     figure = plot_arms(summaries, out / "study.png")
     doc = {"size": {"seeds": seeds, "timesteps": timesteps, "episodes": episodes},
-           "env": env_id, "arms": {a: ARMS[a] for a in runs}, "summaries": summaries,
+           "env": env_id, "arms": {a: ARMS.get(a) for a in runs}, "summaries": summaries,
            "per_seed": per_seed, "paired_vs_idm": paired, "figures": [figure.name],
-           "wall_time_s": time.perf_counter() - t0}
+           "wall_time_s": time.perf_counter() - t0, "jobs": jobs}
     write_json_atomic(doc, out / "study.json")
     return doc
 
@@ -121,6 +156,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=1)
     parser.add_argument("--timesteps", type=int, default=2000)
     parser.add_argument("--episodes", type=int, default=30)
+    parser.add_argument("--jobs", type=int, default=1,
+                        help="trainings at a time, one process each (numbers do not depend "
+                             "on it)")
     parser.add_argument("--table", action="store_true",
                         help="only print the table of the arms finished so far in --out")
     args = parser.parse_args(argv)
@@ -128,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
         print(markdown_table(args.out))
         return 0
     doc = run_study(args.out, seeds=args.seeds, timesteps=args.timesteps,
-                    episodes=args.episodes)
+                    episodes=args.episodes, jobs=args.jobs)
     print(f"study done in {doc['wall_time_s']:.0f} s: {Path(args.out) / 'study.json'}")
     return 0
 

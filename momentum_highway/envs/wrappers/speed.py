@@ -107,28 +107,51 @@ class SpeedPolicy:
 
     def actuate(self, vehicles: list, is_ego: list[bool], dt: float) -> None:
         """Before every frame, once the vehicles have chosen their actions: under ``cap`` and
-        ``hold``, bound each compliant vehicle's acceleration for the frame by v*.
+        ``hold``, bound each compliant vehicle's acceleration for the frame by v*; under
+        ``ego="cap"``, bound the agents' by ``cap`` (their cap min(v*, v_max)), so no action
+        of theirs, discrete or continuous, takes them above it within a frame.
 
         Works on any highway-env vehicle class, since every one stores what it will apply in
         ``action["acceleration"]`` before the road steps it; its own limits (b, a_max) come
-        from :func:`comfort_limits`. One vectorised call per set of limits.
+        from :func:`comfort_limits`. One vectorised call per mode and set of limits.
         """
-        if self.actuation == "target":
-            return
-        groups: dict[tuple[float, float], list] = {}
+        groups: dict[tuple[str, float, float], list] = {}
         for veh, ego in zip(vehicles, is_ego, strict=True):
-            if ego or not getattr(veh, "compliant", False) or veh.crashed:
+            if veh.crashed:
                 continue
+            if ego:
+                if self.ego != "cap":
+                    continue
+                mode = "cap"
+            elif self.actuation == "target" or not getattr(veh, "compliant", False):
+                continue
+            else:
+                mode = self.actuation
             action = getattr(veh, "action", None)
-            if isinstance(action, dict) and "acceleration" in action:
-                groups.setdefault(comfort_limits(veh), []).append(veh)
-        for (b, a_max), group in groups.items():
+            ref = getattr(veh, "reference_speed", None)
+            if (isinstance(action, dict) and "acceleration" in action and ref is not None
+                    and not np.isnan(ref)):
+                cap = min(float(ref), float(veh.v_max)) if ego else float(ref)
+                groups.setdefault((mode, *comfort_limits(veh)), []).append((veh, cap))
+        for (mode, b, a_max), members in groups.items():
+            group = [veh for veh, _ in members]
+            commanded = [self._commanded(v) for v in group]
             acc = actuated_acceleration(
-                self.actuation, [float(v.action["acceleration"]) for v in group],
-                [v.speed for v in group], [v.reference_speed for v in group], dt,
+                mode, commanded, [v.speed for v in group], [cap for _, cap in members], dt,
                 decel_limit=b, accel_limit=a_max)
-            for veh, a in zip(group, acc.tolist(), strict=True):
+            for veh, own, a in zip(group, commanded, acc.tolist(), strict=True):
                 veh.action["acceleration"] = a
+                veh.momentum_bounded_action = (veh.action, own)
+
+    @staticmethod
+    def _commanded(veh) -> float:
+        """The acceleration the vehicle's model or agent commanded for this frame. A
+        continuous action's dict lasts a whole policy period; once bounded here, its own value
+        is the one kept beside it, so a bound applies to one frame only."""
+        bounded = getattr(veh, "momentum_bounded_action", None)
+        if bounded is not None and bounded[0] is veh.action:
+            return bounded[1]
+        return float(veh.action["acceleration"])
 
     @staticmethod
     def _cap_agent(veh, ref: float) -> None:
@@ -167,7 +190,11 @@ class MomentumSpeedControl(MomentumWrapper):
       a_max)), a carrying the model's leader term.
 
     ``ego``: ``"advice"`` (default) reports the agents' v* in ``info["momentum"]`` only;
-    ``"cap"`` also caps each agent's speed at its v*; ``"none"`` leaves the agents out.
+    ``"cap"`` also caps each agent's speed at its cap min(v*, v_max), at every frame and
+    for any action: its target speed is lowered to the cap and its acceleration bounded as
+    under ``speed_actuation="cap"`` (it never accelerates past the cap within a frame; above
+    it, after v* dropped at a tick, it brakes at least at b); ``"none"`` leaves the agents
+    out.
 
     Masses come from :class:`MassAssignment`, which must wrap the same env (inside or outside
     this wrapper). Adds ``info["momentum"]`` (see ``momentum_highway.envs.wrappers.layer``).
