@@ -194,6 +194,9 @@ def test_reproduce_report_mentions_every_claim(access_summary, combined_cli, bas
     # The gate-level engine beside the highway engine, paired over the runs both have.
     assert "traffic engine beside the gate-level engine" in report
     assert "## Robustness: where the paper stops" in report
+    # The size's sweep engine (batch) unless --engine is given: the highway engine ran the rest.
+    assert "runs per point on the **batch** engine" in report
+    assert json.loads((base / "robustness" / "summary.json").read_text())["engine"] == "batch"
     assert "- **mass_misreport**: heavy vehicles (class III) make up" in report
     assert "](robustness/robustness.png)" in report
     assert "| C | admitted_share_I |" in report and "(2) |" in report

@@ -28,8 +28,6 @@ __all__ = ["DEFAULT_ENGINE", "SIZES", "estimate_wall_time", "reproduce"]
 _KRAUSS_ACTS: Mapping[str, list[str]] = {"sumo-krauss": ["cap", "hold"]}
 
 SIZES: Mapping[str, Mapping[str, Any]] = {
-    # Measured on 2 cores (highway engine): access 161 s, combined 321 s, robustness 629 s,
-    # engine matrix 330 s, 1523 s in all: the highway engine's cost, not the run counts.
     "quick": {
         "access": {"scenarios": ["A", "B", "C"], "runs": 6, "duration": 400.0},
         "combined": {"scenarios": list("ABCDEF"), "runs": 3, "duration": 600.0},
@@ -37,15 +35,18 @@ SIZES: Mapping[str, Mapping[str, Any]] = {
         # baseline of how much of each access number is the controller and how much traffic.
         "access_gate": {"scenarios": ["A", "B", "C"], "runs": ACCESS_SCENARIOS["A"].paper_runs,
                         "duration": ACCESS_SCENARIOS["A"].duration},
-        # Every robustness option swept on combined D (paired seeds), beyond the paper.
-        "robustness": {"runs": 2, "duration": 600.0},
+        # Every robustness option swept on combined D (paired seeds), beyond the paper: the
+        # paper size's sweep, on the batch engine (unless --engine is given), where it takes
+        # a minute and a half; on the highway engine 2 runs per point took 629 s.
+        "robustness": {"runs": 10, "duration": 600.0, "engine": "batch"},
         # The combined study again on the other engines (those installed) and under every
         # speed actuation (the matrix), paired with the size's own combined runs: do the
         # paper's conclusions hold in every simulator, and which depend on the actuation?
         # (The size's highway runs take part with their own actuation, target; the other
         # engines run every actuation, in seconds per run.)
         "engines": {"engines": ["highway", "batch", "sumo", "sumo-krauss"], "runs": 3,
-                    "actuations": ["target", "cap", "hold"], "actuations_of": _KRAUSS_ACTS},
+                    "actuations": ["target", "cap", "hold"],
+                    "actuations_of": {"sumo": ["target", "cap"], **_KRAUSS_ACTS}},
         "overtake": True,
         "curves": True,
     },
@@ -59,7 +60,7 @@ SIZES: Mapping[str, Mapping[str, Any]] = {
         # Beyond the paper, sized so the whole reproduction stays within 30 minutes on 2
         # cores. The batch engine's cost is per distinct setup and frame, nearly flat in the
         # number of runs stepped together: shorter runs, not fewer, are what saves time.
-        "robustness": {"runs": 10, "duration": 600.0},
+        "robustness": {"runs": 10, "duration": 600.0, "engine": "batch"},
         # The engine matrix at 6 runs x 600 s per variant, for the same budget (SUMO's IDM at
         # 0.2 s steps costs about 15 s per simulated hour; six short runs give tighter
         # intervals than three long ones at that cost). ``validate-engines`` gives the 6 x
@@ -168,6 +169,7 @@ def reproduce(out: str | os.PathLike, size: str = "quick", jobs: int | None = No
 
     if size not in SIZES:
         raise ValueError(f"unknown size {size!r}; allowed: {', '.join(SIZES)}")
+    engine_given = engine is not None
     engine = check_engine(engine or DEFAULT_ENGINE[size])
     plan = copy.deepcopy(dict(SIZES[size]))
     for key, value in (sizes or {}).items():
@@ -233,9 +235,11 @@ def reproduce(out: str | os.PathLike, size: str = "quick", jobs: int | None = No
         from momentum_highway.experiments.robustness import SWEEPS, run_robustness
 
         sweeps = {o: SWEEPS[o] for o in rob.get("options", SWEEPS)}
+        # The size's own engine for the sweep, unless the caller chose one for everything.
+        rob_engine = engine if engine_given else check_engine(rob.get("engine", engine))
         stage("robustness", lambda: run_robustness(
             base / "robustness", sweeps=sweeps, runs=int(rob["runs"]),
-            duration=float(rob["duration"]), jobs=jobs, seed=seed, engine=engine,
+            duration=float(rob["duration"]), jobs=jobs, seed=seed, engine=rob_engine,
             scheduler=scheduler, progress=progress))
     cross = plan.get("engines")
     if cross and comb:

@@ -328,9 +328,12 @@ def build_report(out_dir: str | os.PathLike) -> Path:
         lines += report_section(engines, "engines/validation.md")
     rob = _load(base / "robustness" / "summary.json")
     if rob:
+        rob_engine = str(rob.get("engine", "highway"))
         lines += ["## Robustness: where the paper stops", "",
                   f"Each option swept on {rob.get('study')} scenario {rob.get('base_scenario')} "
-                  f"({rob.get('runs_per_point')} runs per point, every point with the base "
+                  f"({rob.get('runs_per_point')} runs per point on the "
+                  f"{_ENGINE_WORDS.get(rob_engine, f'**{rob_engine}** engine')}, "
+                  "every point with the base "
                   "scenario's seeds, so the sweep is paired); everything else at the paper's "
                   "values.", ""]
         for option, text in rob.get("findings", {}).items():

@@ -336,9 +336,11 @@ FIGURE_PANELS: tuple[tuple[str, str], ...] = (
 )
 
 
-def plot_arms(summaries: Mapping[str, Mapping[str, Any]], path: str | Path):
+def plot_arms(summaries: Mapping[str, Mapping[str, Any]], path: str | Path,
+              per_model: Mapping[str, Sequence[Mapping[str, Any]]] | None = None):
     """One panel per measure of :data:`FIGURE_PANELS`, one point with its 95 % interval per
-    arm (policy); returns the path written."""
+    arm (policy), and beside it, hollow, the value of each model of the arm in ``per_model``
+    (its training seeds: the spread the pooled interval does not show); returns the path."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -353,10 +355,18 @@ def plot_arms(summaries: Mapping[str, Mapping[str, Any]], path: str | Path):
             if value is None:
                 continue
             err = None if ci is None else [[value - ci[0]], [ci[1] - value]]
-            ax.errorbar([i], [value], yerr=err, fmt="o", capsize=4)
+            line = ax.errorbar([i], [value], yerr=err, fmt="o", capsize=4)
+            models = [(m.get(key) or {}).get("value") for m in (per_model or {}).get(name, ())]
+            models = [v for v in models if v is not None]
+            if len(models) > 1:
+                ax.scatter(i + 0.15 + 0.06 * np.arange(len(models)), models, s=18,
+                           facecolors="none", edgecolors=line[0].get_color(), linewidths=1)
         ax.set_xticks(range(len(names)), names, rotation=20, ha="right", fontsize=8)
         ax.set_title(label, fontsize=9)
         ax.grid(alpha=0.3)
+    if per_model and any(len(v) > 1 for v in per_model.values()):
+        fig.suptitle("pooled episodes with 95 % interval; hollow: each training seed",
+                     fontsize=9)
     path = Path(path)
     fig.savefig(path, dpi=110)
     plt.close(fig)

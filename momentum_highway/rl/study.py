@@ -36,17 +36,19 @@ ARMS: dict[str, dict[str, Any] | None] = {
 
 
 def _study_task(out: Path, arm: str, seed: int, timesteps: int, episodes: int,
-                eval_seed: int, env_id: str, progress: bool) -> str:
+                eval_seed: int, env_id: str, config: dict[str, Any], progress: bool) -> str:
     """One unit of the study: the IDM ego's evaluation, or one arm's training seed trained
     and evaluated (each resumes in its own folder)."""
     extra = ARMS[arm]
     if extra is None:
-        evaluate(out / arm, EnvOptions(env_id=env_id), PolicySpec("idm"), episodes=episodes,
+        evaluate(out / arm, EnvOptions(env_id=env_id, config=config), PolicySpec("idm"),
+                 episodes=episodes,
                  seed=eval_seed, jobs=1, progress=progress)
         return arm
     from momentum_highway.rl.train import train
 
-    train(out / arm / f"seed_{seed}", EnvOptions(env_id=env_id, **extra), algo="dqn",
+    train(out / arm / f"seed_{seed}", EnvOptions(env_id=env_id, config=config, **extra),
+          algo="dqn",
           timesteps=timesteps, seed=seed, eval_episodes=episodes, eval_seed=eval_seed,
           progress=progress)
     return f"{arm} seed {seed}"
@@ -54,10 +56,10 @@ def _study_task(out: Path, arm: str, seed: int, timesteps: int, episodes: int,
 
 def run_study(out: str | Path, *, seeds: int = 1, timesteps: int = 2000, episodes: int = 30,
               eval_seed: int = 0, env_id: str = "highway-fast-v0",
-              jobs: int = 1) -> dict[str, Any]:
+              config: dict[str, Any] | None = None, jobs: int = 1) -> dict[str, Any]:
     """Run (or resume) the study in ``out``; ``jobs`` trainings at a time, each in its own
     process (every training and evaluation is seeded on its own, so the numbers do not depend
-    on ``jobs``)."""
+    on ``jobs``). ``config``: the task's config overrides, for every arm."""
     for name, value in (("--seeds", seeds), ("--timesteps", timesteps),
                         ("--episodes", episodes), ("--jobs", jobs)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -69,7 +71,8 @@ def run_study(out: str | Path, *, seeds: int = 1, timesteps: int = 2000, episode
     # Seed 0 of every arm first, so a study stopped early has every arm.
     units = [("idm", 0)] + [(arm, seed) for seed in range(seeds)
                             for arm, extra in ARMS.items() if extra is not None]
-    args = [(out, arm, seed, timesteps, episodes, eval_seed, env_id) for arm, seed in units]
+    args = [(out, arm, seed, timesteps, episodes, eval_seed, env_id, dict(config or {}))
+            for arm, seed in units]
     with tqdm(total=len(units), desc="study", unit="model") as bar:
         if jobs == 1:
             for a in args:
@@ -86,16 +89,17 @@ def run_study(out: str | Path, *, seeds: int = 1, timesteps: int = 2000, episode
                         [pool.submit(_study_task, *a, False) for a in args]):
                     bar.set_postfix_str(done.result())
                     bar.update()
-    runs = finished_arms(out)
-    per_seed = {arm: [summarise_episodes(
-        [r for r in load_records(out / arm / f"seed_{seed}" / "evaluation")
-         if r.get("status") == "ok"]) for seed in range(seeds)]
-        for arm, extra in ARMS.items() if extra is not None}
+    models = finished_models(out)
+    runs = {arm: [r for episodes in by_model.values() for r in episodes]
+            for arm, by_model in models.items()}
+    per_seed = {arm: [summarise_episodes(models.get(arm, {}).get(f"seed_{seed}", []))
+                      for seed in range(seeds)]
+                for arm, extra in ARMS.items() if extra is not None}
     summaries = {arm: summarise_episodes(r) for arm, r in runs.items()}
     paired = {arm: paired_differences(runs["idm"], r) for arm, r in runs.items() if arm != "idm"}
-    figure = plot_arms(summaries, out / "study.png")
+    figure = plot_arms(summaries, out / "study.png", per_model=per_seed)
     doc = {"size": {"seeds": seeds, "timesteps": timesteps, "episodes": episodes},
-           "env": env_id, "arms": {a: ARMS.get(a) for a in runs}, "summaries": summaries,
+           "env": env_id, "config": dict(config or {}), "arms": {a: ARMS.get(a) for a in runs}, "summaries": summaries,
            "per_seed": per_seed, "paired_vs_idm": paired, "figures": [figure.name],
            "wall_time_s": time.perf_counter() - t0, "jobs": jobs}
     write_json_atomic(doc, out / "study.json")
@@ -110,43 +114,72 @@ def _cell(entry: dict[str, Any] | None, scale: float = 1.0, digits: str = ".3g")
     return text + (f" [{ci[0] * scale:{digits}}, {ci[1] * scale:{digits}}]" if ci else "")
 
 
-def finished_arms(out: str | Path) -> dict[str, list]:
-    """The successful episodes of every arm finished so far in ``out`` (all seeds pooled)."""
+def finished_models(out: str | Path) -> dict[str, dict[str, list]]:
+    """Arm -> model (``idm``, or its ``seed_<k>`` folder) -> its successful episodes, for
+    every evaluation finished so far in ``out``."""
     out = Path(out)
-    runs: dict[str, list] = {}
+    models: dict[str, dict[str, list]] = {}
     if (out / "idm" / "summary.json").is_file():
-        runs["idm"] = [r for r in load_records(out / "idm") if r.get("status") == "ok"]
+        models["idm"] = {"idm": [r for r in load_records(out / "idm")
+                                 if r.get("status") == "ok"]}
     # The study's arms, then any other arm folder (a model judged with other options, say).
     others = sorted(p.name for p in out.iterdir() if p.is_dir() and p.name not in ARMS)
     for arm in [*ARMS, *others]:
         for folder in sorted((out / arm).glob("seed_*/evaluation")):
             if (folder / "summary.json").is_file():
-                runs.setdefault(arm, []).extend(
-                    r for r in load_records(folder) if r.get("status") == "ok")
-    return runs
+                models.setdefault(arm, {})[folder.parent.name] = [
+                    r for r in load_records(folder) if r.get("status") == "ok"]
+    return models
+
+
+def finished_arms(out: str | Path) -> dict[str, list]:
+    """The successful episodes of every arm finished so far in ``out`` (all seeds pooled)."""
+    return {arm: [r for runs in by_model.values() for r in runs]
+            for arm, by_model in finished_models(out).items()}
 
 
 def markdown_table(out: str | Path) -> str:
-    """The docs table of the arms finished in ``out``: value [95 % interval] per measure, and
-    the paired difference to the IDM ego."""
-    runs = finished_arms(out)
+    """The docs tables of the arms finished in ``out``: per arm, value [95 % interval] of
+    each measure over the pooled episodes and the paired difference to the IDM ego; then per
+    model (training seed), the same measures without intervals."""
+    models = finished_models(out)
+    runs = {arm: [r for episodes in by_model.values() for r in episodes]
+            for arm, by_model in models.items()}
     rows = ["| arm | models x episodes | ego collisions / episode | per 100 km | injury "
             "exposure self (s/h) | others (s/h) | mean speed (km/h) | return / episode | "
             "paired return - IDM |", "|---|---|---|---|---|---|---|---|---|"]
     for arm, episodes in runs.items():
         s = summarise_episodes(episodes)
-        models = len({r["config"]["policy"].get("path") for r in episodes})
+        n_models = len(models[arm])
         paired = ("" if arm == "idm" or "idm" not in runs else
                   _cell({"value": (d := paired_differences(runs["idm"], episodes)["return"])[
                       "mean_difference"], "ci95": d["ci95"]}))
-        rows.append(f"| {arm} | {models} x {len(episodes) // max(models, 1)} | "
+        rows.append(f"| {arm} | {n_models} x {len(episodes) // max(n_models, 1)} | "
                     f"{_cell(s['ego_collisions_per_episode'])} | "
                     f"{_cell(s['ego_collisions_per_100km'])} | "
                     f"{_cell(s['ego_injury_self_per_hour'])} | "
                     f"{_cell(s['ego_injury_other_per_hour'])} | "
                     f"{_cell(s['mean_speed'], 3.6)} | {_cell(s['return_per_episode'])} | "
                     f"{paired} |")
-    plot_arms({arm: summarise_episodes(e) for arm, e in runs.items()}, Path(out) / "study.png")
+    rows += ["", "| arm | model | episodes | ego collisions / episode | injury exposure self "
+             "(s/h) | others (s/h) | mean speed (km/h) | return / episode | max rise above "
+             "v* (m/s) |", "|---|---|---|---|---|---|---|---|---|"]
+    per_model: dict[str, list] = {}
+    for arm, by_model in models.items():
+        for name, episodes in by_model.items():
+            s = summarise_episodes(episodes)
+            per_model.setdefault(arm, []).append(s)
+            rise = s.get("max_rise_above_vstar", {}).get("max")
+            rows.append(
+                f"| {arm} | {name} | {len(episodes)} | "
+                f"{_cell({'value': s['ego_collisions_per_episode']['value']})} | "
+                f"{_cell({'value': s['ego_injury_self_per_hour']['value']})} | "
+                f"{_cell({'value': s['ego_injury_other_per_hour']['value']})} | "
+                f"{_cell({'value': s['mean_speed']['value']}, 3.6)} | "
+                f"{_cell({'value': s['return_per_episode']['value']})} | "
+                f"{'n/a' if rise is None else format(rise, '.2g')} |")
+    plot_arms({arm: summarise_episodes(e) for arm, e in runs.items()}, Path(out) / "study.png",
+              per_model=per_model)
     return "\n".join(rows)
 
 
