@@ -274,7 +274,7 @@ def test_quick_reproduce_agrees_with_the_robust_claims(tmp_path):
 
 
 def test_wilson_interval_hand_values():
-    from momentum_highway.report.claims import wilson_interval
+    from momentum_highway.experiments.summaries import wilson_interval
 
     z2 = 1.959963984540054**2
     # All-or-nothing samples have the closed forms z^2 / (n + z^2) and n / (n + z^2).

@@ -32,6 +32,7 @@ __all__ = [
     "std_of",
     "sum_of",
     "t_quantile_975",
+    "wilson_interval",
 ]
 
 
@@ -354,3 +355,18 @@ def mean_ci95(values: Sequence[float | None], nonnegative: bool = False
     return mean, [lo, mean + half]
 
 
+def wilson_interval(k: int | None, n: int | None, z: float = 1.959963984540054
+                    ) -> tuple[float | None, float | None]:
+    """95 % Wilson score interval of a proportion k / n ((None, None) without data).
+
+    Why Wilson: it stays inside [0, 1] and is honest near 100 %, where the shares of scenario
+    A sit and where the normal interval collapses to a point.
+    """
+    if k is None or not n:
+        return None, None
+    p, n = float(k) / n, float(n)
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    # At k = 0 (k = n) the bound is exactly 0 (1); the formula leaves a rounding residue.
+    return (0.0 if k == 0 else max(0.0, centre - half),
+            1.0 if k == n else min(1.0, centre + half))

@@ -8,13 +8,13 @@ disagree with the test but not be misled by it.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from momentum_highway.experiments.summaries import wilson_interval
 from momentum_highway.metrics import THRESHOLD_TOLERANCE
 from momentum_highway.report.format import fci, fnum, fpct
 
@@ -109,21 +109,6 @@ def _ratio(a: float | None, b: float | None) -> float | None:
     if a is None or b is None or b == 0:
         return None
     return a / b
-
-
-def wilson_interval(k: int | None, n: int | None, z: float = 1.959963984540054
-                    ) -> tuple[float | None, float | None]:
-    """95 % Wilson score interval of a proportion k / n ((None, None) without data).
-
-    Why Wilson: it stays inside [0, 1] and is honest near 100 %, where the shares of scenario
-    A sit and where the normal interval collapses to a point.
-    """
-    if k is None or not n:
-        return None, None
-    p, n = float(k) / n, float(n)
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def _access_claims(acc: Mapping[str, Any] | None) -> list[Claim]:

@@ -28,9 +28,11 @@ Per episode (``runs.csv``), SI units:
   the frames in which the ego sped up, i.e. how far above its cap its own driving took it
   (under ``ego_mode="cap"`` at most 0, up to rounding); ``shield_interventions``.
 
-``summary.json`` pools the episodes with 95 % intervals: a t interval for per-episode means,
-a percentile bootstrap over episodes (2000 resamples, fixed generator) for rates per distance
-or per hour driven (collisions per 100 km, injury exposure per hour).
+``summary.json`` pools the episodes with 95 % intervals: the Wilson interval for the share of
+episodes in which the ego crashed (ego collisions per episode; ``ego_crashed`` is 0 or 1),
+a t interval for the other per-episode means, a percentile bootstrap over episodes (2000
+resamples, fixed generator) for rates per distance or per hour driven (collisions per 100 km,
+injury exposure per hour; with no collision at all, the exact Poisson interval).
 """
 
 from __future__ import annotations
@@ -52,7 +54,7 @@ from momentum_highway.experiments.runner import (
     write_json_atomic,
     write_manifest,
 )
-from momentum_highway.experiments.summaries import mean_ci95
+from momentum_highway.experiments.summaries import mean_ci95, wilson_interval
 from momentum_highway.rl.envs import EnvOptions, is_momentum_env, make_env
 from momentum_highway.rl.policies import PolicySpec, load_policy
 from momentum_highway.rl.shield import ego_cap
@@ -216,12 +218,20 @@ def _values(runs: Sequence[Mapping[str, Any]], key: str) -> np.ndarray:
     return np.array([math.nan if v is None else float(v) for v in vals], dtype=float)
 
 
-def _bootstrap_ratio(num: np.ndarray, den: np.ndarray, scale: float
+#: The exact 95 % upper bound of a Poisson mean after zero events (-ln 0.025).
+POISSON_ZERO_UPPER_975 = 3.6888794541139363
+
+
+def _bootstrap_ratio(num: np.ndarray, den: np.ndarray, scale: float, events: bool = False
                      ) -> tuple[float | None, list[float] | None]:
-    """scale x sum(num) / sum(den) and its 95 % percentile bootstrap over episodes."""
+    """scale x sum(num) / sum(den) and its 95 % percentile bootstrap over episodes. For
+    counted ``events`` none of which happened, the bootstrap collapses to [0, 0]: the
+    interval is then the exact Poisson one, [0, 3.69 / sum(den)] x scale."""
     if num.size == 0 or den.sum() <= 0:
         return None, None
     value = scale * float(num.sum() / den.sum())
+    if events and num.sum() == 0:
+        return 0.0, [0.0, scale * POISSON_ZERO_UPPER_975 / float(den.sum())]
     if num.size < 2:
         return value, None
     rng = np.random.default_rng(0)
@@ -257,15 +267,19 @@ def summarise_episodes(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         return _entry(*_bootstrap_ratio(np.nan_to_num(_values(runs, key)), hours, 1.0),
                       "s per h driven")
 
+    crashed = _values(runs, "ego_crashed")
     ttc = _values(runs, "ego_min_ttc_s")
     behind = _values(runs, "behind_min_ttc_s")
     return {
         "episodes": len(runs),
         "hours_driven": float(hours.sum()),
         "km_driven": float(dist.sum() / 1000.0),
-        "ego_collisions_per_episode": mean("ego_crashed", "per episode"),
-        "ego_collisions_per_100km": _entry(*_bootstrap_ratio(
-            _values(runs, "ego_crashed"), dist, 1e5), "per 100 km"),
+        # ego_crashed is 0/1 per episode: a proportion, with its Wilson interval (a t
+        # interval collapses to [0, 0] when no episode crashed).
+        "ego_collisions_per_episode": _entry(float(crashed.mean()), list(wilson_interval(
+            int(crashed.sum()), crashed.size)), "per episode"),
+        "ego_collisions_per_100km": _entry(*_bootstrap_ratio(crashed, dist, 1e5, events=True),
+                                           "per 100 km"),
         "other_collisions_per_episode": mean("other_collisions", "per episode"),
         "ego_injury_self_per_hour": per_hour("ego_inj_self_s"),
         "ego_injury_other_per_hour": per_hour("ego_inj_other_s"),

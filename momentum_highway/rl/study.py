@@ -81,14 +81,24 @@ def run_study(out: str | Path, *, seeds: int = 1, timesteps: int = 2000, episode
         else:
             import concurrent.futures
             import multiprocessing
+            import os
 
-            with concurrent.futures.ProcessPoolExecutor(
-                    max_workers=min(jobs, len(units)),
-                    mp_context=multiprocessing.get_context("spawn")) as pool:
+            from momentum_highway.workers import bind_to_parent, stop_pool
+
+            # spawn: torch and SB3 are not fork-safe; bound to this process, so a killed study
+            # leaves no training running on into its folders.
+            pool = concurrent.futures.ProcessPoolExecutor(
+                max_workers=min(jobs, len(units)), mp_context=multiprocessing.get_context("spawn"),
+                initializer=bind_to_parent, initargs=(os.getpid(),))
+            try:
                 for done in concurrent.futures.as_completed(
                         [pool.submit(_study_task, *a, False) for a in args]):
                     bar.set_postfix_str(done.result())
                     bar.update()
+            except BaseException:
+                stop_pool(pool)
+                raise
+            pool.shutdown()
     models = finished_models(out)
     runs = {arm: [r for episodes in by_model.values() for r in episodes]
             for arm, by_model in models.items()}
