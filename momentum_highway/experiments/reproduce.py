@@ -2,9 +2,11 @@
 
 Why two sizes: ``paper`` is what the paper ran (1000 runs x 1000 s per access scenario,
 100 runs x 3600 s per combined scenario) on the batch engine, 24 minutes on 2 cores; ``quick``
-is a few short runs on the highway-env engine itself (25 minutes on 2 cores, measured) that
-still show every effect the paper claims (with wide intervals). Before a ``paper`` run the expected wall time is printed from a
-short calibration run, so nobody starts a day-long job by accident. Every study resumes
+is a few short runs of the paper's studies on the highway-env engine itself that still show
+every effect the paper claims (with wide intervals), and the paper size's robustness sweep on
+the batch engine (on the highway engine two runs per point took 629 s of quick's 1523 s; on
+the batch engine ten take 90 s). Before a ``paper`` run the expected wall time is printed
+from a short calibration run, so nobody starts a day-long job by accident. Every study resumes
 through the runner: rerunning the same command after an interruption only runs what is missing.
 """
 
