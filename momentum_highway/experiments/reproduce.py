@@ -5,7 +5,7 @@ Why two sizes: ``paper`` is what the paper ran (1000 runs x 1000 s per access sc
 is a few short runs of the paper's studies on the highway-env engine itself that still show
 every effect the paper claims (with wide intervals), and the paper size's robustness sweep on
 the batch engine (on the highway engine two runs per point took 629 s of quick's 1523 s; on
-the batch engine ten take 90 s). Before a ``paper`` run the expected wall time is printed
+the batch engine ten take about a minute; quick took 507 s in all, measured). Before a ``paper`` run the expected wall time is printed
 from a short calibration run, so nobody starts a day-long job by accident. Every study resumes
 through the runner: rerunning the same command after an interruption only runs what is missing.
 """

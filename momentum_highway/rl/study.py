@@ -173,7 +173,7 @@ def markdown_table(out: str | Path) -> str:
                     f"{paired} |")
     rows += ["", "| arm | model | episodes | ego collisions / episode | injury exposure self "
              "(s/h) | others (s/h) | mean speed (km/h) | return / episode | max rise above "
-             "v* (m/s) |", "|---|---|---|---|---|---|---|---|---|"]
+             "v\\* (m/s) |", "|---|---|---|---|---|---|---|---|---|"]
     per_model: dict[str, list] = {}
     for arm, by_model in models.items():
         for name, episodes in by_model.items():

@@ -169,7 +169,8 @@ def train(out: str | Path, options: EnvOptions, *, algo: str = "dqn", timesteps:
     checkpoint = _read_checkpoint(out)
     done_steps = checkpoint["steps"] if checkpoint else 0
     resumed_from = None
-    if not final.is_file():
+    trained_now = not final.is_file()
+    if trained_now:
         from stable_baselines3.common.env_util import make_vec_env
         from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
@@ -196,6 +197,13 @@ def train(out: str | Path, options: EnvOptions, *, algo: str = "dqn", timesteps:
         finally:
             vec_env.close()
     train_wall = time.perf_counter() - t0
+    if not trained_now and (out / "train_summary.json").is_file():
+        # The model was finished by an earlier call: keep the time its training took.
+        try:
+            train_wall = float(json.loads((out / "train_summary.json").read_text(
+                encoding="utf-8"))["train_wall_time_s"])
+        except (OSError, ValueError, KeyError, TypeError):
+            pass
     # The model is judged on the task's own reward: the risk term is a training signal only
     # (the shield stays: it is part of how the model drives).
     eval_options = dataclasses.replace(options, risk_weight=0.0)
