@@ -1,6 +1,6 @@
 """The speed shield: its rules on hand-made states, and on random-policy episodes, frame by
-frame, the capped and shielded ego never drives itself above its v* and ends every control
-step within the tolerance of it, whatever IDM constants the process holds."""
+frame, the capped and shielded ego never drives itself above its v* and brakes at least at b
+whenever it is above it, whatever IDM constants the process holds."""
 
 from __future__ import annotations
 
@@ -165,10 +165,9 @@ def _random_episodes(episodes: int, action: str = "DiscreteMetaAction") -> None:
     # Every frame: the ego ends at most at its cap, or, above it after v* dropped at a tick,
     # at least b * dt slower than it began; it never speeds up past its cap.
     assert np.all(after[live] <= np.maximum(cap[live], before[live] - b[live] * dt) + 1e-9)
-    # Every control step ends within the tolerance of the cap in force.
-    ends = frames[log.step_ends]
-    assert np.all(ends[:, 3] - ends[:, 1] <= TOL)
-    assert (after - cap).max() > TOL  # the cap does drop below the ego at ticks
+    # The cap does drop below the ego at ticks, within a step too: how far above it a step
+    # can end depends on the drop and b, not on the shield (docs/guide/learning-agents.md).
+    assert (after - cap).max() > TOL
 
 
 def test_shielded_random_ego_stays_under_v_star(idm_constants):

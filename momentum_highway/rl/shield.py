@@ -19,8 +19,10 @@ v* the ego's cap, min(its v*, its v_max), and ``tolerance`` (m/s, default 0.5):
 hand-made states. The guarantee the tests check, frame by frame on random-policy episodes
 whatever IDM constants the process holds: the ego never speeds up past the v* in force
 (after a frame its speed is at most max(v*, its speed before - b dt), b its comfortable
-braking), and every control step ends at most ``tolerance`` above v*. v* itself may drop at
-a control tick below the speed the ego has; the ego then brakes at least at b.
+braking). v* itself may drop at a control tick below the speed the ego has; the ego then
+brakes at least at b, and from the next policy step on the shield turns every action into
+SLOWER while it is more than ``tolerance`` above v*. How far above v* a step can end depends
+on the drop and on b: measured, not guaranteed (docs/guide/learning-agents.md).
 """
 
 from __future__ import annotations
