@@ -339,14 +339,14 @@ def paired_differences(runs_a: Sequence[Mapping[str, Any]], runs_b: Sequence[Map
     return out
 
 
-#: The panels of the figure: summary key, axis label.
-FIGURE_PANELS: tuple[tuple[str, str], ...] = (
-    ("ego_collisions_per_episode", "ego collisions / episode"),
-    ("ego_collisions_per_100km", "ego collisions / 100 km"),
-    ("ego_injury_self_per_hour", "injury exposure, self (s/h)"),
-    ("ego_injury_other_per_hour", "injury exposure, others (s/h)"),
-    ("mean_speed", "mean speed (m/s)"),
-    ("return_per_episode", "return / episode"),
+#: The panels of the figure: summary key, axis label, scale from the summary's unit.
+FIGURE_PANELS: tuple[tuple[str, str, float], ...] = (
+    ("ego_collisions_per_episode", "ego collisions / episode", 1.0),
+    ("ego_collisions_per_100km", "ego collisions / 100 km", 1.0),
+    ("ego_injury_self_per_hour", "injury exposure, self (s/h)", 1.0),
+    ("ego_injury_other_per_hour", "injury exposure, others (s/h)", 1.0),
+    ("mean_speed", "mean speed (km/h)", 3.6),
+    ("return_per_episode", "return / episode", 1.0),
 )
 
 
@@ -362,16 +362,17 @@ def plot_arms(summaries: Mapping[str, Mapping[str, Any]], path: str | Path,
 
     names = list(summaries)
     fig, axes = plt.subplots(2, 3, figsize=(11, 5.5), constrained_layout=True)
-    for ax, (key, label) in zip(axes.ravel(), FIGURE_PANELS, strict=True):
+    for ax, (key, label, scale) in zip(axes.ravel(), FIGURE_PANELS, strict=True):
         for i, name in enumerate(names):
             entry = summaries[name].get(key) or {}
             value, ci = entry.get("value"), entry.get("ci95")
             if value is None:
                 continue
-            err = None if ci is None else [[value - ci[0]], [ci[1] - value]]
+            value = value * scale
+            err = None if ci is None else [[value - ci[0] * scale], [ci[1] * scale - value]]
             line = ax.errorbar([i], [value], yerr=err, fmt="o", capsize=4)
             models = [(m.get(key) or {}).get("value") for m in (per_model or {}).get(name, ())]
-            models = [v for v in models if v is not None]
+            models = [v * scale for v in models if v is not None]
             if len(models) > 1:
                 ax.scatter(i + 0.15 + 0.06 * np.arange(len(models)), models, s=18,
                            facecolors="none", edgecolors=line[0].get_color(), linewidths=1)
