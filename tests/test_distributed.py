@@ -16,7 +16,7 @@ import pytest
 distributed = pytest.importorskip("distributed")
 
 from momentum_highway.cli import main  # noqa: E402
-from momentum_highway.experiments import runner  # noqa: E402
+from momentum_highway.experiments import executors  # noqa: E402
 from momentum_highway.experiments.access import run_access_study  # noqa: E402
 from momentum_highway.experiments.combined import run_combined_study  # noqa: E402
 from momentum_highway.experiments.runner import (  # noqa: E402
@@ -122,7 +122,7 @@ def test_cli_refuses_jobs_with_scheduler(cluster, tmp_path, capsys):
 
 
 def test_unreachable_scheduler_is_a_clear_early_error(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(runner, "SCHEDULER_TIMEOUT_S", 1.0)  # nothing listens: fail in 1 s
+    monkeypatch.setattr(executors, "SCHEDULER_TIMEOUT_S", 1.0)  # nothing listens: fail in 1 s
     address = f"tcp://127.0.0.1:{_free_port()}"
     with pytest.raises(ExecutorUnavailable) as exc:
         run_access_study(tmp_path / "api", "A", runs=1, duration=200.0, engine="gate",

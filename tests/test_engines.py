@@ -1,4 +1,5 @@
-"""The engine contract: registry, gate process, common random numbers, the gate-level engine."""
+"""Registry, gate process, common random numbers, the gate-level engine; what every engine
+must do (batches included) is in test_engine_contract.py."""
 
 from __future__ import annotations
 
@@ -178,16 +179,6 @@ def test_ticks_to_gate_is_the_free_flow_time():
     assert first_request == first_arrival + 10
 
 
-def test_gate_engine_batch_equals_single_runs():
-    setup = _setup(duration=300.0)
-    eng = get_engine("gate")
-    batch = eng.run_gate_batch([setup] * 3, [11, 12, 13])
-    for seed, ep in zip([11, 12, 13], batch, strict=True):
-        single = eng.run_gate(setup, seed)
-        for key, value in single.series().items():
-            np.testing.assert_array_equal(value, ep.series()[key], err_msg=key)
-
-
 def test_gate_engine_undefined_traffic_numbers_are_none(tmp_path):
     summary = run_access_study(tmp_path, ["C"], runs=20, duration=300.0, jobs=1, seed=0,
                                engine="gate", progress=False)
@@ -238,9 +229,10 @@ def test_cli_gate_engine(tmp_path, capsys):
 
 
 def test_paired_difference():
+    # b - a, the change from a to b (momentum_highway.statistics' one sign).
     d = paired_difference({0: 1.0, 1: 2.0, 2: 3.0}, {0: 0.5, 1: 1.5, 2: 2.5, 3: 9.0})
-    assert d["difference"] == pytest.approx(0.5) and d["pairs"] == 3
-    assert d["difference_ci95"] == pytest.approx([0.5, 0.5]) and d["within_noise"] is False
+    assert d["difference"] == pytest.approx(-0.5) and d["pairs"] == 3
+    assert d["difference_ci95"] == pytest.approx([-0.5, -0.5]) and d["within_noise"] is False
     assert d["mean_b"] == pytest.approx(13.5 / 4)
     d = paired_difference({0: 1.0, 1: 3.0}, {0: 2.0, 1: 2.0})
     assert d["within_noise"] is True

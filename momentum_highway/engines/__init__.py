@@ -3,7 +3,8 @@
 ``get_engine("highway")`` imports the engine's module only when it is asked for, so the gate
 engine runs without pygame and an engine whose optional extra is missing fails with one
 message that names the extra. A third engine registers itself with :func:`register_engine`
-(see :mod:`momentum_highway.engines.base` for the contract it implements).
+(see :mod:`momentum_highway.engines.base` for the contract it implements and the
+capabilities it declares, ``get_engine(name).capabilities()``).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import importlib
 from dataclasses import dataclass
 
 from momentum_highway.engines.base import (
+    CAPABILITIES,
     HISTORY_KEYS,
     OVERTAKE_TRACE_KEYS,
     VEHICLE_KEYS,
@@ -22,6 +24,7 @@ from momentum_highway.engines.base import (
 )
 
 __all__ = [
+    "CAPABILITIES",
     "HISTORY_KEYS",
     "OVERTAKE_TRACE_KEYS",
     "VEHICLE_KEYS",

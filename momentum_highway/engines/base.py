@@ -11,7 +11,8 @@ one seed see the same demand (common random numbers).
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import functools
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
@@ -22,6 +23,7 @@ from momentum_highway.gate_process import PROCESS_HISTORY_KEYS
 from momentum_highway.scenarios import GateSetup, OvertakeScenario
 
 __all__ = [
+    "CAPABILITIES",
     "HISTORY_KEYS",
     "OPTIONAL_VEHICLE_KEYS",
     "OVERTAKE_TRACE_KEYS",
@@ -47,8 +49,9 @@ VEHICLE_KEYS: tuple[str, ...] = (
 )
 
 #: Vehicle columns an engine may add (written to the run's series when present):
-#: ``lane_changes``, the lane changes completed on the protected road.
-OPTIONAL_VEHICLE_KEYS: tuple[str, ...] = ("lane_changes",)
+#: ``lane_changes``, the lane changes completed on the protected road; ``reports_lost``, the
+#: vehicle's speed-control reports lost on it (``message_loss``, the speed process's count).
+OPTIONAL_VEHICLE_KEYS: tuple[str, ...] = ("lane_changes", "reports_lost")
 
 #: The follower's series of an overtake run, one sample per simulation frame.
 OVERTAKE_TRACE_KEYS: tuple[str, ...] = (
@@ -155,31 +158,138 @@ class OvertakeEpisode:
                     ("radius", "dv_self_max", "dv_other_max", "v_max", "v_min"))
 
 
-class Engine:
-    """A simulator behind the contract. Subclass it and register it in ``engines``.
+#: What an engine declares it can do, and the type of each declaration (see :class:`Engine`).
+CAPABILITIES: Mapping[str, type] = {
+    "traffic": bool,
+    "batch_size": int,
+    "records_trajectories": bool,
+    "supports_overtake": bool,
+    "overtake_trajectories": bool,
+    "one_run_per_process": bool,
+}
 
-    ``batch_size`` > 1 tells the runner to hand the engine that many runs of one scenario at
-    once (:meth:`run_gate_batch`); each run's result must not depend on its batch.
+
+def _asked_for(trajectories: Any) -> bool:
+    """True if ``trajectories`` (a path, or one path or None per run) asks for any table."""
+    if trajectories is None or isinstance(trajectories, (str, Path)):
+        return trajectories is not None
+    return any(p is not None for p in trajectories)
+
+
+def _refused_unless(flag: str, what: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """Wrap an engine method so that ``trajectories=`` reaches it only if the engine declares
+    ``flag``; asked anyway, the engine raises :class:`EngineUnsupported`. This is why an
+    engine that records nothing needs no ``trajectories`` parameter, and why every caller can
+    ask every engine the same way. The flag is read per call, so a subclass that turns it on
+    inherits a method that passes the paths through."""
+    def wrap(method: Callable[..., Any]) -> Callable[..., Any]:
+        @functools.wraps(method)
+        def checked(self: Engine, *args: Any, trajectories: Any = None, **kwargs: Any) -> Any:
+            if getattr(self, flag):
+                return method(self, *args, trajectories=trajectories, **kwargs)
+            if _asked_for(trajectories):
+                raise EngineUnsupported(f"engine {self.name!r} records no {what} "
+                                        f"({flag} is False)")
+            return method(self, *args, **kwargs)
+
+        return checked
+    return wrap
+
+
+_TRAJECTORY_METHODS: Mapping[str, tuple[str, str]] = {
+    "run_gate": ("records_trajectories", "trajectories"),
+    "run_gate_batch": ("records_trajectories", "trajectories"),
+    "run_overtake": ("overtake_trajectories", "overtake trajectories"),
+}
+
+
+class Engine:
+    """A simulator behind the contract. Subclass it, declare what it can do in the class
+    attributes below (the defaults: a traffic engine that runs the gate studies one run at a
+    time and records nothing), and register it in ``engines``.
+
+    Callers read these declarations and nothing else: no ``getattr`` for an attribute the
+    class may lack, no look at a method's signature. Asked for what it does not declare, an
+    engine raises :class:`EngineUnsupported` with one line naming itself and the capability
+    (``trajectories=`` to an engine that records none, the overtake study to one without
+    ``supports_overtake``); :meth:`capabilities` lists the declarations. A declaration of the
+    wrong type, or an overtake declaration that its ``run_overtake`` contradicts, fails when
+    the class is defined.
     """
 
     name: ClassVar[str] = "engine"
-    batch_size: ClassVar[int] = 1
-    #: True if the engine simulates traffic (travel times, risks, collisions are meaningful).
+    #: Simulates traffic: travel times, risks and collisions are meaningful. False: they are
+    #: NaN in the series and None in the summaries, never zero.
     traffic: ClassVar[bool] = True
-    #: True if ``run_gate``/``run_overtake`` take ``trajectories=`` (see :meth:`run_gate`).
+    #: Runs of one scenario the runner hands to :meth:`run_gate_batch` at once (1: one at a
+    #: time). Each run's result must not depend on the batch it ran in.
+    batch_size: ClassVar[int] = 1
+    #: :meth:`run_gate`/:meth:`run_gate_batch` write a trajectory table when given
+    #: ``trajectories=`` (:mod:`momentum_highway.trajectories`).
     records_trajectories: ClassVar[bool] = False
+    #: :meth:`run_overtake` runs the overtake study.
+    supports_overtake: ClassVar[bool] = False
+    #: :meth:`run_overtake` writes the scene's trajectory table when given ``trajectories=``
+    #: (needs ``supports_overtake``).
+    overtake_trajectories: ClassVar[bool] = False
+    #: Holds one simulation per process (libsumo): parallel runs need worker processes with
+    #: one thread each, which the runner checks for Dask workers.
+    one_run_per_process: ClassVar[bool] = False
 
-    def run_gate(self, setup: GateSetup, seed: int) -> GateEpisode:
-        """One run. An engine that can record trajectories (``records_trajectories = True``)
-        also takes ``trajectories=`` (a ``.npz`` path, or None) and writes there a
-        :class:`momentum_highway.trajectories.TrajectoryRecorder` table of the run;
-        ``run_gate_batch`` then takes a list of such paths, one per run."""
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        where = cls.__name__
+        for key, kind in CAPABILITIES.items():
+            value = getattr(cls, key)
+            # type(), not isinstance: True is an int, and would pass as a batch size.
+            if type(value) is not kind:
+                raise TypeError(f"{where}.{key} must be {kind.__name__} (got {value!r})")
+        if cls.batch_size < 1:
+            raise ValueError(f"{where}.batch_size must be >= 1 (got {cls.batch_size!r})")
+        overtakes = cls.run_overtake is not Engine.run_overtake
+        if cls.supports_overtake != overtakes:
+            raise TypeError(f"{where}.supports_overtake is {cls.supports_overtake} but the "
+                            f"class {'defines' if overtakes else 'does not define'} "
+                            f"run_overtake")
+        if cls.overtake_trajectories and not cls.supports_overtake:
+            raise TypeError(f"{where}.overtake_trajectories needs supports_overtake")
+        for method, (flag, what) in _TRAJECTORY_METHODS.items():
+            if method in vars(cls):
+                setattr(cls, method, _refused_unless(flag, what)(vars(cls)[method]))
+
+    @classmethod
+    def capabilities(cls) -> dict[str, bool | int]:
+        """The engine's declared capabilities, :data:`CAPABILITIES` order."""
+        return {key: getattr(cls, key) for key in CAPABILITIES}
+
+    @_refused_unless("records_trajectories", "trajectories")
+    def run_gate(self, setup: GateSetup, seed: int, *,
+                 trajectories: str | Path | None = None) -> GateEpisode:
+        """One run. With ``records_trajectories``, ``trajectories`` (a ``.npz`` path, or
+        None) is where the run's :class:`momentum_highway.trajectories.TrajectoryRecorder`
+        table is written."""
         raise EngineUnsupported(f"engine {self.name!r} does not run the {setup.study} study")
 
-    def run_gate_batch(self, setups: Sequence[GateSetup], seeds: Sequence[int]
+    @_refused_unless("records_trajectories", "trajectories")
+    def run_gate_batch(self, setups: Sequence[GateSetup], seeds: Sequence[int], *,
+                       trajectories: Sequence[str | Path | None] | None = None
                        ) -> list[GateEpisode]:
-        return [self.run_gate(s, seed) for s, seed in zip(setups, seeds, strict=True)]
+        """Runs, one per setup and seed, each as :meth:`run_gate` would give it;
+        ``trajectories``: one path or None per run."""
+        setups, seeds = list(setups), list(seeds)
+        paths = [None] * len(setups) if trajectories is None else list(trajectories)
+        if not len(setups) == len(seeds) == len(paths):
+            raise ValueError(f"setups, seeds and trajectories must have the same length "
+                             f"(got {len(setups)}, {len(seeds)}, {len(paths)})")
+        return [self.run_gate(s, seed, trajectories=p)
+                for s, seed, p in zip(setups, seeds, paths, strict=True)]
 
+    @_refused_unless("overtake_trajectories", "overtake trajectories")
     def run_overtake(self, scenario: OvertakeScenario, seed: int, *,
-                     video: str | Path | None = None) -> OvertakeEpisode:
-        raise EngineUnsupported(f"engine {self.name!r} does not run the overtake study")
+                     video: str | Path | None = None,
+                     trajectories: str | Path | None = None) -> OvertakeEpisode:
+        """One overtake scene (with ``supports_overtake``); ``video``: a file to render it
+        into; ``trajectories`` (with ``overtake_trajectories``): a ``.npz`` path for its
+        trajectory table."""
+        raise EngineUnsupported(f"engine {self.name!r} does not run the overtake study "
+                                f"(supports_overtake is False)")

@@ -24,10 +24,10 @@ slots, with no Python loop over vehicles. What is the same, number for number:
   bumper-gap check of ``MomentumVehicle.lane_change_clear`` against the target lane's
   vehicles. A lane change is aborted, as in highway-env, when a vehicle ahead changes into the
   same lane within the desired gap.
-* **Speed control and exposure**: :class:`MomentumSpeedController` sets the IDM desired speed
-  of the vehicles on main once per control period, and :func:`momentum_highway.metrics.exposure`
-  / :func:`~momentum_highway.metrics.exceedance` give the risks, called on the runs x vehicles
-  arrays of main (their batch axis).
+* **Speed control and exposure**: the same
+  :class:`~momentum_highway.speed_process.SpeedProcess` as every engine, once per control
+  period on the runs x vehicles arrays of main (its batch axis); it gives the IDM desired
+  speed of each vehicle and the risks.
 * **Leaving**: at each control tick, a vehicle within 1 m of the end of main or alt leaves;
   its travel time on main is from the frame it first was on main to that tick.
 
@@ -46,9 +46,8 @@ What is simpler (and why the numbers can differ a little; ``validate-engines`` m
   env, per vehicle) but not acted out: the model has no impact dynamics.
 
 Robustness: compliance, the advice delay, lost reports and the masses the controllers see
-(misreport, noise) act as in the highway engine's robust speed control; only the stream of
-lost reports differs (it is drawn per vehicle on main in slot order, not in the env's
-vehicle order).
+(misreport, noise) are the speed process's, as in every engine: the same seed loses the same
+reports of the same vehicles here and in the highway engine.
 
 Cost: all runs of a batch advance in one set of numpy calls per frame; arrays are as wide as
 the largest number of vehicles any run of the batch has at once. Each run's numbers depend
@@ -66,18 +65,17 @@ import numpy as np
 from highway_env.road.lane import AbstractLane
 from highway_env.vehicle.controller import ControlledVehicle
 
-from momentum_highway.actuation import actuated_acceleration, desired_speed
-from momentum_highway.controllers.speed import MomentumSpeedController, ahead_set
+from momentum_highway.actuation import actuated_acceleration
 from momentum_highway.engines.base import Engine, GateEpisode
 from momentum_highway.envs.vehicle import (
     IDM_CONSTANTS,
     JAM_DISTANCE,
     max_lane_change_heading,
 )
-from momentum_highway.gate_process import GateProcess, child_stream, run_streams
-from momentum_highway.metrics import exceedance, exposure
+from momentum_highway.gate_process import GateProcess
 from momentum_highway.safety import SafetyAccumulator
 from momentum_highway.scenarios import GateSetup
+from momentum_highway.speed_process import SpeedProcess
 from momentum_highway.trajectories import TrajectoryRecorder
 
 __all__ = ["BatchEngine", "IDM_PARAMS", "idm_acceleration"]
@@ -230,10 +228,8 @@ class _BatchRun:
     SLOT_KEYS = ("kind", "s", "y", "v", "v0", "lane", "tlane", "route", "timer", "vid",
                  "arrival", "t_enter", "risk_self", "risk_other", "lane_changes", "crashed",
                  "compliant", "seen_mass", "lat_v",
-                 # v* in force (NaN: no advice) and how it acts (momentum_highway.actuation)
-                 "vref",
-                 # robust speed control: the last received report, the delivered advice
-                 "rep_x", "rep_v", "rep_top", "rep_known", "advice")
+                 # v* followed (NaN: no advice) and how it acts (momentum_highway.actuation)
+                 "vref")
 
     def __init__(self, setup: GateSetup, seeds: Sequence[int], slots: int = 32,
                  trajectories: Sequence[bool] | None = None) -> None:
@@ -269,7 +265,8 @@ class _BatchRun:
             raise ValueError(f"control period {setup.period} s is not a whole number of "
                              f"{SIMULATION_FREQUENCY} Hz frames")
         self.frames_per_tick = int(round(frames))
-        self.controller = MomentumSpeedController.from_config(setup.speed)
+        #: Level 2 of every run (reports, delay, compliance, v*, exposure)
+        self.speed = SpeedProcess.for_gate(setup, list(seeds))
         self.time = 0.0
         self.crashes = np.zeros(self.n_runs, np.int64)
         self.crashes_on_main = np.zeros(self.n_runs, np.int64)
@@ -278,16 +275,6 @@ class _BatchRun:
         self.done: list[dict[str, np.ndarray]] = []  # rows of vehicles that left
         self.valid = np.zeros((self.n_runs, slots), bool)
         self.a = {k: np.zeros((self.n_runs, slots)) for k in self.SLOT_KEYS}
-        rob = setup.robustness
-        self.robust = setup.speed_control and not rob.ideal_speed_control
-        self.delay = rob.delay_ticks(setup.period)
-        # Advice in transit: packet of tick k in buffer k mod (delay + 1), keyed by vid so a
-        # packet never reaches a later vehicle in the same slot.
-        self.packets = [(np.full((self.n_runs, slots), np.nan), np.full((self.n_runs, slots), -1.0))
-                        for _ in range(self.delay + 1)]
-        # Lost reports: per run, the engine stream's child 0 (as the highway engine's).
-        self.loss_rngs = ([np.random.default_rng(child_stream(run_streams(sd).engine, 0))
-                           for sd in seeds] if rob.message_loss > 0 else None)
 
     # ------------------------------------------------------------------------- slots
     def _grow(self) -> None:
@@ -295,9 +282,6 @@ class _BatchRun:
         self.valid = np.concatenate([self.valid, np.zeros_like(self.valid)], axis=1)
         for k, arr in self.a.items():
             self.a[k] = np.concatenate([arr, np.zeros((self.n_runs, n))], axis=1)
-        self.packets = [(np.concatenate([val, np.full_like(val, np.nan)], axis=1),
-                         np.concatenate([vid, np.full_like(vid, -1.0)], axis=1))
-                        for val, vid in self.packets]
 
     def _width(self) -> int:
         used = np.flatnonzero(self.valid.any(axis=0))
@@ -554,6 +538,7 @@ class _BatchRun:
                 "risk_self": a["risk_self"][r, k].copy(),
                 "risk_other": a["risk_other"][r, k].copy(),
                 "lane_changes": a["lane_changes"][r, k].astype(np.int64),
+                "reports_lost": self.speed.reports_lost(a["vid"][r, k].astype(np.int64), r),
                 "crashed": a["crashed"][r, k] > 0}
 
     def _insert(self) -> None:
@@ -615,10 +600,8 @@ class _BatchRun:
             self.next_vid[r] += 1
             a["arrival"][r, k] = tick[fits]
             a["t_enter"][r, k] = np.nan
-            for key in ("risk_self", "risk_other", "lane_changes", "crashed", "lat_v",
-                        "rep_known"):
+            for key in ("risk_self", "risk_other", "lane_changes", "crashed", "lat_v"):
                 a[key][r, k] = 0.0
-            a["advice"][r, k] = np.nan
             a["vref"][r, k] = np.nan
             a["compliant"][r, k] = proc.compliant[r, tick[fits]]
             a["seen_mass"][r, k] = proc.seen_mass[r, tick[fits]]
@@ -647,20 +630,16 @@ class _BatchRun:
         a["route"][r, k] = np.where(admitted[r, j], MAIN, ALT)
 
     def _speed_control_and_exposure(self) -> None:
+        """The speed process's tick on the vehicles on main (once per tick, even with none)."""
         w = self._width()
-        if self.robust:
-            # This tick's packet slot is reused: empty it, whether or not anyone is on main.
-            val, vid = self.packets[self.proc.tick % (self.delay + 1)]
-            val[:] = np.nan
-            vid[:] = -1.0
-        if not w:
-            return
-        a = self._view(w)
-        valid = self.valid[:, :w]
-        on_main = valid & (self.road_of(a["s"], a["route"]) == MAIN)
-        count = on_main.sum(axis=1)
-        m = int(count.max())
+        on_main = np.zeros((self.n_runs, 0), bool)
+        if w:
+            a = self._view(w)
+            on_main = self.valid[:, :w] & (self.road_of(a["s"], a["route"]) == MAIN)
+        m = int(on_main.sum(axis=1).max()) if on_main.size else 0
         if m == 0:
+            empty = np.zeros((self.n_runs, 0))
+            self.speed.step(empty.astype(bool), empty, empty, empty, empty, empty + 1.0, empty)
             return
         # Compact the vehicles on main to (runs, m), in slot order (fixed within a run).
         order = np.argsort(~on_main, axis=1, kind="stable")[:, :m]
@@ -672,77 +651,17 @@ class _BatchRun:
             return np.take_along_axis(x, order, axis=1)
 
         kind = take(a["kind"]).astype(int)
-        x = take(a["s"]) - self.approach_length
-        v = take(a["v"])
-        road = np.zeros_like(kind)
         top = np.minimum(self.k_vmax[kind], self.limit[MAIN])
-        # S_i of the vehicles as they are now: for the exposure, and for v* on the ideal path.
-        in_set = ahead_set(x, road, v, self.controller.radius, ok)
-        # The v* each vehicle follows (NaN: none), and the desired speed its IDM gets from it.
-        if self.setup.speed_control and not self.robust:
-            ref = self.controller.reference_speeds(x, road, v, take(a["seen_mass"]), top,
-                                                   self.setup.v_min, valid=ok, in_set=in_set)
-        elif self.robust:
-            ref = self._robust_advice(a, ok, order, rows, cols, x, v, top, kind)
-        else:
-            ref = np.full_like(top, np.nan)
-        a["vref"][rows, cols] = ref[ok]
-        a["v0"][rows, cols] = desired_speed(self.actuation, top[ok], ref[ok])
-        dv_self, dv_other = exposure(x, road, v, self.k_mass[kind], self.controller.radius,
-                                     valid=ok, in_set=in_set)
-        period = self.setup.period
-        risk_s = np.where(ok, exceedance(dv_self, self.controller.dv_self_max, period), 0.0)
-        risk_o = np.where(ok, exceedance(dv_other, self.controller.dv_other_max, period), 0.0)
-        a["risk_self"][rows, cols] += risk_s[ok]
-        a["risk_other"][rows, cols] += risk_o[ok]
-        # Sequential sums over a run's own vehicles: the same in any batch.
-        self.tick_risk[:, 0] = np.cumsum(risk_s, axis=1)[:, -1]
-        self.tick_risk[:, 1] = np.cumsum(risk_o, axis=1)[:, -1]
-
-    def _robust_advice(self, a, ok, order, rows, cols, x, v, top, kind) -> np.ndarray:
-        """The highway engine's robust speed control (envs/common.py), on arrays: the v* each
-        vehicle on main follows, NaN for those that follow none.
-
-        Reports are lost with ``message_loss`` (the controller keeps each present vehicle's
-        last received one); v* is computed for the vehicles with a report, with the masses
-        the controllers see; the packet of ``advice_delay_s`` ago is delivered (by vid); a
-        vehicle keeps its last delivered advice, and only compliant ones follow it.
-        """
-        def take(arr):
-            return np.take_along_axis(arr, order, axis=1)
-
-        if self.loss_rngs is not None:
-            lost = np.zeros(ok.shape, bool)
-            for r, rng in enumerate(self.loss_rngs):
-                n_r = int(ok[r].sum())
-                lost[r, :n_r] = rng.random(n_r) < self.setup.robustness.message_loss
-        else:
-            lost = np.zeros(ok.shape, bool)
-        fresh = ok & ~lost
-        fr, fc = np.nonzero(fresh)
-        a["rep_x"][fr, order[fr, fc]] = x[fr, fc]
-        a["rep_v"][fr, order[fr, fc]] = v[fr, fc]
-        a["rep_top"][fr, order[fr, fc]] = top[fr, fc]
-        a["rep_known"][fr, order[fr, fc]] = 1.0
-        known = ok & (take(a["rep_known"]) > 0)
-        ref = self.controller.reference_speeds(
-            np.where(known, take(a["rep_x"]), 0.0), np.zeros_like(kind),
-            np.where(known, take(a["rep_v"]), 0.0), take(a["seen_mass"]),
-            np.where(known, take(a["rep_top"]), 0.0), self.setup.v_min, valid=known)
-        tick = self.proc.tick
-        val, vid = self.packets[tick % (self.delay + 1)]
-        kr, kc = np.nonzero(known)
-        val[kr, order[kr, kc]] = ref[kr, kc]
-        vid[kr, order[kr, kc]] = take(a["vid"])[kr, kc]
-        if tick >= self.delay:
-            old_val, old_vid = self.packets[(tick - self.delay) % (self.delay + 1)]
-            got = old_vid[rows, cols] == a["vid"][rows, cols]
-            a["advice"][rows[got], cols[got]] = old_val[rows[got], cols[got]]
-        advice = a["advice"][rows, cols]
-        follows = np.isfinite(advice) & (a["compliant"][rows, cols] > 0)
-        ref = np.full_like(top, np.nan)
-        ref[ok] = np.where(follows, advice, np.nan)
-        return ref
+        out = self.speed.step(ok, take(a["vid"]).astype(np.int64),
+                              take(a["s"]) - self.approach_length, np.zeros_like(kind),
+                              take(a["v"]), self.k_mass[kind], top,
+                              seen_mass=take(a["seen_mass"]), compliant=take(a["compliant"]) > 0,
+                              key=take(a["arrival"]).astype(np.int64))
+        a["vref"][rows, cols] = out.actuated[ok]
+        a["v0"][rows, cols] = out.desired[ok]
+        a["risk_self"][rows, cols] += out.risk_self[ok]
+        a["risk_other"][rows, cols] += out.risk_other[ok]
+        self.tick_risk[:] = out.run_risk()
 
     def _end_tick(self) -> None:
         proc = self.proc
@@ -787,9 +706,14 @@ class _BatchRun:
                 "t_exit_main": part["t_exit_main"], "travel_time_s": travel,
                 "risk_self": part["risk_self"], "risk_other": part["risk_other"],
                 "crashed": part["crashed"], "lane_changes": part["lane_changes"],
+                "reports_lost": part["reports_lost"],
             }
             safety = {f"veh_{k}": v for k, v in self.safety.vehicle_table(run).items()}
             safety.update({f"event_{k}": v for k, v in self.safety.events(run).items()})
+            # A run's rows are its own, numbered 0 as in every engine, whatever its slot in
+            # the batch (so a run gives the same series in any batch).
+            safety["veh_run"] = np.zeros_like(safety["veh_run"])
+            safety["event_run"] = np.zeros_like(safety["event_run"])
             episodes.append(GateEpisode(
                 history=self.proc.run_history(run), vehicles=vehicles,
                 crashes=int(self.crashes[run]), crashes_on_main=int(self.crashes_on_main[run]),
@@ -807,6 +731,9 @@ class BatchEngine(Engine):
     batch_size = 250
     traffic = True
     records_trajectories = True
+    supports_overtake = False  # the overtake scene runs on the highway and SUMO engines
+    overtake_trajectories = False
+    one_run_per_process = False
 
     def run_gate(self, setup: GateSetup, seed: int, *,
                  trajectories: str | Path | None = None) -> GateEpisode:

@@ -52,8 +52,12 @@ def ticks_to_gate(setup: GateSetup) -> np.ndarray:
 
 class GateLevelEngine(Engine):
     name = "gate"
-    batch_size = 250
     traffic = False
+    batch_size = 250
+    records_trajectories = False  # no vehicles move: nothing to record
+    supports_overtake = False
+    overtake_trajectories = False
+    one_run_per_process = False
 
     def run_gate(self, setup: GateSetup, seed: int) -> GateEpisode:
         return self.run_gate_batch([setup], [seed])[0]

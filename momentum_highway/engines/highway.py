@@ -60,7 +60,12 @@ def _save_trajectories(base, path: str | Path | None) -> None:
 
 class HighwayEngine(Engine):
     name = "highway"
+    traffic = True
+    batch_size = 1
     records_trajectories = True
+    supports_overtake = True
+    overtake_trajectories = True
+    one_run_per_process = False
 
     def run_gate(self, setup: GateSetup, seed: int, *,
                  trajectories: str | Path | None = None) -> GateEpisode:

@@ -70,9 +70,9 @@ sequence in one process are independent; parallel runs go to the runner's worker
 SUMO child) is used when ``MOMENTUM_SUMO_GUI=1`` (``sumo-gui``, to watch a run) or
 ``MOMENTUM_SUMO_TRACI=1`` (``sumo`` over a socket).
 
-Robustness options (``setup.robustness``) act as in the highway engine: mass errors at the
-gate (the gate process), and compliance, advice delay, lost reports and seen masses in speed
-control.
+Robustness options (``setup.robustness``) act as in every engine: mass errors at the gate
+(the gate process), and compliance, advice delay, lost reports and seen masses in speed
+control (the speed process, :mod:`momentum_highway.speed_process`).
 """
 
 from __future__ import annotations
@@ -83,7 +83,6 @@ import shutil
 import tempfile
 import warnings
 import xml.etree.ElementTree as ET
-from collections import deque
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -108,10 +107,11 @@ from momentum_highway.engines.sumo_net import (
     sumo_environ,
     vtypes_xml,
 )
-from momentum_highway.gate_process import GateProcess, child_stream, engine_seed, run_streams
+from momentum_highway.gate_process import GateProcess, engine_seed
 from momentum_highway.metrics import ExposureTracker, exposure
 from momentum_highway.safety import DRAC_THRESHOLD, TTC_THRESHOLD, SafetyAccumulator
-from momentum_highway.scenarios import GateSetup, OvertakeScenario, Robustness
+from momentum_highway.scenarios import GateSetup, OvertakeScenario
+from momentum_highway.speed_process import SpeedProcess
 from momentum_highway.trajectories import TrajectoryRecorder
 from momentum_highway.vehicles import OVERTAKE_FOLLOWERS, OVERTAKE_LEADERS, VehicleKind
 
@@ -231,53 +231,6 @@ def read_ssm_conflicts(path: str | Path) -> dict[str, np.ndarray]:
 
 def _kind_on_road(kind: VehicleKind, road_limit: float) -> float:
     return min(kind.v_max, road_limit)
-
-
-class _RobustAdvice:
-    """The highway engine's robust speed control, for vehicles identified by id.
-
-    Reports are lost with ``message_loss`` (the controller keeps each present vehicle's last
-    received report), v* is computed from received reports with the seen masses, delivered
-    ``advice_delay_s`` later, and only compliant vehicles follow it (see
-    ``envs.common.MomentumEnv._apply_robust_speed_control``).
-    """
-
-    def __init__(self, controller: MomentumSpeedController, rob: Robustness, v_min: float,
-                 period: float, loss_rng: np.random.Generator) -> None:
-        self.controller, self.rob, self.v_min = controller, rob, v_min
-        self.delay = rob.delay_ticks(period)
-        self.rng = loss_rng
-        self.received: dict[str, tuple[float, float, float, float]] = {}
-        self.queue: deque[dict[str, float]] = deque()
-        self.advice: dict[str, float] = {}
-
-    def caps(self, vids: list[str], x: np.ndarray, v: np.ndarray, top: np.ndarray,
-             seen_mass: np.ndarray, compliant: list[bool]) -> tuple[np.ndarray, np.ndarray]:
-        """(the v* each vehicle follows, NaN where it follows none; its reference speed v*),
-        per vehicle."""
-        n = len(vids)
-        lost = (self.rng.random(n) < self.rob.message_loss if self.rob.message_loss > 0
-                else np.zeros(n, bool))
-        present = set(vids)
-        self.received = {k: r for k, r in self.received.items() if k in present}
-        for i, vid in enumerate(vids):
-            if not lost[i]:
-                self.received[vid] = (float(x[i]), float(v[i]), float(top[i]),
-                                      float(seen_mass[i]))
-        known = [vid for vid in vids if vid in self.received]
-        packet: dict[str, float] = {}
-        if known:
-            rep = np.array([self.received[k] for k in known], dtype=float)
-            ref = self.controller.reference_speeds(rep[:, 0], np.zeros(len(known), int),
-                                                   rep[:, 1], rep[:, 3], rep[:, 2], self.v_min)
-            packet = dict(zip(known, ref.tolist(), strict=True))
-        self.queue.append(packet)
-        delivered = self.queue.popleft() if len(self.queue) > self.delay else {}
-        self.advice.update(delivered)
-        ref_speed = np.array([self.advice.get(vid, top[i]) for i, vid in enumerate(vids)])
-        follows = np.array([vid in self.advice and compliant[i] for i, vid in enumerate(vids)],
-                           bool)
-        return np.where(follows, ref_speed, np.nan), ref_speed
 
 
 class _Vehicle:
@@ -406,7 +359,11 @@ class SumoEngine(Engine):
 
     name = "sumo"
     default_car_following = "idm"
+    traffic = True
+    batch_size = 1
     records_trajectories = True
+    supports_overtake = True
+    overtake_trajectories = True
     #: libsumo holds one simulation per process: runs in parallel need worker processes with
     #: one thread each (the runner checks it for Dask workers)
     one_run_per_process: ClassVar[bool] = True
@@ -529,12 +486,8 @@ class SumoEngine(Engine):
         c = _constants()
         net_cfg = setup.network
         proc = GateProcess(setup, seed)
-        speed = MomentumSpeedController.from_config(setup.speed)
+        speed = SpeedProcess.for_gate(setup, seed)
         tracker = ExposureTracker(setup.speed.dv_self_max, setup.speed.dv_other_max)
-        rob = setup.robustness
-        robust = (_RobustAdvice(speed, rob, setup.v_min, setup.period,
-                                np.random.default_rng(child_stream(run_streams(seed).engine, 0)))
-                  if setup.speed_control and not rob.ideal_speed_control else None)
         n_app = int(net_cfg.approach_lanes)
         main_len = float(net_cfg.main_length)
         gate_x = setup.gate_x
@@ -651,33 +604,31 @@ class SumoEngine(Engine):
                            and s[pos_var] - active[vid].length / 2 >= 0.0]
                 counts = np.zeros(n_classes, np.int64)
                 tick_risk = (0.0, 0.0)
+                vs = [active[vid] for vid in on_main]
+                x = np.array([state[vid][pos_var] - v.length / 2
+                              for vid, v in zip(on_main, vs, strict=True)], dtype=float)
+                v = np.array([state[vid][v_var] for vid in on_main], dtype=float)
+                for veh, xi, vi in zip(vs, x, v, strict=True):
+                    rec = tracker.records[veh.vid]
+                    if rec.t_enter is None:
+                        # The centre crossed the split between ticks: interpolate back.
+                        rec.t_enter = t - min(period, xi / max(vi, 1e-3))
+                # Level 2 every tick, with or without vehicles (the advice in transit ages).
+                out = speed.step(np.ones(len(vs), bool), [veh.num for veh in vs], x,
+                                 np.zeros(len(vs), int), v, [veh.kind.mass for veh in vs],
+                                 [veh.top for veh in vs],
+                                 seen_mass=[veh.seen_mass for veh in vs],
+                                 compliant=[veh.compliant for veh in vs],
+                                 key=[veh.arrival for veh in vs])
                 if on_main:
-                    vs = [active[vid] for vid in on_main]
-                    x = np.array([state[vid][pos_var] - v.length / 2
-                                  for vid, v in zip(on_main, vs, strict=True)])
-                    v = np.array([state[vid][v_var] for vid in on_main])
-                    m = np.array([veh.kind.mass for veh in vs])
-                    top = np.array([veh.top for veh in vs])
-                    road = np.zeros(len(vs), int)
-                    for veh, xi, vi in zip(vs, x, v, strict=True):
-                        rec = tracker.records[veh.vid]
-                        if rec.t_enter is None:
-                            # The centre crossed the split between ticks: interpolate back.
-                            rec.t_enter = t - min(period, xi / max(vi, 1e-3))
                     if setup.speed_control:
                         # The v* each vehicle follows (NaN: none), applied as actuated.
-                        if robust is None:
-                            refs = speed.reference_speeds(x, road, v, m, top, setup.v_min)
-                        else:
-                            refs, _ = robust.caps(on_main, x, v, top,
-                                                  np.array([veh.seen_mass for veh in vs]),
-                                                  [veh.compliant for veh in vs])
-                        for veh, ref, vi in zip(vs, refs.tolist(), v.tolist(), strict=True):
+                        for veh, ref, vi in zip(vs, out.actuated.tolist(), v.tolist(),
+                                                strict=True):
                             actuator.advise(veh.vid, ref, net_cfg.main_speed, vi)
                             veh.cap = None if math.isnan(ref) else ref
-                    ds, do = exposure(x, road, v, m, setup.speed.radius)
                     tick_risk = tracker.update(t, period, on_main, np.ones(len(vs), bool),
-                                               ds, do)
+                                               out.dv_self, out.dv_other)
                     np.add.at(counts, [veh.cls for veh in vs], 1)
                 if log is not None:
                     for vid, veh in active.items():
@@ -713,7 +664,8 @@ class SumoEngine(Engine):
                          "travel_time_s": rec.travel_time if rec.route == "main" else None,
                          "risk_self": rec.risk_self, "risk_other": rec.risk_other,
                          "crashed": lane is not None,
-                         "lane_changes": int(frames.lane_changes[veh.num])})
+                         "lane_changes": int(frames.lane_changes[veh.num]),
+                         "reports_lost": int(speed.reports_lost([veh.num])[0])})
         n_crash = sum(1 for vid in crashed if vid in vehicles)
         if log is not None:
             cols = list(zip(*log, strict=True)) if log else [(), (), (), (), ()]
@@ -749,7 +701,9 @@ class SumoEngine(Engine):
         gap = scenario.speed.radius + (v_follow - lead_speed) * 5.0
         x_f = 50.0
         x_l = x_f + gap
-        speed = MomentumSpeedController.from_config(scenario.speed)
+        speed = SpeedProcess(MomentumSpeedController.from_config(scenario.speed),
+                             enabled=scenario.speed_control, v_min=scenario.v_min,
+                             actuation=scenario.speed_actuation)
         tracker = ExposureTracker(scenario.speed.dv_self_max, scenario.speed.dv_other_max)
         # The leader's kind may share a name with the follower's (an HGV behind an HGV).
         lead_type = lead_kind.with_(name=f"leader_{lead_kind.name}")
@@ -818,15 +772,15 @@ class SumoEngine(Engine):
                 ds, do = exposure(x, road, v, masses, scenario.speed.radius)
                 ds_now, do_now = float(ds[0]), float(do[0])
                 if frame % steps == 0:  # the control clock: speed control and risk
-                    caps = speed.reference_speeds(x, road, v, masses, tops, scenario.v_min)
-                    ref = float(caps[0]) if scenario.speed_control else float(tops[0])
+                    out = speed.step(np.ones(2, bool), ids, x, road, v, masses, tops)
+                    ref = float(out.reference[0])
                     if scenario.speed_control:
                         actuator.advise("follower", ref, scenario.v_max, float(v[0]))
                         if lead_kind.v_max > 0:
-                            actuator.advise("leader", float(caps[1]), scenario.v_max,
+                            actuator.advise("leader", float(out.reference[1]), scenario.v_max,
                                             float(v[1]))
                     tracker.update(t, scenario.speed.period, ["follower", "leader"],
-                                   np.ones(2, bool), ds, do)
+                                   np.ones(2, bool), out.dv_self, out.dv_other)
                 trace["t"].append(t)
                 trace["speed"].append(float(v[0]))
                 trace["reference_speed"].append(ref)
@@ -877,3 +831,4 @@ class SumoKraussEngine(SumoEngine):
 
     name = "sumo-krauss"
     default_car_following = "krauss"
+    # The capabilities are SumoEngine's: the same simulator, another car-following model.

@@ -7,8 +7,6 @@ highway-env ``simulation_frequency`` and ``policy_frequency`` are; the agent, if
 
 from __future__ import annotations
 
-from collections import deque
-
 import numpy as np
 from highway_env import utils
 from highway_env.envs.common.abstract import AbstractEnv
@@ -31,9 +29,10 @@ from momentum_highway.envs.observation import make_observation
 from momentum_highway.envs.rendering import MomentumViewer
 from momentum_highway.envs.vehicle import MomentumVehicle
 from momentum_highway.memory import check_memory
-from momentum_highway.metrics import ExposureTracker, exposure
+from momentum_highway.metrics import ExposureTracker
 from momentum_highway.safety import SafetyAccumulator
 from momentum_highway.scenarios import DV_OTHER_MAX_PAPER, DV_SELF_MAX_PAPER, Robustness
+from momentum_highway.speed_process import SpeedProcess
 from momentum_highway.trajectories import TrajectoryRecorder, recording_bytes
 
 #: Zones of the surrogate safety measures: the controlled (protected) road, and the rest.
@@ -200,12 +199,8 @@ class MomentumEnv(AbstractEnv):
         self._crash_times: dict[int, float] = {}  # vid -> time of the crash
         self._step_risk = 0.0
         self._next_vid = 0
-        # Robust speed control (see _apply_robust_speed_control): the controller's received
-        # reports (vid -> x, road, v, v_max), the advice in transit, the loss generator.
-        self._delay_ticks = self.robustness.delay_ticks(period)
-        self._received: dict[int, tuple[float, int, float, float]] = {}
-        self._advice_queue: deque[dict[int, float]] = deque()
-        self._loss_rng: np.random.Generator | None = None
+        #: Level 2 of this episode: reports, delay, compliance, v*, exposure
+        self.speed_process = self._new_speed_process()
         #: the last control tick's robust speed control: what was observed, received, fed to
         #: the controller and delivered (None on the ideal path)
         self.speed_control_log: dict | None = None
@@ -285,9 +280,7 @@ class MomentumEnv(AbstractEnv):
         """
         self.tick_risk = (0.0, 0.0)  # (self, other) accrued at this tick, m/s * s
         self._on_control_tick()
-        arrays = self._controlled_arrays()
-        self._apply_speed_control(arrays)
-        self._record_exposure(arrays)
+        self._speed_tick()
 
     def _on_control_tick(self) -> None:
         """Hook for spawning and gating."""
@@ -379,17 +372,35 @@ class MomentumEnv(AbstractEnv):
         """Vehicles on the controlled roads and their (x, road, v, m, v_max) arrays."""
         return vehicle_arrays(self.road.vehicles, self.controlled_road_code)
 
-    def _apply_speed_control(self, arrays) -> None:
-        if self.speed_enabled and not self.robustness.ideal_speed_control:
-            self._apply_robust_speed_control(arrays)
-            return
-        vehicles, x, road, v, m, vmax = arrays
+    def _new_speed_process(self) -> SpeedProcess:
+        """This episode's Level 2; gate envs build theirs from the run seed (``envs.gate``)."""
+        return SpeedProcess(self.speed_controller, robustness=self.robustness,
+                            enabled=self.speed_enabled, v_min=self.v_min,
+                            actuation=self.speed_actuation, log=True)
+
+    def _speed_tick(self) -> None:
+        """Level 2 on the controlled roads (:class:`~momentum_highway.speed_process.
+        SpeedProcess`): v* into the IDM target speeds, dv exposure and one period of risk."""
+        vehicles, x, road, v, m, vmax = self._controlled_arrays()
+        out = self.speed_process.step(
+            np.ones(len(vehicles), bool), [veh.vid for veh in vehicles], x, road, v, m, vmax,
+            seen_mass=[getattr(veh, "seen_mass", veh.mass) for veh in vehicles],
+            compliant=[getattr(veh, "compliant", True) for veh in vehicles],
+            key=[getattr(veh, "arrival", veh.vid) for veh in vehicles])
+        self.speed_control_log = (self.speed_process.log[0]
+                                  if self.speed_process.log is not None else None)
+        for veh, top, ref, follow, ds, do in zip(
+                vehicles, vmax.tolist(), out.reference.tolist(), out.actuated.tolist(),
+                out.dv_self.tolist(), out.dv_other.tolist(), strict=True):
+            veh.reference_speed = ref
+            self._actuate(veh, top, follow)
+            veh.dv_self, veh.dv_other = ds, do
         if not vehicles:
             return
-        v_ref = self.speed_controller.reference_speeds(x, road, v, m, vmax, self.v_min)
-        for veh, ref, top in zip(vehicles, v_ref, vmax, strict=True):
-            veh.reference_speed = float(ref) if self.speed_enabled else float(top)
-            self._actuate(veh, float(top), float(ref) if self.speed_enabled else np.nan)
+        ids = [veh.vid for veh in vehicles]
+        self.tick_risk = self.tracker.update(self.time, self.speed_controller.period, ids,
+                                             np.ones(len(ids), bool), out.dv_self, out.dv_other)
+        self._step_risk += sum(self.tick_risk)
 
     def _actuate(self, veh, top: float, ref: float) -> None:
         """Make a vehicle follow ``ref`` (v*, NaN: none) under ``speed_actuation``; ``top``
@@ -398,80 +409,6 @@ class MomentumEnv(AbstractEnv):
             veh.speed_actuation = self.speed_actuation
             veh.actuated_reference = ref
             veh.target_speed = float(desired_speed(self.speed_actuation, top, ref))
-
-    def _apply_robust_speed_control(self, arrays) -> None:
-        """Speed control with compliance, an advice delay, lost reports and seen masses.
-
-        1. Each vehicle on a controlled road reports (x, road, v, v_max); a report is lost with
-           probability ``message_loss``. The controller keeps each present vehicle's last
-           received report (vehicles that left are forgotten), never an extrapolated one.
-        2. v* is computed for the present vehicles with a received report, with the masses
-           the controllers see (``seen_mass``); one never received is in no S_i and gets no v*.
-        3. The advice computed ``advice_delay_s`` ago is delivered now; a vehicle keeps its last
-           delivered advice, or its own target speed (v_max capped by the lane) before the
-           first. Only ``compliant`` vehicles write the advice into their target speed.
-        """
-        vehicles, x, road, v, m, vmax = arrays
-        rob = self.robustness
-        if rob.message_loss > 0:
-            if self._loss_rng is None:
-                raise RuntimeError("message_loss needs a loss generator (set at reset)")
-            lost = self._loss_rng.random(len(vehicles)) < rob.message_loss
-        else:
-            lost = np.zeros(len(vehicles), bool)
-        present = {veh.vid for veh in vehicles}
-        self._received = {vid: r for vid, r in self._received.items() if vid in present}
-        for veh, xi, ri, vi, top, gone in zip(vehicles, x, road, v, vmax, lost, strict=True):
-            if not gone:
-                self._received[veh.vid] = (float(xi), int(ri), float(vi), float(top))
-        known = [veh for veh in vehicles if veh.vid in self._received]
-        ids = [veh.vid for veh in known]
-        reports = [self._received[vid] for vid in ids]
-        inputs = {
-            "vid": np.array(ids, dtype=np.int64),
-            "x": np.array([r[0] for r in reports], dtype=float),
-            "road": np.array([r[1] for r in reports], dtype=int),
-            "v": np.array([r[2] for r in reports], dtype=float),
-            "m": np.array([getattr(veh, "seen_mass", veh.mass) for veh in known], dtype=float),
-            "v_max": np.array([r[3] for r in reports], dtype=float),
-        }
-        packet: dict[int, float] = {}
-        if ids:
-            ref = self.speed_controller.reference_speeds(
-                inputs["x"], inputs["road"], inputs["v"], inputs["m"], inputs["v_max"],
-                self.v_min)
-            packet = {vid: float(r) for vid, r in zip(ids, ref, strict=True)}
-        self._advice_queue.append(packet)
-        delivered = (self._advice_queue.popleft() if len(self._advice_queue) > self._delay_ticks
-                     else {})
-        for veh, top in zip(vehicles, vmax, strict=True):
-            if veh.vid in delivered:
-                veh.advice = delivered[veh.vid]
-            advice = getattr(veh, "advice", None)
-            veh.reference_speed = float(top) if advice is None else float(advice)
-            follows = advice is not None and getattr(veh, "compliant", True)
-            self._actuate(veh, float(top), veh.reference_speed if follows else np.nan)
-        self.speed_control_log = {
-            "time": self.time,
-            "observed": [veh.vid for veh in vehicles],
-            "received": [veh.vid for veh, gone in zip(vehicles, lost, strict=True) if not gone],
-            "input": inputs,
-            "computed": packet,
-            "delivered": delivered,
-        }
-
-    def _record_exposure(self, arrays) -> None:
-        vehicles, x, road, v, m, _ = arrays
-        if not vehicles:
-            return
-        dv_self, dv_other = exposure(x, road, v, m, self.radius)
-        for veh, ds, do in zip(vehicles, dv_self, dv_other, strict=True):
-            veh.dv_self, veh.dv_other = float(ds), float(do)
-        ids = [veh.vid for veh in vehicles]
-        period = self.speed_controller.period
-        self.tick_risk = self.tracker.update(self.time, period, ids, np.ones(len(ids), bool),
-                                             dv_self, dv_other)
-        self._step_risk += sum(self.tick_risk)
 
     # --- gym API ----------------------------------------------------------------------------
     def _reward(self, action) -> float:

@@ -29,13 +29,14 @@ from momentum_highway.envs.networks import (
 )
 from momentum_highway.envs.rendering import draw_text_box
 from momentum_highway.envs.vehicle import JAM_DISTANCE, MomentumVehicle
-from momentum_highway.gate_process import GateProcess, child_stream, run_streams
+from momentum_highway.gate_process import GateProcess, run_streams
 from momentum_highway.scenarios import (
     GATE_OVERRIDES,
     LANE_CHANGE_PARAMS,
     get_scenario,
     resolve_gate_setup,
 )
+from momentum_highway.speed_process import SpeedProcess
 from momentum_highway.units import to_kmh
 
 
@@ -142,13 +143,12 @@ class GateEnv(MomentumEnv):
 
     def _reset(self) -> None:
         self._resolve()
-        self._reset_control()
         seed = getattr(self, "_run_seed", None)
         if seed is None:
             seed = int(self.np_random.integers(0, 2**63 - 1))
         self.run_seed = int(seed)
+        self._reset_control()
         self.process = GateProcess(self.setup, self.run_seed)
-        self._loss_rng = np.random.default_rng(child_stream(run_streams(seed).engine, 0))
         self.access = self.process.controller  # None with access control off
         self.classes = self.process.classes
         net = gate_network(self.network_cfg)
@@ -163,6 +163,10 @@ class GateEnv(MomentumEnv):
         # Lane changes completed on main: vid -> (last main lane, count).
         self._main_lanes: dict[int, tuple[int, int]] = {}
         self._control_tick()
+
+    def _new_speed_process(self) -> SpeedProcess:
+        # The run's report coins, as every engine draws them for this seed.
+        return SpeedProcess.for_gate(self.setup, self.run_seed, log=True)
 
     @property
     def queue_length(self) -> int:
@@ -305,6 +309,8 @@ class GateEnv(MomentumEnv):
     def vehicle_table(self) -> list[dict]:
         """One row per vehicle that asked for access and entered the network."""
         rows = []
+        lost = dict(zip(self.tracker.records, self.speed_process.reports_lost(
+            list(self.tracker.records)).tolist(), strict=True))
         for vid, r in self.tracker.records.items():
             rows.append({"vid": vid, "arrival": self._arrival_of[vid], "kind": r.kind,
                          "mass": r.mass, "class": r.momentum_class, "route": r.route,
@@ -312,7 +318,8 @@ class GateEnv(MomentumEnv):
                          "travel_time_s": r.travel_time if r.route == "main" else None,
                          "risk_self": r.risk_self, "risk_other": r.risk_other,
                          "crashed": r.crashed,
-                         "lane_changes": self._main_lanes.get(vid, (0, 0))[1]})
+                         "lane_changes": self._main_lanes.get(vid, (0, 0))[1],
+                         "reports_lost": lost[vid]})
         return rows
 
     def gate_state(self) -> np.ndarray:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from typing import Protocol, runtime_checkable
 
 
 def _default_to_offscreen() -> None:
@@ -61,6 +62,20 @@ class OffscreenViewer(EnvViewer):
             self.enabled = True
 
 
+@runtime_checkable
+class OverlayEnv(Protocol):
+    """An env that says where its picture is centred and draws its own overlay (our envs).
+
+    :func:`ensure_drawing_viewer` gives such an env a :class:`MomentumViewer`; asking for the
+    two methods instead of the env class keeps this module free of the env module, which
+    imports it.
+    """
+
+    def view_center(self): ...
+
+    def draw_overlay(self, surface) -> None: ...
+
+
 def ensure_drawing_viewer(env) -> None:
     """Make ``env``'s ``rgb_array`` frames real pictures under any SDL driver.
 
@@ -74,10 +89,8 @@ def ensure_drawing_viewer(env) -> None:
         return
     viewer = getattr(base, "viewer", None)
     if viewer is None:
-        # Imported here: envs.common imports this module. Our envs get their own viewer.
-        from momentum_highway.envs.common import MomentumEnv
-
-        base.viewer = (MomentumViewer if isinstance(base, MomentumEnv) else OffscreenViewer)(base)
+        # Our envs (an OverlayEnv) get their own viewer, stock ones highway-env's, kept drawing.
+        base.viewer = (MomentumViewer if isinstance(base, OverlayEnv) else OffscreenViewer)(base)
     elif viewer.offscreen and not viewer.enabled:
         viewer.enabled = True
 
@@ -97,7 +110,8 @@ def draw_frame(env) -> np.ndarray:
 
 
 class MomentumViewer(OffscreenViewer):
-    """The off-screen viewer, centred where the env says, with the env's overlay drawn on top."""
+    """The off-screen viewer, centred where the env says, with the env's overlay drawn on top
+    (``env`` is an :class:`OverlayEnv`)."""
 
     def __init__(self, env, config: dict | None = None) -> None:
         super().__init__(env, config)

@@ -31,7 +31,7 @@ from momentum_highway.experiments.summaries import (
 )
 from momentum_highway.scenarios import ACCESS_SCENARIOS
 
-__all__ = ["ACCESS_NOTES", "ACCESS_STUDY", "access_figures", "model_shares",
+__all__ = ["ACCESS_NOTES", "ACCESS_STUDY", "access_figures", "access_pools", "model_shares",
            "run_access_study", "summarise_access"]
 
 
@@ -95,14 +95,25 @@ def model_shares(runs: Sequence[Mapping[str, Any]], names: Sequence[str],
             for c, n in enumerate(names)}
 
 
+def access_pools(out: Path, records: Sequence[Mapping[str, Any]], names: Sequence[str]
+                 ) -> dict[str, dict[str, np.ndarray]]:
+    """Per-tick means over the runs of each scenario that ran (the series the figures need),
+    read once per command."""
+    agg = {n: aggregate_series(out, records, n) for n in names}
+    return {n: a for n, a in agg.items() if a is not None}
+
+
 def access_figures(out: Path, records: Sequence[Mapping[str, Any]], names: Sequence[str],
-                   per_scenario: Mapping[str, Any]) -> list[Path]:
-    """Arrival rates, control error, access shares per scenario, the logistic functions."""
+                   per_scenario: Mapping[str, Any],
+                   pooled: Mapping[str, Mapping[str, np.ndarray]] | None = None) -> list[Path]:
+    """Arrival rates, control error, access shares per scenario, the logistic functions.
+
+    ``pooled``: :func:`access_pools` of the runs, if already read.
+    """
     from momentum_highway.plots import studies as ps
 
     figures: list[Path] = []
-    agg = {n: aggregate_series(out, records, n) for n in names}
-    agg = {n: a for n, a in agg.items() if a is not None}
+    agg = pooled if pooled is not None else access_pools(out, records, names)
     reference = ACCESS_SCENARIOS[names[0]].access.reference_veh_per_min
     if agg:
         figures.append(ps.plot_arrival_rates(agg, out / "arrival_rates.png"))
@@ -127,14 +138,19 @@ ACCESS_NOTES: Mapping[str, str] = {
     }
 
 
-ACCESS_STUDY = GateStudy(name="access", summarise=summarise_access, figures=access_figures,
-                         notes=ACCESS_NOTES, frame_scenario="C")
+def _summarise(records: Sequence[Mapping[str, Any]], names: Sequence[str], pooled: Any
+               ) -> dict[str, dict[str, Any]]:
+    return summarise_access(None, records, names)
+
+
+ACCESS_STUDY = GateStudy(name="access", summarise=_summarise, figures=access_figures,
+                         notes=ACCESS_NOTES, frame_scenario="C", pool=access_pools)
 
 
 def run_access_study(out: str | Path, scenarios: Sequence[str] | str | None = None,
                      runs: int = 10, duration: float | None = None, jobs: int | None = None,
                      seed: int = 0, engine: str = "highway", progress: bool = True,
-                     render_frame: bool = True, **kwargs: Any) -> dict[str, Any]:
+                     render_frame: bool | str = True, **kwargs: Any) -> dict[str, Any]:
     """Run (or resume) the access study into ``out``; see :func:`run_gate_study`."""
     return run_gate_study(ACCESS_STUDY, out, scenarios, runs=runs, duration=duration,
                           jobs=jobs, seed=seed, engine=engine, progress=progress,

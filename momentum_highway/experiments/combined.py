@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from momentum_highway import catalogue
 from momentum_highway.experiments.gate_study import (
     GateStudy,
     preset_logistics,
@@ -46,22 +47,13 @@ from momentum_highway.scenarios import COMBINED_SCENARIOS
 
 __all__ = ["COMBINED_NOTES", "COMBINED_STUDY", "SAFETY_COMPARISONS", "SAFETY_MEASURES",
            "combined_figures", "run_combined_study", "safety_finding", "safety_summary",
-           "summarise_combined", "travel_times_by_class"]
+           "summarise_combined", "travel_times_by_class", "travel_times_of"]
 
 #: Surrogate safety measures in the summary (``momentum_highway.safety``), on the protected
-#: road, name -> (unit, higher is worse). Per-run scalars are ``ssm_<name>[_<class>]``.
+#: road, name -> (unit, higher is worse). Per-run scalars are ``ssm_<name>[_<class>]``. A view
+#: of the catalogue's ``safety`` family: a new measure is a row there.
 SAFETY_MEASURES: Mapping[str, tuple[str, bool]] = {
-    "conflicts_per_veh_h": ("1/veh-h", True),
-    "drac_conflicts_per_veh_h": ("1/veh-h", True),
-    "tet_s_per_veh_h": ("s/veh-h", True),
-    "tit_s2_per_veh_h": ("s²/veh-h", True),
-    "max_drac": ("m/s²", True),
-    "min_ttc_s": ("s", False),
-    "inj_self_s_per_veh_h": ("s/veh-h", True),
-    "inj_other_s_per_veh_h": ("s/veh-h", True),
-    "inj_received_s_per_veh_h": ("s/veh-h", True),
-    "conflicts_as_leader_per_veh_h": ("1/veh-h", True),
-}
+    m.key: (m.unit, m.higher_is_worse) for m in catalogue.family("safety")}
 
 #: The comparisons the safety finding makes: (treated, baseline, what the treatment adds).
 SAFETY_COMPARISONS: tuple[tuple[str, str, str], ...] = (
@@ -193,15 +185,25 @@ def travel_times_by_class(out_dir: str | Path, records: Sequence[Mapping[str, An
     return {names[c]: np.concatenate(chunks.get(c, [np.empty(0)])) for c in range(n_classes)}
 
 
+def travel_times_of(out_dir: str | Path, records: Sequence[Mapping[str, Any]],
+                    scenarios: Sequence[str]) -> dict[str, dict[str, np.ndarray]]:
+    """:func:`travel_times_by_class` of every scenario: what the study pools from the runs'
+    series (read once per command, for the summary and the figure)."""
+    return {n: travel_times_by_class(out_dir, records, n) for n in scenarios}
+
+
 def summarise_combined(out_dir: Path | None, records: Sequence[Mapping[str, Any]],
-                       scenarios: Sequence[str]) -> dict[str, dict[str, Any]]:
+                       scenarios: Sequence[str],
+                       travel_times: Mapping[str, Mapping[str, np.ndarray]] | None = None
+                       ) -> dict[str, dict[str, Any]]:
     """Headline numbers per scenario (keys documented in the module docstring and README).
 
-    With ``out_dir`` (the result folder), travel times per class are pooled from the runs'
-    series too.
+    Travel times per class are pooled from the runs' series too: ``travel_times`` when
+    given (:func:`travel_times_of`), else read from ``out_dir`` (the result folder) when
+    that is given.
     """
-    travel_times = ({n: travel_times_by_class(out_dir, records, n) for n in scenarios}
-                    if out_dir is not None else None)
+    if travel_times is None and out_dir is not None:
+        travel_times = travel_times_of(out_dir, records, scenarios)
     out: dict[str, dict[str, Any]] = {}
     for name in scenarios:
         preset = COMBINED_SCENARIOS[name]
@@ -262,11 +264,16 @@ def summarise_combined(out_dir: Path | None, records: Sequence[Mapping[str, Any]
 
 
 def combined_figures(out: Path, records: Sequence[Mapping[str, Any]], names: Sequence[str],
-                     per_scenario: Mapping[str, Any]) -> list[Path]:
-    """Class mix, risk exceedance with CIs, travel times per class, the logistic functions."""
+                     per_scenario: Mapping[str, Any],
+                     travel_times: Mapping[str, Mapping[str, np.ndarray]] | None = None
+                     ) -> list[Path]:
+    """Class mix, risk exceedance with CIs, travel times per class, the logistic functions.
+
+    ``travel_times``: :func:`travel_times_of` of the runs, if already read.
+    """
     from momentum_highway.plots import studies as ps
 
-    times = {n: travel_times_by_class(out, records, n) for n in names}
+    times = travel_times if travel_times is not None else travel_times_of(out, records, names)
     reference = COMBINED_SCENARIOS[names[0]].access.reference_veh_per_min
     from momentum_highway.plots.safety import plot_safety
 
@@ -308,26 +315,31 @@ COMBINED_NOTES: Mapping[str, str] = {
     }
 
 
-COMBINED_STUDY = GateStudy(name="combined", summarise=summarise_combined,
-                           figures=combined_figures, notes=COMBINED_NOTES, frame_scenario="D")
+def _summarise(records: Sequence[Mapping[str, Any]], names: Sequence[str],
+               travel_times: Mapping[str, Mapping[str, np.ndarray]] | None
+               ) -> dict[str, dict[str, Any]]:
+    return summarise_combined(None, records, names, travel_times=travel_times)
+
+
+def _findings(records: Sequence[Mapping[str, Any]], names: Sequence[str]) -> dict[str, Any]:
+    return {"safety_finding": safety_finding(records, names)}
+
+
+COMBINED_STUDY = GateStudy(name="combined", summarise=_summarise, figures=combined_figures,
+                           notes=COMBINED_NOTES, frame_scenario="D", pool=travel_times_of,
+                           findings=_findings)
 
 
 def run_combined_study(out: str | Path, scenarios: Sequence[str] | str | None = None,
                        runs: int = 5, duration: float | None = None, jobs: int | None = None,
                        seed: int = 0, engine: str = "highway", progress: bool = True,
-                       render_frame: bool = True, **kwargs: Any) -> dict[str, Any]:
+                       render_frame: bool | str = True, **kwargs: Any) -> dict[str, Any]:
     """Run (or resume) the combined study into ``out``; see :func:`run_gate_study`.
 
     Besides the gate-study summary, ``summary.json`` carries ``safety_finding``
-    (:func:`safety_finding`: does a control make a conflict measure worse, for which class).
+    (:func:`safety_finding`: does a control make a conflict measure worse, for which class),
+    computed from the same runs as every other number of the summary.
     """
-    from momentum_highway.experiments.gate_study import parse_scenarios
-    from momentum_highway.experiments.runner import load_records, write_json_atomic
-
-    summary = run_gate_study(COMBINED_STUDY, out, scenarios, runs=runs, duration=duration,
-                             jobs=jobs, seed=seed, engine=engine, progress=progress,
-                             render_frame=render_frame, **kwargs)
-    names = parse_scenarios(scenarios, COMBINED_SCENARIOS)
-    summary["safety_finding"] = safety_finding(load_records(out), names)
-    write_json_atomic(summary, Path(out) / "summary.json")
-    return summary
+    return run_gate_study(COMBINED_STUDY, out, scenarios, runs=runs, duration=duration,
+                          jobs=jobs, seed=seed, engine=engine, progress=progress,
+                          render_frame=render_frame, **kwargs)

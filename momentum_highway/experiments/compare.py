@@ -1,4 +1,4 @@
-"""Two engines side by side on the same presets and seeds, as paired differences.
+"""Two result folders side by side on the same presets and seeds, as paired differences.
 
 Run ``r`` of a scenario has the same seed in every engine (the seed depends on the root seed,
 the scenario and the run index only), and the gate process splits it into the same demand and
@@ -6,59 +6,28 @@ gate streams, so run ``r`` of two engines sees the same arrivals and the same co
 (common random numbers). The difference of a per-run number between two engines is therefore
 taken run by run, and its 95 % t interval is far tighter than that of two independent samples.
 A difference whose interval holds 0 is within the Monte Carlo noise.
+
+The arithmetic is :func:`momentum_highway.statistics.paired_difference` (re-exported here):
+``b - a``, the change from a to b.
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
-import numpy as np
-
-from momentum_highway.experiments.summaries import mean_ci95, ok_records
+from momentum_highway.experiments.summaries import ok_records
+from momentum_highway.statistics import paired_difference
 
 __all__ = ["compare_runs", "paired_difference"]
-
-
-def _finite(value: Any) -> float | None:
-    if value is None:
-        return None
-    value = float(value)
-    return value if math.isfinite(value) else None
-
-
-def paired_difference(a: Mapping[int, float | None], b: Mapping[int, float | None],
-                      pairs: Iterable[int] | None = None) -> dict[str, Any]:
-    """Mean of each side (all its runs), and the mean and 95 % CI of a - b over the paired runs.
-
-    ``pairs`` (default: the runs both have) are the run indices that share a seed; of them,
-    those where both sides have a number count. ``within_noise`` is True when the interval
-    holds 0, False when it does not, and None when fewer than two pairs give no interval.
-    """
-    a_vals = [v for v in (_finite(x) for x in a.values()) if v is not None]
-    b_vals = [v for v in (_finite(x) for x in b.values()) if v is not None]
-    candidates = set(a) & set(b) if pairs is None else set(pairs)
-    pairs = sorted(r for r in candidates
-                   if _finite(a.get(r)) is not None and _finite(b.get(r)) is not None)
-    diffs = [float(a[r]) - float(b[r]) for r in pairs]
-    diff, ci = mean_ci95(diffs)
-    return {
-        "mean_a": float(np.mean(a_vals)) if a_vals else None,
-        "mean_b": float(np.mean(b_vals)) if b_vals else None,
-        "runs_a": len(a_vals),
-        "runs_b": len(b_vals),
-        "pairs": len(pairs),
-        "difference": diff,
-        "difference_ci95": ci,
-        "within_noise": None if ci is None else bool(ci[0] <= 0.0 <= ci[1]),
-    }
 
 
 def compare_runs(records_a: Sequence[Mapping[str, Any]], records_b: Sequence[Mapping[str, Any]],
                  scenarios: Sequence[str], keys: Sequence[str]
                  ) -> dict[str, dict[str, dict[str, Any]]]:
-    """``{scenario: {key: paired_difference}}`` of per-run scalars of two result folders.
+    """``{scenario: {key: paired_difference}}`` of the per-run scalars of two result folders:
+    ``b - a``, the change from the runs of ``records_a`` (the baseline) to those of
+    ``records_b``.
 
     Runs are paired by index, and only where both records carry the same seed (same root seed,
     same scenario), so a folder of another root seed is never paired by mistake.

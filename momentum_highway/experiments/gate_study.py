@@ -1,5 +1,9 @@
 """One driver for the gate studies (access and combined): tasks, runs, summary, manifest.
 
+The steps after the tasks (run -> runs.csv -> summary -> figures -> manifest) are the study
+pipeline's (:mod:`~momentum_highway.experiments.pipeline`), shared with ``sweep`` and
+``robustness``.
+
 A study is data (:class:`GateStudy`: its presets, its summary and figures, its notes); the
 driver does the rest the same way for both:
 
@@ -11,11 +15,15 @@ driver does the rest the same way for both:
   at once (``batch_size``) gets them in batches, and each run is still written on its own.
 * **Scalars recomputable from the series** (:func:`~.summaries.gate_scalars`), so a result
   folder can be re-analysed without re-simulating.
+* **A setup is resolved once** per distinct scenario config in a process
+  (:func:`gate_setup`): the checks, the tasks, the runs of this process and the summary
+  share it.
 """
 
 from __future__ import annotations
 
-import time
+import json
+from collections import OrderedDict
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,27 +32,21 @@ from typing import Any
 import numpy as np
 
 from momentum_highway._validation import check_positive_int, split_list
-from momentum_highway.engines import check_engine, get_engine
-from momentum_highway.experiments.runner import (
-    ExperimentResult,
-    RunResult,
-    RunTask,
-    make_tasks,
-    run_experiment,
-    write_json_atomic,
-    write_manifest,
-    write_runs_csv,
-)
+from momentum_highway.engines import Engine, check_engine, get_engine
+from momentum_highway.experiments.pipeline import StudyPipeline, StudyRuns
 from momentum_highway.experiments.summaries import gate_scalars
+from momentum_highway.experiments.tasks import RunResult, RunTask, make_tasks
 from momentum_highway.gate_process import check_gate_memory
 from momentum_highway.memory import check_memory
-from momentum_highway.scenarios import GATE_STUDIES, resolve_gate_setup
+from momentum_highway.scenarios import GATE_STUDIES, GateSetup, resolve_gate_setup
 
 __all__ = [
     "TASK_BYTES",
     "GateStudy",
     "check_run_memory",
     "check_task_count",
+    "gate_settings",
+    "gate_setup",
     "gate_task_config",
     "gate_tasks",
     "one_run_per_process",
@@ -55,7 +57,6 @@ __all__ = [
     "run_gate_study",
     "run_gate_task",
     "trajectory_path",
-    "write_study_summary",
 ]
 
 
@@ -95,18 +96,69 @@ def check_run_memory(configs: Iterable[Mapping[str, Any]], runs: int, engine: st
     at once as the engine steps together (``batch_size``), before any run starts."""
     together = max(1, min(int(runs), int(get_engine(engine).batch_size or 1)))
     for cfg in configs:
-        setup = resolve_gate_setup(cfg["study"], cfg["scenario"], cfg["overrides"],
-                                   cfg["duration"], cfg["warmup"])
-        check_gate_memory(setup, together)
+        check_gate_memory(_config_setup(cfg), together)
+
+
+#: Resolved setups by their inputs; bounded so a long-lived process (a Dask worker serving
+#: many sweeps) does not grow without end.
+_SETUPS: OrderedDict[str, GateSetup] = OrderedDict()
+_SETUPS_MAX = 4096
+
+
+def _setup_key(study: str, scenario: str, overrides: Mapping[str, Any] | None,
+               duration: float | None, warmup: float | None) -> str:
+    # repr for what JSON has no word for: NaN stays NaN (and is refused), never null.
+    return json.dumps([study, scenario, dict(overrides or {}), duration, warmup],
+                      sort_keys=True, default=repr)
+
+
+def _remember(key: str, setup: GateSetup) -> None:
+    _SETUPS[key] = setup
+    _SETUPS.move_to_end(key)
+    while len(_SETUPS) > _SETUPS_MAX:
+        _SETUPS.popitem(last=False)
+
+
+def gate_setup(study: str, scenario: str, overrides: Mapping[str, Any] | None = None,
+               duration: float | None = None, warmup: float | None = None) -> GateSetup:
+    """:func:`~momentum_highway.scenarios.resolve_gate_setup`, once per distinct input in
+    this process. Why: a study checks, builds tasks for, runs and summarises the same
+    scenario config; resolving (and validating) it each time was four times per scenario.
+    A setup is frozen, so sharing it cannot leak one run's state into another."""
+    key = _setup_key(study, scenario, overrides, duration, warmup)
+    setup = _SETUPS.get(key)
+    if setup is None:
+        setup = resolve_gate_setup(study, scenario, overrides, duration, warmup)
+    _remember(key, setup)
+    return setup
+
+
+def _config_setup(cfg: Mapping[str, Any]) -> GateSetup:
+    return gate_setup(cfg["study"], cfg["scenario"], cfg["overrides"], cfg["duration"],
+                      cfg["warmup"])
 
 
 def gate_task_config(study: str, scenario: str, duration: float | None = None,
                      warmup: float | None = None,
                      overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """A run's config in preset terms, checked now (so bad input fails before any run)."""
-    setup = resolve_gate_setup(study, scenario, overrides, duration, warmup)
-    return {"study": study, "scenario": scenario, "overrides": dict(setup.overrides),
-            "duration": setup.duration, "warmup": setup.warmup}
+    setup = gate_setup(study, scenario, overrides, duration, warmup)
+    config = {"study": study, "scenario": scenario, "overrides": dict(setup.overrides),
+              "duration": setup.duration, "warmup": setup.warmup}
+    # The runs look the setup up by their config (resolved values): the same setup.
+    _remember(_setup_key(study, scenario, config["overrides"], config["duration"],
+                         config["warmup"]), setup)
+    return config
+
+
+def gate_settings(record: Mapping[str, Any]) -> dict[str, Any]:
+    """The settings a gate-study run was made with (runs of other settings never share a
+    folder; :mod:`~momentum_highway.experiments.pipeline`). Not the trajectories option:
+    it records more of a run, it does not change its numbers."""
+    cfg = record.get("config") or {}
+    return {"study": record.get("study"), "engine": record.get("engine"),
+            "duration": cfg.get("duration"), "warmup": cfg.get("warmup"),
+            "overrides": cfg.get("overrides")}
 
 
 def gate_tasks(study: str, scenarios: Sequence[str] | str | None, runs: int,
@@ -143,17 +195,15 @@ def trajectory_path(task: RunTask) -> Path | None:
     return Path(folder) / task.scenario / f"run_{task.run:05d}.npz"
 
 
-def _setup_of(task: RunTask):
-    cfg = task.config
-    return resolve_gate_setup(cfg["study"], cfg["scenario"], cfg["overrides"],
-                              cfg["duration"], cfg["warmup"])
+def _setup_of(task: RunTask) -> GateSetup:
+    return _config_setup(task.config)
 
 
 def preset_logistics(study: str, scenario: str) -> list[Any]:
     """The LogisticAdmission of every class of a study's preset (for model checks and plots)."""
     from momentum_highway.controllers.access import LogisticAdmission
 
-    setup = resolve_gate_setup(study, scenario)
+    setup = gate_setup(study, scenario)
     return [LogisticAdmission.from_params(p) for p in setup.access.logistics]
 
 
@@ -187,13 +237,14 @@ def run_gate_batch(tasks: Sequence[RunTask]) -> list[RunResult]:
     return [_result(s, ep) for s, ep in zip(setups, episodes, strict=True)]
 
 
-def one_run_per_process(engine: Any) -> bool:
-    """True for an engine that holds one simulation per process (SUMO through TraCI).
+def one_run_per_process(engine: Engine) -> bool:
+    """True for an engine that holds one simulation per process (SUMO through libsumo).
 
-    Such an engine sets ``one_run_per_process = True``; Dask workers for it must then run one
-    thread each (``dask worker ADDRESS --nthreads 1``), which the runner checks.
+    Its declared :attr:`~momentum_highway.engines.Engine.one_run_per_process`; Dask workers
+    for it must then run one thread each (``dask worker ADDRESS --nthreads 1``), which the
+    runner checks.
     """
-    return bool(getattr(engine, "one_run_per_process", False))
+    return engine.one_run_per_process
 
 
 def render_gate_frame(study: str, scenario: str, path: str | Path, seed: int = 0,
@@ -221,51 +272,41 @@ def render_gate_frame(study: str, scenario: str, path: str | Path, seed: int = 0
     return save_rgb_png(np.asarray(frame), path)
 
 
-def write_study_summary(out: Path, *, study: str, engine: str, runs: int, seed: int,
-                        tasks: Sequence[RunTask], result: ExperimentResult,
-                        per_scenario: Mapping[str, Any], figures: Sequence[Path],
-                        notes: Mapping[str, str], t0: float) -> dict[str, Any]:
-    """The closing step every study shares: ``summary.json`` and ``manifest.json``."""
-    wall = time.perf_counter() - t0
-    summary = {
-        "study": study,
-        "engine": engine,
-        "runs_requested": int(runs),
-        "root_seed": int(seed),
-        "n_ok": result.n_ok,
-        "n_failed": result.n_failed,
-        "n_skipped": result.n_skipped,
-        "scenarios": dict(per_scenario),
-        "figures": [p.name for p in figures],
-        "notes": dict(notes),
-        "wall_time_s": wall,
-    }
-    write_json_atomic(summary, out / "summary.json")
-    write_manifest(out, study=study, engine=engine,
-                   config={t.scenario: t.config for t in tasks}, root_seed=seed, tasks=tasks,
-                   wall_time=wall, extra={"runs_requested": int(runs)})
-    return summary
-
-
 @dataclass(frozen=True)
 class GateStudy:
-    """What makes a gate study itself; the driver does everything else.
+    """What makes a gate study itself; the driver and the pipeline do everything else.
 
-    ``summarise(out, records, names)`` returns the per-scenario summary; ``figures(out,
-    records, names, per_scenario)`` draws the study's figures and returns their paths.
+    ``pool(out, records, names)`` (optional) reads what the study pools from the runs'
+    series - once per command - and its value is handed to both
+    ``summarise(records, names, pooled)`` (the per-scenario summary) and
+    ``figures(out, records, names, per_scenario, pooled)`` (the study's figures, their
+    paths). ``findings(records, names)`` (optional) adds top-level keys to the summary,
+    computed from the same runs.
     """
 
     name: str
-    summarise: Callable[[Path, Sequence[Mapping[str, Any]], Sequence[str]], dict[str, Any]]
+    summarise: Callable[[Sequence[Mapping[str, Any]], Sequence[str], Any], dict[str, Any]]
     figures: Callable[..., list[Path]]
     notes: Mapping[str, str]
     frame_scenario: str
+    pool: Callable[[Path, Sequence[Mapping[str, Any]], Sequence[str]], Any] | None = None
+    findings: Callable[[Sequence[Mapping[str, Any]], Sequence[str]], Mapping[str, Any]] | None \
+        = None
+
+
+def _draws_frame(render_frame: bool | str, engine: Engine) -> bool:
+    if not (isinstance(render_frame, bool) or render_frame == "always"):
+        raise ValueError(f"render_frame must be True, False or 'always' (got {render_frame!r})")
+    # The frame is highway-env's picture: another engine would pay a highway-env run for a
+    # picture of a simulation it did not run, so only on request.
+    return render_frame == "always" or (render_frame is True and engine.name == "highway")
 
 
 def run_gate_study(study: GateStudy, out: str | Path,
                    scenarios: Sequence[str] | str | None = None, runs: int = 10,
                    duration: float | None = None, jobs: int | None = None, seed: int = 0,
-                   engine: str = "highway", progress: bool = True, render_frame: bool = True,
+                   engine: str = "highway", progress: bool = True,
+                   render_frame: bool | str = True,
                    warmup: float | None = None, overrides: Mapping[str, Any] | None = None,
                    executor: str = "process", scheduler: str | None = None,
                    trajectories: bool = False) -> dict[str, Any]:
@@ -277,8 +318,13 @@ def run_gate_study(study: GateStudy, out: str | Path,
     ``scheduler``: address of a Dask scheduler to run on (see
     :func:`~momentum_highway.experiments.runner.run_experiment`); None: local processes.
 
+    ``render_frame``: ``gate_frame.png``, a highway-env frame of the network, is drawn when
+    the engine is ``highway`` (True), with any engine (``"always"``), or not (False).
+
     Writes ``runs/`` (per-run JSON + npz), ``runs.csv``, ``manifest.json``, ``summary.json``
-    and the PNG figures; returns the summary (with ``"figures"``, the PNG names).
+    and the PNG figures; returns the summary (with ``"figures"``, the PNG names). Every
+    number of the summary comes from the runs of this call (resumed or fresh); a folder
+    holding runs of other settings is refused (:class:`~.pipeline.SettingsMismatch`).
     """
     out = Path(out)
     names = parse_scenarios(scenarios, GATE_STUDIES[study.name])
@@ -288,23 +334,41 @@ def run_gate_study(study: GateStudy, out: str | Path,
     tasks = gate_tasks(study.name, names, runs, duration, seed, engine, warmup, overrides,
                        trajectories=out / "trajectories" if trajectories else None)
     eng = get_engine(engine)
-    t0 = time.perf_counter()
-    result = run_experiment(tasks, run_gate_task, out, jobs=jobs, progress=progress,
-                            desc=f"{study.name} study ({engine})", executor=executor,
-                            batch_fn=run_gate_batch, batch_size=eng.batch_size,
-                            scheduler=scheduler,
-                            one_run_per_process=one_run_per_process(eng))
-    records = result.records
-    write_runs_csv(records, out / "runs.csv")
-    per_scenario = study.summarise(out, records, names)
-    for entry in per_scenario.values():
-        entry["engine"] = engine
-        entry["engine_traffic"] = bool(eng.traffic)
-    figures = list(study.figures(out, records, names, per_scenario))
-    if render_frame and eng.traffic:  # the frame shows traffic; a gate-level run has none
-        frame = study.frame_scenario if study.frame_scenario in names else names[-1]
-        figures.append(render_gate_frame(study.name, frame, out / "gate_frame.png",
-                                         seed=tasks[0].seed if tasks else seed))
-    return write_study_summary(out, study=study.name, engine=engine, runs=runs, seed=seed,
-                               tasks=tasks, result=result, per_scenario=per_scenario,
-                               figures=figures, notes=study.notes, t0=t0)
+    draw_frame = _draws_frame(render_frame, eng)
+    pipeline = StudyPipeline(
+        out, tasks, run_gate_task, study=study.name, engine=engine, root_seed=seed,
+        settings_of=gate_settings, manifest_extra={"runs_requested": int(runs)},
+        jobs=jobs, progress=progress, desc=f"{study.name} study ({engine})",
+        executor=executor, batch_fn=run_gate_batch, batch_size=eng.batch_size,
+        scheduler=scheduler, one_run_per_process=one_run_per_process(eng))
+
+    def summarise(done: StudyRuns) -> dict[str, Any]:
+        records, result = done.records, done.result
+        pooled = study.pool(out, records, names) if study.pool is not None else None
+        done.derived["pooled"] = pooled
+        per_scenario = study.summarise(records, names, pooled)
+        for entry in per_scenario.values():
+            entry["engine"] = engine
+            entry["engine_traffic"] = bool(eng.traffic)
+        summary: dict[str, Any] = {
+            "study": study.name, "engine": engine, "runs_requested": int(runs),
+            "root_seed": int(seed), "n_ok": result.n_ok, "n_failed": result.n_failed,
+            "n_skipped": result.n_skipped, "scenarios": per_scenario, "figures": [],
+            "notes": dict(study.notes), "wall_time_s": None,
+        }
+        if study.findings is not None:
+            summary.update(study.findings(records, names))
+        return summary
+
+    def figures(done: StudyRuns, summary: Mapping[str, Any]) -> list[Path]:
+        return list(study.figures(out, done.records, names, summary["scenarios"],
+                                  done.derived.get("pooled")))
+
+    def frame(done: StudyRuns, summary: Mapping[str, Any]) -> list[Path]:
+        if not draw_frame:
+            return []
+        name = study.frame_scenario if study.frame_scenario in names else names[-1]
+        return [render_gate_frame(study.name, name, out / "gate_frame.png",
+                                  seed=tasks[0].seed if tasks else seed)]
+
+    return pipeline.execute(summarise, [figures, frame])

@@ -9,7 +9,6 @@ atomically, resumable, in worker processes).
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -149,14 +148,10 @@ def run_overtake(leader: str = "hgv", follower: str = "car", speed_control: bool
     eng = get_engine(check_engine(engine))
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be an integer >= 0 (got {seed!r})")
-    if trajectories is None:
-        episode = eng.run_overtake(scenario, seed, video=video)
-    elif (not eng.records_trajectories
-          or "trajectories" not in inspect.signature(eng.run_overtake).parameters):
+    if trajectories is not None and not eng.overtake_trajectories:
         # An engine may record the gate studies' trajectories but not the overtake's.
         raise ValueError(f"--trajectories: engine {engine!r} records no overtake trajectories")
-    else:
-        episode = eng.run_overtake(scenario, seed, video=video, trajectories=trajectories)
+    episode = eng.run_overtake(scenario, seed, video=video, trajectories=trajectories)
     return {"trace": episode.trace, "summary": summarise_episode(episode, scenario)}
 
 

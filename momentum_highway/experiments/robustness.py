@@ -12,7 +12,6 @@ along a sweep are then the option's effect, not another sample of traffic.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -22,25 +21,20 @@ from momentum_highway.engines import check_engine, get_engine
 from momentum_highway.experiments.gate_study import (
     check_run_memory,
     check_task_count,
+    gate_settings,
     gate_task_config,
     one_run_per_process,
     run_gate_batch,
     run_gate_task,
 )
-from momentum_highway.experiments.runner import (
-    RunTask,
-    derive_seed,
-    run_experiment,
-    write_json_atomic,
-    write_manifest,
-    write_runs_csv,
-)
+from momentum_highway.experiments.pipeline import StudyPipeline, StudyRuns
 from momentum_highway.experiments.summaries import mean_ci95, ok_records, ratio, sum_of
+from momentum_highway.experiments.tasks import RunTask, derive_seed
 from momentum_highway.physics import class_names
 from momentum_highway.scenarios import Robustness
 
-__all__ = ["IDEAL_POINT", "SWEEPS", "find_crossing", "point_scenario", "robustness_findings", "run_robustness",
-           "summarise_sweeps"]
+__all__ = ["IDEAL_POINT", "SWEEPS", "find_crossing", "point_scenario", "robustness_findings",
+           "robustness_settings", "run_robustness", "summarise_sweeps"]
 
 #: Option -> values swept (SI units). The first value of each is the paper's ideal case.
 SWEEPS: Mapping[str, tuple[float, ...]] = {
@@ -96,6 +90,15 @@ def sweep_tasks(study: str, base: str, sweeps: Mapping[str, Sequence[float]], ru
                                  seed=derive_seed(seed, base, run), config=config,
                                  engine=engine))
     return tasks
+
+
+def robustness_settings(record: Mapping[str, Any]) -> dict[str, Any]:
+    """The settings a robustness run was made with (one set per folder,
+    :mod:`~momentum_highway.experiments.pipeline`): the gate-study settings and the base
+    scenario, but not the point's option value, which its folder names."""
+    settings = {k: v for k, v in gate_settings(record).items() if k != "overrides"}
+    settings["base scenario"] = (record.get("config") or {}).get("scenario")
+    return settings
 
 
 def summarise_sweeps(records: Sequence[Mapping[str, Any]],
@@ -205,29 +208,30 @@ def run_robustness(out: str | Path, study: str = "combined", base: str = "D",
     if unknown:
         raise ValueError(f"unknown robustness option(s) {unknown}; allowed: {list(SWEEPS)}")
     tasks = sweep_tasks(study, base, sweeps, runs, duration, seed, engine)
-    t0 = time.perf_counter()
-    result = run_experiment(tasks, run_gate_task, out, jobs=jobs, progress=progress,
-                            desc=f"robustness ({engine})", batch_fn=run_gate_batch,
-                            batch_size=get_engine(engine).batch_size, scheduler=scheduler,
-                            one_run_per_process=one_run_per_process(get_engine(engine)))
-    write_runs_csv(result.records, out / "runs.csv")
-    summary = summarise_sweeps(result.records, sweeps)
-    no_advice = next((r for r in summary.get("compliance", []) if r["value"] == 0.0), None)
-    findings = robustness_findings(summary, _total(no_advice) if no_advice else None)
-    figure = plot_robustness(summary, out / "robustness.png",
-                             title=f"{study} scenario {base}: robustness of the scheme")
-    wall = time.perf_counter() - t0
-    doc = {"study": study, "base_scenario": base, "engine": engine, "runs_per_point": runs,
-           "root_seed": seed, "sweeps": summary, "findings": findings,
-           "figures": [figure.name], "n_ok": result.n_ok, "n_failed": result.n_failed,
-           "wall_time_s": wall,
-           "notes": {"pairing": f"every point runs with the seeds of scenario {base}",
-                     "risk": "mean over runs of the per-run mean exceedance (m/s·s), 95 % t "
-                             "interval over runs",
-                     "composition": "admitted counts pooled over runs"}}
-    write_json_atomic(doc, out / "summary.json")
-    write_manifest(out, study=f"robustness/{study}", engine=engine,
-                   config={t.scenario: t.config for t in tasks}, root_seed=seed, tasks=tasks,
-                   wall_time=wall, extra={"base_scenario": base,
-                                          "sweeps": {k: list(v) for k, v in sweeps.items()}})
-    return doc
+    eng = get_engine(engine)
+    pipeline = StudyPipeline(
+        out, tasks, run_gate_task, study=f"robustness/{study}", engine=engine, root_seed=seed,
+        settings_of=robustness_settings,
+        manifest_extra={"base_scenario": base, "sweeps": {k: list(v) for k, v in sweeps.items()}},
+        jobs=jobs, progress=progress, desc=f"robustness ({engine})", batch_fn=run_gate_batch,
+        batch_size=eng.batch_size, scheduler=scheduler,
+        one_run_per_process=one_run_per_process(eng))
+
+    def summarise(done: StudyRuns) -> dict[str, Any]:
+        summary = summarise_sweeps(done.records, sweeps)
+        no_advice = next((r for r in summary.get("compliance", []) if r["value"] == 0.0), None)
+        findings = robustness_findings(summary, _total(no_advice) if no_advice else None)
+        return {"study": study, "base_scenario": base, "engine": engine, "runs_per_point": runs,
+                "root_seed": seed, "sweeps": summary, "findings": findings, "figures": [],
+                "n_ok": done.result.n_ok, "n_failed": done.result.n_failed,
+                "wall_time_s": None,
+                "notes": {"pairing": f"every point runs with the seeds of scenario {base}",
+                          "risk": "mean over runs of the per-run mean exceedance (m/s·s), 95 % "
+                                  "t interval over runs",
+                          "composition": "admitted counts pooled over runs"}}
+
+    def figures(done: StudyRuns, doc: Mapping[str, Any]) -> list[Path]:
+        return [plot_robustness(doc["sweeps"], out / "robustness.png",
+                                title=f"{study} scenario {base}: robustness of the scheme")]
+
+    return pipeline.execute(summarise, [figures])

@@ -30,7 +30,7 @@ import numpy as np
 from momentum_highway.resultio import FileDigest, file_damage, npz_damage, to_jsonable
 
 if TYPE_CHECKING:
-    from momentum_highway.experiments.runner import RunTask
+    from momentum_highway.experiments.tasks import RunTask
 
 __all__ = ["DamagedRunError", "RunCheck", "check_run", "check_scenario_name", "read_record",
            "read_series", "run_files"]

@@ -17,6 +17,10 @@ import numpy as np
 from momentum_highway.experiments.runfiles import read_series
 from momentum_highway.physics import class_names
 
+# The intervals live in the statistics module; re-exported here, where studies and docs
+# have always imported them from.
+from momentum_highway.statistics import mean_ci95, t_quantile_975, wilson_interval
+
 __all__ = [
     "aggregate_series",
     "crash_summary",
@@ -311,62 +315,3 @@ def std_of(runs: Sequence[Mapping[str, Any]], key: str) -> float | None:
     vals = [r["scalars"].get(key) for r in runs]
     vals = [float(v) for v in vals if v is not None]
     return float(np.std(vals, ddof=1)) if len(vals) > 1 else None
-
-
-
-
-# Two-sided 95 % Student-t quantiles t_{0.975, df} for df = 1 .. 30.
-_T975 = (12.7062, 4.3027, 3.1824, 2.7764, 2.5706, 2.4469, 2.3646, 2.3060, 2.2622, 2.2281,
-         2.2010, 2.1788, 2.1604, 2.1448, 2.1314, 2.1199, 2.1098, 2.1009, 2.0930, 2.0860,
-         2.0796, 2.0739, 2.0687, 2.0639, 2.0595, 2.0555, 2.0518, 2.0484, 2.0452, 2.0423)
-_Z975 = 1.959963984540054
-
-
-def t_quantile_975(df: int) -> float:
-    """t_{0.975, df}: a table to df = 30, then the Cornish-Fisher expansion (error < 1e-4).
-
-    Why not scipy: it is not a dependency, and this is the only quantile the studies need.
-    """
-    if df < 1:
-        raise ValueError(f"df must be >= 1 (got {df})")
-    if df <= len(_T975):
-        return _T975[df - 1]
-    z, v = _Z975, float(df)
-    return (z + (z**3 + z) / (4 * v) + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * v**2)
-            + (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / (384 * v**3))
-
-
-def mean_ci95(values: Sequence[float | None], nonnegative: bool = False
-              ) -> tuple[float | None, list[float] | None]:
-    """Mean and t-based 95 % confidence interval of ``values`` (None entries skipped).
-
-    Returns ``(None, None)`` without values and ``(mean, None)`` with one: one run says nothing
-    about the spread between runs. ``nonnegative`` clips the lower bound at 0 for quantities
-    that cannot be negative (risks, times), where a negative bound from few runs means nothing.
-    """
-    vals = np.array([float(v) for v in values if v is not None and math.isfinite(float(v))])
-    if vals.size == 0:
-        return None, None
-    mean = float(vals.mean())
-    if vals.size < 2:
-        return mean, None
-    half = t_quantile_975(vals.size - 1) * float(vals.std(ddof=1)) / math.sqrt(vals.size)
-    lo = max(0.0, mean - half) if nonnegative else mean - half
-    return mean, [lo, mean + half]
-
-
-def wilson_interval(k: int | None, n: int | None, z: float = 1.959963984540054
-                    ) -> tuple[float | None, float | None]:
-    """95 % Wilson score interval of a proportion k / n ((None, None) without data).
-
-    Why Wilson: it stays inside [0, 1] and is honest near 100 %, where the shares of scenario
-    A sit and where the normal interval collapses to a point.
-    """
-    if k is None or not n:
-        return None, None
-    p, n = float(k) / n, float(n)
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    # At k = 0 (k = n) the bound is exactly 0 (1); the formula leaves a rounding residue.
-    return (0.0 if k == 0 else max(0.0, centre - half),
-            1.0 if k == n else min(1.0, centre + half))

@@ -24,12 +24,12 @@ from __future__ import annotations
 
 import itertools
 import math
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from momentum_highway import catalogue
 from momentum_highway._validation import check_positive_int, split_list
 from momentum_highway.actuation import SPEED_ACTUATIONS
 from momentum_highway.engines import check_engine, get_engine
@@ -37,21 +37,18 @@ from momentum_highway.experiments.gate_study import (
     GateStudy,
     check_run_memory,
     check_task_count,
+    gate_settings,
+    gate_setup,
     gate_task_config,
     one_run_per_process,
     parse_scenarios,
     run_gate_batch,
     run_gate_task,
 )
-from momentum_highway.experiments.runner import (
-    RunTask,
-    derive_seed,
-    run_experiment,
-    write_json_atomic,
-    write_manifest,
-    write_runs_csv,
-)
+from momentum_highway.experiments.pipeline import StudyPipeline
+from momentum_highway.experiments.tasks import RunTask, derive_seed
 from momentum_highway.physics import class_names
+from momentum_highway.resultio import write_json_atomic
 from momentum_highway.scenarios import (
     GATE_STUDIES,
     LANE_CHANGE_MODELS,
@@ -61,15 +58,11 @@ from momentum_highway.scenarios import (
 )
 
 __all__ = ["HEADLINE_METRICS", "SweepPoint", "metric_value", "parse_overrides", "parse_param",
-           "point_label", "run_sweep", "sweep_points"]
+           "point_label", "run_sweep", "sweep_points", "sweep_settings"]
 
 #: Headline metrics of each study, as plotted; ``composition``/``admitted_share`` are per
-#: class (one panel per class).
-HEADLINE_METRICS: Mapping[str, tuple[str, ...]] = {
-    "combined": ("risk_self", "risk_other", "travel_time_s", "composition"),
-    "access": ("admitted_share", "composition", "admitted_flow_veh_per_min", "risk_self",
-               "risk_other", "travel_time_s"),
-}
+#: class (one panel per class). The catalogue's ``HEADLINES``.
+HEADLINE_METRICS: Mapping[str, tuple[str, ...]] = catalogue.HEADLINES
 _PER_CLASS = ("composition", "admitted_share")
 _BOOL_KEYS = ("access_control", "speed_control")
 #: Keys whose values are words, and the words each allows.
@@ -217,12 +210,19 @@ def sweep_points(study: str, params: Mapping[str, Sequence[Any]], scenarios: Seq
         si = user_overrides(values)
         for name in scenarios:
             try:
-                resolve_gate_setup(study, name, si, duration, warmup)
+                gate_setup(study, name, si, duration, warmup)
             except ValueError as exc:
                 raise ValueError(f"sweep point {point_label(values)} on scenario {name}: "
                                  f"{exc}") from None
         points.append(SweepPoint(values, si))
     return points
+
+
+def sweep_settings(record: Mapping[str, Any]) -> dict[str, Any]:
+    """The settings a sweep run was made with; a folder holds one sweep's settings
+    (:mod:`~momentum_highway.experiments.pipeline`). The point's overrides are not among
+    them: they are named by the run's folder, so another grid only adds points."""
+    return {k: v for k, v in gate_settings(record).items() if k != "overrides"}
 
 
 def _run_name(scenario: str, point: SweepPoint) -> str:
@@ -253,10 +253,10 @@ def _point_summary(gs: GateStudy, records: Sequence[Mapping[str, Any]], point: S
     mine = {_run_name(n, point): n for n in scenarios}
     renamed = [{**r, "scenario": mine[r["scenario"]]} for r in records
                if r.get("scenario") in mine]
-    per_scenario = gs.summarise(None, renamed, scenarios)
+    per_scenario = gs.summarise(renamed, scenarios, None)
     for name, entry in per_scenario.items():
         # The study reads these from the preset; at a sweep point they are the point's.
-        setup = resolve_gate_setup(gs.name, name, point.overrides, duration, warmup)
+        setup = gate_setup(gs.name, name, point.overrides, duration, warmup)
         facts = {"reference_veh_per_min": setup.access.reference_veh_per_min,
                  "demand_nominal_veh_per_min": 60.0 * setup.arrival_probability / setup.period,
                  "arrival_probability": setup.arrival_probability,
@@ -324,12 +324,13 @@ def run_sweep(out: str | Path, study: str, params: Mapping[str, Sequence[Any]],
     tasks = sweep_tasks(study, points, names, runs, duration, warmup, seed, engine)
     check_run_memory((t.config for t in tasks if t.run == 0), runs, engine)
     eng = get_engine(engine)
-    t0 = time.perf_counter()
-    result = run_experiment(tasks, run_gate_task, out, jobs=jobs, progress=progress,
-                            desc=f"sweep {study} ({engine}, {len(points)} points)",
-                            batch_fn=run_gate_batch, batch_size=eng.batch_size,
-                            scheduler=scheduler, one_run_per_process=one_run_per_process(eng))
-    write_runs_csv(result.records, out / "runs.csv")
+    pipeline = StudyPipeline(
+        out, tasks, run_gate_task, study=f"sweep/{study}", engine=engine, root_seed=seed,
+        settings_of=sweep_settings, manifest_extra={"params": params, "runs_requested": int(runs)},
+        jobs=jobs, progress=progress, desc=f"sweep {study} ({engine}, {len(points)} points)",
+        batch_fn=run_gate_batch, batch_size=eng.batch_size, scheduler=scheduler,
+        one_run_per_process=one_run_per_process(eng))
+    result = pipeline.run().result
     summaries = []
     for point in points:
         entry = _point_summary(gs, result.records, point, names, duration, warmup)
@@ -353,11 +354,4 @@ def run_sweep(out: str | Path, study: str, params: Mapping[str, Sequence[Any]],
             **dict(gs.notes)},
     }
     figure = plot_sweep(doc, out / "sweep.png")
-    doc["figures"] = [figure.name]
-    doc["wall_time_s"] = time.perf_counter() - t0
-    write_json_atomic(doc, out / "summary.json")
-    write_manifest(out, study=f"sweep/{study}", engine=engine,
-                   config={t.scenario: t.config for t in tasks}, root_seed=seed, tasks=tasks,
-                   wall_time=doc["wall_time_s"],
-                   extra={"params": params, "runs_requested": int(runs)})
-    return doc
+    return pipeline.finish(doc, [figure])  # summary.json (once), then manifest.json

@@ -3,8 +3,8 @@
 Each engine runs the study into ``OUT/<engine>/`` (a normal, resumable study folder); run r
 of a scenario has the same seed in every engine, so the gate process gives it the same
 arrivals and the same coin per vehicle (common random numbers). Every number is then compared
-with the first engine's (the reference) run by run: the paired difference and its 95 % t
-interval (:func:`~momentum_highway.experiments.compare.paired_difference`). A difference
+with the first engine's (the reference) run by run: the paired difference variant -
+reference and its 95 % t interval (:func:`~momentum_highway.statistics.paired_difference`). A difference
 whose interval holds 0 is within the Monte Carlo noise; one that does not is a real
 difference between the engines' models, and the README says where each comes from.
 
@@ -19,6 +19,11 @@ scenarios by risk.
 engines' gap with the actuation held fixed) and with its own engine under the first actuation
 (what the actuation does within one engine). A gap that one actuation shows and another
 removes is a gap of actuation, demonstrated by the switch.
+
+This module runs the studies and computes the table, criteria and claims; the markdown
+(:mod:`momentum_highway.report.validation`) and the figure
+(:mod:`momentum_highway.plots.validation`) lay out those values, and their names stay
+importable from here.
 """
 
 from __future__ import annotations
@@ -30,46 +35,51 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from momentum_highway import catalogue
 from momentum_highway._validation import split_list
 from momentum_highway.actuation import SPEED_ACTUATIONS
 from momentum_highway.engines import check_engine, get_engine
-from momentum_highway.experiments.compare import paired_difference
 from momentum_highway.experiments.gate_study import parse_scenarios
 from momentum_highway.experiments.runner import load_records, write_json_atomic
-from momentum_highway.experiments.summaries import mean_ci95, ok_records
+from momentum_highway.experiments.summaries import ok_records
 from momentum_highway.physics import class_names
+from momentum_highway.plots.validation import plot_validation
+from momentum_highway.report.claims import TT_TOLERANCE
+from momentum_highway.report.validation import (
+    MATRIX_METRICS,
+    PAPER_SETTING,
+    claims_overview,
+    render_validation_markdown,
+    report_section,
+)
 from momentum_highway.scenarios import GATE_STUDIES, resolve_gate_setup
+from momentum_highway.statistics import mean_ci95, paired_difference
 
-__all__ = ["COMBINED_CLAIMS", "METRICS", "combined_claims", "parse_actuations", "parse_engines",
-           "PAPER_SETTING", "claims_overview", "render_markdown", "report_section",
-           "run_validate_engines", "validation_table", "variant_label"]
+__all__ = ["COMBINED_CLAIMS", "MATRIX_METRICS", "METRICS", "combined_claims",
+           "parse_actuations", "parse_engines", "PAPER_SETTING", "claims_overview",
+           "plot_validation", "render_markdown", "report_section", "run_validate_engines",
+           "validation_table", "variant_label"]
 
-#: (scalar key, label, unit) of the numbers only an engine with traffic has; the gate numbers
-#: (admitted flow, shares and composition per class) are added per study by metrics_for.
-_TRAFFIC = [
-    ("travel_time_s", "travel time on main", "s"),
-    ("mean_speed_kmh", "space-mean speed on main", "km/h"),
-    ("lane_changes_per_vehicle", "lane changes per vehicle on main", ""),
-    ("risk_self", "risk to self", "m/s·s"),
-    ("risk_other", "risk to others", "m/s·s"),
-    ("crashes", "collisions (vehicles)", ""),
-]
+#: (scalar key, label, unit) of the numbers only an engine with traffic has (the catalogue's
+#: ``traffic`` family); the gate numbers (admitted flow, shares and composition per class)
+#: are added per study by metrics_for.
+_TRAFFIC = [(m.key, m.label, m.unit) for m in catalogue.family("traffic")]
 
 
-def _class_metrics(n_classes: int) -> list[tuple[str, str, str]]:
-    names = class_names(n_classes)
-    return ([(f"admitted_share_{n}", f"admitted share, class {n}", "") for n in names]
-            + [(f"composition_{n}", f"composition, class {n}", "") for n in names])
+def _gate_metrics(n_classes: int) -> list[tuple[str, str, str]]:
+    """The catalogue's ``gate`` family, a measure kept only per class once per class."""
+    out = []
+    for m in catalogue.family("gate"):
+        keys = [f"{m.key}_{n}" for n in class_names(n_classes)] if not m.pooled else [m.key]
+        out += [(k, catalogue.label_of(k), m.unit) for k in keys]
+    return out
 
 
 def metrics_for(study: str) -> list[tuple[str, str, str]]:
     """The compared metrics of a study: gate numbers first, then traffic numbers."""
     first = next(iter(GATE_STUDIES[study]))
     n = len(resolve_gate_setup(study, first).access.class_boundaries) + 1
-    gate = [("admitted_flow_veh_per_min", "admitted flow", "veh/min"), *_class_metrics(n)]
-    return gate + _TRAFFIC
+    return _gate_metrics(n) + _TRAFFIC
 
 
 METRICS = {study: metrics_for(study) for study in GATE_STUDIES}
@@ -158,11 +168,15 @@ def validation_table(study: str, engines: Sequence[str],
             return None
         seeds, other_seeds = _seeds(recs[e], name), _seeds(recs[other], name)
         pairs = {r for r in set(seeds) & set(other_seeds) if seeds[r] == other_seeds[r]}
-        diff = paired_difference(_by_run(recs[e], name, key), _by_run(recs[other], name, key),
-                                 pairs)
-        a, b = diff["mean_a"], diff["mean_b"]
-        diff["ratio"] = a / b if a is not None and b not in (None, 0.0) else None
-        return diff
+        # b - a with the partner as a: the difference is variant - partner, as stored ever
+        # since; validation.json keeps "a" for the variant and "b" for its partner.
+        d = paired_difference(_by_run(recs[other], name, key), _by_run(recs[e], name, key),
+                              pairs)
+        a, b = d["mean_b"], d["mean_a"]
+        return {"mean_a": a, "mean_b": b, "runs_a": d["runs_b"], "runs_b": d["runs_a"],
+                "pairs": d["pairs"], "difference": d["difference"],
+                "difference_ci95": d["difference_ci95"], "within_noise": d["within_noise"],
+                "ratio": a / b if a is not None and b not in (None, 0.0) else None}
 
     table: dict[str, Any] = {}
     for name in scenarios:
@@ -297,23 +311,11 @@ def _order_note(table, key, ref, e, order) -> str:
     return "swapped: " + ", ".join(swaps) if swaps else "orders differ"
 
 
-def _fmt(x: float | None, digits: int = 3) -> str:
-    if x is None:
-        return "–"
-    return f"{x:.{digits}g}" if abs(x) < 1e4 else f"{x:.3e}"
-
-
-def _fmt_ci(mean, ci) -> str:
-    if mean is None:
-        return "–"
-    return _fmt(mean) + (f" [{_fmt(ci[0])}, {_fmt(ci[1])}]" if ci else "")
-
-
 #: The paper's claim 8 (Sec. IV-C): speed control does not lengthen travel times on the
 #: protected road; (controlled scenario, its uncontrolled twin) and the tolerance, as in
 #: ``report.claims`` (a travel time "grows" only if it is more than 2 % longer).
 TRAVEL_TIME_PAIRS: tuple[tuple[str, str], ...] = (("B", "A"), ("D", "C"), ("F", "E"))
-TRAVEL_TIME_TOLERANCE = 0.02
+TRAVEL_TIME_TOLERANCE = TT_TOLERANCE
 
 
 def travel_time_claims(engines: Sequence[str], table: Mapping[str, Any]) -> dict[str, Any]:
@@ -339,287 +341,22 @@ def travel_time_claims(engines: Sequence[str], table: Mapping[str, Any]) -> dict
     return out
 
 
-def _actuation_groups(engines: Sequence[str], engine_of: Mapping[str, str]) -> dict[str, list[str]]:
-    """Labels grouped by actuation ('' for plain engine labels), in their order."""
-    groups: dict[str, list[str]] = {}
-    for e in engines:
-        groups.setdefault(e[len(engine_of[e]) + 1:], []).append(e)
-    return groups
-
-
-def _metric_table(table: Mapping[str, Any], key: str, labels: Sequence[str]) -> list[str]:
-    lines = ["| scenario | " + " | ".join(labels) + " |", "|" + "---|" * (len(labels) + 1)]
-    for name, rows in table.items():
-        lines.append(f"| {name} | " + " | ".join(
-            _fmt_ci(rows[key]["engines"][e]["mean"], rows[key]["engines"][e]["ci95"])
-            for e in labels) + " |")
-    return lines
-
-
-def _ratio_table(table: Mapping[str, Any], key: str, pairs: Mapping[str, str],
-                 where: str) -> list[str]:
-    """Rows: scenarios; one column per compared label: ratio to its partner, the paired
-    difference's 95 % interval, and whether it is outside the noise."""
-    labels = list(pairs)
-    lines = ["| scenario | " + " | ".join(f"{e} / {pairs[e]}" for e in labels) + " |",
-             "|" + "---|" * (len(labels) + 1)]
-    for name, rows in table.items():
-        cells = []
-        for e in labels:
-            d = rows[key][where].get(e)
-            if not d or d["difference"] is None:
-                cells.append("–")
-                continue
-            mark = " **outside noise**" if d["within_noise"] is False else ""
-            cells.append(f"{_fmt(d['ratio'])} ({_fmt_ci(d['difference'], d['difference_ci95'])})"
-                         f"{mark}")
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    return lines
-
-
-#: The numbers the matrix shows per variant, in its order.
-MATRIX_METRICS: tuple[str, ...] = ("risk_self", "risk_other", "travel_time_s",
-                                   "lane_changes_per_vehicle")
-
-
 def render_markdown(study: str, engines: Sequence[str], table: Mapping[str, Any],
                     criteria: Mapping[str, Any], runs: int, duration: float | None, *,
                     engine_of: Mapping[str, str] | None = None,
                     reference_of: Mapping[str, str] | None = None,
                     baseline_of: Mapping[str, str] | None = None,
                     overrides: Mapping[str, Any] | None = None) -> str:
+    """``validation.md`` of a validation: the claims are judged here (they need the
+    engines' capabilities), the text is laid out by
+    :func:`momentum_highway.report.validation.render_validation_markdown`."""
     engine_of = dict(engine_of or {e: e for e in engines})
-    reference_of = dict(reference_of or {e: engines[0] for e in engines[1:]})
-    groups = _actuation_groups(engines, engine_of)
-    matrix = "" not in groups
-    lines = [f"# Engines side by side: {study} study", "",
-             f"Variants {', '.join(engines)}; {runs} runs per scenario"
-             + (f" of {duration:g} s" if duration else "")
-             + (f", overrides {dict(overrides)}" if overrides else "")
-             + ", paired by seed (common random numbers). Cells: mean [95 % CI]; "
-             "difference: variant − its reference, paired, with its 95 % t interval; "
-             "**outside noise** where that interval excludes 0.", ""]
-    if matrix and study == "combined":
-        lines += ["## The matrix: engine x speed actuation", "",
-                  "Each engine under each speed actuation (`momentum_highway.actuation`: "
-                  "`target`: v* is the car-following model's desired speed; `cap`: also a "
-                  "hard bound, reached at the model's deceleration limit; `hold`: the speed "
-                  "is commanded to v* each period, as the paper's authors do in SUMO).", ""]
-        for key in MATRIX_METRICS:
-            row0 = next(iter(table.values()))[key]
-            lines += [f"**{row0['label']}" + (f" ({row0['unit']})" if row0["unit"] else "")
-                      + "**", "", *_metric_table(table, key, engines), ""]
-        if reference_of:
-            lines += ["## Engine gaps with the actuation held fixed", "",
-                      "Ratio variant / reference (the reference engine under the same "
-                      "actuation) and the paired difference [95 % CI]. A gap that is outside "
-                      "the noise under one actuation and not under another is the actuation's "
-                      "doing: the switch demonstrates the mechanism.", ""]
-            for key in MATRIX_METRICS[:3]:
-                lines += [f"**{key}**", "", *_ratio_table(table, key, reference_of,
-                                                          "vs_reference"), ""]
-        if baseline_of:
-            lines += ["## What the actuation does within one engine", "",
-                      "Ratio to the same engine under the first actuation, paired by seed.", ""]
-            for key in MATRIX_METRICS[:3]:
-                lines += [f"**{key}**", "", *_ratio_table(table, key, baseline_of,
-                                                          "vs_baseline"), ""]
     claims = combined_claims(engines, table, engine_of) if study == "combined" else {}
-    if claims:
-        lines += ["## The paper's qualitative claims, per " + ("variant" if matrix else "engine"),
-                  "", "holds: the means are ordered as the claim says and their 95 % "
-                  "intervals do not overlap; tie: ordered so, but the intervals overlap; tie "
-                  "(reversed): the other way round within overlapping intervals; fails: the "
-                  "other way round, intervals apart.", ""]
-        for key in ("risk_self", "risk_other"):
-            texts = list(next(iter(claims.values()))[key])
-            lines += [f"**{key}**", "", "| claim | " + " | ".join(claims) + " |",
-                      "|" + "---|" * (len(claims) + 1)]
-            for text in texts:
-                lines.append(f"| {text} | " + " | ".join(claims[e][key].get(text, "n/a")
-                                                        for e in claims) + " |")
-            lines.append("")
-        tt = travel_time_claims(list(claims), table)
-        if tt:
-            pairs = list(next(iter(tt.values())))
-            lines += ["**Claim 8: speed control does not lengthen travel times** (relative "
-                      f"change of the travel time on main; holds: at most "
-                      f"{TRAVEL_TIME_TOLERANCE:.0%} longer or the intervals overlap)", "",
-                      "| pair | " + " | ".join(tt) + " |", "|" + "---|" * (len(tt) + 1)]
-            for pair in pairs:
-                lines.append(f"| {pair} | " + " | ".join(
-                    f"{tt[e][pair]['change']:+.1%} ({tt[e][pair]['verdict']})"
-                    if pair in tt[e] else "n/a" for e in tt) + " |")
-            lines.append("")
-    for actuation, labels in groups.items():
-        compared = [e for e in labels if e in reference_of]
-        for name, rows in table.items():
-            title = f"## Scenario {name}" + (f", {actuation}" if actuation else "")
-            head = ["metric", *labels]
-            for e in compared:
-                head += [f"{e} − {reference_of[e]} [95 % CI]", f"{e} / {reference_of[e]}"]
-            lines += [title, "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-            for row in rows.values():
-                label = row["label"] + (f" ({row['unit']})" if row["unit"] else "")
-                cells = [label] + [_fmt_ci(row["engines"][e]["mean"], row["engines"][e]["ci95"])
-                                   for e in labels]
-                for e in compared:
-                    d = row["vs_reference"].get(e)
-                    if not d or d["difference"] is None:
-                        cells += ["– (not modelled)" if d is None else "–", "–"]
-                        continue
-                    verdict = "" if d["within_noise"] is not False else " **outside noise**"
-                    cells += [_fmt_ci(d["difference"], d["difference_ci95"]) + verdict,
-                              _fmt(d["ratio"])]
-                lines.append("| " + " | ".join(cells) + " |")
-            lines.append("")
-    lines += ["## Agreement criteria", ""]
-    for e, crit in criteria.items():
-        ref = crit.get("reference", engines[0])
-        lines.append(f"**{e} against {ref}: {crit['passed']} of {crit['total']} checks pass.**")
-        lines.append("")
-        for c in crit["checks"]:
-            mark = "pass" if c["passed"] else "FAIL"
-            value = c["value"]
-            value = (", ".join(f"{k}: {v}" for k, v in value.items()) if isinstance(value, dict)
-                     else _fmt(value))
-            note = f" ({c['note']})" if c.get("note") else ""
-            lines.append(f"- {mark}: scenario {c['scenario']}, {c['check']}: {value}{note}")
-        lines.append("")
-    return "\n".join(lines)
-
-
-#: The paper's own setting: SUMO's Krauss and LC2013 with the speed commanded by setSpeed.
-PAPER_SETTING = "sumo-krauss:hold"
-
-
-def claims_overview(result: Mapping[str, Any], key: str = "risk_self") -> list[str]:
-    """Per claim, in words: holds in every variant; or where it holds (by actuation and by
-    engine) and where not; and the verdict in the paper's own setting, if it was run."""
-    claims = result.get("claims") or {}
-    if not claims:
-        return []
-    engine_of = result.get("engine_of") or {e: e for e in claims}
-    labels = list(claims)
-    acts = result.get("actuations") or []
-    lines = []
-    for text in next(iter(claims.values()))[key]:
-        verdict = {e: claims[e][key].get(text, "n/a") for e in labels}
-        held = [e for e in labels if verdict[e] == "holds"]
-        if len(held) == len(labels):
-            where = "holds in every variant"
-        elif not held:
-            where = "holds in no variant (" + ", ".join(
-                f"{e}: {verdict[e]}" for e in labels) + ")"
-        else:
-            parts = []
-            for act in acts:
-                row = [e for e in labels if e.endswith(f":{act}")]
-                ok = [e for e in row if verdict[e] == "holds"]
-                if len(ok) == len(row):
-                    parts.append(f"under {act} in every engine")
-                elif ok:
-                    parts.append(f"under {act} in " + ", ".join(engine_of[e] for e in ok))
-            where = ("depends on the actuation and engine: holds " + "; ".join(parts)
-                     if parts else "holds in " + ", ".join(held))
-            fails = [e for e in labels if verdict[e] != "holds"]
-            where += "; not in " + ", ".join(f"{e} ({verdict[e]})" for e in fails)
-        paper = (f" The paper's own setting ({PAPER_SETTING}): {verdict[PAPER_SETTING]}."
-                 if PAPER_SETTING in verdict else "")
-        lines.append(f"- {text}: {where}.{paper}")
-    return lines
-
-
-def report_section(result: Mapping[str, Any], link: str) -> list[str]:
-    """The lines ``report.md`` shows of a validation: the matrix's headline numbers (with
-    actuations), the claims per variant, the travel-time claim, the agreement checks."""
-    engines = result["engines"]
-    lines = [f"Variants {', '.join(engines)} on the {result['study']} study, "
-             f"{result['runs']} runs per scenario"
-             + (f" of {result['duration']:g} s" if result.get("duration") else "")
-             + (f", overrides {result['overrides']}" if result.get("overrides") else "")
-             + f", paired by seed with the reference ({result['reference']}); the full "
-             f"side-by-side table with 95 % intervals is in [{link}]({link}).", ""]
-    table = result.get("scenarios") or {}
-    if result.get("actuations") and table and "risk_self" in next(iter(table.values())):
-        for key in ("risk_self", "travel_time_s"):
-            row0 = next(iter(table.values()))[key]
-            lines += [f"{row0['label']} ({row0['unit']}), mean [95 % CI]:", "",
-                      *_metric_table(table, key, engines), ""]
-    claims = result.get("claims") or {}
-    if claims:
-        names = list(claims)
-        lines += ["| claim (risk to self) | " + " | ".join(names) + " |",
-                  "|" + "---|" * (len(names) + 1)]
-        for text in next(iter(claims.values()))["risk_self"]:
-            lines.append(f"| {text} | " + " | ".join(
-                claims[e]["risk_self"].get(text, "n/a") for e in names) + " |")
-        tt = result.get("travel_time_claims") or {}
-        for pair in (next(iter(tt.values())) if tt else {}):
-            lines.append(f"| travel time {pair}: no growth | " + " | ".join(
-                f"{tt[e][pair]['verdict']} ({tt[e][pair]['change']:+.1%})"
-                if e in tt and pair in tt[e] else "n/a" for e in names) + " |")
-        lines.append("")
-        if result.get("actuations"):
-            lines += ["Which claims (risk to self) hold where:", "", *claims_overview(result),
-                      ""]
-    for e, crit in (result.get("criteria") or {}).items():
-        failed = [c for c in crit["checks"] if not c["passed"]]
-        ref = crit.get("reference", result["reference"])
-        lines.append(f"- {e} against {ref}: {crit['passed']} of {crit['total']} agreement "
-                     "checks pass" + ("; these fail: " + "; ".join(
-                         f"{c['scenario']} {c['check']} ({_fmt(c['value']) if not isinstance(c['value'], dict) else c['value']})"
-                         for c in failed) if failed else "") + ".")
-    lines.append("")
-    return lines
-
-
-def plot_validation(study: str, engines: Sequence[str], table: Mapping[str, Any],
-                    path: Path, engine_of: Mapping[str, str] | None = None) -> Path:
-    """Per headline metric (rows) and speed actuation (columns, one without actuations),
-    each engine's mean and 95 % CI per scenario, side by side."""
-    from momentum_highway.plots import new_figure, save_figure
-
-    engine_of = dict(engine_of or {e: e for e in engines})
-    keys = (["admitted_share_I", "admitted_share_II", "admitted_share_III", "travel_time_s"]
-            if study == "access" else list(MATRIX_METRICS))
-    groups = _actuation_groups(engines, engine_of)
-    scenarios = list(table)
-    matrix = "" not in groups
-    shape = (len(keys), len(groups)) if matrix else (1, len(keys))
-    fig = new_figure(figsize=(3.6 * shape[1], 3.0 * shape[0] + 0.4))
-    axes = np.atleast_2d(fig.subplots(*shape, squeeze=False))
-    engine_names = list(dict.fromkeys(engine_of[e] for e in engines))
-    for col, (actuation, labels) in enumerate(groups.items()):
-        width = 0.8 / len(labels)
-        for row, key in enumerate(keys):
-            ax = axes[row, col] if matrix else axes[0, row]
-            row0 = table[scenarios[0]][key]
-            for label in labels:
-                j = engine_names.index(engine_of[label])
-                xs, ys, lo, hi = [], [], [], []
-                for i, name in enumerate(scenarios):
-                    cell = table[name][key]["engines"][label]
-                    if cell["mean"] is None:
-                        continue
-                    xs.append(i - 0.4 + width * (labels.index(label) + 0.5))
-                    ys.append(cell["mean"])
-                    ci = cell["ci95"] or [cell["mean"], cell["mean"]]
-                    lo.append(cell["mean"] - ci[0])
-                    hi.append(ci[1] - cell["mean"])
-                ax.errorbar(xs, ys, yerr=[lo, hi], fmt="o", capsize=3, color=f"C{j}",
-                            label=engine_of[label])
-            ax.set_xticks(range(len(scenarios)), scenarios)
-            title = row0["label"] + (f" ({row0['unit']})" if row0["unit"] else "")
-            ax.set_title(title + (f"\n{actuation}" if matrix and row == 0 else ""), fontsize=9)
-            if key.startswith("risk") and matrix:
-                ax.set_yscale("symlog", linthresh=0.01)
-            ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8)
-    fig.suptitle(f"{study} study: " + ("engine x speed actuation" if matrix else
-                                       "engines side by side")
-                 + " (mean, 95 % CI, paired seeds)")
-    return save_figure(fig, path)
+    return render_validation_markdown(
+        study, engines, table, criteria, runs, duration, claims=claims,
+        travel_time_claims=travel_time_claims(list(claims), table) if claims else {},
+        engine_of=engine_of, reference_of=reference_of, baseline_of=baseline_of,
+        overrides=overrides)
 
 
 def run_validate_engines(out: str | Path, engines: Sequence[str] | str = ("highway", "batch"),
@@ -719,6 +456,8 @@ def run_validate_engines(out: str | Path, engines: Sequence[str] | str = ("highw
               "total_wall_time_s": time.perf_counter() - t0}
     write_json_atomic(result, out / "validation.json")
     (out / "validation.md").write_text(
-        render_markdown(study, labels, table, criteria, runs, duration, overrides=overrides,
-                        baseline_of=baseline_of, **kw), encoding="utf-8")
+        render_validation_markdown(study, labels, table, criteria, runs, duration,
+                                   claims=claims, travel_time_claims=tt_claims,
+                                   overrides=overrides, baseline_of=baseline_of, **kw),
+        encoding="utf-8")
     return result

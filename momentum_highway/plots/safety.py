@@ -9,19 +9,17 @@ from typing import Any
 
 import numpy as np
 
+from momentum_highway import catalogue
 from momentum_highway.plots.figure import CLASS_COLORS, new_figure, save_figure
 
 __all__ = ["SAFETY_PANELS", "plot_safety"]
 
-#: (measure, axis label) of each panel, from the summary's ``safety`` entry.
-SAFETY_PANELS: tuple[tuple[str, str], ...] = (
-    ("conflicts_per_veh_h", "TTC conflicts per veh-h"),
-    ("tet_s_per_veh_h", "TET [s per veh-h]"),
-    ("tit_s2_per_veh_h", "TIT [s² per veh-h]"),
-    ("max_drac", "max DRAC per run [m/s²]"),
-    ("inj_self_s_per_veh_h", "P(MAIS3+) self, frontal [s per veh-h]"),
-    ("inj_other_s_per_veh_h", "P(MAIS3+) other, rear [s per veh-h]"),
-)
+#: The measures of the panels (keys of the summary's ``safety`` entry, in the catalogue).
+_PANEL_KEYS = ("conflicts_per_veh_h", "tet_s_per_veh_h", "tit_s2_per_veh_h", "max_drac",
+               "inj_self_s_per_veh_h", "inj_other_s_per_veh_h")
+#: (measure, axis label) of each panel; the labels are the catalogue's.
+SAFETY_PANELS: tuple[tuple[str, str], ...] = tuple(
+    (key, catalogue.axis_label(key)) for key in _PANEL_KEYS)
 
 
 def _bar(ax, x: float, width: float, stat: Mapping[str, Any] | None, color: str,

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from momentum_highway import catalogue
 from momentum_highway.plots.figure import new_figure, save_figure
 
 __all__ = ["plot_sweep"]
@@ -24,19 +25,13 @@ __all__ = ["plot_sweep"]
 # A grid figure has many panels; this keeps it sharp and its file and drawing time small.
 _DPI = 110
 
-_LABELS = {"risk_self": "risk to self R_i [m/s·s]", "risk_other": "risk to others R_j [m/s·s]",
-           "travel_time_s": "travel time [s]",
-           "admitted_flow_veh_per_min": "admitted flow [veh/min]"}
-
 
 def _label(metric: str) -> str:
-    if metric in _LABELS:
-        return _LABELS[metric]
-    for group, text in (("composition", "share of admitted flow"),
-                        ("admitted_share", "admitted / requested")):
-        if metric.startswith(group + "_"):
-            return f"class {metric[len(group) + 1:]}: {text}"
-    return metric
+    """The catalogue's axis label; a key it does not know is shown as it is."""
+    try:
+        return catalogue.axis_label(metric)
+    except KeyError:
+        return metric
 
 
 def _fmt(value: Any) -> str:
@@ -57,11 +52,9 @@ def _lookup(doc: Mapping[str, Any]) -> dict[tuple, Mapping[str, Any]]:
 
 
 def _value(point: Mapping[str, Any] | None, scenario: str, metric: str) -> float:
-    from momentum_highway.experiments.sweep import metric_value
-
     if point is None or scenario not in point["scenarios"]:
         return np.nan
-    v = metric_value(point["scenarios"][scenario], metric)
+    v = catalogue.entry_value(point["scenarios"][scenario], metric)
     return np.nan if v is None else v
 
 

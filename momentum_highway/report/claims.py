@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from momentum_highway.experiments.summaries import wilson_interval
 from momentum_highway.metrics import THRESHOLD_TOLERANCE
 from momentum_highway.report.format import fci, fnum, fpct
+from momentum_highway.statistics import wilson_interval
 
 __all__ = [
     "AGREES",

@@ -7,16 +7,20 @@ live in ``claims``; this module lays them out with the tables and figures.
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from momentum_highway import catalogue
 from momentum_highway.metrics import THRESHOLD_TOLERANCE
 from momentum_highway.report.claims import DISAGREES, PARTLY, VERDICTS, evaluate_claims
 from momentum_highway.report.format import fci, fnum, fpct
+from momentum_highway.report.validation import report_section
 from momentum_highway.resultio import atomic_write
+from momentum_highway.statistics import paired_difference
 from momentum_highway.units import to_kmh
 
 __all__ = ["build_report"]
@@ -55,7 +59,7 @@ def _by_route(entry: Mapping[str, Any]) -> str:
 
 
 def _access_table(acc: Mapping[str, Any]) -> list[str]:
-    rows = ["| scenario | runs | demand [veh/min] | admitted flow [veh/min] | mean error "
+    rows = [f"| scenario | runs | demand [veh/min] | {_col('admitted_flow_veh_per_min')} | mean error "
             "[veh/min] | admitted/requested I / II / III | composition I / II / III | "
             "entry queue max | crashes (on main) | crashed vehicles main / alt / approach |",
             "|---|---|---|---|---|---|---|---|---|---|"]
@@ -73,10 +77,10 @@ def _access_table(acc: Mapping[str, Any]) -> list[str]:
 
 
 def _combined_table(comb: Mapping[str, Any]) -> list[str]:
-    rows = ["| scenario | control | runs | admitted flow [veh/min] | composition I / II / III | "
-            "risk self [m/s·s] (95 % CI) | risk other [m/s·s] (95 % CI) | travel time [s] | "
-            "vehicles on road | crashes (on main) | crashed vehicles main / alt / approach | "
-            "entry queue max |",
+    rows = [f"| scenario | control | runs | {_col('admitted_flow_veh_per_min')} | composition "
+            f"I / II / III | {_col('risk_self')} (95 % CI) | {_col('risk_other')} (95 % CI) | "
+            f"{_col('travel_time_s')} | vehicles on road | crashes (on main) | crashed vehicles "
+            "main / alt / approach | entry queue max |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for n, e in comb.get("scenarios", {}).items():
         mode = "+".join([x for x, on in (("access", e.get("access_control")),
@@ -103,36 +107,42 @@ def _stat(entry: Mapping[str, Any] | None, fmt: str = ".3g") -> str:
     return f"{fnum(entry['mean'], fmt)}{fci(entry.get('ci95'), fmt)}"
 
 
+#: The safety measures of the report's tables, all vehicles and per class (catalogue keys).
+_SAFETY_COLUMNS = ("conflicts_per_veh_h", "drac_conflicts_per_veh_h", "tet_s_per_veh_h",
+                   "tit_s2_per_veh_h", "max_drac", "min_ttc_s")
+_SAFETY_CLASS_COLUMNS = ("conflicts_per_veh_h", "tet_s_per_veh_h", "max_drac",
+                         "inj_self_s_per_veh_h", "inj_other_s_per_veh_h",
+                         "inj_received_s_per_veh_h")
+
+
+def _col(key: str) -> str:
+    """A table column's heading: the catalogue's label and unit."""
+    return catalogue.axis_label(key, symbol=False)
+
+
 def _safety_tables(comb: Mapping[str, Any]) -> list[str]:
     """The surrogate safety measures of the combined study, per scenario and per class."""
     scen = {n: e for n, e in comb.get("scenarios", {}).items() if e.get("safety")}
     if not scen:
         return []
-    rows = ["| scenario | veh-h per run | TTC conflicts per veh-h | DRAC conflicts per veh-h | "
-            "TET [s/veh-h] | TIT [s²/veh-h] | max DRAC [m/s²] | min TTC [s] | "
-            "network TTC conflicts per veh-h |",
+    rows = ["| scenario | veh-h per run | " + " | ".join(_col(k) for k in _SAFETY_COLUMNS)
+            + f" | network {_col('conflicts_per_veh_h')} |",
             "|---|---|---|---|---|---|---|---|---|"]
     for n, e in scen.items():
         s = e["safety"]
         rows.append(f"| {n} | {fnum(s.get('vehicle_hours_per_run'), '.2f')} | "
-                    f"{_stat(s['conflicts_per_veh_h'])} | {_stat(s['drac_conflicts_per_veh_h'])}"
-                    f" | {_stat(s['tet_s_per_veh_h'])} | {_stat(s['tit_s2_per_veh_h'])} | "
-                    f"{_stat(s['max_drac'])} | {_stat(s['min_ttc_s'])} | "
-                    f"{_stat(s['net']['conflicts_per_veh_h'])} |")
+                    + " | ".join(_stat(s[k]) for k in _SAFETY_COLUMNS)
+                    + f" | {_stat(s['net']['conflicts_per_veh_h'])} |")
     classes = list(next(iter(scen.values()))["safety"]["per_class"])
     rows += ["", "Per class (the follower's; received: the leader's), injury-weighted exposure "
              "in s of P(MAIS3+) per vehicle-hour, max DRAC in m/s²:", "",
-             "| scenario | class | TTC conflicts per veh-h | TET [s/veh-h] | max DRAC | "
-             "injury self (frontal) | injury other (rear) | injury received (rear) |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| scenario | class | " + " | ".join(_col(k) for k in _SAFETY_CLASS_COLUMNS)
+             + " |", "|---|---|" + "---|" * len(_SAFETY_CLASS_COLUMNS)]
     for n, e in scen.items():
         for c in classes:
             s = e["safety"]["per_class"][c]
-            rows.append(f"| {n} | {c} | {_stat(s['conflicts_per_veh_h'])} | "
-                        f"{_stat(s['tet_s_per_veh_h'])} | {_stat(s['max_drac'])} | "
-                        f"{_stat(s['inj_self_s_per_veh_h'])} | "
-                        f"{_stat(s['inj_other_s_per_veh_h'])} | "
-                        f"{_stat(s['inj_received_s_per_veh_h'])} |")
+            rows.append(f"| {n} | {c} | "
+                        + " | ".join(_stat(s[k]) for k in _SAFETY_CLASS_COLUMNS) + " |")
     return rows
 
 
@@ -164,16 +174,49 @@ ENGINE_COMPARISON_KEYS: tuple[str, ...] = (
 )
 
 
-def engine_comparison(traffic_dir: Path, gate_dir: Path) -> dict[str, dict[str, Any]] | None:
-    """Paired differences (highway - gate) of the access study's per-run numbers."""
-    from momentum_highway.experiments.compare import compare_runs
-    from momentum_highway.experiments.runner import load_records
+def _ok_runs(folder: Path) -> dict[tuple[str, int], dict[str, str]]:
+    """(scenario, run) -> row of the successful runs in a study folder's ``runs.csv``.
 
-    traffic, gate = load_records(traffic_dir), load_records(gate_dir)
+    Why ``runs.csv``: it is the folder's published per-run table, written with its summary
+    from the same runs, so the report reads results the way a user's own analysis would and
+    needs nothing of the experiments layer.
+    """
+    try:
+        with open(folder / "runs.csv", encoding="utf-8", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except FileNotFoundError:
+        return {}
+    return {(row["scenario"], int(row["run"])): row for row in rows
+            if row.get("status") == "ok" and row.get("run", "").isdigit()}
+
+
+def _number(text: str | None) -> float | None:
+    try:
+        return float(text) if text not in (None, "") else None
+    except ValueError:
+        return None
+
+
+def engine_comparison(traffic_dir: Path, gate_dir: Path) -> dict[str, dict[str, Any]] | None:
+    """Paired differences traffic engine - gate engine of the access study's per-run numbers.
+
+    From the ``runs.csv`` of both folders; runs are paired by index where both carry the same
+    seed. Each entry is :func:`momentum_highway.statistics.paired_difference` with the gate
+    engine as ``a`` (the baseline) and the traffic engine as ``b``.
+    """
+    traffic, gate = _ok_runs(Path(traffic_dir)), _ok_runs(Path(gate_dir))
     if not traffic or not gate:
         return None
-    scenarios = sorted({r["scenario"] for r in traffic} & {r["scenario"] for r in gate})
-    return compare_runs(traffic, gate, scenarios, ENGINE_COMPARISON_KEYS)
+    out: dict[str, dict[str, Any]] = {}
+    for name in sorted({s for s, _ in traffic} & {s for s, _ in gate}):
+        t = {r: row for (s, r), row in traffic.items() if s == name}
+        g = {r: row for (s, r), row in gate.items() if s == name}
+        same_seed = {r for r in set(t) & set(g) if t[r]["seed"] == g[r]["seed"]}
+        out[name] = {key: paired_difference({r: _number(row.get(key)) for r, row in g.items()},
+                                            {r: _number(row.get(key)) for r, row in t.items()},
+                                            same_seed)
+                     for key in ENGINE_COMPARISON_KEYS}
+    return out
 
 
 def _engine_table(cmp: Mapping[str, Mapping[str, Any]], engine: str = "highway") -> list[str]:
@@ -192,8 +235,9 @@ def _engine_table(cmp: Mapping[str, Mapping[str, Any]], engine: str = "highway")
             noise = {True: "yes", False: "**no**", None: "n/a"}[d["within_noise"]]
             if ci is not None and ci[0] == ci[1] == 0.0:
                 noise = "identical"  # same decisions run by run (common random numbers)
-            rows.append(f"| {name} | {key} | {val(d['mean_a'])} ({d['runs_a']}) | "
-                        f"{val(d['mean_b'])} ({d['runs_b']}) | {diff}{ci_text} ({d['pairs']}) "
+            # b is the traffic engine, a the gate engine (engine_comparison).
+            rows.append(f"| {name} | {key} | {val(d['mean_b'])} ({d['runs_b']}) | "
+                        f"{val(d['mean_a'])} ({d['runs_a']}) | {diff}{ci_text} ({d['pairs']}) "
                         f"| {noise} |")
     return rows
 
@@ -321,8 +365,6 @@ def build_report(out_dir: str | os.PathLike) -> Path:
         lines += _figs(base, "combined", comb) + [""]
     engines = _load(base / "engines" / "validation.json")
     if engines:
-        from momentum_highway.experiments.validate import report_section
-
         lines += ["## The combined study in every engine and speed actuation"
                   if engines.get("actuations") else "## The combined study in every engine", ""]
         lines += report_section(engines, "engines/validation.md")

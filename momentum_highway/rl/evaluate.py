@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from momentum_highway import catalogue
 from momentum_highway.experiments.runner import (
     RunResult,
     RunTask,
@@ -54,14 +55,20 @@ from momentum_highway.experiments.runner import (
     write_json_atomic,
     write_manifest,
 )
-from momentum_highway.experiments.summaries import mean_ci95, wilson_interval
 from momentum_highway.rl.envs import EnvOptions, is_momentum_env, make_env
 from momentum_highway.rl.policies import PolicySpec, load_policy
 from momentum_highway.rl.shield import ego_cap
+from momentum_highway.statistics import (
+    POISSON_ZERO_UPPER_975,
+    bootstrap_ratio,
+    mean_ci95,
+    paired_difference,
+    wilson_interval,
+)
 
-__all__ = ["EPISODE_SCENARIO", "STUDY", "evaluate", "load_baseline", "paired_differences",
-           "plot_arms",
-           "run_episode", "summarise_episodes"]
+__all__ = ["EPISODE_SCENARIO", "FIGURE_PANELS", "POISSON_ZERO_UPPER_975", "STUDY", "evaluate",
+           "load_baseline", "paired_differences", "plot_arms", "run_episode",
+           "summarise_episodes"]
 
 STUDY = "evaluate"
 #: The one scenario name of the episode tasks: the seeds of episode k depend on it.
@@ -218,38 +225,27 @@ def _values(runs: Sequence[Mapping[str, Any]], key: str) -> np.ndarray:
     return np.array([math.nan if v is None else float(v) for v in vals], dtype=float)
 
 
-#: The exact 95 % upper bound of a Poisson mean after zero events (-ln 0.025).
-POISSON_ZERO_UPPER_975 = 3.6888794541139363
-
-
 def _bootstrap_ratio(num: np.ndarray, den: np.ndarray, scale: float, events: bool = False
                      ) -> tuple[float | None, list[float] | None]:
-    """scale x sum(num) / sum(den) and its 95 % percentile bootstrap over episodes. For
-    counted ``events`` none of which happened, the bootstrap collapses to [0, 0]: the
-    interval is then the exact Poisson one, [0, 3.69 / sum(den)] x scale."""
-    if num.size == 0 or den.sum() <= 0:
-        return None, None
-    value = scale * float(num.sum() / den.sum())
-    if events and num.sum() == 0:
-        return 0.0, [0.0, scale * POISSON_ZERO_UPPER_975 / float(den.sum())]
-    if num.size < 2:
-        return value, None
-    rng = np.random.default_rng(0)
-    idx = rng.integers(0, num.size, size=(BOOTSTRAP_RESAMPLES, num.size))
-    d = den[idx].sum(axis=1)
-    ratios = scale * num[idx].sum(axis=1) / np.where(d > 0, d, np.nan)
-    lo, hi = np.nanpercentile(ratios, [2.5, 97.5])
-    return value, [float(lo), float(hi)]
+    """scale x sum(num) / sum(den) with its bootstrap over episodes (exact Poisson interval
+    for events none of which happened): :func:`momentum_highway.statistics.bootstrap_ratio`."""
+    return bootstrap_ratio(num, den, scale, events=events, resamples=BOOTSTRAP_RESAMPLES)
 
 
-def _entry(value, interval, unit: str) -> dict[str, Any]:
-    return {"value": value, "ci95": interval, "unit": unit}
+def _unit(key: str) -> str:
+    """The stored unit of a summary entry, with what it covers (the catalogue's note)."""
+    row = catalogue.measure(key)
+    return f"{row.unit} ({row.note})" if row.note else row.unit
 
 
-def _largest(runs: Sequence[Mapping[str, Any]], key: str) -> dict[str, Any]:
+def _entry(key: str, value, interval) -> dict[str, Any]:
+    return {"value": value, "ci95": interval, "unit": _unit(key)}
+
+
+def _largest(runs: Sequence[Mapping[str, Any]], key: str, entry: str) -> dict[str, Any]:
     values = _values(runs, key)
     return {"max": float(np.nanmax(values)) if np.isfinite(values).any() else None,
-            "unit": "m/s"}
+            "unit": _unit(entry)}
 
 
 def summarise_episodes(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
@@ -259,13 +255,18 @@ def summarise_episodes(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     dist = _values(runs, "distance_m")
     hours = _values(runs, "time_s") / 3600.0
 
-    def mean(key: str, unit: str, nonneg: bool = True) -> dict[str, Any]:
-        return _entry(*mean_ci95([None if math.isnan(v) else v for v in _values(runs, key)],
-                                 nonnegative=nonneg), unit)
+    def mean(entry: str, key: str, nonneg: bool = True) -> dict[str, Any]:
+        return _entry(entry, *mean_ci95([None if math.isnan(v) else v
+                                         for v in _values(runs, key)], nonnegative=nonneg))
 
-    def per_hour(key: str) -> dict[str, Any]:
-        return _entry(*_bootstrap_ratio(np.nan_to_num(_values(runs, key)), hours, 1.0),
-                      "s per h driven")
+    def per_hour(entry: str, key: str) -> dict[str, Any]:
+        return _entry(entry, *_bootstrap_ratio(np.nan_to_num(_values(runs, key)), hours, 1.0))
+
+    def extremes(entry: str, values: np.ndarray, *stats: str) -> dict[str, Any]:
+        fns = {"min": np.nanmin, "median": np.nanmedian}
+        some = np.isfinite(values).any()
+        return {**{s: float(fns[s](values)) if some else None for s in stats},
+                "unit": _unit(entry)}
 
     crashed = _values(runs, "ego_crashed")
     ttc = _values(runs, "ego_min_ttc_s")
@@ -276,27 +277,30 @@ def summarise_episodes(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         "km_driven": float(dist.sum() / 1000.0),
         # ego_crashed is 0/1 per episode: a proportion, with its Wilson interval (a t
         # interval collapses to [0, 0] when no episode crashed).
-        "ego_collisions_per_episode": _entry(float(crashed.mean()), list(wilson_interval(
-            int(crashed.sum()), crashed.size)), "per episode"),
-        "ego_collisions_per_100km": _entry(*_bootstrap_ratio(crashed, dist, 1e5, events=True),
-                                           "per 100 km"),
-        "other_collisions_per_episode": mean("other_collisions", "per episode"),
-        "ego_injury_self_per_hour": per_hour("ego_inj_self_s"),
-        "ego_injury_other_per_hour": per_hour("ego_inj_other_s"),
-        "ego_ttc_conflicts_per_episode": mean("ego_ttc_conflicts", "per episode"),
-        "ego_tet_per_episode": mean("ego_tet_s", "s per episode"),
-        "ego_min_ttc": {"min": float(np.nanmin(ttc)) if np.isfinite(ttc).any() else None,
-                        "median": float(np.nanmedian(ttc)) if np.isfinite(ttc).any() else None,
-                        "unit": "s (episodes where the ego closed on a leader)"},
-        "behind_ttc_conflicts_per_episode": mean("behind_ttc_conflicts", "per episode"),
-        "behind_min_ttc": {"min": float(np.nanmin(behind)) if np.isfinite(behind).any()
-                           else None, "unit": "s (conflict events, TTC < 3 s)"},
-        "mean_speed": mean("mean_speed_mps", "m/s"),
-        "distance_per_episode": mean("distance_m", "m"),
-        "return_per_episode": mean("return", "per episode", nonneg=False),
-        "max_speed_above_vstar": _largest(runs, "max_speed_above_vstar_mps"),
-        "max_rise_above_vstar": _largest(runs, "max_rise_above_vstar_mps"),
-        "shield_interventions_per_episode": mean("shield_interventions", "per episode"),
+        "ego_collisions_per_episode": _entry("ego_collisions_per_episode", float(crashed.mean()),
+                                             list(wilson_interval(int(crashed.sum()),
+                                                                  crashed.size))),
+        "ego_collisions_per_100km": _entry("ego_collisions_per_100km", *_bootstrap_ratio(
+            crashed, dist, 1e5, events=True)),
+        "other_collisions_per_episode": mean("other_collisions_per_episode", "other_collisions"),
+        "ego_injury_self_per_hour": per_hour("ego_injury_self_per_hour", "ego_inj_self_s"),
+        "ego_injury_other_per_hour": per_hour("ego_injury_other_per_hour", "ego_inj_other_s"),
+        "ego_ttc_conflicts_per_episode": mean("ego_ttc_conflicts_per_episode",
+                                              "ego_ttc_conflicts"),
+        "ego_tet_per_episode": mean("ego_tet_per_episode", "ego_tet_s"),
+        "ego_min_ttc": extremes("ego_min_ttc", ttc, "min", "median"),
+        "behind_ttc_conflicts_per_episode": mean("behind_ttc_conflicts_per_episode",
+                                                 "behind_ttc_conflicts"),
+        "behind_min_ttc": extremes("behind_min_ttc", behind, "min"),
+        "mean_speed": mean("mean_speed", "mean_speed_mps"),
+        "distance_per_episode": mean("distance_per_episode", "distance_m"),
+        "return_per_episode": mean("return_per_episode", "return", nonneg=False),
+        "max_speed_above_vstar": _largest(runs, "max_speed_above_vstar_mps",
+                                          "max_speed_above_vstar"),
+        "max_rise_above_vstar": _largest(runs, "max_rise_above_vstar_mps",
+                                         "max_rise_above_vstar"),
+        "shield_interventions_per_episode": mean("shield_interventions_per_episode",
+                                                 "shield_interventions"),
     }
 
 
@@ -324,30 +328,27 @@ def paired_differences(runs_a: Sequence[Mapping[str, Any]], runs_b: Sequence[Map
                        keys: Sequence[str] = ("ego_crashed", "ego_inj_self_s",
                                               "ego_inj_other_s", "mean_speed_mps", "return")
                        ) -> dict[str, Any]:
-    """Mean and 95 % t interval of b - a over the episodes both evaluated with the same seed."""
-    by_seed = {r["seed"]: r for r in runs_a}
-    pairs = [(by_seed[r["seed"]], r) for r in runs_b if r["seed"] in by_seed]
-    out: dict[str, Any] = {"pairs": len(pairs)}
+    """Mean and 95 % t interval of b - a (the change from evaluation a to evaluation b) over
+    the episodes both evaluated with the same seed: per key of the episodes' scalars,
+    :func:`momentum_highway.statistics.paired_difference`'s ``difference`` and its interval."""
+    a_by_seed = {r["seed"]: r for r in runs_a}
+    b_by_seed = {r["seed"]: r for r in runs_b}
+    seeds = [s for s in b_by_seed if s in a_by_seed]
+    out: dict[str, Any] = {"pairs": len(seeds)}
     for key in keys:
-        diffs = []
-        for a, b in pairs:
-            va, vb = a["scalars"].get(key), b["scalars"].get(key)
-            if va is not None and vb is not None:
-                diffs.append(float(vb) - float(va))
-        value, interval = mean_ci95(diffs)
-        out[key] = {"mean_difference": value, "ci95": interval}
+        d = paired_difference({s: a_by_seed[s]["scalars"].get(key) for s in seeds},
+                              {s: b_by_seed[s]["scalars"].get(key) for s in seeds})
+        out[key] = {"mean_difference": d["difference"], "ci95": d["difference_ci95"]}
     return out
 
 
-#: The panels of the figure: summary key, axis label, scale from the summary's unit.
-FIGURE_PANELS: tuple[tuple[str, str, float], ...] = (
-    ("ego_collisions_per_episode", "ego collisions / episode", 1.0),
-    ("ego_collisions_per_100km", "ego collisions / 100 km", 1.0),
-    ("ego_injury_self_per_hour", "injury exposure, self (s/h)", 1.0),
-    ("ego_injury_other_per_hour", "injury exposure, others (s/h)", 1.0),
-    ("mean_speed", "mean speed (km/h)", 3.6),
-    ("return_per_episode", "return / episode", 1.0),
-)
+#: The panels of the figure: summary key, axis label, scale from the summary's unit (the
+#: catalogue's label, displayed unit and scale).
+FIGURE_PANELS: tuple[tuple[str, str, float], ...] = tuple(
+    (key, catalogue.axis_label(key), catalogue.measure(key).scale)
+    for key in ("ego_collisions_per_episode", "ego_collisions_per_100km",
+                "ego_injury_self_per_hour", "ego_injury_other_per_hour", "mean_speed",
+                "return_per_episode"))
 
 
 def plot_arms(summaries: Mapping[str, Mapping[str, Any]], path: str | Path,

@@ -14,11 +14,12 @@ in one fixed order, whatever the order the wrappers were stacked in:
 * after every simulation frame: kinds for any new vehicle (and every kind's colour), then, on
   the simulated-time clock of each (``period``), a gate tick and a speed tick.
 
-A speed tick runs the same code as our envs (``MomentumEnv``): ``vehicle_arrays`` on the
-road's vehicles (S_i is formed per highway-env edge, any lane, as in the paper's SUMO code),
-``MomentumSpeedController.reference_speeds`` for v*, the speed policy (if any) writes it into
-target speeds (``target``, ``cap``), ``metrics.exposure`` for dv_self / dv_other and
-``ExposureTracker`` for the running risks (time integral of max(0, dv - threshold), sampled
+A speed tick runs the same Level 2 as every engine (:class:`~momentum_highway.speed_process.
+SpeedProcess`) on ``vehicle_arrays`` of the road's vehicles (S_i is formed per highway-env edge,
+any lane, as in the paper's SUMO code): the reports and their loss, the advice delay, the
+compliance and seen-mass draws per vehicle, v*, ``metrics.exposure`` for dv_self / dv_other;
+the speed policy (if any) writes v* into target speeds (``target``, ``cap``), and
+``ExposureTracker`` keeps the running risks (time integral of max(0, dv - threshold), sampled
 once per period).
 
 ``info["momentum"]`` (:meth:`MomentumLayer.snapshot`), SI units, a dict of:
@@ -70,6 +71,7 @@ from momentum_highway.envs.wrappers.table import VehicleTable
 from momentum_highway.metrics import ExposureTracker, exposure
 from momentum_highway.safety import SafetyAccumulator
 from momentum_highway.scenarios import SpeedControlConfig
+from momentum_highway.speed_process import SpeedProcess
 
 __all__ = ["ControlClock", "LayerPart", "MomentumLayer", "check_seed", "momentum_layer",
            "part_rng", "task_name"]
@@ -152,6 +154,7 @@ class MomentumLayer:
         self.tracker = ExposureTracker(self.controller.dv_self_max, self.controller.dv_other_max)
         self.safety = SafetyAccumulator()
         self.speed_clock = ControlClock(self.controller.period)
+        self.process = self.new_speed_process()
         self.gate_clock: ControlClock | None = None
         self._road_codes: dict = {}
         self._next_id = 0
@@ -195,6 +198,7 @@ class MomentumLayer:
         self.tracker = ExposureTracker(ctrl.dv_self_max, ctrl.dv_other_max)
         self.safety = SafetyAccumulator()
         self.speed_clock = ControlClock(ctrl.period)
+        self.process = self.new_speed_process()
         self.gate_clock = ControlClock(self.gate.period) if self.gate is not None else None
         if self.kinds is not None:
             self.kinds.ego_kinds.check_count(len(self.env.controlled_vehicles), self.task)
@@ -239,22 +243,39 @@ class MomentumLayer:
         """``vehicle_arrays`` of every vehicle on the road, one road code per edge."""
         return vehicle_arrays(self.env.road.vehicles, self._road_code)
 
+    def new_speed_process(self) -> SpeedProcess:
+        """This episode's Level 2: the speed policy's robustness options and stream, or the
+        ideal process (v* as advice) without one."""
+        if self.speed is None:
+            return SpeedProcess(self.controller, v_min=self.v_min)
+        return SpeedProcess(self.controller, robustness=self.speed.robustness, v_min=self.v_min,
+                            actuation=self.speed.actuation, streams=[self.speed.stream])
+
+    def _heaviest(self, mass: np.ndarray) -> np.ndarray:
+        """Vehicles of the fleet's heaviest kind (those ``mass_misreport`` concerns); without
+        a fleet of ours, the heaviest on the road now."""
+        top = (self.kinds.fleet.masses.max() if self.kinds is not None
+               else (mass.max() if mass.size else 0.0))
+        return mass >= top
+
     def speed_tick(self) -> None:
-        """v*, the speed policy, dv exposure and one period of risk for every vehicle."""
+        """The speed process's tick (v*, the speed policy, dv exposure, one period of risk) on
+        every vehicle; every period, with or without vehicles (advice in transit ages)."""
         vehicles, x, road, v, m, vmax = self.arrays()
+        ids = np.array([self._id(veh) for veh in vehicles], dtype=np.int64)
+        compliant, seen = self.process.vehicle_draws(ids, m, self._heaviest(m))
+        out = self.process.step(np.ones(len(ids), bool), ids, x, road, v, m, vmax,
+                                seen_mass=seen, compliant=compliant)
+        for veh, ref, ds, do in zip(vehicles, out.reference.tolist(), out.dv_self.tolist(),
+                                    out.dv_other.tolist(), strict=True):
+            veh.reference_speed = ref
+            veh.dv_self, veh.dv_other = ds, do
         if not vehicles:
             return
-        ids = [self._id(veh) for veh in vehicles]
-        v_ref = self.controller.reference_speeds(x, road, v, m, vmax, self.v_min)
-        for veh, ref in zip(vehicles, v_ref, strict=True):
-            veh.reference_speed = float(ref)
         if self.speed is not None:
-            self.speed.apply(vehicles, [self._is_ego(veh) for veh in vehicles])
-        dv_self, dv_other = exposure(x, road, v, m, self.controller.radius)
-        for veh, ds, do in zip(vehicles, dv_self, dv_other, strict=True):
-            veh.dv_self, veh.dv_other = float(ds), float(do)
+            self.speed.apply(vehicles, [self._is_ego(veh) for veh in vehicles], compliant)
         self.tracker.update(self.time, self.controller.period, ids, np.ones(len(ids), bool),
-                            dv_self, dv_other)
+                            out.dv_self, out.dv_other)
 
     # --- surrogate safety measures -----------------------------------------------------------
     def safety_step(self, dt: float) -> None:

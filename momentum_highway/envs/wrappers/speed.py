@@ -6,12 +6,7 @@ import gymnasium as gym
 import numpy as np
 from highway_env.vehicle.behavior import IDMVehicle
 
-from momentum_highway._validation import (
-    as_nonnegative,
-    as_scalar,
-    check_choice,
-    check_in_range,
-)
+from momentum_highway._validation import as_nonnegative, as_scalar, check_choice
 from momentum_highway.actuation import (
     DEFAULT_SPEED_ACTUATION,
     actuated_acceleration,
@@ -20,12 +15,16 @@ from momentum_highway.actuation import (
 )
 from momentum_highway.controllers.speed import MomentumSpeedController
 from momentum_highway.envs.wrappers.base import MomentumWrapper
-from momentum_highway.envs.wrappers.layer import SPEED_DEFAULTS, check_seed, part_rng
+from momentum_highway.envs.wrappers.layer import SPEED_DEFAULTS, check_seed
+from momentum_highway.gate_process import child_stream
+from momentum_highway.scenarios import Robustness
+from momentum_highway.speed_process import SpeedProcess
 
 __all__ = ["EGO_MODES", "MomentumSpeedControl", "SpeedPolicy", "comfort_limits"]
 
-COMPLIANCE_STREAM = 2
-"""Stream of the episode's seed that compliance is drawn from (see ``layer.part_rng``)."""
+SPEED_STREAM = 2
+"""Stream of the episode's seed that the speed process draws from: compliance, lost reports,
+seen masses (see ``layer.part_rng``)."""
 
 EGO_MODES = ("advice", "cap", "none")
 
@@ -41,7 +40,8 @@ def comfort_limits(vehicle) -> tuple[float, float]:
 
 
 class SpeedPolicy:
-    """Who follows v*, and how: a ``compliance`` share of the other vehicles, the agent per
+    """Who follows v*, and how: the vehicles the speed process finds compliant (a
+    ``robustness.compliance`` share of the other vehicles, drawn per vehicle), the agent per
     ``ego``, each compliant vehicle under ``speed_actuation`` (``momentum_highway.actuation``).
 
     Under ``target`` and ``cap`` a compliant vehicle's target speed is min(its own target, v*)
@@ -53,31 +53,39 @@ class SpeedPolicy:
     behaviour model chose for the frame is then bounded (:meth:`actuate`).
     """
 
-    def __init__(self, compliance: float, ego: str, seed: int | None,
+    def __init__(self, robustness: Robustness, ego: str, seed: int | None,
                  speed_actuation: str = DEFAULT_SPEED_ACTUATION) -> None:
-        self.compliance = check_in_range("compliance", compliance, 0.0, 1.0)
+        self.robustness = robustness
         self.ego = check_choice("ego", ego, EGO_MODES)
         self.actuation = check_speed_actuation(speed_actuation)
         self.reseed(check_seed("seed", seed))
 
+    @property
+    def compliance(self) -> float:
+        """The share of the other vehicles that follow v*."""
+        return self.robustness.compliance
+
     def reseed(self, seed: int | None) -> None:
-        self.rng = part_rng(seed, COMPLIANCE_STREAM)
+        self._base = np.random.SeedSequence(seed, spawn_key=(SPEED_STREAM,))
+        self._episodes = 0
+        self.stream = self._base
 
     def begin_episode(self) -> None:
-        """Nothing to forget: compliance lives on the vehicles, which are new each episode."""
+        """The episode's stream for the speed process's draws: the n-th child of the seed's
+        stream at the n-th reset since it was seeded, so reset() without a seed moves on."""
+        self.stream = child_stream(self._base, self._episodes)
+        self._episodes += 1
 
-    def apply(self, vehicles: list, is_ego: list[bool]) -> None:
-        """At a control tick, after ``reference_speed`` (v*) was written on every vehicle."""
-        for veh, ego in zip(vehicles, is_ego, strict=True):
+    def apply(self, vehicles: list, is_ego: list[bool], compliant: np.ndarray) -> None:
+        """At a control tick, after ``reference_speed`` (v*) was written on every vehicle;
+        ``compliant``: the speed process's draw per vehicle."""
+        for veh, ego, draw in zip(vehicles, is_ego, compliant.tolist(), strict=True):
             if ego:
                 veh.compliant = False
                 if self.ego == "none":
                     veh.reference_speed = np.nan
-            elif not hasattr(veh, "compliant"):
-                # Drawn once per vehicle, at its first tick, in road order; one draw per
-                # vehicle even when it cannot comply, so the stream does not depend on it.
-                draw = self.rng.random()
-                veh.compliant = bool(draw < self.compliance) and hasattr(veh, "target_speed")
+            else:
+                veh.compliant = bool(draw) and hasattr(veh, "target_speed")
         self.hold(vehicles, is_ego)
 
     def hold(self, vehicles: list, is_ego: list[bool]) -> None:
@@ -174,9 +182,16 @@ class MomentumSpeedControl(MomentumWrapper):
     ``dv_other_max`` (m/s, > 0): the same ``MomentumSpeedController`` and ``vehicle_arrays``
     as our envs. ``v_min`` (m/s, >= 0) is the road minimum.
 
-    ``compliance`` (in [0, 1]): the share of the other vehicles, chosen per vehicle with the
-    wrapper's own generator (``seed``: None or an integer >= 0, then reset's seed), that
-    follow v*; the others keep their own behaviour. ``speed_actuation`` says how a compliant
+    ``compliance`` (in [0, 1]): the share of the other vehicles that follow v*; the others keep
+    their own behaviour. The robustness options of the studies act as in every engine (the
+    speed process, :mod:`momentum_highway.speed_process`): ``advice_delay_s`` (s, >= 0, a
+    multiple of ``period``: the advice delivered now was computed that long ago),
+    ``message_loss`` (in [0, 1): each vehicle's report of a period is lost with that
+    probability and the controller keeps its last received one), ``mass_misreport`` (in
+    [0, 1]: the share of the fleet's heaviest kind that declares ``mass_misreport_factor``, in
+    (0, 1], times its mass) and ``mass_noise`` (>= 0: relative Gaussian error of the masses the
+    controller sees). Every draw is per vehicle (and tick) from the wrapper's own stream
+    (``seed``: None or an integer >= 0, then reset's seed). ``speed_actuation`` says how a compliant
     vehicle follows it (``momentum_highway.actuation``; dt = 1 / simulation_frequency, b and
     a_max its behaviour class's comfortable limits, 5 and 3 m/s^2 for highway-env's IDM):
 
@@ -205,13 +220,24 @@ class MomentumSpeedControl(MomentumWrapper):
                  radius: float = SPEED_DEFAULTS.radius, period: float = SPEED_DEFAULTS.period,
                  compliance: float = 1.0, ego: str = "advice", v_min: float = 0.0,
                  seed: int | None = None, *, speed_actuation: str = DEFAULT_SPEED_ACTUATION,
-                 risk_weight: float = 0.0) -> None:
+                 advice_delay_s: float = 0.0, message_loss: float = 0.0,
+                 mass_misreport: float = 0.0, mass_misreport_factor: float = 0.1,
+                 mass_noise: float = 0.0, risk_weight: float = 0.0) -> None:
         self.controller = MomentumSpeedController(dv_self_max, dv_other_max, radius, period)
-        self.policy = SpeedPolicy(compliance, ego, seed, speed_actuation)
+        robustness = Robustness(compliance=compliance, advice_delay_s=advice_delay_s,
+                                message_loss=message_loss, mass_misreport=mass_misreport,
+                                mass_misreport_factor=mass_misreport_factor,
+                                mass_noise=mass_noise)
+        # The process checks the options together (a delay of whole periods): refused here,
+        # not at the first reset.
+        SpeedProcess(self.controller, robustness=robustness, actuation=speed_actuation)
+        self.policy = SpeedPolicy(robustness, ego, seed, speed_actuation)
         self.v_min = as_scalar("v_min", v_min, as_nonnegative)
         super().__init__(env, risk_weight=risk_weight, dv_self_max=dv_self_max,
                          dv_other_max=dv_other_max, radius=radius, period=period,
                          compliance=compliance, ego=ego, v_min=v_min, seed=seed,
-                         speed_actuation=speed_actuation)
+                         speed_actuation=speed_actuation, advice_delay_s=advice_delay_s,
+                         message_loss=message_loss, mass_misreport=mass_misreport,
+                         mass_misreport_factor=mass_misreport_factor, mass_noise=mass_noise)
         self.layer.plug("speed", self.policy, "MomentumSpeedControl")
         self.layer.set_speed_controller(self.controller, self.v_min)

@@ -1,0 +1,114 @@
+"""Tasks and results of the Monte Carlo runner: what a run is given and what it returns.
+
+A task's seed is a function of (root seed, scenario, run) only, so a run's numbers do not
+depend on how many runs or scenarios an experiment asks for, nor on where it runs.
+"""
+
+from __future__ import annotations
+
+import zlib
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from momentum_highway.experiments.runfiles import check_scenario_name
+from momentum_highway.resultio import to_jsonable
+
+__all__ = ["BatchRunFn", "RunFn", "RunResult", "RunTask", "Scalar", "derive_seed", "make_tasks"]
+
+Scalar = float | int | str | bool | None
+
+
+@dataclass(frozen=True)
+class RunTask:
+    """One Monte Carlo run: everything a worker needs, and nothing else.
+
+    ``config`` is the full, JSON-normalised scenario config of the run (tuples are lists,
+    NaN is None), so what the run function sees is exactly what is stored beside its result.
+    """
+
+    study: str
+    scenario: str
+    run: int
+    seed: int
+    config: dict[str, Any]
+    engine: str
+
+
+@dataclass
+class RunResult:
+    """What a run function returns.
+
+    ``scalars`` become one row of ``runs.csv`` (values: float, int, str, bool or None; numpy
+    scalars are accepted and converted). ``series`` are per-run time series saved in the run's
+    ``.npz``; leave it empty to write no ``.npz`` at all.
+    """
+
+    scalars: dict[str, Scalar] = field(default_factory=dict)
+    series: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+RunFn = Callable[[RunTask], RunResult]
+#: Runs several tasks of one scenario at once; returns one result (or exception) per task.
+BatchRunFn = Callable[[Sequence[RunTask]], Sequence["RunResult | BaseException"]]
+
+
+def derive_seed(root_seed: int, scenario: str, run: int) -> int:
+    """Seed of run ``run`` of ``scenario``: a function of these three values only.
+
+    ``SeedSequence(root_seed, spawn_key=(crc32(scenario), run)).generate_state(1)[0]``. CRC32
+    (not Python's ``hash``, which is salted per process) keeps it stable across processes,
+    machines and Python versions; using the run index as spawn key keeps it independent of
+    how many runs or scenarios an experiment asks for.
+    """
+    if isinstance(root_seed, bool) or not isinstance(root_seed, (int, np.integer)):
+        raise TypeError(f"root_seed must be an int, got {type(root_seed).__name__}")
+    if root_seed < 0:
+        raise ValueError(f"root_seed must be >= 0, got {root_seed}")
+    if isinstance(run, bool) or not isinstance(run, (int, np.integer)) or run < 0:
+        raise ValueError(f"run must be an int >= 0, got {run!r}")
+    key = zlib.crc32(check_scenario_name(scenario).encode("utf-8"))
+    seq = np.random.SeedSequence(int(root_seed), spawn_key=(key, int(run)))
+    return int(seq.generate_state(1)[0])
+
+
+def make_tasks(
+    study: str,
+    scenarios: Mapping[str, Mapping[str, Any]],
+    runs: int | Iterable[int],
+    root_seed: int,
+    engine: str,
+) -> list[RunTask]:
+    """Tasks for every (scenario, run), scenario-major, with seeds from :func:`derive_seed`.
+
+    ``runs`` is a count (runs 0 .. runs-1) or an explicit iterable of run indices (to add runs
+    100-199 to an experiment later, say). Each task gets its own JSON-normalised deep copy of
+    its scenario's config, so a run function that mutates its config cannot affect other runs.
+    """
+    if isinstance(runs, (int, np.integer)) and not isinstance(runs, bool):
+        if runs < 0:
+            raise ValueError(f"runs must be >= 0, got {runs}")
+        run_ids = list(range(int(runs)))
+    else:
+        run_ids = [int(r) for r in runs]
+        if len(set(run_ids)) != len(run_ids):
+            raise ValueError("run indices must be unique")
+    tasks = []
+    for name, config in scenarios.items():
+        check_scenario_name(name)
+        if not isinstance(config, Mapping):
+            raise TypeError(f"config of scenario {name!r} must be a mapping")
+        for run in run_ids:
+            tasks.append(
+                RunTask(
+                    study=str(study),
+                    scenario=name,
+                    run=run,
+                    seed=derive_seed(root_seed, name, run),
+                    config=to_jsonable(dict(config)),
+                    engine=str(engine),
+                )
+            )
+    return tasks
