@@ -32,6 +32,7 @@ __all__ = [
     "entry_value",
     "family",
     "label_of",
+    "legend_label",
     "lookup",
     "measure",
     "split_class",
@@ -220,8 +221,14 @@ def axis_label(key: str, symbol: bool = True) -> str:
     number has no brackets.
     """
     row, _ = lookup(key)
-    text = label_of(key) + (f" {row.symbol}" if symbol and row.symbol else "")
+    text = legend_label(key) if symbol else label_of(key)
     return text + (f" [{row.shown_unit}]" if row.shown_unit else "")
+
+
+def legend_label(key: str) -> str:
+    """A legend's entry, where the axis carries the unit: ``"risk to self R_i"``."""
+    row, _ = lookup(key)
+    return label_of(key) + (f" {row.symbol}" if row.symbol else "")
 
 
 def family(name: str) -> tuple[Measure, ...]:

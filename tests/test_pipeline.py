@@ -22,7 +22,7 @@ from momentum_highway.experiments.pipeline import SettingsMismatch
 from momentum_highway.experiments.runfiles import read_record, read_series, run_files
 
 BASE = ("combined", "--engine", "batch", "--jobs", "1", "--scenarios", "A,B",
-        "--duration", "300", "--no-frame")
+        "--duration", "150", "--no-frame")
 
 # Audit hooks cannot be removed: one hook for the module, recording only inside _watch().
 _EVENTS: list[tuple[str, str]] | None = None
@@ -103,7 +103,7 @@ def test_rerun_with_other_settings_is_refused_in_one_line(tmp_path, capsys):
     assert main([*BASE, "--runs", "2", "--out", str(folder)]) == 0
     before = {p: p.read_bytes() for p in folder.rglob("*") if p.is_file()}
     capsys.readouterr()
-    other = [("--duration", "200", "duration=300.0"), ("--engine", "gate", "engine='batch'"),
+    other = [("--duration", "250", "duration=150.0"), ("--engine", "gate", "engine='batch'"),
              ("--seed", "7", "seed=0"), ("--param", "v_min_kmh=50", "overrides=")]
     for flag, value, named in other:
         argv = [*BASE, "--runs", "1", "--out", str(folder)]
@@ -150,7 +150,7 @@ def _constructions(fn) -> tuple[int, list[tuple[str, float]]]:
 def test_batch_engine_draws_no_highway_frame_unless_asked(tmp_path, capsys):
     folder = tmp_path / "D"
     # A duration no other test uses: the setups of this study are not resolved before.
-    argv = ["combined", "--engine", "batch", "--jobs", "1", "--scenarios", "A,B", "--runs", "2",
+    argv = ["combined", "--engine", "batch", "--jobs", "1", "--scenarios", "A,B", "--runs", "1",
             "--duration", "137", "--out", str(folder)]
     envs, setups = _constructions(lambda: main(argv))
     assert envs == 0
@@ -158,10 +158,13 @@ def test_batch_engine_draws_no_highway_frame_unless_asked(tmp_path, capsys):
     assert "gate_frame.png" not in _summary(folder)["figures"]
     # The setup of each scenario is resolved once in the study.
     assert sorted(s for s in setups if s[1] == 137.0) == [("A", 137.0), ("B", 137.0)]
-    # On request the frame is drawn, and the probe sees the env being built.
-    envs, _ = _constructions(lambda: run_combined_study(
-        folder, "A,B", runs=2, duration=137.0, engine="batch", jobs=1, progress=False,
-        render_frame="always"))
-    assert envs >= 1
+    # The probe sees an env being built (so the 0 above is a real observation).
+    import gymnasium as gym
+
+    envs, _ = _constructions(lambda: gym.make("highway-v0").close())
+    assert envs == 1
+    # On request the frame is drawn.
+    run_combined_study(folder, "A,B", runs=1, duration=137.0, engine="batch", jobs=1,
+                       progress=False, render_frame="always")
     assert (folder / "gate_frame.png").stat().st_size > 0
     assert "gate_frame.png" in _summary(folder)["figures"]

@@ -6,7 +6,7 @@ import pytest
 
 import momentum_highway  # noqa: F401  (registers the ids)
 from momentum_highway.engines.gate import GateLevelEngine
-from momentum_highway.envs.common import vehicle_arrays
+from momentum_highway.envs.momentum_env import vehicle_arrays
 from momentum_highway.gate_process import GateProcess
 from momentum_highway.scenarios import Robustness, resolve_gate_setup
 

@@ -279,7 +279,7 @@ def test_no_engine_or_wrapper_implements_robust_speed_control_itself():
     assert users == {}
     callers = {p.relative_to(PACKAGE).as_posix() for p in PACKAGE.rglob("*.py")
                if "SpeedProcess" in p.read_text() and p.name != "speed_process.py"}
-    assert {"engines/batch.py", "engines/sumo.py", "envs/common.py", "envs/gate.py",
+    assert {"engines/batch.py", "engines/sumo.py", "envs/momentum_env.py", "envs/gate.py",
             "envs/wrappers/layer.py"} <= callers
 
 

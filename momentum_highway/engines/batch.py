@@ -86,7 +86,7 @@ ENTRY_HEADWAY_S = 1.0  # s of entry speed the env keeps free ahead of a new vehi
 EXIT_MARGIN = 1.0  # m before the end of main or alt at which a vehicle leaves (envs/gate.py)
 APPROACH, MAIN, ALT = 0, 1, 2  # road codes
 ROAD_NAMES = np.array(["approach", "main", "alt"])  # as the gate envs name them
-#: zones of the surrogate safety measures, as the highway engine's (envs/common.py)
+#: zones of the surrogate safety measures, as the highway engine's (envs/momentum_env.py)
 SAFETY_ZONES = ("main", "other")
 
 

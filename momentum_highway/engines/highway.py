@@ -16,10 +16,10 @@ from typing import Any
 from momentum_highway.engines.base import Engine, GateEpisode, OvertakeEpisode, vehicle_columns
 from momentum_highway.scenarios import GateSetup, OvertakeScenario
 
-__all__ = ["ENV_IDS", "HighwayEngine", "overtake_env_config"]
+__all__ = ["STUDY_ENV_IDS", "HighwayEngine", "overtake_env_config"]
 
 #: gymnasium ids of the highway engine, per study.
-ENV_IDS: Mapping[str, str] = {
+STUDY_ENV_IDS: Mapping[str, str] = {
     "access": "momentum-access-v0",
     "combined": "momentum-combined-v0",
     "overtake": "momentum-overtake-v0",
@@ -75,7 +75,7 @@ class HighwayEngine(Engine):
 
         config = {"scenario": setup.scenario, "duration": setup.duration,
                   **dict(setup.overrides), "trajectories": trajectories is not None}
-        env = gym.make(ENV_IDS[setup.study], config=config)
+        env = gym.make(STUDY_ENV_IDS[setup.study], config=config)
         try:
             env.reset(seed=int(seed))
             _run_to_end(env)
@@ -102,7 +102,7 @@ class HighwayEngine(Engine):
         from momentum_highway.video import RecordFrames
 
         config = {**overtake_env_config(scenario), "trajectories": trajectories is not None}
-        env = gym.make(ENV_IDS["overtake"], config=config,
+        env = gym.make(STUDY_ENV_IDS["overtake"], config=config,
                        render_mode="rgb_array" if video else None)
         if video:
             env = RecordFrames(env, video)

@@ -119,7 +119,7 @@ __all__ = ["SumoEngine", "SumoKraussEngine", "read_ssm_conflicts", "sumo_session
 
 #: highway-env's bumper-to-bumper jam gap (m), which the entry check of the highway engine uses.
 _JAM_GAP = 5.0
-#: zones of the surrogate safety measures, as the highway engine's (envs/common.py)
+#: zones of the surrogate safety measures, as the highway engine's (envs/momentum_env.py)
 SAFETY_ZONES: tuple[str, ...] = ("main", "other")
 #: road codes of the gate network in the per-step arrays, and their trajectory-table names
 _ROADS: tuple[str, ...] = (APPROACH, MAIN, ALT)

@@ -2,7 +2,8 @@
 
 from gymnasium.envs.registration import register, registry
 
-ENV_IDS = {
+#: gymnasium id -> entry point of the envs this package registers on import.
+ENTRY_POINTS = {
     "momentum-overtake-v0": "momentum_highway.envs.overtake:OvertakeEnv",
     "momentum-access-v0": "momentum_highway.envs.gate:AccessEnv",
     "momentum-combined-v0": "momentum_highway.envs.gate:CombinedEnv",
@@ -10,6 +11,6 @@ ENV_IDS = {
 
 
 def register_envs() -> None:
-    for env_id, entry_point in ENV_IDS.items():
+    for env_id, entry_point in ENTRY_POINTS.items():
         if env_id not in registry:
             register(id=env_id, entry_point=entry_point)

@@ -16,7 +16,7 @@ import numpy as np
 from highway_env import utils
 
 from momentum_highway._validation import as_positive, as_scalar
-from momentum_highway.envs.common import MomentumEnv
+from momentum_highway.envs.momentum_env import MomentumEnv
 from momentum_highway.envs.momentum_road import MomentumRoad
 from momentum_highway.envs.networks import (
     ALT,

@@ -18,7 +18,7 @@ from momentum_highway._validation import (
     check_choice,
     check_in_range,
 )
-from momentum_highway.envs.common import MomentumEnv
+from momentum_highway.envs.momentum_env import MomentumEnv
 from momentum_highway.envs.momentum_road import MomentumRoad
 from momentum_highway.envs.networks import highway
 from momentum_highway.envs.rendering import draw_text_box, speed_lines

@@ -257,10 +257,10 @@ def render_gate_frame(study: str, scenario: str, path: str | Path, seed: int = 0
     import gymnasium as gym
 
     import momentum_highway  # noqa: F401
-    from momentum_highway.engines.highway import ENV_IDS
+    from momentum_highway.engines.highway import STUDY_ENV_IDS
     from momentum_highway.plots import save_rgb_png
 
-    env = gym.make(ENV_IDS[study], config={"scenario": scenario, "duration": at_s + 5.0},
+    env = gym.make(STUDY_ENV_IDS[study], config={"scenario": scenario, "duration": at_s + 5.0},
                    render_mode="rgb_array")
     try:
         env.reset(seed=int(seed))

@@ -33,6 +33,13 @@ Why it is built this way:
   process writes every file, through one code path, as results arrive. Workers therefore need
   no shared file system, and the executor changes nothing but where the numbers are computed.
 
+Where each part lives (this module keeps :func:`run_experiment` and re-exports the rest):
+:mod:`~momentum_highway.experiments.tasks` (tasks, results, seeds),
+:mod:`~momentum_highway.experiments.records` (writing a run's files, records, ``runs.csv``),
+:mod:`~momentum_highway.experiments.executors` (this process, a pool, Dask) and
+:mod:`~momentum_highway.experiments.manifest`. A study's steps after the runs are
+:mod:`~momentum_highway.experiments.pipeline`'s.
+
 Run functions must be picklable, i.e. defined at module level in an importable module (not in
 a notebook cell or as a lambda), because worker processes import them by name. Scripts that use
 ``jobs > 1`` should guard their entry point with ``if __name__ == "__main__":``.

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from momentum_highway import catalogue
 from momentum_highway.plots.figure import CLASS_COLORS, new_figure, save_figure
 
 __all__ = ["plot_robustness"]
@@ -39,9 +40,9 @@ def plot_robustness(summary: Mapping[str, Sequence[Mapping[str, Any]]],
         rows = summary[option]
         xs = np.array([r["value"] for r in rows], float)
         ax_r, ax_t, ax_h = axes[:, c]
-        _band(ax_r, xs, rows, "risk_self", "#d62728", "risk to self R_i")
-        _band(ax_r, xs, rows, "risk_other", "#1f77b4", "risk to others R_j")
-        _band(ax_t, xs, rows, "travel_time_s", "#444444", "travel time")
+        for ax, key, color in ((ax_r, "risk_self", "#d62728"), (ax_r, "risk_other", "#1f77b4"),
+                               (ax_t, "travel_time_s", "#444444")):
+            _band(ax, xs, rows, key, color, catalogue.legend_label(key))
         heavy = [np.nan if (r.get("composition") or {}).get("III") is None
                  else r["composition"]["III"] for r in rows]
         ax_h.plot(xs, heavy, "o-", color=CLASS_COLORS[2], lw=1.5, ms=4)
@@ -49,7 +50,7 @@ def plot_robustness(summary: Mapping[str, Sequence[Mapping[str, Any]]],
         for ax in (ax_r, ax_t, ax_h):
             ax.grid(alpha=0.3)
     axes[0, 0].set_ylabel("mean exceedance [m/s·s]")
-    axes[1, 0].set_ylabel("travel time on main [s]")
+    axes[1, 0].set_ylabel(catalogue.axis_label("travel_time_s"))
     axes[2, 0].set_ylabel("class III share of admitted")
     axes[0, 0].legend(fontsize=8)
     if title:

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from momentum_highway import catalogue
 from momentum_highway.physics import class_names
 from momentum_highway.plots.figure import CLASS_COLORS, new_figure, save_figure
 
@@ -229,8 +230,8 @@ def plot_risk(summary: Mapping[str, Mapping[str, Any]], path: str | os.PathLike)
     ax = fig.add_subplot()
     x = np.arange(len(names))
     width = 0.38
-    for k, (key, label, color) in enumerate((("risk_self", "risk to self R_i", "#d62728"),
-                                            ("risk_other", "risk to others R_j", "#1f77b4"))):
+    for k, (key, color) in enumerate((("risk_self", "#d62728"), ("risk_other", "#1f77b4"))):
+        label = catalogue.legend_label(key)  # the unit is on the y axis
         means = [summary[n].get(key) for n in names]
         errs = np.array([_yerr(m, summary[n].get(f"{key}_ci95"))
                          for m, n in zip(means, names, strict=True)]).T

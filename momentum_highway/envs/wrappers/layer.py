@@ -65,7 +65,7 @@ import numpy as np
 
 from momentum_highway._validation import as_positive
 from momentum_highway.controllers.speed import MomentumSpeedController
-from momentum_highway.envs.common import MomentumEnv, vehicle_arrays
+from momentum_highway.envs.momentum_env import MomentumEnv, vehicle_arrays
 from momentum_highway.envs.wrappers.hooks import scene_hooks
 from momentum_highway.envs.wrappers.table import VehicleTable
 from momentum_highway.metrics import ExposureTracker, exposure
