@@ -431,7 +431,8 @@ def _add_study_args(p: argparse.ArgumentParser, scenarios: str, runs: int,
     p.add_argument("--duration", type=_positive_float, default=None,
                    help=f"simulated seconds per run (default: the paper's {duration:g})")
     _add_run_args(p)
-    p.add_argument("--no-frame", action="store_true", help="skip the rendered network frame")
+    p.add_argument("--no-frame", action="store_true",
+                   help="skip the rendered network frame (drawn on the highway engine only)")
     _add_trajectories_arg(p)
     _add_param_arg(p)
     p.add_argument("--out", required=True, help="output folder (reruns resume in it)")

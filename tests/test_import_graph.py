@@ -123,11 +123,6 @@ def test_no_import_cycle():
     assert cycle is None, "import cycle: " + " -> ".join(cycle)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "experiments/runfiles.py imports RunTask from experiments/tasks.py (formerly runner.py) "
-    "under TYPE_CHECKING, and tasks.py imports check_scenario_name from runfiles.py: the "
-    "issue's third cycle; it goes once check_scenario_name moves to tasks.py (or RunTask's "
-    "annotation in runfiles.py becomes a plain string without the import)"))
 def test_no_import_cycle_even_for_type_checkers():
     cycle = find_cycle(import_graph(count_type_checking=True))
     assert cycle is None, "import cycle: " + " -> ".join(cycle)

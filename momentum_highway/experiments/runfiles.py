@@ -23,14 +23,12 @@ import zlib
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
+from momentum_highway.experiments.tasks import RunTask, check_scenario_name
 from momentum_highway.resultio import FileDigest, file_damage, npz_damage, to_jsonable
-
-if TYPE_CHECKING:
-    from momentum_highway.experiments.tasks import RunTask
 
 __all__ = ["DamagedRunError", "RunCheck", "check_run", "check_scenario_name", "read_record",
            "read_series", "run_files"]
@@ -38,20 +36,6 @@ __all__ = ["DamagedRunError", "RunCheck", "check_run", "check_scenario_name", "r
 
 class DamagedRunError(ValueError):
     """A run's result file is damaged; the message names the file and how to redo the run."""
-
-
-def check_scenario_name(name: str) -> str:
-    """``name`` if it can be a folder under ``runs/`` (nothing that could escape it)."""
-    if (
-        not isinstance(name, str)
-        or not name
-        or name in (".", "..")
-        or any(ch in name for ch in ("/", "\\", "\0"))
-    ):
-        raise ValueError(
-            f"scenario name must be a non-empty string usable as a folder name, got {name!r}"
-        )
-    return name
 
 
 def run_files(out_dir: str | os.PathLike[str], scenario: str, run: int) -> tuple[Path, Path]:

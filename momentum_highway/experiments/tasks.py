@@ -13,12 +13,26 @@ from typing import Any
 
 import numpy as np
 
-from momentum_highway.experiments.runfiles import check_scenario_name
 from momentum_highway.resultio import to_jsonable
 
-__all__ = ["BatchRunFn", "RunFn", "RunResult", "RunTask", "Scalar", "derive_seed", "make_tasks"]
+__all__ = ["BatchRunFn", "RunFn", "RunResult", "RunTask", "Scalar", "check_scenario_name", "derive_seed",
+           "make_tasks"]
 
 Scalar = float | int | str | bool | None
+
+
+def check_scenario_name(name: str) -> str:
+    """``name`` if it can be a folder under ``runs/`` (nothing that could escape it)."""
+    if (
+        not isinstance(name, str)
+        or not name
+        or name in (".", "..")
+        or any(ch in name for ch in ("/", "\\", "\0"))
+    ):
+        raise ValueError(
+            f"scenario name must be a non-empty string usable as a folder name, got {name!r}"
+        )
+    return name
 
 
 @dataclass(frozen=True)
