@@ -107,3 +107,12 @@ def test_matrix_of_engines_and_actuations(tmp_path):
                  "--param", "speed_actuation=cap", "--out", str(tmp_path / "x")]) == 2
     assert main(["validate-engines", "--engines", "batch", "--actuations", "target,,cap",
                  "--out", str(tmp_path / "y")]) == 2
+
+
+def test_a_smaller_rerun_compares_exactly_its_own_runs(tmp_path):
+    kw = dict(study="access", scenarios="C", duration=120.0, jobs=1, progress=False)
+    big = run_validate_engines(tmp_path / "one", "batch,gate", runs=3, **kw)
+    small = run_validate_engines(tmp_path / "one", "batch,gate", runs=2, **kw)
+    fresh = run_validate_engines(tmp_path / "two", "batch,gate", runs=2, **kw)
+    assert small["scenarios"] == fresh["scenarios"]
+    assert small["scenarios"] != big["scenarios"]

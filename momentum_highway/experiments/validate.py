@@ -439,7 +439,9 @@ def run_validate_engines(out: str | Path, engines: Sequence[str] | str = ("highw
                   engine=e, progress=progress, render_frame=False,
                   overrides={**overrides, **({"speed_actuation": a} if a else {})}, **extra)
         walls[label] = time.perf_counter() - t_e
-    records = {e: load_records(folders[e]) for e in labels}
+    # Exactly the runs of this command: a folder may hold more (an earlier, larger command).
+    records = {e: [r for r in load_records(folders[e])
+                   if r["scenario"] in names and r["run"] < runs] for e in labels}
     kw = {"engine_of": engine_of, "reference_of": reference_of}
     table = validation_table(study, labels, records, names, baseline_of=baseline_of, **kw)
     criteria = _criteria(study, labels, table, names, **kw)
