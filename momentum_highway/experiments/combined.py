@@ -40,10 +40,10 @@ from momentum_highway.experiments.summaries import (
     pooled_classes,
     ratio,
     sum_of,
-    t_quantile_975,
 )
 from momentum_highway.physics import class_names
 from momentum_highway.scenarios import COMBINED_SCENARIOS
+from momentum_highway.statistics import welch_difference
 
 __all__ = ["COMBINED_NOTES", "COMBINED_STUDY", "SAFETY_COMPARISONS", "SAFETY_MEASURES",
            "combined_figures", "run_combined_study", "safety_finding", "safety_summary",
@@ -88,18 +88,7 @@ def safety_summary(runs: Sequence[Mapping[str, Any]], names: Sequence[str]
 
 def _welch(treated: Sequence[float], base: Sequence[float]) -> tuple[float, list[float]] | None:
     """Difference of means (treated - base) and its Welch 95 % interval; None below 2 + 2."""
-    a = np.array([float(v) for v in treated if v is not None], float)
-    b = np.array([float(v) for v in base if v is not None], float)
-    if a.size < 2 or b.size < 2:
-        return None
-    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
-    diff = float(a.mean() - b.mean())
-    se = float(np.sqrt(va + vb))
-    if se == 0:
-        return diff, [diff, diff]
-    df = (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
-    half = t_quantile_975(max(1, int(np.floor(df)))) * se
-    return diff, [diff - half, diff + half]
+    return welch_difference(base, treated)
 
 
 def safety_finding(records: Sequence[Mapping[str, Any]], scenarios: Sequence[str]

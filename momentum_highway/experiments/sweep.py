@@ -32,6 +32,7 @@ from typing import Any
 from momentum_highway import catalogue
 from momentum_highway._validation import check_positive_int, split_list
 from momentum_highway.actuation import SPEED_ACTUATIONS
+from momentum_highway.catalogue import entry_value
 from momentum_highway.engines import check_engine, get_engine
 from momentum_highway.experiments.gate_study import (
     GateStudy,
@@ -268,13 +269,9 @@ def _point_summary(gs: GateStudy, records: Sequence[Mapping[str, Any]], point: S
 
 
 def metric_value(entry: Mapping[str, Any], metric: str) -> float | None:
-    """A headline number of a scenario entry: ``risk_self`` or a class's ``composition_II``."""
-    for group in _PER_CLASS:
-        if metric.startswith(group + "_"):
-            value = (entry.get(group) or {}).get(metric[len(group) + 1:])
-            return None if value is None else float(value)
-    value = entry.get(metric)
-    return None if value is None else float(value)
+    """A headline number of a scenario entry: ``risk_self`` or a class's ``composition_II``
+    (:func:`momentum_highway.catalogue.entry_value`)."""
+    return entry_value(entry, metric)
 
 
 def _metrics(study: str, points: Sequence[Mapping[str, Any]]) -> tuple[list[str], list[str]]:
