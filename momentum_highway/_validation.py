@@ -45,6 +45,49 @@ def as_nonnegative(name: str, value: ArrayLike) -> np.ndarray:
     return arr
 
 
+def as_speed(name: str, value: ArrayLike, *, inf_ok: bool = False) -> np.ndarray:
+    """Vehicle speeds in m/s, checked the same way by the physics and the controller API.
+
+    Finite numbers (with ``inf_ok``, +inf too: "no vehicle ahead" in
+    :func:`~momentum_highway.physics.reference_speed`). A negative speed is a vehicle
+    reversing, which highway-env's vehicles do (down to their ``MIN_SPEED`` of -40 m/s, e.g.
+    when IDM brakes to a stop); the engines pass those speeds, so it is accepted by both APIs
+    and the formula applies as it is.
+    """
+    arr = as_float_array(name, value)
+    bad = np.isnan(arr) | (arr == -np.inf) | ((arr == np.inf) & (not inf_ok))
+    if np.any(bad):
+        what = "finite, or inf for no vehicle ahead" if inf_ok else "finite"
+        raise ValueError(f"{name} must be a speed in m/s ({what}), got {value!r}")
+    return arr
+
+
+def speed_limits(v_min: ArrayLike, v_max: ArrayLike, valid: ArrayLike | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """``(v_min, v_max)`` of the reference-speed formula: the one check of both APIs.
+
+    Each must be finite and >= 0 (``valid``: only where it is True; padded entries may hold
+    any placeholder). One rule where a vehicle's ``v_max`` is below ``v_min``: **v_max wins**,
+    ``v_min`` is lowered to it. A vehicle is never asked for more than it can do: a road
+    minimum above a vehicle's maximum (a stranded car on a 60 km/h-minimum highway) gives way
+    to the maximum, in :func:`~momentum_highway.physics.reference_speed` and in
+    :meth:`~momentum_highway.controllers.MomentumSpeedController.reference_speeds` alike.
+    """
+    v_min_in, v_max_in = v_min, v_max
+    v_min, v_max = as_float_array("v_min", v_min), as_float_array("v_max", v_max)
+    shape = check_shapes("v_min and v_max", v_min=v_min, v_max=v_max)
+    if valid is not None:
+        valid = np.asarray(valid, dtype=bool)
+        shape = check_shapes("v_min, v_max and valid", v_min=v_min, v_max=v_max, valid=valid)
+        v_min = np.where(valid, v_min, 0.0)
+        v_max = np.where(valid, v_max, 0.0)
+    for name, arr, given in (("v_min", v_min, v_min_in), ("v_max", v_max, v_max_in)):
+        if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+            raise ValueError(f"{name} must be a speed >= 0 in m/s (finite), got {given!r}")
+    v_max = np.broadcast_to(v_max, shape)
+    return np.minimum(np.broadcast_to(v_min, shape), v_max), v_max
+
+
 def as_scalar(name: str, value: object, check: Callable[[str, ArrayLike], np.ndarray] = as_finite
               ) -> float:
     """One number, checked by ``check`` (:func:`as_finite`, :func:`as_positive`, ...); a list

@@ -10,8 +10,31 @@ import time
 from pathlib import Path
 
 
-def _print_summary(summary: dict) -> None:
-    print(json.dumps(summary, indent=2, default=str))
+def _print_overtake(summary: dict) -> None:
+    """A few lines a person reads; every key is in summary.json (docs/guide/studies.md)."""
+    def kmh(key: str) -> str:
+        value = summary.get(key)
+        return "n/a" if value is None else f"{value:.1f} km/h"
+
+    def secs(key: str) -> str:
+        value = summary.get(key)
+        return "n/a" if value is None else f"{value:.1f} s"
+
+    def yes(key: str) -> str:
+        return "yes" if summary.get(key) else "no"
+
+    control = "on" if summary.get("speed_control") else "off"
+    print(f"overtake {summary['leader']} ahead, {summary['follower']} behind (speed control "
+          f"{control}, {summary.get('engine')} engine): overtaken {yes('overtaken')}, "
+          f"crashed {yes('crashed')}")
+    print(f"  speed: v* expected {kmh('expected_reference_kmh')}, at notice "
+          f"{kmh('speed_at_notice_kmh')}, alongside {kmh('speed_alongside_kmh')}, minimum "
+          f"{kmh('min_speed_kmh')}")
+    for who in ("self", "other"):
+        print(f"  dv_{who}: peak {kmh(f'max_dv_{who}_kmh')} against a threshold of "
+              f"{kmh(f'dv_{who}_max_kmh')}, over it {secs(f'time_dv_{who}_over_s')}, "
+              f"at it {secs(f'time_dv_{who}_at_cap_s')}; risk_{who} "
+              f"{summary.get(f'risk_{who}', 0.0):.2f} m/s * s")
 
 
 def cmd_curves(args: argparse.Namespace) -> int:
@@ -58,7 +81,7 @@ def cmd_overtake(args: argparse.Namespace) -> int:
     summary = dict(result["summary"], figures=[fig.name],
                    wall_time_s=time.perf_counter() - t0)
     write_json_atomic(summary, out / "summary.json")
-    _print_summary(summary)
+    _print_overtake(summary)
     print(f"wrote {fig}" + (f", {result['summary']['video']}" if video else "")
           + f" and {out / 'summary.json'}")
     return 0
@@ -301,15 +324,29 @@ def _print_pairing(paired: dict) -> None:
           f"mean speed {fmt('mean_speed_mps', 3.6)} km/h, return {fmt('return')}")
 
 
+def _print_failures(summary: dict) -> None:
+    """With --keep-going: how many episodes failed, and why (one line)."""
+    if summary.get("n_failed"):
+        why = "; ".join(f"{n} x {reason}" for reason, n in summary["failures"].items())
+        print(f"{summary['n_failed']} of {summary['n_failed'] + summary.get('episodes', 0)} "
+              f"episodes failed and are not in the numbers above: {why}", file=sys.stderr)
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from momentum_highway.rl.evaluate import evaluate
+    from momentum_highway.rl.evaluate import EpisodeFailed, evaluate
     from momentum_highway.rl.policies import parse_policy
 
     spec = parse_policy(args.policy)
     options = _env_options(args)
-    summary = evaluate(args.out, options, spec, episodes=args.episodes, seed=args.seed,
-                       jobs=args.jobs or 1, paired_with=args.paired_with)
+    try:
+        summary = evaluate(args.out, options, spec, episodes=args.episodes, seed=args.seed,
+                           jobs=args.jobs or 1, paired_with=args.paired_with,
+                           keep_going=args.keep_going)
+    except EpisodeFailed as exc:
+        print(f"momentum-highway evaluate: error: {exc}", file=sys.stderr)
+        return 1
     _print_evaluation(summary)
+    _print_failures(summary)
     if "paired_with" in summary:
         _print_pairing(summary["paired_with"])
     print(f"outputs in {args.out}: summary.json, runs.csv, manifest.json, evaluation.png, "
@@ -318,13 +355,20 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    from momentum_highway.rl.evaluate import EpisodeFailed
     from momentum_highway.rl.train import train
 
     options = _env_options(args)
-    summary = train(args.out, options, algo=args.algo, timesteps=args.timesteps,
-                    seed=args.seed, n_envs=args.n_envs, jobs=args.jobs or 1,
-                    checkpoint_every=args.checkpoint_every, eval_episodes=args.eval_episodes,
-                    eval_seed=args.eval_seed)
+    try:
+        summary = train(args.out, options, algo=args.algo, timesteps=args.timesteps,
+                        seed=args.seed, n_envs=args.n_envs, jobs=args.jobs or 1,
+                        checkpoint_every=args.checkpoint_every,
+                        eval_episodes=args.eval_episodes, eval_seed=args.eval_seed,
+                        keep_going=args.keep_going)
+    except EpisodeFailed as exc:
+        print(f"momentum-highway train: error: the evaluation of the model: {exc}",
+              file=sys.stderr)
+        return 1
     print(f"trained {summary['algo']} for {summary['trained_steps']} steps in "
           f"{summary['train_wall_time_s']:.0f} s"
           + (f" (resumed from {summary['resumed_from']})" if summary["resumed_from"] else ""))
@@ -332,9 +376,16 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     evaluation = _json.loads((Path(args.out) / "evaluation" / "summary.json").read_text())
     _print_evaluation(evaluation)
+    _print_failures(evaluation)
     print(f"outputs in {args.out}: model.zip, train.json, train_summary.json, checkpoints/, "
           "evaluation/")
-    return 0
+    return 0 if not evaluation.get("n_failed") else 1
+
+
+def _add_keep_going_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--keep-going", action="store_true",
+                   help="an episode that fails does not stop the evaluation: the others run, "
+                        "and the summary counts the failed ones and says why (exit code 1)")
 
 
 def _add_env_args(p: argparse.ArgumentParser) -> None:
@@ -344,7 +395,9 @@ def _add_env_args(p: argparse.ArgumentParser) -> None:
     from momentum_highway.rl.envs import FLEETS
 
     p.add_argument("--env", default="highway-fast-v0",
-                   help="any highway-env task id, or one of ours (default highway-fast-v0)")
+                   help="a highway-env task id (highway-v0, merge-v0, intersection-v0, "
+                        "parking-v0, ...) or momentum-overtake-v0 (default highway-fast-v0); "
+                        "the gate envs have no ego vehicle to drive")
     p.add_argument("--config", default=None, metavar="JSON",
                    help="the task's config overrides as a JSON object, e.g. "
                         "'{\"duration\": 20}'")
@@ -372,22 +425,42 @@ def _add_env_args(p: argparse.ArgumentParser) -> None:
                         "(default 0: the task's reward)")
 
 
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1 (got {text})")
+# argparse types of the numeric flags. Every refusal is an ArgumentTypeError, so argparse
+# names the flag ("argument --runs: ...") and the message gives the allowed range; a plain
+# ValueError would show the function's name instead ("invalid _positive_int value").
+def _int_at_least(text: str, low: int) -> int:
+    try:
+        value = int(text, 10)
+    except ValueError:
+        hint = ""
+        try:
+            as_float = float(text)
+        except ValueError:
+            as_float = None
+        if as_float is not None and as_float == as_float and abs(as_float) != float("inf") \
+                and as_float.is_integer():
+            hint = f"; write {int(as_float)} in digits"
+        raise argparse.ArgumentTypeError(
+            f"must be an integer >= {low} (got {text!r}{hint})") from None
+    if value < low:
+        raise argparse.ArgumentTypeError(f"must be an integer >= {low} (got {text})")
     return value
+
+
+def _positive_int(text: str) -> int:
+    return _int_at_least(text, 1)
 
 
 def _nonnegative_int(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0 (got {text})")
-    return value
+    return _int_at_least(text, 0)
 
 
 def _positive_float(text: str) -> float:
-    value = float(text)
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"must be a finite number > 0 (got {text!r})") from None
     if not value > 0 or value == float("inf"):
         raise argparse.ArgumentTypeError(f"must be a finite number > 0 (got {text})")
     return value
@@ -411,7 +484,7 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=_positive_int, default=None,
                    help="local worker processes (default: all available cores)")
     _add_scheduler_arg(p)
-    p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+    p.add_argument("--seed", type=_nonnegative_int, default=0, help="root seed (default 0)")
     _add_engine_arg(p)
 
 
@@ -451,6 +524,10 @@ def build_parser() -> argparse.ArgumentParser:
         description="Momentum-based access and speed control on highway-env "
                     "(Wieberneit et al., arXiv 2509.12944).",
     )
+    from momentum_highway import __version__
+
+    parser.add_argument("--version", action="version",
+                        version=f"momentum-highway {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("curves", help="NHTSA injury curves and their 1 %% MAIS3+ thresholds")
@@ -473,7 +550,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_trajectories_arg(p)
     p.add_argument("--duration", type=_positive_float, default=None,
                    help="simulated seconds (default: the preset's)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_nonnegative_int, default=0)
     p.add_argument("--jobs", type=_positive_int, default=None,
                    help="with --all: worker processes (default 1)")
     _add_scheduler_arg(p)
@@ -517,7 +594,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=_positive_int, default=None,
                    help="local worker processes (default: all available cores)")
     _add_scheduler_arg(p)
-    p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+    p.add_argument("--seed", type=_nonnegative_int, default=0, help="root seed (default 0)")
     p.add_argument("--actuations", default=None, metavar="LIST",
                    help="the matrix: run every engine once per speed actuation (comma list "
                         "of target, cap, hold) into OUT/<engine>/<actuation>; one engine is "
@@ -578,6 +655,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--paired-with", default=None, metavar="DIR",
                    help="the --out folder of an earlier evaluate on the same --env and --seed: "
                         "also report the per-episode differences to it, with 95 %% intervals")
+    _add_keep_going_arg(p)
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("train", help="train a Stable-Baselines3 agent (dqn, ppo) with the "
@@ -603,6 +681,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="root seed of the evaluation (default 0: the traffic evaluate "
                         "--seed 0 sees)")
     p.add_argument("--out", required=True, help="output folder (a rerun resumes the training)")
+    _add_keep_going_arg(p)
     p.set_defaults(func=cmd_train)
     return parser
 
@@ -634,7 +713,8 @@ def _prepare_out(args: argparse.Namespace, argv: list[str] | None):
 
     command = shlex.join(["momentum-highway", *(sys.argv[1:] if argv is None else argv)])
     if args.command != "report":
-        return OutDir(args.out, command=command)
+        kind = "overtake --all" if args.command == "overtake" and args.all else args.command
+        return OutDir(args.out, command=command, kind=kind)
     out = OutDir(args.out, command=command, lock=False, create=False)
     if not out.path.is_dir():
         raise OutDirError(f"--out {args.out}: no such folder")

@@ -11,6 +11,11 @@
   :class:`OutDirBusy` naming the other pid. The kernel releases a ``flock`` when its holder
   dies however it dies, so a lock left by a killed command never blocks (a stale file is
   just taken over).
+* **One kind of study per folder**: a command that writes a study (``kind``: its name,
+  ``overtake --all`` for the grid) records it in ``OUT/.kind.json``, and a command of another
+  kind is refused in one line (:class:`OutDirKindError`) instead of overwriting that study's
+  ``summary.json``. A folder written before the record existed is recognised by its
+  ``manifest.json`` (``study``) or its files (:func:`folder_kind`).
 * **Nothing left behind**: on exit the lock file is removed, and a folder this command
   created that is still empty (say, the command was refused after parsing) is removed too.
   Files are never deleted, and a folder that existed before is left as it was.
@@ -32,11 +37,13 @@ try:  # POSIX; elsewhere folders are simply not locked
 except ImportError:  # pragma: no cover - Windows
     fcntl = None  # type: ignore[assignment]
 
-__all__ = ["LOCK_NAME", "LockHolder", "OutDir", "OutDirBusy", "OutDirError", "check_out_path",
-           "lock_holder"]
+__all__ = ["KIND_NAME", "LOCK_NAME", "LockHolder", "OutDir", "OutDirBusy", "OutDirError",
+           "OutDirKindError", "check_out_path", "folder_kind", "lock_holder"]
 
 #: Name of the lock file inside a locked folder.
 LOCK_NAME = ".lock"
+#: Name of the file that records which kind of study (command) a folder holds.
+KIND_NAME = ".kind.json"
 
 # How deep below a folder to look for the lock of another command (reproduce writes its
 # studies two levels down, e.g. OUT/engines/sumo); folders of per-run files are not entered.
@@ -65,6 +72,46 @@ class OutDirError(ValueError):
 
 class OutDirBusy(OutDirError):
     """Another running command holds the lock of the folder (or of one inside or around it)."""
+
+
+class OutDirKindError(OutDirError):
+    """The folder holds another kind of study than the command would write."""
+
+
+def _read_json(path: Path):
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def folder_kind(folder: str | os.PathLike[str]) -> str | None:
+    """The kind of study ``folder`` holds (the command that wrote it), or None if none.
+
+    From ``.kind.json``; for a folder written before that file existed, from
+    ``manifest.json``'s study (``robustness/...`` is a robustness study), else from the
+    files only one command writes. None: no study there, or one of no known kind.
+    """
+    folder = Path(folder)
+    record = _read_json(folder / KIND_NAME)
+    if isinstance(record, dict) and isinstance(record.get("kind"), str):
+        return record["kind"]
+    manifest = _read_json(folder / "manifest.json")
+    if isinstance(manifest, dict) and isinstance(manifest.get("study"), str):
+        return manifest["study"].split("/")[0]
+    if (folder / "reproduce.json").is_file():
+        return "reproduce"
+    if (folder / "train.json").is_file():
+        return "train"
+    summary = _read_json(folder / "summary.json")
+    if isinstance(summary, dict):
+        if "scenes" in summary:
+            return "overtake --all"
+        if "leader" in summary and "follower" in summary:
+            return "overtake"
+        if "mais3_1pct_frontal_kmh" in summary:
+            return "curves"
+    return None
 
 
 @dataclass(frozen=True)
@@ -163,14 +210,17 @@ class OutDir:
     """
 
     def __init__(self, out: str | os.PathLike[str], *, command: str, lock: bool = True,
-                 create: bool = True, flag: str = "--out") -> None:
+                 create: bool = True, flag: str = "--out", kind: str | None = None) -> None:
         self.flag = flag
         self.text = os.fspath(out) if isinstance(out, (str, os.PathLike)) else out
         self.path = check_out_path(out, flag)
         self.command = command
+        self.kind = kind
         self._lock, self._create = lock, create
         self._created: list[Path] = []  # folders this command made, outermost first
         self._fd: int | None = None
+        self._wrote_kind = False
+        self._before: set[str] = set()  # what the folder held when the kind was recorded
 
     # -- entering -------------------------------------------------------------------------
 
@@ -179,6 +229,8 @@ class OutDir:
             self._make_folder()
             if self._lock:
                 self._acquire()
+            if self.kind is not None:
+                self._claim_kind()
         except BaseException:
             self._leave()
             raise
@@ -258,6 +310,28 @@ class OutDir:
                               f"({exc.strerror or exc})") from exc
         self._refuse_if_busy(_nested_holders(self.path))
 
+    def _claim_kind(self) -> None:
+        found = folder_kind(self.path)
+        if found is not None and found != self.kind:
+            raise OutDirKindError(
+                f"{self.flag} {self.text} holds a study of `momentum-highway {found}`; "
+                f"`momentum-highway {self.kind}` would overwrite it: choose another "
+                f"{self.flag}")
+        if (self.path / KIND_NAME).is_file():
+            return
+        self._before = set(os.listdir(self.path)) - {LOCK_NAME}
+        text = json.dumps({"kind": self.kind, "command": self.command}) + "\n"
+        tmp = self.path / f"{KIND_NAME}.{os.getpid()}.tmp"
+        try:
+            tmp.write_text(text, encoding="utf-8")
+            os.replace(tmp, self.path / KIND_NAME)
+        except OSError as exc:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+            raise OutDirError(f"{self.flag} {self.text}: cannot write there "
+                              f"({exc.strerror or exc})") from exc
+        self._wrote_kind = True
+
     # -- leaving --------------------------------------------------------------------------
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
@@ -273,6 +347,13 @@ class OutDir:
             with contextlib.suppress(OSError):
                 os.close(self._fd)
             self._fd = None
+        if self._wrote_kind:
+            # Recorded by this command: kept only if the command wrote something beside it.
+            self._wrote_kind = False
+            now = set(os.listdir(self.path)) if self.path.is_dir() else set()
+            if now - {KIND_NAME, LOCK_NAME} == self._before:
+                with contextlib.suppress(OSError):
+                    os.unlink(self.path / KIND_NAME)
         if self._created:
             self._remove_empty(self._created[0])
             self._created = []

@@ -18,10 +18,11 @@ from numpy.typing import ArrayLike
 
 from momentum_highway._validation import (
     as_finite,
-    as_float_array,
     as_nonnegative,
     as_positive,
+    as_speed,
     check_shapes,
+    speed_limits,
 )
 
 _ROMAN = ("I", "II", "III", "IV", "V", "VI", "VII", "VIII", "IX", "X")
@@ -83,16 +84,14 @@ def reference_speed(
     With several vehicles in S_i the reference is the minimum over them of ``v_j + r_ij``
     (see :class:`momentum_highway.controllers.MomentumSpeedController`); pass ``v_j = inf``
     (and any mass) when S_i is empty to get ``v_max``.
+
+    Checked as the controller checks its arrays (``_validation.as_speed`` and
+    ``speed_limits``, the same messages): ``v_j`` is finite or +inf (negative: a reversing
+    vehicle, as highway-env's may be), ``v_min`` and ``v_max`` finite and >= 0, and where
+    ``v_max < v_min`` the maximum wins (a vehicle is never asked for more than it can do).
     """
-    v_j = as_float_array("v_j", v_j)
-    # +inf stands for an empty S_i (see above); NaN or -inf is no speed.
-    if np.any(np.isnan(v_j) | (v_j == -np.inf)):
-        raise ValueError(f"v_j must be a speed (finite, or inf for no vehicle ahead), got "
-                         f"{v_j!r}")
-    v_min = as_nonnegative("v_min", v_min)
-    v_max = as_positive("v_max", v_max)
-    if np.any(v_min > v_max):
-        raise ValueError(f"v_min must be <= v_max (got v_min={v_min}, v_max={v_max})")
+    v_j = as_speed("v_j", v_j, inf_ok=True)  # +inf stands for an empty S_i (see above)
+    v_min, v_max = speed_limits(v_min, v_max)
     cap = closing_speed_cap(m_i, m_j, dv_self_max, dv_other_max)
     check_shapes("v_j, v_min, v_max and the masses", v_j=v_j, v_min=v_min, v_max=v_max, cap=cap)
     return _out(np.maximum(v_min, np.minimum(v_max, v_j + cap)))

@@ -539,18 +539,54 @@ class SafetyAccumulator:
                                self.ttc_threshold, self.drac_threshold, self._frontal_coef,
                                self._rear_coef, self._stats, self._min_ttc, self._max_drac,
                                self._last_ttc)
-        ttc, dr, closing = rows.ttc, rows.drac, rows.closing
-        dv_f, dv_l = rows.dv_follower, rows.dv_leader
+        conflicts = rows.conflicts
+        self._conflict_rows(t, dt, run[f[conflicts]], ids[f[conflicts]], ids[ld[conflicts]],
+                            rz[conflicts], rows.ttc[conflicts], rows.drac[conflicts],
+                            rows.closing[conflicts], mf[conflicts], ml[conflicts],
+                            rows.dv_follower[conflicts], rows.dv_leader[conflicts])
+
+    # --- for engines that evaluate the step in their own compiled code ------------------------
+    def register(self, run: ArrayLike, ids: ArrayLike) -> np.ndarray:
+        """The accumulator's row (slot) of each (run, id), created for those not seen yet;
+        for an engine that evaluates :func:`~momentum_highway.ssm_kernel.step_rows` itself
+        on :meth:`kernel_arrays` and then reports the step's conflicts (:meth:`conflict_step`)."""
+        run_a = np.asarray(run, np.int64).ravel()
+        ids_a = np.asarray(ids, np.int64).ravel()
+        if run_a.size == 0:
+            return np.zeros(0, np.int64)
+        return self._lookup(run_a * _ID_SHIFT + ids_a, run_a, ids_a)
+
+    def kernel_arrays(self) -> tuple[np.ndarray, ...]:
+        """The totals :func:`~momentum_highway.ssm_kernel.step_rows` adds to, in its argument
+        order (``time_s ... inj_received_s, min_ttc, max_drac, last_ttc``; rows: slots), then
+        the frontal and rear curve coefficients. Valid until the next :meth:`register`."""
+        s = self._stats
+        return (s["time_s"], s["tet_s"], s["tit_s2"], s["inj_self_s"], s["inj_other_s"],
+                s["inj_received_s"], self._min_ttc, self._max_drac, self._last_ttc,
+                np.array(self._frontal_coef), np.array(self._rear_coef))
+
+    def conflict_step(self, t: float, dt: float, run: np.ndarray, follower: np.ndarray,
+                      leader: np.ndarray, zone: np.ndarray, ttc: np.ndarray, drac: np.ndarray,
+                      closing: np.ndarray, m_follower: np.ndarray, m_leader: np.ndarray,
+                      dv_follower: np.ndarray, dv_leader: np.ndarray) -> None:
+        """One step whose totals were added by compiled code: its conflict rows (in row
+        order; ids of follower and leader), which open, extend and close the events."""
+        self.steps += 1
+        self.t = t
+        self._conflict_rows(t, dt, run, follower, leader, zone, ttc, drac, closing, m_follower,
+                            m_leader, dv_follower, dv_leader)
+
+    def _conflict_rows(self, t, dt, run, follower, leader, zone, ttc, dr, closing, mf, ml,
+                       dv_f, dv_l) -> None:
         current: set[tuple[int, int, int]] = set()
-        for k in rows.conflicts.tolist():
-            fi, li = int(f[k]), int(ld[k])
-            key = (int(run[fi]), int(ids[fi]), int(ids[li]))
+        for k in range(len(follower)):
+            key = (int(run[k]), int(follower[k]), int(leader[k]))
             current.add(key)
             ev = self._open.get(key)
             tk = float(ttc[k])
             if ev is None:
                 ev = self._open[key] = {
-                    "run": key[0], "follower": key[1], "leader": key[2], "zone": int(rz[k]),
+                    "run": key[0], "follower": key[1], "leader": key[2], "zone": int(zone[k]),
                     "t_start": t, "n": 0, "min_ttc_s": np.inf, "t_min_ttc": t,
                     "max_drac": float(dr[k]), "closing_speed": float(closing[k]),
                     "mass_follower": float(mf[k]), "mass_leader": float(ml[k]),
@@ -564,7 +600,8 @@ class SafetyAccumulator:
                           mass_follower=float(mf[k]), mass_leader=float(ml[k]),
                           dv_follower=float(dv_f[k]), dv_leader=float(dv_l[k]))
             ev["dt"] = dt
-        self._close_missing(current)
+        if current or self._open:
+            self._close_missing(current)
 
     def _close_missing(self, current: set, open_at_end: bool = False) -> None:
         for key in [k for k in self._open if k not in current]:

@@ -20,7 +20,7 @@ from momentum_highway._validation import (
     check_positive_int,
 )
 from momentum_highway.actuation import DEFAULT_SPEED_ACTUATION, check_speed_actuation
-from momentum_highway.units import kmh
+from momentum_highway.units import kmh, to_kmh
 from momentum_highway.vehicles import ACCESS_FLEET, COMBINED_FLEET, Fleet
 
 # Paper Sec. III-A: 1 % MAIS3+ on the frontal (self) and rear-end (other) curves, as the paper
@@ -542,6 +542,8 @@ def resolve_gate_setup(study: str, scenario: str, overrides: Mapping[str, object
     speed = preset.speed
     for key in ("dv_self_max", "dv_other_max", "radius"):
         if key in ov:
+            if key != "radius":  # a threshold: refused in km/h, the unit of --param KEY_kmh
+                _check_kmh(key, ov[key], 0.0, float("inf"), low_open=True)
             speed = speed.with_(**{key: as_scalar(key, ov[key], as_positive)})
     duration = check_in_range("duration", preset.duration if duration is None else duration,
                               0.0, float("inf"), low_open=True, high_open=True)
@@ -577,7 +579,8 @@ def resolve_gate_setup(study: str, scenario: str, overrides: Mapping[str, object
                                   ov.get("access_control", preset.access_control)),
         speed_control=check_bool("speed_control", ov.get("speed_control", preset.speed_control)),
         gate_position=gate_position,
-        v_min=check_in_range("v_min", ov.get("v_min", 0.0), 0.0, network.main_speed),
+        v_min=_check_kmh("v_min", ov.get("v_min", 0.0), 0.0, network.main_speed,
+                         what="the main road's speed limit"),
         duration=duration,
         warmup=warmup,
         robustness=robustness,
@@ -587,6 +590,20 @@ def resolve_gate_setup(study: str, scenario: str, overrides: Mapping[str, object
         sumo_vtype=sumo_vtype_overrides(ov),
         overrides=ov,
     )
+
+
+def _check_kmh(key: str, value: object, low: float, high: float, *, low_open: bool = False,
+               what: str = "") -> float:
+    """A speed override (SI, m/s) checked in [low, high], refused in km/h, the unit of its
+    ``--param KEY_kmh`` (``v_min_kmh=200`` says 200 km/h, not 55.55555555555556)."""
+    v = as_scalar(key, value)
+    if (v > low if low_open else v >= low) and v <= high:
+        return v
+    lo = "(" if low_open else "["
+    hi = "inf)" if high == float("inf") else f"{to_kmh(high):.4g}]"
+    limit = f", up to {what}" if what else ""
+    raise ValueError(f"{key}_kmh must be in {lo}{to_kmh(low):.4g}, {hi} km/h{limit} "
+                     f"(got {to_kmh(v):.4g} km/h)")
 
 
 #: Overrides in the units people write (km/h, veh/min, m, shares): user key -> (key of

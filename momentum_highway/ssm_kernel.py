@@ -24,7 +24,7 @@ from momentum_highway.injury import InjuryCurve
 from momentum_highway.units import MPH
 
 __all__ = ["StepRows", "accumulate_step", "check_vehicle_rows", "curve_coefficients",
-           "lane_order", "leaders_in_order", "vehicle_rows"]
+           "lane_order", "leaders_in_order", "step_rows", "vehicle_rows"]
 
 
 def curve_coefficients(curve: InjuryCurve) -> tuple[float, float, float]:
@@ -50,17 +50,36 @@ def _step(n, f, ld, gap, vf, vl, mf, ml, row_zone, counts_time, slot, zone, dt, 
           drac_threshold, frontal, rear, time_s, tet_s, tit_s2, inj_self_s, inj_other_s, inj_received_s,
           min_ttc, max_drac, last_ttc):  # pragma: no cover - compiled
     rows = f.size
-    ttc = np.empty(rows)
-    dr = np.empty(rows)
-    closing = np.empty(rows)
-    dv_f = np.empty(rows)
-    dv_l = np.empty(rows)
-    ttc_min = np.full(n, np.inf)
-    dr_max = np.full(n, np.nan)
-    dvf_max = np.zeros(n)
-    dvl_max = np.zeros(n)
-    received = np.zeros(n)
-    leader_zone = np.zeros(n, np.int64)
+    ttc, dr, closing = np.empty(rows), np.empty(rows), np.empty(rows)
+    dv_f, dv_l = np.empty(rows), np.empty(rows)
+    conflicts = np.empty(rows, np.int64)
+    work = np.empty((5, n))
+    leader_zone = np.empty(n, np.int64)
+    n_conflicts = step_rows(rows, n, f, ld, gap, vf, vl, mf, ml, row_zone, counts_time, slot,
+                            zone, dt, ttc_threshold, drac_threshold, frontal, rear, time_s,
+                            tet_s, tit_s2, inj_self_s, inj_other_s, inj_received_s, min_ttc,
+                            max_drac, last_ttc, ttc, dr, closing, dv_f, dv_l, conflicts, work,
+                            leader_zone)
+    return ttc, dr, closing, dv_f, dv_l, conflicts[:n_conflicts]
+
+
+@numba.njit(cache=True)
+def step_rows(rows, n, f, ld, gap, vf, vl, mf, ml, row_zone, counts_time, slot, zone, dt,
+              ttc_threshold, drac_threshold, frontal, rear, time_s, tet_s, tit_s2, inj_self_s,
+              inj_other_s, inj_received_s, min_ttc, max_drac, last_ttc, ttc, dr, closing, dv_f,
+              dv_l, conflicts, work, leader_zone):  # pragma: no cover - compiled
+    """One step, allocation-free (for compiled callers, e.g. the batch engine's frame): the
+    first ``rows`` pair rows and ``n`` vehicles of the arrays; per-row results written to
+    ``ttc, dr, closing, dv_f, dv_l`` and the conflict rows to ``conflicts`` (their number is
+    returned); ``work`` (5 x >= n floats) and ``leader_zone`` (>= n ints) are scratch."""
+    ttc_min, dr_max, dvf_max, dvl_max, received = work[0], work[1], work[2], work[3], work[4]
+    for j in range(n):
+        ttc_min[j] = np.inf
+        dr_max[j] = np.nan
+        dvf_max[j] = 0.0
+        dvl_max[j] = 0.0
+        received[j] = 0.0
+        leader_zone[j] = 0
     for k in range(rows):
         has = ld[k] >= 0
         ok = has and gap[k] > 0.0
@@ -117,12 +136,11 @@ def _step(n, f, ld, gap, vf, vl, mf, ml, row_zone, counts_time, slot, zone, dt, 
             inj_received_s[slot[j], leader_zone[j]] += _probability(
                 received[j], rear[0], rear[1], rear[2]) * dt
     n_conflicts = 0
-    conflicts = np.empty(rows, np.int64)
     for k in range(rows):
         if ld[k] >= 0 and (ttc[k] < ttc_threshold or dr[k] > drac_threshold):
             conflicts[n_conflicts] = k
             n_conflicts += 1
-    return ttc, dr, closing, dv_f, dv_l, conflicts[:n_conflicts]
+    return n_conflicts
 
 
 class StepRows:

@@ -5,14 +5,25 @@ them; a path ending in ``.gif`` gives an animated GIF (frames strided to ``gif_f
 Frames are real pictures under any SDL driver (``envs.rendering.OffscreenViewer``), and a
 video whose frames are all identical (blank, or frozen) warns with :class:`FrozenVideoWarning`.
 
+A video is written to a hidden temporary name in its folder (``.NAME.tmp.mp4``) and renamed
+to its final name only when it is closed successfully: a run interrupted (Ctrl-C, SIGTERM, an
+exception while recording) or a disk that fills up leaves no truncated video under the final
+name. A failed write raises an OSError naming the video and the real reason (``No space left
+on device``), never ffmpeg's "Broken pipe".
+
 gymnasium's ``RecordVideo`` works too, with every simulation frame, once highway-env is told
 about it: ``env.unwrapped.set_record_video_wrapper(video_env)``.
 """
 
 from __future__ import annotations
 
+import errno
 import os
+import subprocess
+import sys
+import tempfile
 import warnings
+from fractions import Fraction
 from pathlib import Path
 
 import gymnasium as gym
@@ -39,8 +50,10 @@ class FrameWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._tmp = self.path.with_name(f".{self.path.stem}.tmp{self.path.suffix}")
         self._frames: list[np.ndarray] = []
-        self._writer = None
+        self._proc: subprocess.Popen | None = None
+        self._log = None  # ffmpeg's stderr, read when it fails
         self._size: tuple[int, int] | None = None
+        self.closed = False
         self.n_frames = 0
         self._seen = 0
         self._first: np.ndarray | None = None
@@ -52,6 +65,8 @@ class FrameWriter:
         return np.pad(frame, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge")
 
     def add(self, frame: np.ndarray) -> None:
+        if self.closed:
+            raise RuntimeError(f"{self.path.name}: the video writer is closed")
         self._seen += 1
         frame = np.ascontiguousarray(frame[..., :3], dtype=np.uint8)
         # Every frame counts, also those a GIF's stride leaves out: one comparison until the
@@ -67,36 +82,131 @@ class FrameWriter:
             self._frames.append(frame)
         else:
             frame = self._even(frame)
-            if self._writer is None:
-                import imageio_ffmpeg
-
-                self._size = (frame.shape[1], frame.shape[0])
-                self._writer = imageio_ffmpeg.write_frames(
-                    str(self._tmp), self._size, fps=self.fps, codec="libx264",
-                    pix_fmt_out="yuv420p", macro_block_size=1, quality=7,
-                    output_params=["-movflags", "+faststart", "-f", "mp4"],
-                )
-                self._writer.send(None)
-            self._writer.send(frame)
+            if self._proc is None:
+                self._start_ffmpeg((frame.shape[1], frame.shape[0]))
+            try:
+                self._proc.stdin.write(frame.tobytes())
+            except OSError as exc:  # ffmpeg died (disk full, ...): a broken pipe here
+                raise self._failure(exc) from None
         self.n_frames += 1
 
-    def close(self) -> Path:
-        self._warn_if_frozen()
-        if self.is_gif:
-            import imageio.v2 as imageio
+    def _start_ffmpeg(self, size: tuple[int, int]) -> None:
+        import imageio_ffmpeg
 
-            if not self._frames:
-                raise RuntimeError("no frame was captured; nothing to write")
+        self._size = size
+        fps = Fraction(self.fps).limit_denominator()
+        cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-nostdin", "-loglevel", "error",
+               "-f", "rawvideo", "-vcodec", "rawvideo", "-s", f"{size[0]}x{size[1]}",
+               "-pix_fmt", "rgb24", "-r", str(fps), "-i", "-", "-an",
+               "-vcodec", "libx264", "-pix_fmt", "yuv420p", "-crf", "15",
+               "-movflags", "+faststart", "-f", "mp4", str(self._tmp)]
+        self._log = tempfile.TemporaryFile()
+        # Its own session: a Ctrl-C of the terminal reaches us, not ffmpeg, so the video is
+        # ended (discarded) by us and never half-written by a dying ffmpeg.
+        self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                                      stderr=self._log, start_new_session=True)
+
+    def _ffmpeg_said(self) -> str:
+        if self._log is None:
+            return ""
+        try:
+            self._log.seek(0)
+            text = self._log.read().decode("utf-8", "replace")
+        except OSError:
+            return ""
+        lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+        return lines[-1] if lines else ""
+
+    def _failure(self, exc: BaseException | None = None) -> OSError:
+        """The error of a failed write, naming the video and the real reason; the temp file
+        is removed and ffmpeg stopped."""
+        if self._proc is not None:
+            try:
+                self._proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                self._proc.wait()
+        said = self._ffmpeg_said()
+        code = getattr(exc, "errno", None)
+        if "no space left" in said.lower() or code == errno.ENOSPC or _disk_full(self.path):
+            code, reason = errno.ENOSPC, os.strerror(errno.ENOSPC)
+        elif isinstance(exc, OSError) and code not in (None, errno.EPIPE):
+            reason = exc.strerror or str(exc)
+        else:
+            rc = None if self._proc is None else self._proc.returncode
+            reason = f"ffmpeg failed (exit code {rc})" + (f": {said}" if said else "")
+            code = code if code not in (None, errno.EPIPE) else errno.EIO
+        self.abort()
+        return OSError(code, f"{reason} (writing the video {self.path.name})", str(self.path))
+
+    def close(self) -> Path:
+        """Finish the video and give it its final name; return that path.
+
+        On any failure the temporary file is removed and nothing is left under the final
+        name (an OSError names the video and the reason)."""
+        if self.closed:
+            raise RuntimeError(f"{self.path.name}: the video writer is closed")
+        try:
+            self._warn_if_frozen()
+            if self.is_gif:
+                self._close_gif()
+            else:
+                self._close_mp4()
+            os.replace(self._tmp, self.path)
+        except BaseException:
+            self.abort()
+            raise
+        self.closed = True
+        return self.path
+
+    def _close_gif(self) -> None:
+        import imageio.v2 as imageio
+
+        if not self._frames:
+            raise RuntimeError("no frame was captured; nothing to write")
+        try:
             imageio.mimsave(self._tmp, self._frames, format="GIF",
                             duration=1000.0 * self.stride / self.fps, loop=0)
-            self._frames = []
-        else:
-            if self._writer is None:
-                raise RuntimeError("no frame was captured; nothing to write")
-            self._writer.close()
-            self._writer = None
-        os.replace(self._tmp, self.path)
-        return self.path
+        except OSError as exc:
+            raise self._failure(exc) from None
+        self._frames = []
+
+    def _close_mp4(self) -> None:
+        if self._proc is None:
+            raise RuntimeError("no frame was captured; nothing to write")
+        try:
+            self._proc.stdin.close()
+        except OSError as exc:
+            raise self._failure(exc) from None
+        if self._proc.wait() != 0:
+            raise self._failure()
+        self._proc = None
+        self._close_log()
+
+    def _close_log(self) -> None:
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+
+    def abort(self) -> None:
+        """Stop writing and discard the video: ffmpeg is stopped, the temp file removed,
+        nothing is written under the final name. Safe to call more than once."""
+        self.closed = True
+        self._frames = []
+        proc, self._proc = self._proc, None
+        if proc is not None:
+            if proc.poll() is None:
+                proc.kill()
+            try:
+                proc.stdin.close()
+            except OSError:
+                pass
+            proc.wait()
+        self._close_log()
+        try:
+            self._tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
 
     def _warn_if_frozen(self) -> None:
         if self.changes or self._first is None:
@@ -142,11 +252,33 @@ class RecordFrames(gym.Wrapper):
         return obs, info
 
     def close(self):
+        """Close the env and finish the video; return its path (None: no frame, or discarded).
+
+        Closed while an exception propagates (an interrupt, SIGTERM turned into one, a failed
+        run: ``env.close()`` in a ``finally``), the partial video is discarded instead: no
+        truncated file is left under the final name.
+        """
         if self._capture in self._hooks.frame:
             self._hooks.frame.remove(self._capture)
-        path = self.writer.close() if self.writer.n_frames else None
-        super().close()
+        try:
+            if self.writer.closed:
+                path = None
+            elif sys.exc_info()[1] is not None or not self.writer.n_frames:
+                self.writer.abort()
+                path = None
+            else:
+                path = self.writer.close()
+        finally:
+            super().close()
         return path
+
+
+def _disk_full(path: Path) -> bool:
+    try:
+        st = os.statvfs(path.parent)
+    except (OSError, AttributeError):
+        return False
+    return st.f_bavail * st.f_frsize < 64 * 1024
 
 
 def read_video(path: str | os.PathLike) -> np.ndarray:

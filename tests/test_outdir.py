@@ -330,3 +330,55 @@ def test_a_link_to_a_missing_folder_is_refused_by_name(tmp_path, capsys):
     assert line.endswith(f"--out {link}: {link} is a link to {tmp_path / 'gone' / 'away'}, "
                          "which does not exist")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["link"]
+
+
+# --- one kind of study per folder ----------------------------------------------------------
+
+def _files(folder: Path) -> dict[Path, bytes]:
+    return {p: p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+
+
+def test_a_command_never_writes_into_another_kind_of_study(tmp_path, capsys):
+    access = tmp_path / "access"
+    assert main(["access", "--runs", "1", *GATE, "--out", str(access)]) == 0
+    assert json.loads((access / ".kind.json").read_text())["kind"] == "access"
+    before = _files(access)
+    capsys.readouterr()
+    for argv, kind in ((["overtake", "--no-video", "--duration", "20"], "overtake"),
+                       (["overtake", "--all", "--duration", "20"], "overtake --all"),
+                       (["curves"], "curves"),
+                       (["combined", "--runs", "1", *GATE], "combined")):
+        line = _cli_error([*argv, "--out", str(access)], capsys)
+        assert line == (f"momentum-highway {argv[0]}: error: --out {access} holds a study of "
+                        f"`momentum-highway access`; `momentum-highway {kind}` would "
+                        "overwrite it: choose another --out")
+    assert _files(access) == before  # its summary.json above all
+    # The same kind resumes there.
+    assert main(["access", "--runs", "1", *GATE, "--out", str(access)]) == 0
+
+
+def test_folders_from_before_the_kind_record_are_recognised(tmp_path, capsys):
+    from momentum_highway.outdir import folder_kind
+
+    access = tmp_path / "access"
+    assert main(["access", "--runs", "1", *GATE, "--out", str(access)]) == 0
+    (access / ".kind.json").unlink()  # as written by an older version: its manifest says
+    assert folder_kind(access) == "access"
+    scene = tmp_path / "scene"
+    scene.mkdir()
+    (scene / "summary.json").write_text(json.dumps({"leader": "hgv", "follower": "car"}))
+    assert folder_kind(scene) == "overtake"
+    capsys.readouterr()
+    assert "holds a study of `momentum-highway access`" in _cli_error(
+        ["curves", "--out", str(access)], capsys)
+    assert "holds a study of `momentum-highway overtake`" in _cli_error(
+        ["overtake", "--all", "--duration", "20", "--out", str(scene)], capsys)
+
+
+def test_a_refused_command_leaves_no_kind_record(tmp_path, capsys):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("mine")
+    _cli_error(["access", "--runs", "1", *GATE, "--engine", "nope", "--out", str(mine)],
+               capsys)
+    assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"]

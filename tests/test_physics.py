@@ -220,9 +220,57 @@ def test_reference_speed_broadcasts():
     assert to_kmh(v) == pytest.approx(expected)
 
 
-def test_reference_speed_rejects_v_min_above_v_max():
-    with pytest.raises(ValueError, match="v_min"):
-        reference_speed(10.0, 2500.0, 2500.0, kmh(80), kmh(60), DV_SELF, DV_OTHER)
+def test_v_max_below_v_min_gives_way_to_v_max_in_both_apis():
+    # One rule for physics and controller (the stranded car of the controller): a vehicle is
+    # never asked for more than it can do.
+    from momentum_highway.controllers import MomentumSpeedController
+
+    assert reference_speed(np.inf, 2500.0, 2500.0, kmh(80), kmh(60), DV_SELF, DV_OTHER) == (
+        pytest.approx(kmh(60)))
+    ctrl = MomentumSpeedController(DV_SELF, DV_OTHER)
+    assert ctrl.reference_speeds([0.0], [0], [10.0], [2500.0], kmh(60), kmh(80)) == (
+        pytest.approx([kmh(60)]))
+    assert reference_speed(np.inf, 2500.0, 2500.0, 0.0, 0.0, DV_SELF, DV_OTHER) == 0.0
+
+
+_OK = {"v": 10.0, "v_min": 0.0, "v_max": 30.0}
+_BAD = [("v", np.nan), ("v", -np.inf), ("v_min", -1.0), ("v_min", np.nan), ("v_max", -1.0),
+        ("v_max", np.inf), ("v_max", "abc"), ("v_min", None)]
+
+
+@pytest.mark.parametrize(("key", "value"), _BAD, ids=[f"{k}={v}" for k, v in _BAD])
+def test_the_controller_refuses_what_physics_refuses_with_the_same_message(key, value):
+    from momentum_highway.controllers import MomentumSpeedController
+
+    args = dict(_OK, **{key: value})
+    with pytest.raises(ValueError) as physics:
+        reference_speed(args["v"], 2500.0, 2500.0, args["v_min"], args["v_max"], DV_SELF,
+                        DV_OTHER)
+    ctrl = MomentumSpeedController(DV_SELF, DV_OTHER)
+    with pytest.raises(ValueError) as controller:
+        # The vehicle ahead carries the bad speed, as v_j does for physics.
+        ctrl.reference_speeds([0.0, 50.0], [0, 0], [20.0, args["v"]], [2500.0, 2500.0],
+                              args["v_max"], args["v_min"])
+    # The same words; only the parameter's own name differs (v_j is one vehicle of speed),
+    # and v_j may also be inf (no vehicle ahead), which physics says.
+    said = str(physics.value).replace("v_j", "speed").split(", got")[0]
+    assert said.replace(", or inf for no vehicle ahead", "") == (
+        str(controller.value).split(", got")[0])
+    assert "\n" not in str(controller.value)
+
+
+def test_padded_entries_stay_allowed_and_reversing_is_a_speed():
+    from momentum_highway.controllers import MomentumSpeedController
+
+    ctrl = MomentumSpeedController(DV_SELF, DV_OTHER)
+    valid = np.array([True, False])
+    out = ctrl.reference_speeds([0.0, np.nan], [0, 0], [20.0, np.nan], [2500.0, np.nan],
+                                [30.0, np.nan], [0.0, -5.0], valid=valid)
+    assert out[0] == 30.0
+    # A reversing leader (highway-env's vehicles reverse down to -40 m/s): the formula holds.
+    r = closing_speed_cap(2500.0, 2500.0, DV_SELF, DV_OTHER)
+    assert reference_speed(-2.0, 2500.0, 2500.0, 0.0, 40.0, DV_SELF, DV_OTHER) == (
+        pytest.approx(-2.0 + r))
 
 
 def test_reference_speed_rejects_nan_leader_speed():

@@ -41,3 +41,64 @@ def test_a_half_truncated_npz_is_redone_on_rerun(tmp_path, capsys):
     assert npz_path.read_bytes() == data  # the same run again: the same bytes
     redone = json.loads(json_path.read_text())
     assert redone["scalars"] == first.records[1]["scalars"]
+
+
+# --- an edited run record is checked like any input -----------------------------------------
+
+_EDITS = {
+    "huge": ('"risk_self": 1e308', "risk_self = 1e+308 is out of range (|value| <= 1e+12)"),
+    "nan": ('"risk_self": NaN', "risk_self = nan is not a finite number"),
+    "infinity": ('"risk_other": -Infinity', "risk_other = -inf is not a finite number"),
+    "text": ('"risk_self": "abc"', "risk_self = 'abc' is not a number"),
+    "negative time": ('"duration_s": -5.0', "duration_s = -5 is negative"),
+    "negative count": ('"crashes": -1', "crashes = -1 is negative"),
+    "negative wall time": ('"wall_time_s": -1.0', "wall_time_s = -1 is negative"),
+}
+
+
+def _edit(path, key_value: str) -> None:
+    key = key_value.split(":")[0]
+    record = json.loads(path.read_text())
+    text = json.dumps(record)
+    start = text.index(key + ":")
+    end = min(i for i in (text.find(",", start), text.find("}", start)) if i != -1)
+    path.write_text(text[:start] + key_value + text[end:])
+
+
+@pytest.mark.parametrize("case", sorted(_EDITS))
+def test_an_edited_record_is_damaged_redone_and_never_summarised(tmp_path, capsys, case):
+    from momentum_highway.experiments.runfiles import check_run
+    from momentum_highway.experiments.runner import load_records
+
+    edit, reason = _EDITS[case]
+    out = tmp_path / "study"
+    tasks = gate_tasks("access", ["A"], 2, 200.0, 0, "gate")
+    first = run_experiment(tasks, run_gate_task, out, jobs=1, progress=False)
+    json_path, _ = run_files(out, "A", 1)
+    _edit(json_path, edit)
+
+    check = check_run(tasks[1], out)
+    assert (check.state, check.path, check.reason) == ("damaged", json_path, reason)
+    capsys.readouterr()
+    assert [r["run"] for r in load_records(out)] == [0]  # left out of any table
+    assert capsys.readouterr().err == f"warning: {json_path}: damaged ({reason}); left out\n"
+
+    again = run_experiment(tasks, run_gate_task, out, jobs=1, progress=False)
+    assert again.damaged == [(json_path, reason)]
+    assert (again.n_skipped, again.n_ok) == (1, 2)
+    assert again.records[1]["scalars"] == first.records[1]["scalars"]
+    assert json.loads(json_path.read_text())["scalars"] == first.records[1]["scalars"]
+
+
+def test_a_run_returning_an_untrustworthy_number_is_a_failed_run(tmp_path):
+    from momentum_highway.experiments.records import _store
+    from momentum_highway.experiments.runner import RunResult
+
+    task = gate_tasks("access", ["A"], 1, 200.0, 0, "gate")[0]
+    record = _store(task, RunResult(scalars={"risk_self": 1e308}), tmp_path, 0.1)
+    assert record["status"] == "error"
+    assert record["error"]["message"] == ("the run returned risk_self = 1e+308 is out of range "
+                                          "(|value| <= 1e+12)")
+    record = _store(task, RunResult(scalars={"risk_self": float("nan"), "mean": -3.0}),
+                    tmp_path, 0.1)
+    assert record["status"] == "ok" and record["scalars"]["risk_self"] is None  # NaN is null

@@ -142,7 +142,13 @@ TASKS = ["merge-v0", "roundabout-v0", "intersection-v0", "two-way-v0", "u-turn-v
                                     *[pytest.param(t, marks=pytest.mark.slow) for t in TASKS]])
 @pytest.mark.parametrize("policy", ["idm", "random"])
 def test_every_task_family(env_id, policy, tmp_path):
-    summary = evaluate(tmp_path, EnvOptions(env_id=env_id, config={"duration": 3}),
+    from momentum_highway.rl.checks import env_class
+
+    if policy == "idm" and env_id == "parking-v0":
+        pytest.skip("refused: the IDM follows lanes (tests/test_rl_inputs.py)")
+    # merge-v0, two-way-v0 and lane-keeping-v0 have no duration key (refused as unknown)
+    config = {"duration": 3} if "duration" in env_class(env_id).default_config() else {}
+    summary = evaluate(tmp_path, EnvOptions(env_id=env_id, config=config),
                        parse_policy(policy), episodes=1, progress=False)
     assert summary["n_failed"] == 0, summary["failures"]
     assert summary["distance_per_episode"]["value"] is not None

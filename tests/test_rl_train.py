@@ -49,11 +49,11 @@ def test_ppo_tiny(tmp_path):
     assert json.loads((tmp_path / "train_summary.json").read_text())["trained_steps"] >= 64
 
 
-def test_resumes_after_sigkill(tmp_path):
-    out = tmp_path / "run"
+def _kill_after_checkpoint(argv, out, at_least: int, before: int) -> int:
+    """Run argv in a process, SIGKILL it once checkpoint.json names >= at_least steps."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen([*CLI, *_train_args(out, 500)], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 300
     steps = 0
     try:
@@ -62,19 +62,78 @@ def test_resumes_after_sigkill(tmp_path):
                 steps = json.loads((out / "checkpoint.json").read_text())["steps"]
             except (OSError, ValueError, KeyError):
                 steps = 0
-            if steps >= 200:
+            if steps >= at_least:
                 break
-            time.sleep(0.2)
+            time.sleep(0.05)
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait()
-    assert 200 <= steps < 500, "the training ended before it could be killed mid-way"
+    assert at_least <= steps < before, "the training ended before it could be killed mid-way"
     assert not (out / "model.zip").exists()
-    done = subprocess.run([*CLI, *_train_args(out, 500)], env=env, capture_output=True,
-                          text=True, timeout=600)
+    return steps
+
+
+def _same_model(algo: str, a, b) -> None:
+    import torch
+    from stable_baselines3 import DQN, PPO
+
+    cls = {"dqn": DQN, "ppo": PPO}[algo]
+    ma, mb = cls.load(a, device="cpu"), cls.load(b, device="cpu")
+    sa, sb = ma.policy.state_dict(), mb.policy.state_dict()
+    assert sa.keys() == sb.keys()
+    for key in sa:  # bit for bit: weights, and (below) the optimiser's moments
+        assert torch.equal(sa[key], sb[key]), key
+    oa, ob = ma.policy.optimizer.state_dict(), mb.policy.optimizer.state_dict()
+    for k, st in oa["state"].items():
+        for name, value in st.items():
+            assert torch.equal(torch.as_tensor(value), torch.as_tensor(ob["state"][k][name]))
+    assert ma.num_timesteps == mb.num_timesteps
+
+
+@pytest.mark.slow
+def test_dqn_resumed_after_sigkill_is_the_uninterrupted_model(tmp_path):
+    """Replay buffer, optimiser, exploration schedule, the envs mid-episode and every
+    generator restored: the killed and resumed training gives the same model, bit for bit,
+    and the same evaluation, as the uninterrupted one."""
+    out, whole = tmp_path / "run", tmp_path / "whole"
+    steps = _kill_after_checkpoint([*CLI, *_train_args(out, 300)], out, 100, 300)
+    done = subprocess.run([*CLI, *_train_args(out, 300)], capture_output=True, text=True,
+                          timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
-    resumed = json.loads((out / "checkpoint.json").read_text())
+    assert f"resuming from the checkpoint at {steps} steps" in done.stderr
+    assert main(_train_args(whole, 300)) == 0
     summary = json.loads((out / "train_summary.json").read_text())
-    assert f"resuming from the checkpoint at {summary['resumed_from']} steps" in done.stderr
-    assert summary["resumed_from"] >= steps and summary["trained_steps"] == 500
-    assert resumed["steps"] == 500 and (out / "evaluation" / "summary.json").is_file()
+    assert summary["resumed_from"] == steps and summary["trained_steps"] == 300
+    assert json.loads((out / "checkpoint.json").read_text())["steps"] == 300
+    _same_model("dqn", out / "model.zip", whole / "model.zip")
+    a, b = (json.loads((d / "evaluation" / "summary.json").read_text()) for d in (out, whole))
+    for key in ("return_per_episode", "mean_speed", "ego_collisions_per_episode"):
+        assert a[key] == b[key]
+
+
+PPO_SCRIPT = """
+import sys
+from momentum_highway.rl.envs import EnvOptions
+from momentum_highway.rl.train import default_hyperparameters, train
+params = dict(default_hyperparameters("ppo", 96, 1), n_steps=32, batch_size=32, n_epochs=1)
+train(sys.argv[1], EnvOptions(config={"duration": 5, "vehicles_count": 8}), algo="ppo",
+      timesteps=96, checkpoint_every=32, eval_episodes=1, progress=False,
+      hyperparameters=params)
+"""
+
+
+@pytest.mark.slow
+def test_ppo_resumed_after_sigkill_is_the_uninterrupted_model(tmp_path):
+    """PPO checkpoints at rollout boundaries (32 steps here): killed after one, resumed, it
+    gives the uninterrupted model bit for bit (torch's generator drives its actions)."""
+    script = tmp_path / "ppo_train.py"
+    script.write_text(PPO_SCRIPT)
+    out, whole = tmp_path / "run", tmp_path / "whole"
+    steps = _kill_after_checkpoint([sys.executable, str(script), str(out)], out, 32, 96)
+    assert steps % 32 == 0  # rollout boundaries only
+    for folder in (out, whole):
+        done = subprocess.run([sys.executable, str(script), str(folder)], capture_output=True,
+                              text=True, timeout=600)
+        assert done.returncode == 0, done.stderr[-2000:]
+    assert json.loads((out / "train_summary.json").read_text())["resumed_from"] == steps
+    _same_model("ppo", out / "model.zip", whole / "model.zip")

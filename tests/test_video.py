@@ -186,3 +186,138 @@ def test_videos_are_real_pictures_under_each_driver(tmp_path, driver):
         assert stats["plain_warned"]  # highway-env's own viewer is blank there: never silently
     else:
         assert stats["driver"] == "offscreen"  # chosen by momentum_highway without a display
+
+
+# --- no video under its final name unless it is complete ------------------------------------
+
+def _overtake_cmd(out, *extra):
+    return [sys.executable, "-m", "momentum_highway.cli", "overtake", "--out", str(out),
+            "--duration", "20", *extra]
+
+
+def _decodes_whole(path, n_frames):
+    return read_video(path).shape[0] == n_frames
+
+
+@pytest.mark.parametrize("how", ["SIGINT-group", "SIGTERM"])
+def test_interrupted_overtake_leaves_no_truncated_video(tmp_path, how):
+    import signal
+    import time
+
+    out = tmp_path / "out"
+    final, tmp = out / "overtake_hgv_car.mp4", out / ".overtake_hgv_car.tmp.mp4"
+    # A terminal's Ctrl-C reaches the whole process group; `kill` reaches one pid.
+    proc = subprocess.Popen(_overtake_cmd(out), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while not tmp.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert proc.poll() is None and tmp.exists(), "the video never started"
+    time.sleep(1.0)  # mid-video: frames are being written
+    assert not final.exists()
+    if how == "SIGINT-group":
+        os.killpg(proc.pid, signal.SIGINT)
+    else:
+        proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == {"SIGINT-group": 130, "SIGTERM": 143}[how], err
+    assert "interrupted by" in err and "Traceback" not in err
+    # Nothing under the final name (nor the temp file); the folder it made is gone.
+    assert not final.exists() and not tmp.exists()
+
+
+def _can_mount_tmpfs(where) -> bool:
+    probe = subprocess.run(["unshare", "-rm", "sh", "-c",
+                            f"mount -t tmpfs -o size=64k tmpfs {where}"],
+                           capture_output=True, timeout=30)
+    return probe.returncode == 0
+
+
+def test_full_disk_names_the_real_error_and_leaves_no_video(tmp_path):
+    """ENOSPC on a real (tiny) filesystem: a private tmpfs of 100 kB in a user namespace."""
+    import shutil
+
+    small = tmp_path / "small"
+    small.mkdir()
+    if shutil.which("unshare") is None or not _can_mount_tmpfs(small):
+        pytest.skip("cannot mount a private tmpfs here (unshare -rm)")
+    script = (f"mount -t tmpfs -o size=100k tmpfs {small} || exit 99; "
+              + " ".join(_overtake_cmd(tmp_path / "out", "--video", str(small / "v.mp4")))
+              + f"; echo rc=$?; ls -A {small}")
+    proc = subprocess.run(["unshare", "-rm", "sh", "-c", script], capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.strip().splitlines()
+    assert "rc=2" in lines, proc.stdout + proc.stderr
+    assert lines[-1] == "rc=2"  # `ls -A` printed nothing: no v.mp4, no temp file
+    err = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert err == [f"momentum-highway overtake: error: {small / 'v.mp4'}: No space left on "
+                   "device (writing the video v.mp4)"], proc.stderr
+    assert "Broken pipe" not in proc.stderr
+
+
+def test_writer_abort_and_failed_close_leave_nothing(tmp_path):
+    w = FrameWriter(tmp_path / "a.mp4", fps=10)
+    for k in range(5):
+        w.add(np.full((20, 30, 3), 40 * k, np.uint8))
+    w.abort()
+    assert sorted(os.listdir(tmp_path)) == []
+    # A recorder closed while an exception propagates (env.close() in a finally) discards.
+    env = RecordFrames(gym.make("momentum-overtake-v0", render_mode="rgb_array",
+                                config={"duration": 3}), tmp_path / "b.mp4")
+    with pytest.raises(KeyboardInterrupt):
+        try:
+            env.reset(seed=0)
+            env.step(0)
+            raise KeyboardInterrupt
+        finally:
+            assert env.close() is None
+    assert sorted(os.listdir(tmp_path)) == []
+
+
+_X11_SCRIPT = r"""
+import json, sys, warnings
+import gymnasium as gym
+import numpy as np
+import momentum_highway
+from momentum_highway.envs.rendering import DisplayUnavailable, open_display
+from momentum_highway.envs.wrappers import MassAssignment
+from momentum_highway.video import RecordFrames, read_video
+
+out, stats = sys.argv[1], {}
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    for name, env in (("overtake", gym.make("momentum-overtake-v0", render_mode="rgb_array",
+                                             config={"duration": 2})),
+                      ("stock", MassAssignment(gym.make("highway-fast-v0",
+                                                        render_mode="rgb_array")))):
+        env = RecordFrames(env, f"{out}/{name}.mp4")
+        env.reset(seed=0)
+        for _ in range(2):
+            env.step(1)
+        frames = read_video(env.close())[..., :3].astype(int)
+        stats[name] = float(frames.reshape(len(frames), -1).std(1).min())
+stats["warnings"] = sorted({str(w.message) for w in caught if "SDL_VIDEODRIVER" in str(w.message)})
+import pygame
+pygame.display.quit()
+try:
+    open_display(offscreen=False)
+    stats["human"] = "opened"
+except DisplayUnavailable as exc:
+    stats["human"] = str(exc)
+print(json.dumps(stats))
+"""
+
+
+def test_a_driver_that_cannot_open_falls_back_to_offscreen(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+    env["SDL_VIDEODRIVER"] = "x11"
+    proc = subprocess.run([sys.executable, "-c", _X11_SCRIPT, str(tmp_path)], env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    stats = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert stats["overtake"] > 10 and stats["stock"] > 10  # real pictures
+    assert stats["warnings"] == ["SDL_VIDEODRIVER=x11 cannot open (x11 not available); "
+                                 "drawing off-screen with the offscreen driver instead"]
+    assert "\n" not in stats["human"] and stats["human"].startswith(
+        "SDL_VIDEODRIVER=x11 cannot open a display (x11 not available); render_mode='human'")

@@ -17,11 +17,12 @@ from numpy.typing import ArrayLike
 
 from momentum_highway._validation import (
     as_finite,
-    as_nonnegative,
     as_positive,
     as_scalar,
+    as_speed,
     check_same_shape,
     check_shapes,
+    speed_limits,
 )
 
 
@@ -149,15 +150,18 @@ class MomentumSpeedController:
         in_set: np.ndarray | None = None,
     ) -> np.ndarray:
         """v* for every vehicle (same shape as ``speed``); ``in_set``: the sets S_i if already
-        formed (:func:`ahead_set` of the same arrays and ``self.radius``)."""
+        formed (:func:`ahead_set` of the same arrays and ``self.radius``).
+
+        Checked as :func:`~momentum_highway.physics.reference_speed` checks its numbers, with
+        the same messages (``_validation.as_speed`` and ``speed_limits``), on valid entries
+        only: speeds finite (negative: reversing), ``v_min`` and ``v_max`` finite and >= 0,
+        and where a vehicle's ``v_max`` is below ``v_min`` the maximum wins."""
         check_vehicle_arrays(position, road, speed, mass, valid, in_set)
         position, speed, mass = neutralise_padding(valid, position, speed, mass)
-        speed = as_finite("speed", speed)
+        speed = as_speed("speed", speed)
         check_shapes("speed, v_max and v_min", speed=speed, v_max=v_max, v_min=v_min)
-        v_max = np.broadcast_to(as_nonnegative("v_max", v_max), speed.shape)
-        # A vehicle is never asked for more than it can do: a road minimum above a vehicle's
-        # maximum (a stranded car on a 60 km/h-minimum highway) gives way to the maximum.
-        v_min = np.minimum(np.broadcast_to(as_nonnegative("v_min", v_min), speed.shape), v_max)
+        v_min, v_max = speed_limits(v_min, v_max, valid)
+        v_min, v_max = np.broadcast_to(v_min, speed.shape), np.broadcast_to(v_max, speed.shape)
         if in_set is None:
             in_set = ahead_set(position, road, speed, self.radius, valid)
         bound = np.where(in_set, speed[..., None, :] + self.closing_caps(mass), np.inf)

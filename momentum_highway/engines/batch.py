@@ -61,12 +61,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
+import numba
 import numpy as np
 from highway_env.road.lane import AbstractLane
 from highway_env.vehicle.controller import ControlledVehicle
 
-from momentum_highway.actuation import actuated_acceleration
+from momentum_highway.actuation import SPEED_ACTUATIONS
 from momentum_highway.engines.base import Engine, GateEpisode
+from momentum_highway.engines.batch_kernel import P_NAMES, advance
 from momentum_highway.envs.vehicle import (
     IDM_CONSTANTS,
     JAM_DISTANCE,
@@ -88,6 +90,8 @@ APPROACH, MAIN, ALT = 0, 1, 2  # road codes
 ROAD_NAMES = np.array(["approach", "main", "alt"])  # as the gate envs name them
 #: zones of the surrogate safety measures, as the highway engine's (envs/momentum_env.py)
 SAFETY_ZONES = ("main", "other")
+#: batches smaller than this run the compiled frame on one thread (results are the same)
+PARALLEL_MIN_RUNS = 8
 
 
 @dataclass(frozen=True)
@@ -156,68 +160,6 @@ def idm_acceleration(v_ego, v0_ego, distance, v_front, len_ego, len_front,
     return free - np.where(has_front, p.comfort_acc_max * (gap / _not_zero(d)) ** 2, 0.0)
 
 
-class _Lanes:
-    """Who is ahead and behind on a lane, for every run at once, from one sort per frame.
-
-    Entries are (run, lane group, s, vehicle); a vehicle has one entry per lane it counts on.
-    Lane groups are chains: group k is approach lane k + main lane k, group n_lanes + k is
-    approach lane k + alt lane k, so an approach vehicle is in both and sees the nearest
-    vehicle past the fork on either road, as highway-env's connected-lane search does. The
-    leader of an entry is the next entry of its group; a vehicle not on a lane finds its place
-    there by binary search (:meth:`query`).
-    """
-
-    def __init__(self, run, group, s, vehicle, n_groups: int, span: float) -> None:
-        self.n_groups, self.span = n_groups, span
-        gid = run * n_groups + group
-        key = gid * span + s
-        # Quicksort is 5x faster than a stable sort here; only equal keys (two vehicles at one
-        # spot of a lane) need the stable order, which keeps a run's result batch-independent.
-        order = np.argsort(key)
-        if np.any(key[order][1:] == key[order][:-1]):
-            order = np.argsort(key, kind="stable")
-        self.keys = key[order]
-        self.vehicle = vehicle[order]
-        self.n = n = key.size
-        self.position = np.empty(n, np.int64)
-        self.position[order] = np.arange(n)
-        gid = gid[order]
-        same = gid[1:] == gid[:-1]
-        self.next_vehicle = np.full(n, -1, np.int64)
-        self.next_vehicle[:-1] = np.where(same, self.vehicle[1:], -1)
-        self.prev_vehicle = np.full(n, -1, np.int64)
-        self.prev_vehicle[1:] = np.where(same, self.vehicle[:-1], -1)
-        self._same = same
-
-    def leader(self, entry: np.ndarray) -> np.ndarray:
-        """Vehicle ahead of each entry on its lane group (-1: none)."""
-        return self.next_vehicle[self.position[entry]]
-
-    def follower(self, entry: np.ndarray) -> np.ndarray:
-        """Vehicle behind each entry on its lane group (-1: none)."""
-        return self.prev_vehicle[self.position[entry]]
-
-    def query(self, run, group, s):
-        """(leader, follower) of a point (run, group, s) not on the lane; -1 where none."""
-        base = (run * self.n_groups + group) * self.span
-        q = base + s
-        if self.n == 0:
-            none = np.full(np.shape(q), -1)
-            return none, none.copy()
-        hi = np.searchsorted(self.keys, q, side="right")
-        lo = np.searchsorted(self.keys, q, side="left") - 1
-        hi_c = np.minimum(hi, self.n - 1)
-        lo_c = np.maximum(lo, 0)
-        lead = np.where((hi < self.n) & (self.keys[hi_c] < base + self.span),
-                        self.vehicle[hi_c], -1)
-        follow = np.where((lo >= 0) & (self.keys[lo_c] >= base), self.vehicle[lo_c], -1)
-        return lead, follow
-
-    def adjacent_pairs(self):
-        """(behind, ahead) vehicles of consecutive entries on one lane group."""
-        return self.vehicle[:-1][self._same], self.vehicle[1:][self._same]
-
-
 class _BatchRun:
     """The state of ``len(seeds)`` runs of one setup, and their stepping."""
 
@@ -229,7 +171,9 @@ class _BatchRun:
                  "arrival", "t_enter", "risk_self", "risk_other", "lane_changes", "crashed",
                  "compliant", "seen_mass", "lat_v",
                  # v* followed (NaN: no advice) and how it acts (momentum_highway.actuation)
-                 "vref")
+                 "vref",
+                 # the vehicle's row in the safety accumulator (-1: not registered yet)
+                 "ssm_slot")
 
     def __init__(self, setup: GateSetup, seeds: Sequence[int], slots: int = 32,
                  trajectories: Sequence[bool] | None = None) -> None:
@@ -251,7 +195,6 @@ class _BatchRun:
         self.limit = np.array([net.approach_speed, net.main_speed, net.alt_speed])
         self.road_end = np.array([np.inf, net.approach_length + net.main_length,
                                   net.approach_length + net.alt_length])
-        self.span = float(2.0 ** np.ceil(np.log2(self.road_end[1:].max() + 1e3)))
         kinds = setup.fleet.kinds
         self.k_len = np.array([k.length for k in kinds])
         self.k_wid = np.array([k.width for k in kinds])
@@ -275,6 +218,15 @@ class _BatchRun:
         self.done: list[dict[str, np.ndarray]] = []  # rows of vehicles that left
         self.valid = np.zeros((self.n_runs, slots), bool)
         self.a = {k: np.zeros((self.n_runs, slots)) for k in self.SLOT_KEYS}
+        #: the compiled frame's: IDM/MOBIL constants, actuation code, each run's vehicles
+        #: in the order of the last frame (by s), and their number
+        self._P = np.array([getattr(self.p, name) for name in P_NAMES], float)
+        self._actuation_code = SPEED_ACTUATIONS.index(self.actuation)
+        self.order = np.zeros((self.n_runs, slots), np.int64)
+        self.n_order = np.zeros(self.n_runs, np.int64)
+        #: the kernel's conflict rows of a call (per run) and their number
+        self._conf = np.empty((self.n_runs, 0, 11))
+        self._n_conf = np.zeros(self.n_runs, np.int64)
 
     # ------------------------------------------------------------------------- slots
     def _grow(self) -> None:
@@ -299,189 +251,104 @@ class _BatchRun:
         proc = self.proc
         self._tick()
         for _ in range(proc.n_ticks - 1):
-            for _ in range(self.frames_per_tick):
-                self._frame()
+            self._frames(self.frames_per_tick)
             self._tick()
         return self._episodes()
 
-    # ------------------------------------------------------------------------- frame
-    def _frame(self) -> None:
-        self._move(self.p, self.dt)
-        self.time = round(self.time + self.dt, 9)
-
+    # ------------------------------------------------------------------------ frames
     def _move(self, p: IDMParams, dt: float) -> None:
-        """One frame of every vehicle of every run, on the flat arrays of the vehicles."""
-        fi = np.flatnonzero(self.valid)
-        if not fi.size:
+        """One frame of every vehicle of every run (``p``/``dt``: the run's own, as always)."""
+        if p != self.p or dt != self.dt:
+            raise ValueError("the batch engine's frame runs with the run's own p and dt")
+        self._frames(1)
+
+    def _frames(self, n_frames: int) -> None:
+        """``n_frames`` frames of every vehicle of every run, with the safety measures of each
+        frame: one call of the compiled kernel
+        (:func:`~momentum_highway.engines.batch_kernel.advance`); then the frames' conflict
+        events and, for the runs that record them, the trajectories."""
+        times = np.empty(n_frames)
+        t = self.time
+        for f in range(n_frames):
+            t = times[f] = round(t + self.dt, 9)
+        if not self.valid.any():
+            self.time = t
             return
-        flat = {k: arr.reshape(-1) for k, arr in self.a.items()}
-        n_slots = self.valid.shape[1]
-        run = fi // n_slots
-        n = fi.size
-        kind = flat["kind"][fi].astype(np.int64)
-        s, y, v = flat["s"][fi], flat["y"][fi], flat["v"][fi]
-        lane, tlane = flat["lane"][fi].astype(np.int64), flat["tlane"][fi].astype(np.int64)
-        route, timer, lat_v = flat["route"][fi], flat["timer"][fi], flat["lat_v"][fi]
-        length, width = self.k_len[kind], self.k_wid[kind]
-        road = self.road_of(s, route)
-        v0_all = np.clip(flat["v0"][fi], 0.0, self.limit[road])
-        n_road_lanes = self.lanes[road]
-        nl = self.n_lanes
-        chain = np.where(road == ALT, nl, 0)
+        runs, slots = self.valid.shape
+        a = self.a
+        if self.order.shape[1] != slots:
+            order = np.zeros((runs, slots), np.int64)
+            order[:, :self.order.shape[1]] = self.order
+            self.order = order
+        new = self.valid & (a["ssm_slot"] < 0)
+        if new.any():
+            r, k = np.nonzero(new)
+            a["ssm_slot"][r, k] = self.safety.register(r, a["vid"][r, k].astype(np.int64))
+        cap = n_frames * 2 * slots
+        if self._conf.shape[1] < cap:
+            self._conf = np.empty((runs, cap, 11))
+        record = any(rec is not None for rec in self.recorders)
+        shape = (n_frames, runs, slots) if record else (1, 1, 1)
+        out_i = [np.zeros(shape, np.int64) for _ in range(3)]
+        out_f = [np.zeros(shape) for _ in range(4)]
+        *stats, frontal, rear = self.safety.kernel_arrays()
+        bad = np.zeros(runs, np.int64)
+        threads = numba.get_num_threads()
+        if runs < PARALLEL_MIN_RUNS and threads > 1:
+            numba.set_num_threads(1)  # a few runs: a second thread costs more than it saves
+        try:
+            advance(n_frames, self.dt, self._P, self.valid, a["kind"], a["s"], a["y"], a["v"],
+                    a["v0"], a["lane"], a["tlane"], a["route"], a["timer"], a["lat_v"], a["vref"],
+                    a["lane_changes"], a["crashed"], a["t_enter"], times, self.lanes, self.limit,
+                    self.k_len, self.k_wid, self.k_vmax, self.k_cap_sin,
+                    float(self.approach_length), float(LANE_WIDTH), self._actuation_code,
+                    bool(self.count_straddlers), self.order, self.n_order, self.crashes,
+                    self.crashes_on_main, record, *out_i, *out_f, a["vid"], a["ssm_slot"],
+                    self.k_mass, tuple(stats), self.safety.ttc_threshold,
+                    self.safety.drac_threshold, frontal, rear, self._conf, self._n_conf, bad)
+        finally:
+            if numba.get_num_threads() != threads:
+                numba.set_num_threads(threads)
+        if bad.any():
+            raise FloatingPointError(f"non-finite position or speed in runs "
+                                     f"{np.flatnonzero(bad).tolist()}")
+        self._conflict_events(times)
+        if record:
+            fi = np.flatnonzero(self.valid)
+            run = fi // slots
+            kind = a["kind"].reshape(-1)[fi].astype(np.int64)
+            for f in range(n_frames):
+                road, lane, tlane = (o[f].reshape(-1)[fi] for o in out_i)
+                s, v, acc, lat_v = (o[f].reshape(-1)[fi] for o in out_f)
+                self._record(fi, run, kind, road, lane, tlane, s, v, acc, lat_v)
+                self.time = times[f]
+        self.time = t
 
-        # --- lane membership: the own lane; an approach vehicle also on the alt chain; and
-        # the target lane, or the lane the body still reaches into after a change.
-        sin_h = np.clip(lat_v / _not_zero(v), -1.0, 1.0)  # of the heading to the lane
-        offset = y - lane * LANE_WIDTH
-        reach = (np.abs(offset) + 0.5 * width * np.sqrt(1.0 - sin_h * sin_h)
-                 + 0.5 * length * np.abs(sin_h))
-        straddle = np.where(reach > LANE_WIDTH / 2, lane + np.sign(offset).astype(np.int64), -1)
-        straddle = np.where((straddle >= 0) & (straddle < n_road_lanes), straddle, -1)
-        second = np.where(tlane != lane, tlane, straddle if self.count_straddlers else -1)
-        on_approach = road == APPROACH
-        alt_member = np.flatnonzero(on_approach)
-        second_member = np.flatnonzero(~on_approach & (second >= 0))
-        vehicles = np.arange(n)
-        lanes = _Lanes(
-            np.concatenate([run, run[alt_member], run[second_member]]),
-            np.concatenate([chain + lane, nl + lane[alt_member],
-                            chain[second_member] + second[second_member]]),
-            np.concatenate([s, s[alt_member], s[second_member]]),
-            np.concatenate([vehicles, alt_member, second_member]),
-            2 * nl, self.span)
-        entry_alt = n + np.arange(alt_member.size)
-        entry_second = np.full(n, -1, np.int64)
-        entry_second[second_member] = n + alt_member.size + np.arange(second_member.size)
+    def _conflict_events(self, times: np.ndarray) -> None:
+        """The frames' conflict rows (from the kernel, per run in row order) to the events."""
+        safety, counts = self.safety, self._n_conf
+        if not counts.any() and not safety._open:
+            safety.steps += times.size
+            safety.t = float(times[-1])
+            return
+        runs = np.repeat(np.arange(self.n_runs), counts)
+        rows = np.concatenate([self._conf[r, :c] for r, c in enumerate(counts) if c]
+                              ) if counts.any() else np.zeros((0, 11))
+        frame = rows[:, 0].astype(np.int64)
+        for f, t in enumerate(times):
+            m = frame == f
+            c = rows[m]
+            safety.conflict_step(float(t), self.dt, runs[m], c[:, 1].astype(np.int64),
+                                 c[:, 2].astype(np.int64), c[:, 3].astype(np.int64), c[:, 4],
+                                 c[:, 5], c[:, 6], c[:, 7], c[:, 8], c[:, 9], c[:, 10])
 
-        def idm(ego, lead):
-            """:func:`idm_acceleration` of vehicles ``ego`` behind ``lead`` (-1: free road)."""
-            has = lead >= 0
-            ld = np.maximum(lead, 0)
-            d = np.where(has, s[ld] - s[ego], np.inf)
-            return idm_acceleration(v[ego], v0_all[ego], d, v[ld], length[ego], length[ld], p)
-
-        # --- leaders: own lane; on the approach, the nearer of the two chains
-        lead = lanes.leader(vehicles)
-        if alt_member.size:
-            lead_alt = lanes.leader(entry_alt)
-            d_own = np.where(lead[alt_member] >= 0, s[np.maximum(lead[alt_member], 0)], np.inf)
-            d_alt = np.where(lead_alt >= 0, s[np.maximum(lead_alt, 0)], np.inf)
-            lead[alt_member] = np.where(d_alt < d_own, lead_alt, lead[alt_member])
-        changing = tlane != lane
-        # --- abort a lane change when a vehicle ahead changes into the same lane too close
-        changers = np.flatnonzero(changing)
-        if changers.size:
-            group = road[changers] * nl + tlane[changers]
-            cl = _Lanes(run[changers], group, s[changers], changers, 3 * nl, self.span)
-            ahead = cl.leader(np.arange(changers.size))
-            has = ahead >= 0
-            ah = np.maximum(ahead, 0)
-            dist = s[ah] - s[changers]
-            dstar = desired_gap(v[changers], v[ah], length[changers], length[ah], p)
-            abort = changers[has & (dist > 0) & (dist < dstar)]
-            tlane[abort] = lane[abort]
-        # --- IDM: the own lane, and the target lane during a change
-        acc = idm(vehicles, lead)
-        still = np.flatnonzero(tlane != lane)
-        if still.size:
-            t_lead = lanes.leader(entry_second[still])
-            acc[still] = np.minimum(acc[still], idm(still, t_lead))
-        # --- MOBIL when the timer fires; every vehicle not changing resets it (a change
-        # aborted in this frame decides again only at the next, as in highway-env)
-        fires = ~changing & (timer > p.lane_change_delay)
-        timer = np.where(fires, 0.0, timer)
-        decide = np.flatnonzero(fires & ~on_approach & (np.abs(v) >= 1.0))
-        if decide.size:
-            self_a = acc[decide]  # not changing: the own-lane IDM
-            new_target = tlane[decide].copy()
-            if p.politeness:
-                # MOBIL's courtesy to the old follower: its acceleration now, behind this
-                # vehicle, and once this vehicle has left, behind this vehicle's leader.
-                old_follow = lanes.follower(decide)
-                of, has_of = np.maximum(old_follow, 0), old_follow >= 0
-                old_follow_gain = np.where(has_of, idm(of, lead[decide]) - idm(of, decide), 0.0)
-            for step in (-1, +1):  # left, then right (the right lane wins if both pass)
-                cand = lane[decide] + step
-                ok = (cand >= 0) & (cand < n_road_lanes[decide])
-                if not ok.any():
-                    continue
-                who = decide[ok]
-                n_lead, n_follow = lanes.query(run[who], chain[who] + cand[ok], s[who])
-                nl_, nf = np.maximum(n_lead, 0), np.maximum(n_follow, 0)
-                # MomentumVehicle.lane_change_clear: bumper gaps of at least the jam distance
-                gap_lead = np.where(n_lead >= 0, s[nl_] - s[who] - 0.5 * (length[who] + length[nl_]),
-                                    np.inf)
-                gap_follow = np.where(n_follow >= 0,
-                                      s[who] - s[nf] - 0.5 * (length[who] + length[nf]), np.inf)
-                clear = (gap_lead >= p.jam_distance) & (gap_follow >= p.jam_distance)
-                # MOBIL: the braking imposed on the new follower, then my own gain
-                follow_pred = np.where(n_follow >= 0, idm_acceleration(
-                    v[nf], v0_all[nf], s[who] - s[nf], v[who], length[nf], length[who], p), 0.0)
-                gain = idm(who, n_lead) - self_a[ok]
-                if p.politeness:
-                    # highway-env's jerk: my gain plus politeness x both followers' changes
-                    new_follow_now = np.where(n_follow >= 0, idm(nf, n_lead), 0.0)
-                    gain = gain + p.politeness * (follow_pred - new_follow_now
-                                                  + old_follow_gain[ok])
-                accept = clear & (follow_pred >= -p.max_braking_imposed) & (gain >= p.min_acc_gain)
-                sub = new_target[ok]
-                sub[accept] = cand[ok][accept]
-                new_target[ok] = sub
-            tlane[decide] = new_target
-        # --- kinematics (highway-env's order: no reversing, the vehicle's maximum, Euler)
-        acc = np.clip(acc, -p.acc_max, p.acc_max)
-        if self.actuation != "target":
-            acc = actuated_acceleration(self.actuation, acc, v, flat["vref"][fi], dt,
-                                        decel_limit=-p.comfort_acc_min,
-                                        accel_limit=p.comfort_acc_max)
-        acc = np.where(v + acc * dt < 0.0, -v / dt, acc)
-        vmax = self.k_vmax[kind]
-        acc = np.where(v > vmax, np.minimum(acc, vmax - v), acc)
-        speed = np.abs(v)
-        lat_gain = np.minimum(p.kp_lateral, speed / length)
-        lat_limit = speed * self.k_cap_sin[kind]
-        lat_v = np.where(on_approach, 0.0,
-                         np.clip(-lat_gain * (y - tlane * LANE_WIDTH), -lat_limit, lat_limit))
-        # The speed is the velocity's magnitude, as in highway-env: during a lane change only
-        # its component along the lane, sqrt(v^2 - v_lat^2), advances the vehicle.
-        s_new = s + np.sqrt(np.maximum(v * v - lat_v * lat_v, 0.0)) * dt
-        y_new = y + lat_v * dt
-        v_new = v + acc * dt
-        new_road = self.road_of(s_new, route)
-        new_lane = np.clip(np.floor(y_new / LANE_WIDTH + 0.5).astype(np.int64), 0,
-                           self.lanes[new_road] - 1)
-        flat["lane_changes"][fi] += (new_lane != lane) & (new_road == MAIN)
-        flat["s"][fi], flat["y"][fi], flat["v"][fi] = s_new, y_new, v_new
-        flat["lane"][fi], flat["tlane"][fi] = new_lane, tlane
-        flat["timer"][fi], flat["lat_v"][fi] = timer + dt, lat_v
-        self._observe(fi, run, kind, new_road, new_lane, tlane, s_new, v_new, acc, lat_v)
-        # --- entering main, collisions
-        first = (new_road == MAIN) & np.isnan(flat["t_enter"][fi])
-        flat["t_enter"][fi[first]] = round(self.time + dt, 9)
-        behind, ahead = lanes.adjacent_pairs()
-        if behind.size:
-            gap = s_new[ahead] - s_new[behind] - 0.5 * (length[ahead] + length[behind])
-            touch = (gap < 0) & (np.abs(y_new[ahead] - y_new[behind])
-                                 < 0.5 * (width[ahead] + width[behind]))
-            if touch.any():
-                hit = np.unique(np.concatenate([behind[touch], ahead[touch]]))
-                new = hit[flat["crashed"][fi[hit]] == 0]
-                if new.size:
-                    flat["crashed"][fi[new]] = 1.0
-                    np.add.at(self.crashes, run[new], 1)
-                    np.add.at(self.crashes_on_main, run[new[new_road[new] == MAIN]], 1)
-
-    def _observe(self, fi, run, kind, road, lane, tlane, s, v, acc, lat_v) -> None:
-        """After a frame, as the env's ``observe_frame``: the safety measures, trajectories."""
+    def _record(self, fi, run, kind, road, lane, tlane, s, v, acc, lat_v) -> None:
+        """After a frame, as the env's ``observe_frame``: the trajectories of the runs that
+        record them (the safety measures are the kernel's)."""
         t = round(self.time + self.dt, 9)
         vid = self.a["vid"].reshape(-1)[fi].astype(np.int64)
         x = np.where(road == APPROACH, s, s - self.approach_length)  # along its own road
         mass, length = self.k_mass[kind], self.k_len[kind]
-        self.safety.update_vehicles(t, self.dt, vid, road, lane, x, v, mass, length,
-                                    target_lane=tlane, zone=np.where(road == MAIN, 0, 1),
-                                    run=run)
-        if not any(r is not None for r in self.recorders):
-            return
         names = np.array([k.name for k in self.setup.fleet.kinds])
         heading = np.arcsin(np.clip(lat_v / _not_zero(v), -1.0, 1.0))
         bounds = np.searchsorted(run, np.arange(self.n_runs + 1))
@@ -603,6 +470,7 @@ class _BatchRun:
             for key in ("risk_self", "risk_other", "lane_changes", "crashed", "lat_v"):
                 a[key][r, k] = 0.0
             a["vref"][r, k] = np.nan
+            a["ssm_slot"][r, k] = -1.0
             a["compliant"][r, k] = proc.compliant[r, tick[fits]]
             a["seen_mass"][r, k] = proc.seen_mass[r, tick[fits]]
             clear[r, ln] = -np.inf  # one vehicle per lane and tick

@@ -27,6 +27,11 @@ from momentum_highway.envs.networks import (
     MAIN,
     gate_network,
 )
+from momentum_highway.envs.observation import (
+    SCENE_OBSERVATIONS,
+    check_observation_config,
+    env_name,
+)
 from momentum_highway.envs.rendering import draw_text_box
 from momentum_highway.envs.vehicle import JAM_DISTANCE, MomentumVehicle
 from momentum_highway.gate_process import GateProcess, run_streams
@@ -97,6 +102,22 @@ class GateEnv(MomentumEnv):
         return config
 
     # --- configuration -------------------------------------------------------------------
+    #: What the gate envs can observe: no vehicle is driven by an agent (every vehicle is an
+    #: IDM/MOBIL MomentumVehicle behind the gate), so only the gate state and the scene.
+    OBSERVATIONS: tuple[str, ...] = ("MomentumGate", *SCENE_OBSERVATIONS)
+
+    def define_spaces(self) -> None:
+        # At construction and at every reset: an observation or an agent these envs cannot
+        # serve is refused in one line naming the key, not an AttributeError at reset.
+        check_observation_config(
+            self.config["observation"], self.OBSERVATIONS, env_name(self),
+            "it observes from an ego vehicle, and the gate envs have none")
+        if self.config["agent"] is not False:
+            raise ValueError(f"agent must be False in {env_name(self)} (got "
+                             f"{self.config['agent']!r}): no vehicle here follows an agent's "
+                             "actions (every vehicle is IDM/MOBIL behind the access gate)")
+        super().define_spaces()
+
     def _resolve(self) -> None:
         self._check_config()
         cfg = self.config

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 from highway_env import utils
 from highway_env.envs.common.abstract import AbstractEnv
+from highway_env.road.lane import StraightLane
 
 from momentum_highway._validation import (
     as_nonnegative,
@@ -39,6 +40,28 @@ from momentum_highway.trajectories import TrajectoryRecorder, recording_bytes
 SAFETY_ZONES: tuple[str, ...] = ("main", "other")
 
 
+def lane_positions(vehicles) -> np.ndarray:
+    """Each vehicle's longitudinal coordinate on its lane (m): highway-env's
+    ``vehicle.lane.local_coordinates(vehicle.position)[0]``, in one numpy pass for the straight
+    lanes (a per-vehicle call costs more than the rest of a frame's bookkeeping)."""
+    x = np.empty(len(vehicles))
+    straight, start, direction, position = [], [], [], []
+    for i, veh in enumerate(vehicles):
+        lane = veh.lane
+        if type(lane) is StraightLane:
+            straight.append(i)
+            start.append(lane.start)
+            direction.append(lane.direction)
+            position.append(veh.position)
+        else:
+            x[i] = lane.local_coordinates(veh.position)[0]
+    if straight:
+        delta = np.asarray(position, dtype=float) - np.asarray(start, dtype=float)
+        unit = np.asarray(direction, dtype=float)
+        x[straight] = delta[:, 0] * unit[:, 0] + delta[:, 1] * unit[:, 1]
+    return x
+
+
 def vehicle_arrays(vehicles, road_code):
     """The vehicles with a road code, and their (x, road, speed, mass, v_max) arrays.
 
@@ -46,19 +69,19 @@ def vehicle_arrays(vehicles, road_code):
     the vehicle out; x is the longitudinal coordinate on its lane; v_max is the vehicle's
     maximum capped by the lane's speed limit.
     """
-    kept, x, road, v, m, vmax = [], [], [], [], [], []
+    kept, road, v, m, vmax = [], [], [], [], []
     for veh in vehicles:
         code = road_code(veh)
         if code is None:
             continue
         kept.append(veh)
-        x.append(veh.lane.local_coordinates(veh.position)[0])
         road.append(code)
         v.append(veh.speed)
         m.append(veh.mass)
-        limit = veh.lane.speed_limit if veh.lane.speed_limit is not None else np.inf
-        vmax.append(min(veh.v_max, limit))
-    return kept, np.array(x), np.array(road, dtype=int), np.array(v), np.array(m), np.array(vmax)
+        limit = veh.lane.speed_limit
+        vmax.append(veh.v_max if limit is None else min(veh.v_max, limit))
+    return (kept, lane_positions(kept), np.array(road, dtype=int), np.array(v, dtype=float),
+            np.array(m, dtype=float), np.array(vmax, dtype=float))
 
 
 class MomentumEnv(AbstractEnv):
@@ -315,10 +338,10 @@ class MomentumEnv(AbstractEnv):
         """
         rows: dict[str, list] = {k: [] for k in ("id", "kind", "mass", "length", "road", "lane",
                                                  "target_lane", "x", "v", "a", "heading")}
-        for veh in self.road.vehicles:
-            vid = getattr(veh, "vid", None)
-            if vid is None or veh.lane_index is None:
-                continue
+        kept = [veh for veh in self.road.vehicles
+                if getattr(veh, "vid", None) is not None and veh.lane_index is not None]
+        for veh in kept:
+            vid = veh.vid
             li = veh.lane_index
             target = getattr(veh, "target_lane_index", None) or li
             rows["id"].append(vid)
@@ -328,14 +351,15 @@ class MomentumEnv(AbstractEnv):
             rows["road"].append(self.road_name(li[:2]))
             rows["lane"].append(li[2])
             rows["target_lane"].append(target[2] if target[:2] == li[:2] else li[2])
-            rows["x"].append(veh.lane.local_coordinates(veh.position)[0])
             rows["v"].append(veh.speed)
             action = getattr(veh, "action", None) or {}
             rows["a"].append(action.get("acceleration", np.nan))
             rows["heading"].append(veh.heading)
         dtypes = {"id": np.int64, "lane": np.int64, "target_lane": np.int64, "kind": str,
                   "road": str}
-        return {k: np.array(v, dtype=dtypes.get(k, float)) for k, v in rows.items()}
+        out = {k: np.array(v, dtype=dtypes.get(k, float)) for k, v in rows.items() if k != "x"}
+        out["x"] = lane_positions(kept)
+        return {k: out[k] for k in rows}
 
     def observe_frame(self, dt: float) -> None:
         """After each simulation frame: feed the safety measures, record the trajectories."""

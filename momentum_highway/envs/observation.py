@@ -1,10 +1,36 @@
-"""Observations: highway-env's own types, plus a gate-state vector for envs with no agent."""
+"""Observations: highway-env's own types, plus a gate-state vector for envs with no agent.
+
+:func:`check_observation_config` is what our envs check their ``observation`` config with, at
+construction and at every reset: a dict with a ``type`` they can serve, or one line naming
+the key and the allowed types. :func:`observation_config` turns the JSON lists of a config
+into the tuples highway-env expects (``GrayscaleObservation``'s ``observation_shape``).
+"""
 
 from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 from highway_env.envs.common.observation import ObservationType, observation_factory
+
+__all__ = ["HIGHWAY_OBSERVATIONS", "SCENE_OBSERVATIONS", "VEHICLE_OBSERVATIONS",
+           "GateObservation", "check_observation_config", "env_name", "make_observation",
+           "observation_config"]
+
+#: highway-env's observation types that observe from a vehicle (the ego, or every agent).
+VEHICLE_OBSERVATIONS: tuple[str, ...] = (
+    "Kinematics", "OccupancyGrid", "TimeToCollision", "KinematicsGoal", "LidarObservation",
+    "LaneLidarObservation", "ExitObservation", "NavigationObservation",
+    "RelativeGoalObservation", "MultiAgentObservation", "TupleObservation", "DictObservation")
+#: Types that observe the scene or the env, with no observer vehicle.
+SCENE_OBSERVATIONS: tuple[str, ...] = ("GrayscaleObservation", "AttributesObservation")
+#: Every type ``observation_factory`` knows (highway-env 1.10 to 1.12).
+HIGHWAY_OBSERVATIONS: tuple[str, ...] = VEHICLE_OBSERVATIONS + SCENE_OBSERVATIONS
+
+#: Keys of an observation config that highway-env concatenates as tuples.
+_TUPLE_KEYS = ("observation_shape",)
 
 
 class GateObservation(ObservationType):
@@ -37,7 +63,67 @@ class GateObservation(ObservationType):
         return np.clip(obs, self.space().low, self.space().high)
 
 
+def observation_config(config: Any) -> Any:
+    """``config`` (an observation config) with the JSON lists highway-env needs as tuples
+    made tuples, also inside ``MultiAgentObservation`` / ``TupleObservation`` configs; any
+    other value is returned as it is."""
+    if not isinstance(config, Mapping):
+        return config
+    out = dict(config)
+    for key in _TUPLE_KEYS:
+        if isinstance(out.get(key), list):
+            out[key] = tuple(out[key])
+    if isinstance(out.get("observation_config"), Mapping):
+        out["observation_config"] = observation_config(out["observation_config"])
+    if isinstance(out.get("observation_configs"), list):
+        out["observation_configs"] = [observation_config(c) for c in out["observation_configs"]]
+    return out
+
+
+def env_name(env) -> str:
+    """The gymnasium id an env of ours is registered under (else its class name)."""
+    from momentum_highway.envs import ENTRY_POINTS
+
+    cls = type(env).__name__
+    return next((i for i, ep in ENTRY_POINTS.items() if ep.endswith(":" + cls)), cls)
+
+
+def check_observation_config(config: Any, allowed: Iterable[str], env_name: str,
+                             why: str = "") -> str:
+    """The type of the observation config ``config``, or a one-line ValueError naming the
+    config key ``observation`` and the ``allowed`` types (``why``: what the others lack)."""
+    allowed = tuple(allowed)
+    names = ", ".join(allowed)
+    if not isinstance(config, Mapping) or not isinstance(config.get("type"), str):
+        raise ValueError(f"observation must be a dict with a 'type', one of {names} "
+                         f"(got {config!r})")
+    kind = config["type"]
+    if kind not in allowed:
+        known = kind in HIGHWAY_OBSERVATIONS or kind == "MomentumGate"
+        reason = f" ({why})" if why and known else ""
+        raise ValueError(f"observation type {kind!r} is not one {env_name} can serve"
+                         f"{reason}; observation 'type' must be one of {names}")
+    if kind == "GrayscaleObservation":
+        shape = config.get("observation_shape")
+        if not (isinstance(shape, (list, tuple)) and len(shape) == 2 and all(
+                isinstance(s, int) and not isinstance(s, bool) and s >= 1 for s in shape)):
+            raise ValueError("observation 'observation_shape' of GrayscaleObservation must be "
+                             f"two integers >= 1, [width, height] in pixels (got {shape!r})")
+        stack = config.get("stack_size")
+        if isinstance(stack, bool) or not isinstance(stack, int) or stack < 1:
+            raise ValueError("observation 'stack_size' of GrayscaleObservation must be an "
+                             f"integer >= 1, the frames stacked (got {stack!r})")
+        weights = config.get("weights")
+        if not (isinstance(weights, (list, tuple)) and len(weights) == 3 and all(
+                isinstance(w, (int, float)) and not isinstance(w, bool) and np.isfinite(w)
+                for w in weights)):
+            raise ValueError("observation 'weights' of GrayscaleObservation must be three "
+                             f"numbers, the weights of red, green, blue (got {weights!r})")
+    return kind
+
+
 def make_observation(env, config: dict) -> ObservationType:
+    config = observation_config(config)
     if config["type"] == "MomentumGate":
         return GateObservation(env, **config)
     return observation_factory(env, config)

@@ -21,6 +21,11 @@ from momentum_highway._validation import (
 from momentum_highway.envs.momentum_env import MomentumEnv
 from momentum_highway.envs.momentum_road import MomentumRoad
 from momentum_highway.envs.networks import highway
+from momentum_highway.envs.observation import (
+    HIGHWAY_OBSERVATIONS,
+    check_observation_config,
+    env_name,
+)
 from momentum_highway.envs.rendering import draw_text_box, speed_lines
 from momentum_highway.envs.vehicle import MomentumVehicle, attach_kind
 from momentum_highway.memory import check_memory, memory_limit
@@ -90,6 +95,20 @@ class OvertakeEnv(MomentumEnv):
             "centering_position": [0.5, 0.72],
         })
         return config
+
+    def define_spaces(self) -> None:
+        # At construction and at every reset, before anything observes: every highway-env
+        # observation type observes the follower; TimeToCollision needs the speed grid of
+        # highway-env's action-driven vehicle ("agent": True). MomentumGate is the gate envs'.
+        allowed = tuple(t for t in HIGHWAY_OBSERVATIONS
+                        if self.config["agent"] is True or t != "TimeToCollision")
+        obs = self.config["observation"]
+        gate = isinstance(obs, dict) and obs.get("type") == "MomentumGate"
+        check_observation_config(
+            obs, allowed, env_name(self),
+            "the gate state is the gate envs'" if gate
+            else "it needs the speed grid of the agent's vehicle: set \"agent\": true")
+        super().define_spaces()
 
     def _resolve(self) -> None:
         super()._resolve()

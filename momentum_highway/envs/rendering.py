@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+import warnings
 from typing import Protocol, runtime_checkable
 
 
@@ -57,9 +58,60 @@ class OffscreenViewer(EnvViewer):
 
     def __init__(self, env, config: dict | None = None) -> None:
         ensure_headless()  # before EnvViewer.__init__, which calls pygame.display.init()
+        offscreen = (config or env.config)["offscreen_rendering"]
+        open_display(offscreen)
         super().__init__(env, config)
         if self.offscreen:
             self.enabled = True
+
+
+class DisplayUnavailable(RuntimeError):
+    """SDL cannot open a display with the driver asked for, and a window was wanted."""
+
+
+#: Drivers tried, in order, when the one asked for cannot open and only surfaces are drawn.
+_FALLBACK_DRIVERS = ("offscreen", "dummy")
+
+
+def open_display(offscreen: bool = True) -> str:
+    """Initialise pygame's display; return the SDL driver in use.
+
+    An off-screen viewer draws on surfaces only, so when the driver asked for cannot open
+    (``SDL_VIDEODRIVER=x11`` with no display, a driver SDL lacks) it falls back to SDL's
+    ``offscreen`` (else ``dummy``) driver with one warning line; the user's variable is
+    left as it was. A window (``render_mode="human"``) needs the driver: refused with
+    :class:`DisplayUnavailable` in one line.
+    """
+    if pygame.display.get_init():
+        return pygame.display.get_driver()
+    asked = os.environ.get("SDL_VIDEODRIVER")
+    try:
+        pygame.display.init()
+        return pygame.display.get_driver()
+    except pygame.error as exc:
+        reason = str(exc) or "no display"
+    if not offscreen:
+        raise DisplayUnavailable(
+            f"SDL_VIDEODRIVER={asked or '(unset)'} cannot open a display ({reason}); "
+            "render_mode='human' needs one: set DISPLAY, or use render_mode='rgb_array'")
+    for driver in _FALLBACK_DRIVERS:
+        os.environ["SDL_VIDEODRIVER"] = driver
+        try:
+            pygame.display.init()
+        except pygame.error:
+            continue
+        else:
+            warnings.warn(f"SDL_VIDEODRIVER={asked or '(unset)'} cannot open ({reason}); "
+                          f"drawing off-screen with the {driver} driver instead",
+                          stacklevel=3)
+            return driver
+        finally:
+            if asked is None:
+                os.environ.pop("SDL_VIDEODRIVER", None)
+            else:
+                os.environ["SDL_VIDEODRIVER"] = asked
+    raise DisplayUnavailable(f"SDL_VIDEODRIVER={asked or '(unset)'} cannot open ({reason}), "
+                             "nor can SDL's offscreen or dummy driver: no frame can be drawn")
 
 
 @runtime_checkable

@@ -153,6 +153,32 @@ def _worker_package_version() -> str | None:
     return getattr(momentum_highway, "__version__", None)
 
 
+def check_scheduler_address(address: str) -> None:
+    """Refuse, in one line naming ``--scheduler``, an address no scheduler can have.
+
+    Parsed as ``distributed`` parses it, before a ``Client`` is made: a client that fails on
+    a malformed address ("notaurl": no port) is left half-built, and its ``__del__`` then
+    waits 20 s and prints a traceback after the command's own message.
+    """
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    example = "give one such as tcp://host:8786"
+    try:
+        scheme, location = parse_address(address)
+        if scheme not in ("tcp", "tls", "ws", "wss"):
+            return  # inproc://, ucx://, ...: distributed's own checks apply
+        host, port = parse_host_port(location)
+    except (ValueError, TypeError) as exc:
+        why = "the port must be a number" if "invalid literal" in str(exc) else str(exc)
+        raise ValueError(f"--scheduler {address}: not a scheduler address ({why}); "
+                         f"{example}") from None
+    if not host:
+        raise ValueError(f"--scheduler {address}: not a scheduler address (no host); {example}")
+    if not 1 <= int(port) <= 65535:
+        raise ValueError(f"--scheduler {address}: the port must be in [1, 65535] (got {port}); "
+                         f"{example}")
+
+
 def connect_scheduler(address: str, timeout: float | None = None,
                       one_run_per_process: bool = False) -> Any:
     """A ``distributed.Client`` connected to the scheduler at ``address``, checked for use.
@@ -171,6 +197,7 @@ def connect_scheduler(address: str, timeout: float | None = None,
     import momentum_highway
 
     address = address.strip()
+    check_scheduler_address(address)
     timeout = SCHEDULER_TIMEOUT_S if timeout is None else float(timeout)
     try:
         client = distributed.Client(address, timeout=timeout, set_as_default=False)

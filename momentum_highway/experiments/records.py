@@ -21,7 +21,13 @@ from typing import Any
 
 import numpy as np
 
-from momentum_highway.experiments.runfiles import read_record, read_series, run_files
+from momentum_highway.experiments.runfiles import (
+    DamagedRunError,
+    read_record,
+    read_series,
+    record_damage,
+    run_files,
+)
 from momentum_highway.experiments.tasks import RunResult, RunTask, Scalar
 from momentum_highway.resultio import (
     ResultWriteError,
@@ -147,6 +153,11 @@ def _store(task: RunTask, result: Any, root: Path, wall: float, durable: bool = 
         "error": None,
     }
     record = to_jsonable(record)
+    problem = record_damage(record)  # what a reader would refuse is not written as a result
+    if problem is not None:
+        _unlink(npz_path)
+        return _write_error(task, root, _error_info(ValueError(
+            f"the run returned {problem}")), wall)
     write_json_atomic(record, json_path, durable=durable)  # last: marks the run complete
     return record
 
@@ -194,8 +205,9 @@ def load_records(out_dir: str | os.PathLike[str]) -> list[dict[str, Any]]:
     """Every run record stored under ``out_dir/runs``, sorted by (scenario, run).
 
     Lets reports and figures be rebuilt from a result folder without rerunning anything. A
-    file that is not a readable run record is left out with one warning line naming it
-    (rerunning the command that wrote the folder redoes that run).
+    file that is not a readable run record, or whose numbers cannot be trusted (non-finite,
+    out of range, negative times or counts: ``runfiles.record_damage``), is left out with one
+    warning line naming it (rerunning the command that wrote the folder redoes that run).
     """
     runs_dir = Path(out_dir) / "runs"
     records = []
@@ -204,6 +216,10 @@ def load_records(out_dir: str | os.PathLike[str]) -> list[dict[str, Any]]:
         if record is None or not isinstance(record.get("scenario"), str) \
                 or isinstance(record.get("run"), bool) or not isinstance(record.get("run"), int):
             print(f"warning: {path}: not a readable run record; left out", file=sys.stderr)
+            continue
+        problem = record_damage(record)
+        if problem is not None:
+            print(f"warning: {path}: damaged ({problem}); left out", file=sys.stderr)
             continue
         records.append(record)
     records.sort(key=lambda r: (r["scenario"], r["run"]))
@@ -247,9 +263,14 @@ class ExperimentResult:
         Raises KeyError if the run has no successful record in this folder, and
         :class:`DamagedRunError` if its ``.npz`` is damaged.
         """
-        record = read_record(run_files(self.out_dir, scenario, run)[0])
+        path = run_files(self.out_dir, scenario, run)[0]
+        record = read_record(path)
         if record is None or record.get("status") != "ok":
             raise KeyError(f"no successful run {run} of scenario {scenario!r} in {self.out_dir}")
+        problem = record_damage(record)
+        if problem is not None:
+            raise DamagedRunError(f"{path}: damaged ({problem}); rerun the command that wrote "
+                                  f"{self.out_dir} to do that run again")
         return read_series(self.out_dir, record)
 
     def write_csv(self, path: str | os.PathLike[str] | None = None) -> Path:

@@ -12,12 +12,21 @@ Why size + CRC32 and not opening the zip: a stat catches truncation without read
 CRC reads each byte once at memory speed without inflating anything, so checking the 3600
 runs of the paper's size takes seconds; a record written before the digest existed is checked
 the slow way (every zip member inflated and its CRC checked).
+
+A record is checked like any input (:func:`value_problem`): its numbers must be finite and
+within :data:`MAX_MAGNITUDE`, those that cannot be negative by their name (times ``*_s``,
+risks ``risk_*``, counts, distances ``*_m``, masses ``*_kg``, shares) must not be, and a
+number-named scalar (a unit suffix, a risk, a count) must be a number. A record edited to hold
+``NaN``, ``1e308``, ``"abc"`` or a negative time is damaged: redone on resume, with the file
+named, and never summarised.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
+import re
 import zipfile
 import zlib
 from collections.abc import Iterable, Mapping
@@ -30,8 +39,20 @@ import numpy as np
 from momentum_highway.experiments.tasks import RunTask, check_scenario_name
 from momentum_highway.resultio import FileDigest, file_damage, npz_damage, to_jsonable
 
-__all__ = ["DamagedRunError", "RunCheck", "check_run", "check_scenario_name", "read_record",
-           "read_series", "run_files"]
+__all__ = ["MAX_MAGNITUDE", "DamagedRunError", "RunCheck", "check_run", "check_scenario_name",
+           "read_record", "read_series", "record_damage", "run_files", "value_problem"]
+
+#: The largest magnitude a run's number may have: far beyond any time, distance, risk or
+#: count of a run, far below where arithmetic on it overflows or prints 300 digits.
+MAX_MAGNITUDE = 1e12
+
+# By name, the scalars that are numbers (a unit suffix, a risk, a count) and those of them
+# that cannot be negative. Names outside both may hold text, booleans or None.
+_UNITS = r"(_s|_kmh|_mps|_m|_kg|_veh_per_min|_per_hour|_kg_mps)$"
+_NONNEGATIVE_NAMES = re.compile(
+    r"(_s$|_m$|_kg$|^risk_|^n_|^time_|^tet_|^conflicts|^crashes|^requested_|^admitted_|"
+    r"^composition_|_share|^steps$|collisions$|interventions$|^entry_queue|^minutes_)")
+_NUMBER_NAMES = re.compile(rf"({_UNITS}|{_NONNEGATIVE_NAMES.pattern})")
 
 
 class DamagedRunError(ValueError):
@@ -89,6 +110,42 @@ def _damaged(path: Path, reason: str) -> RunCheck:
     return RunCheck("damaged", path=path, reason=reason)
 
 
+def value_problem(key: str, value: Any) -> str | None:
+    """What is wrong with the scalar ``key`` = ``value`` of a run record; None if nothing."""
+    if value is None or isinstance(value, str) and not _NUMBER_NAMES.search(key):
+        return None
+    if isinstance(value, bool):  # a flag, or a count of 0 or 1
+        return None
+    if not isinstance(value, (int, float)):
+        return f"{key} = {value!r} is not a number"
+    if not math.isfinite(value):
+        return f"{key} = {value!r} is not a finite number"
+    if abs(value) > MAX_MAGNITUDE:
+        return f"{key} = {value:.3g} is out of range (|value| <= {MAX_MAGNITUDE:g})"
+    if value < 0 and _NONNEGATIVE_NAMES.search(key):
+        return f"{key} = {value:g} is negative"
+    return None
+
+
+def record_damage(record: Mapping[str, Any]) -> str | None:
+    """What makes the numbers of a run record untrustworthy (its wall time, seed, run index
+    and scalars, see :func:`value_problem`); None if nothing."""
+    for key in ("run", "seed"):
+        value = record.get(key)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            return f"{key} = {value!r} is not an integer >= 0"
+    problem = value_problem("wall_time_s", record.get("wall_time_s"))
+    if problem is not None:
+        return problem
+    scalars = record.get("scalars")
+    if isinstance(scalars, Mapping):
+        for key, value in scalars.items():
+            problem = value_problem(str(key), value)
+            if problem is not None:
+                return problem
+    return None
+
+
 def _record_problem(record: Mapping[str, Any], scenario: str, run: int) -> str | None:
     """What makes ``record`` not a finished run's record of (scenario, run); None if nothing."""
     if record.get("scenario") != scenario or record.get("run") != run:
@@ -103,7 +160,7 @@ def _record_problem(record: Mapping[str, Any], scenario: str, run: int) -> str |
             return "incomplete record (no scalars or series list)"
         if series and "npz" in record and FileDigest.from_json(record["npz"]) is None:
             return f"bad .npz digest {record['npz']!r}"
-    return None
+    return record_damage(record)
 
 
 def check_run(task: RunTask, out_dir: str | os.PathLike[str]) -> RunCheck:

@@ -200,11 +200,8 @@ def sweep_points(study: str, params: Mapping[str, Sequence[Any]], scenarios: Seq
                 for name in scenarios:
                     resolve_gate_setup(study, name, si, duration, warmup)
             except ValueError as exc:
-                target = USER_OVERRIDES[key][0]
-                # Name the value as written; the range below is in preset (SI) terms.
-                si_note = (f" (preset term {target} = {si[target]:.4g} in SI units)"
-                           if target != key and isinstance(si.get(target), float) else "")
-                raise ValueError(f"--param {key}={_fmt(value)}{si_note}: {exc}") from None
+                # Name the value as written; a speed's range is said in km/h too.
+                raise ValueError(f"--param {key}={_fmt(value)}: {exc}") from None
     points = []
     for combo in itertools.product(*params.values()):
         values = dict(zip(params, combo, strict=True))

@@ -173,14 +173,19 @@ def make_env(options: EnvOptions, *, idm_ego: bool = False,
              render_mode: str | None = None) -> gym.Env:
     """The task of ``options`` with its wrappers: IDM ego (innermost), kinds, gate, speed
     control, then the shield outermost (it sees the agent's actions first)."""
+    from momentum_highway.envs.observation import observation_config
+
     config = dict(options.config)
+    if "observation" in config:  # JSON lists where highway-env expects tuples
+        config["observation"] = observation_config(config["observation"])
+    # Only when asked: some tasks (lane-keeping-v0) take no render_mode argument.
+    render = {} if render_mode is None else {"render_mode": render_mode}
     if is_momentum_env(options.env_id):
         # Our envs: the agent drives the tracked vehicle; without it (idm) their own
         # IDM/MOBIL MomentumVehicle does.
         config.setdefault("agent", not idm_ego)
-        return gym.make(options.env_id, config=config, render_mode=render_mode)
-    env = gym.make(options.env_id, render_mode=render_mode,
-                   **({"config": config} if config else {}))
+        return gym.make(options.env_id, config=config, **render)
+    env = gym.make(options.env_id, **render, **({"config": config} if config else {}))
     if idm_ego:
         env = IDMEgo(env)
     env = MassAssignment(env, fleet=FLEETS[options.fleet], ego_kind=options.ego_kind)

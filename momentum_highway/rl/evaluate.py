@@ -49,11 +49,13 @@ from momentum_highway import catalogue
 from momentum_highway.experiments.runner import (
     RunResult,
     RunTask,
+    derive_seed,
     load_records,
     make_tasks,
     run_experiment,
     write_json_atomic,
     write_manifest,
+    write_runs_csv,
 )
 from momentum_highway.rl.envs import EnvOptions, is_momentum_env, make_env
 from momentum_highway.rl.policies import PolicySpec, load_policy
@@ -66,9 +68,9 @@ from momentum_highway.statistics import (
     wilson_interval,
 )
 
-__all__ = ["EPISODE_SCENARIO", "FIGURE_PANELS", "POISSON_ZERO_UPPER_975", "STUDY", "evaluate",
-           "load_baseline", "paired_differences", "plot_arms", "run_episode",
-           "summarise_episodes"]
+__all__ = ["EPISODE_SCENARIO", "FIGURE_PANELS", "POISSON_ZERO_UPPER_975", "STUDY",
+           "EpisodeFailed", "check_evaluation", "evaluate", "load_baseline",
+           "paired_differences", "plot_arms", "run_episode", "summarise_episodes"]
 
 STUDY = "evaluate"
 #: The one scenario name of the episode tasks: the seeds of episode k depend on it.
@@ -389,38 +391,101 @@ def plot_arms(summaries: Mapping[str, Mapping[str, Any]], path: str | Path,
     return path
 
 
+class EpisodeFailed(RuntimeError):
+    """An episode failed after the checks passed: which, under which policy, and why."""
+
+
+def _failure_line(record: Mapping[str, Any], label: str, out: Path) -> str:
+    error = record.get("error") or {}
+    reason = " ".join(str(error.get("message") or "").split()) or "(no message)"
+    kind = error.get("type")
+    if kind and kind not in ("ValueError", "ActionError") and not reason.startswith(kind):
+        reason = f"{kind}: {reason}"
+    return (f"episode {record.get('run')} (seed {record.get('seed')}) of --policy {label} "
+            f"failed: {reason}")
+
+
+def check_evaluation(options: EnvOptions, policy: PolicySpec, *, episodes: int, seed: int,
+                     jobs: int | None = 1, paired_with: str | Path | None = None):
+    """Everything :func:`evaluate` can check before its first episode (one-line ValueErrors
+    naming the flag or key): the numbers, the memory of the episodes, the task and its
+    config, the baseline, the model, and one real start of episode 0 with the policy's first
+    action (:mod:`momentum_highway.rl.checks`). Returns the baseline (or None)."""
+    from momentum_highway.rl import checks, preflight
+
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"--episodes must be an integer >= 1 (got {episodes!r})")
+    checks.check_seed("--seed", seed)
+    if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
+        raise ValueError(f"--jobs must be an integer >= 1 (got {jobs!r})")
+    checks.check_episode_memory(episodes)
+    checks.check_task(options.env_id, policy.kind)
+    checks.check_config(options.env_id, options.config)
+    baseline = None if paired_with is None else load_baseline(paired_with, options.env_id, seed)
+    preflight.probe(options, policy, derive_seed(seed, EPISODE_SCENARIO, 0))
+    return baseline
+
+
 def evaluate(out: str | Path, options: EnvOptions, policy: PolicySpec, *, episodes: int = 20,
              seed: int = 0, jobs: int | None = 1, progress: bool = True,
-             paired_with: str | Path | None = None) -> dict[str, Any]:
+             paired_with: str | Path | None = None, keep_going: bool = False
+             ) -> dict[str, Any]:
     """Evaluate ``policy`` for ``episodes`` seeded episodes; write ``summary.json``,
     ``runs.csv``, ``manifest.json`` and ``evaluation.png`` into ``out``; return the summary.
 
-    Episodes already in ``out`` with the same seed, env and policy are kept (resume).
+    Everything that can be checked is checked first (:func:`check_evaluation`). Episodes already in ``out`` with the same seed, env and policy are kept
+    (resume). An episode that fails stops the evaluation with :class:`EpisodeFailed` (the
+    episode, the policy, the reason; the episodes finished stay for a rerun) and nothing is
+    summarised; with ``keep_going`` the other episodes run and the summary counts the failed
+    ones (``n_failed``, ``failed_episodes``, ``failures``: reason -> count).
     ``paired_with``: the folder of another evaluation on the same env with the same seed;
     ``summary["paired_with"]`` then holds the per-episode differences this - that
     (:func:`paired_differences`).
     """
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise ValueError(f"--episodes must be an integer >= 1 (got {episodes!r})")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ValueError(f"--seed must be an integer >= 0 (got {seed!r})")
-    baseline = None if paired_with is None else load_baseline(paired_with, options.env_id, seed)
+    baseline = check_evaluation(options, policy, episodes=episodes, seed=seed, jobs=jobs,
+                                paired_with=paired_with)
+    from tqdm.auto import tqdm
+
     out = Path(out)
     t0 = time.perf_counter()
     config = {"env": options.to_json(), "policy": policy.to_json()}
-    tasks = make_tasks(STUDY, {EPISODE_SCENARIO: config}, episodes, seed, engine="highway")
-    result = run_experiment(tasks, run_episode, out, jobs=jobs, progress=progress,
-                            desc=f"evaluate {policy.label}")
-    result.write_csv(out / "runs.csv")
-    ok = result.ok_records()
+    # Episodes in chunks, their tasks made as they come: the first starts at once whatever
+    # --episodes, and a failure stops the evaluation within a chunk.
+    width = 1 if (jobs or 1) == 1 else 2 * int(jobs)
+    tasks: list[RunTask] = []
+    records: list[dict[str, Any]] = []
+    failed: list[dict[str, Any]] = []
+    with tqdm(total=episodes, desc=f"evaluate {policy.label}", unit="episode",
+              disable=not progress) as bar:
+        for start in range(0, episodes, width):
+            chunk = make_tasks(STUDY, {EPISODE_SCENARIO: config},
+                               range(start, min(start + width, episodes)), seed,
+                               engine="highway")
+            result = run_experiment(chunk, run_episode, out, jobs=min(jobs or 1, len(chunk)),
+                                    progress=False)
+            tasks.extend(chunk)
+            records.extend(result.records)
+            bar.update(len(chunk))
+            failed.extend(r for r in result.records if r.get("status") != "ok")
+            if failed and not keep_going:
+                raise EpisodeFailed(
+                    f"{_failure_line(failed[0], policy.label, out)}; the episodes finished "
+                    f"stay in {out} (rerun the same command to retry, or add --keep-going to "
+                    "summarise the others)")
+    write_runs_csv(records, out / "runs.csv")
+    ok = [r for r in records if r.get("status") == "ok"]
+    reasons: dict[str, int] = {}
+    for r in failed:
+        line = _failure_line(r, policy.label, out).split(" failed: ", 1)[-1]
+        reasons[line] = reasons.get(line, 0) + 1
     summary = {
         "env": options.env_id,
         "policy": policy.label,
         "options": options.to_json(),
         "root_seed": seed,
-        "n_failed": result.n_failed,
-        "failures": [r.get("error", {}).get("message") for r in result.records
-                     if r.get("status") != "ok"][:5],
+        "n_failed": len(failed),
+        "failed_episodes": [r.get("run") for r in failed],
+        "failures": reasons,
         **summarise_episodes(ok),
     }
     if baseline is not None:

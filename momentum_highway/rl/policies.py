@@ -23,8 +23,10 @@ from pathlib import Path
 from typing import Any
 
 from momentum_highway.resultio import FileDigest
+from momentum_highway.rl.checks import checked_policy
 
-__all__ = ["POLICY_FORMS", "SB3_ALGOS", "PolicySpec", "load_policy", "parse_policy"]
+__all__ = ["POLICY_FORMS", "SB3_ALGOS", "PolicySpec", "load_policy", "parse_policy", "raw_policy",
+           "sb3_class"]
 
 #: Stable-Baselines3 algorithms a ``sb3:`` spec may name (lower case).
 SB3_ALGOS: tuple[str, ...] = ("a2c", "dqn", "ppo", "sac", "td3", "ddpg")
@@ -94,10 +96,42 @@ def parse_policy(text: str) -> PolicySpec:
         raise ValueError(f"--policy {text!r}: module {module!r} has no {attr!r}") from None
     if not callable(target):
         raise ValueError(f"--policy {text!r}: {module}.{attr} is not callable")
+    _check_policy_callable(text, target)
     return PolicySpec("callable", target=text)
 
 
-def _sb3_class(algo: str):
+def _check_policy_callable(text: str, target: Any) -> None:
+    """Refuse, before calling it, what cannot be a policy: a standard-library or built-in
+    function (``os:system`` would run the observation as a command), a class, or a function
+    that cannot take one observation argument."""
+    import inspect
+    import sys
+
+    where = str(getattr(target, "__module__", None) or "").split(".")[0]
+    if where in sys.stdlib_module_names or where == "builtins":
+        raise ValueError(f"--policy {text!r}: {getattr(target, '__qualname__', text)} is a "
+                         f"function of the standard library ({where}), not a policy; give a "
+                         "function of yours from observation to action")
+    if inspect.isclass(target):
+        raise ValueError(f"--policy {text!r} is a class; give a function from observation to "
+                         "action (or an instance's method)")
+    try:
+        signature = inspect.signature(target)
+    except (TypeError, ValueError):  # no signature to look at: the first step tells
+        return
+    try:
+        signature.bind(None)
+    except TypeError:
+        raise ValueError(f"--policy {text!r}: {attr_name(target)}{signature} cannot be called "
+                         "with one observation; a policy is f(observation) -> action") from None
+
+
+def attr_name(target: Any) -> str:
+    return str(getattr(target, "__qualname__", getattr(target, "__name__", target)))
+
+
+def sb3_class(algo: str):
+    """The Stable-Baselines3 class of ``algo`` (``ppo`` -> ``PPO``)."""
     try:
         import stable_baselines3
     except ImportError:
@@ -110,15 +144,24 @@ def load_policy(spec: PolicySpec, env) -> Callable[[Any], Any]:
     """``policy(observation) -> action`` for ``env`` (the one the episode runs in).
 
     ``random`` samples ``env.action_space`` (seed it at each reset); ``idm`` returns the
-    space's sample too, which the IDM ego ignores.
+    space's sample too, which the IDM ego ignores. The actions of a model or a function are
+    checked against the action space at every step
+    (:func:`momentum_highway.rl.checks.checked_policy`): an action that is not one is an
+    error naming the policy and the step, never turned into another action.
     """
+    policy = raw_policy(spec, env)
+    return policy if spec.kind in ("idm", "random") else checked_policy(policy, env, spec.label)
+
+
+def raw_policy(spec: PolicySpec, env) -> Callable[[Any], Any]:
+    """The policy of ``spec`` as it acts, its actions not yet checked."""
     if spec.kind in ("idm", "random"):
         return lambda _obs: env.action_space.sample()
     if spec.kind == "sb3":
         import torch
 
         torch.set_num_threads(1)
-        model = _sb3_class(spec.algo).load(spec.path, device="cpu")
+        model = sb3_class(spec.algo).load(spec.path, device="cpu")
 
         def act(obs):
             action, _state = model.predict(obs, deterministic=True)

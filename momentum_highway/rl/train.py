@@ -6,18 +6,29 @@ The folder ``OUT``:
 * ``train.json``: what is being trained (algorithm, env options, timesteps, seed, number of
   envs, hyperparameters); a rerun into the same folder must ask for the same, else it is
   refused;
-* ``checkpoints/model_<steps>.zip`` (+ ``replay_<steps>.pkl`` for DQN, the replay buffer)
-  every ``checkpoint_every`` steps, then ``checkpoint.json`` naming the latest; each file is
+* ``checkpoints/model_<steps>.zip``, ``state_<steps>.pkl`` (+ ``replay_<steps>.pkl`` for
+  DQN, the replay buffer): a checkpoint at the first rollout boundary at or after every
+  ``checkpoint_every`` steps (deterministic step counts: one step per env for DQN, a whole
+  rollout for PPO), and at the end; then ``checkpoint.json`` naming the latest. Each file is
   written atomically and ``checkpoint.json`` last, so a kill at any moment leaves the previous
-  checkpoint whole. A rerun loads the latest checkpoint and trains the remaining steps
-  (``reset_num_timesteps=False``: the exploration schedule goes on where it was). The envs
-  restart from fresh episodes, so a resumed training is not bit-identical to an uninterrupted
-  one; an uninterrupted one is identical for the same seed, whatever ``--jobs``;
+  checkpoint whole. The state file holds what the model file does not: every env as it is
+  (mid-episode, with its generators), the last observation, and the generators of Python,
+  numpy, torch and the model's action space. A rerun loads the latest checkpoint, restores
+  all of it and trains the remaining steps (``reset_num_timesteps=False``: the schedules go
+  on where they were), so a resumed training gives the same model as an uninterrupted one
+  with the same seed (tested with a SIGKILL, ``tests/test_rl_train.py``);
 * ``model.zip``: the final model; ``evaluation/``: ``evaluate`` on it (seeded by
   ``eval_seed``, the same traffic for every model evaluated with that seed).
 
-Vectorised envs: ``n_envs`` copies, ``DummyVecEnv`` with ``jobs`` = 1 (in this process),
-``SubprocVecEnv`` (one process per env) with ``jobs`` > 1; env k is seeded ``seed + k``.
+Vectorised envs: ``n_envs`` copies (at most :data:`~momentum_highway.rl.checks.MAX_N_ENVS`),
+``DummyVecEnv`` with ``jobs`` = 1 (in this process), ``SubprocVecEnv`` (one process per env)
+with ``jobs`` > 1; env k is seeded ``seed + k``.
+
+Everything is checked before ``train.json`` is written (:func:`check_training`): the numbers
+and their ranges (``--seed`` in [0, 2**32 - 1], numpy's), the task, its config and one real
+start of it, the algorithm against its action and observation spaces, and the model built; a
+refusal leaves nothing in ``OUT``. A folder holding only a ``train.json`` (no checkpoint, no
+model) is taken as new.
 """
 
 from __future__ import annotations
@@ -29,6 +40,8 @@ import sys
 import time
 from pathlib import Path
 from typing import Any
+
+import gymnasium as gym
 
 from momentum_highway.resultio import atomic_write, write_json_atomic
 from momentum_highway.rl.envs import EnvOptions, make_env
@@ -64,8 +77,26 @@ def _sb3():
     return stable_baselines3, torch
 
 
+class Snapshot(gym.Wrapper):
+    """The outermost wrapper of a training env: ``snapshot()`` pickles the env below it as it
+    is (scene, vehicles, generators, Monitor), ``restore(blob)`` puts such a copy in its
+    place; called through ``VecEnv.env_method``, so it works in SubprocVecEnv workers too."""
+
+    def snapshot(self) -> bytes:
+        import cloudpickle
+
+        return cloudpickle.dumps(self.env)
+
+    def restore(self, blob: bytes) -> None:
+        import pickle
+
+        self.env = pickle.loads(blob)
+
+
 def _callbacks(out: Path, every: int, total: int, progress: bool, start: int):
-    """A tqdm bar over timesteps and the atomic checkpoints."""
+    """A tqdm bar over timesteps, and the checkpoints: at the first rollout boundary at or
+    after each multiple of ``every`` (where nothing of a step is half done: its transition is
+    stored, its gradient steps taken), and at the end of the training."""
     from stable_baselines3.common.callbacks import BaseCallback
     from tqdm.auto import tqdm
 
@@ -79,26 +110,77 @@ def _callbacks(out: Path, every: int, total: int, progress: bool, start: int):
             self.bar = tqdm(total=total, initial=self.model.num_timesteps, unit="step",
                             desc="train", disable=not progress)
 
-        def _on_step(self) -> bool:
+        def _on_rollout_start(self) -> None:
             n = self.model.num_timesteps
-            self.bar.update(n - self.bar.n)
             if n >= self.next:
                 save_checkpoint(self.model, out, n)
                 self.next = (n // every + 1) * every
+
+        def _on_step(self) -> bool:
+            self.bar.update(self.model.num_timesteps - self.bar.n)
             return True
 
         def _on_training_end(self) -> None:
             self.bar.close()
+            n = self.model.num_timesteps
+            latest = _read_checkpoint(out)
+            if latest is None or latest["steps"] != n:
+                save_checkpoint(self.model, out, n)
 
     return Checkpoints()
 
 
+def _rng_state(model) -> dict[str, Any]:
+    """What the model file does not hold: the generators, the last observation, the envs."""
+    import random
+
+    import numpy as np
+    import torch
+
+    return {"python": random.getstate(), "numpy": np.random.get_state(),  # noqa: NPY002
+            "torch": torch.get_rng_state(),
+            "action_space": model.action_space.np_random.bit_generator.state,
+            "last_obs": model._last_obs, "last_episode_starts": model._last_episode_starts,
+            "last_original_obs": model._last_original_obs,
+            "ep_info_buffer": model.ep_info_buffer, "ep_success_buffer": model.ep_success_buffer,
+            "episode_num": model._episode_num,
+            "envs": model.get_env().env_method("snapshot")}
+
+
+def _restore_state(model, state: dict[str, Any]) -> None:
+    import random
+
+    import numpy as np
+    import torch
+
+    vec_env = model.get_env()
+    for k, blob in enumerate(state["envs"]):
+        vec_env.env_method("restore", blob, indices=[k])
+    random.setstate(state["python"])
+    np.random.set_state(state["numpy"])  # noqa: NPY002 (SB3 draws from it)
+    torch.set_rng_state(state["torch"])
+    model.action_space.np_random.bit_generator.state = state["action_space"]
+    model._last_obs = state["last_obs"]
+    model._last_episode_starts = state["last_episode_starts"]
+    model._last_original_obs = state["last_original_obs"]
+    model.ep_info_buffer = state["ep_info_buffer"]
+    model.ep_success_buffer = state["ep_success_buffer"]
+    model._episode_num = state["episode_num"]
+
+
 def save_checkpoint(model, out: Path, steps: int) -> None:
-    """``checkpoints/model_<steps>.zip`` (+ replay buffer), then ``checkpoint.json``."""
+    """``checkpoints/model_<steps>.zip``, ``state_<steps>.pkl`` (+ replay buffer), then
+    ``checkpoint.json``."""
+    import pickle
+
     folder = out / "checkpoints"
     model_name = f"model_{steps:09d}.zip"
+    state_name = f"state_{steps:09d}.pkl"
     atomic_write(folder / model_name, lambda fh: model.save(fh))
-    entry: dict[str, Any] = {"steps": int(steps), "model": model_name, "replay": None}
+    state = _rng_state(model)
+    atomic_write(folder / state_name, lambda fh: pickle.dump(state, fh))
+    entry: dict[str, Any] = {"steps": int(steps), "model": model_name, "state": state_name,
+                             "replay": None}
     if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
         replay_name = f"replay_{steps:09d}.pkl"
         atomic_write(folder / replay_name, lambda fh: model.save_replay_buffer(fh))
@@ -106,8 +188,8 @@ def save_checkpoint(model, out: Path, steps: int) -> None:
     previous = _read_checkpoint(out)
     write_json_atomic(entry, out / "checkpoint.json")
     if previous is not None:  # keep the folder to the latest checkpoint
-        for name in (previous["model"], previous.get("replay")):
-            if name and name not in (entry["model"], entry["replay"]):
+        for name in (previous["model"], previous.get("state"), previous.get("replay")):
+            if name and name not in (entry["model"], entry["state"], entry["replay"]):
                 (folder / name).unlink(missing_ok=True)
 
 
@@ -121,30 +203,122 @@ def _read_checkpoint(out: Path) -> dict[str, Any] | None:
     return entry
 
 
-def _make_training_env(options: EnvOptions):
-    from stable_baselines3.common.monitor import Monitor
+def _policy_name(observation_space) -> str:
+    from gymnasium import spaces
 
-    return Monitor(make_env(options))
+    return "MultiInputPolicy" if isinstance(observation_space, spaces.Dict) else "MlpPolicy"
+
+
+def _check_spaces(algo: str, options: EnvOptions) -> None:
+    """The algorithm takes the task's action and observation spaces (Stable-Baselines3's
+    own checks are assertions naming no flag)."""
+    from gymnasium import spaces
+
+    env = make_env(options)
+    try:
+        act, obs = env.action_space, env.observation_space
+    finally:
+        env.close()
+    where = f"--env {options.env_id}" + (" with this --config" if options.config else "")
+    if isinstance(obs, spaces.Tuple) or isinstance(act, spaces.Tuple):
+        raise ValueError(f"{where} is multi-agent (observations {obs}, actions {act}); "
+                         "Stable-Baselines3 trains one agent: controlled_vehicles 1, no "
+                         "MultiAgentObservation / MultiAgentAction")
+    if algo == "dqn" and not isinstance(act, spaces.Discrete):
+        raise ValueError(f"--algo dqn needs discrete actions, and {where} has {act}; use "
+                         "--algo ppo, or --config '{\"action\": {\"type\": "
+                         "\"DiscreteMetaAction\"}}'")
+    if algo == "ppo" and not isinstance(act, (spaces.Discrete, spaces.Box, spaces.MultiDiscrete,
+                                              spaces.MultiBinary)):
+        raise ValueError(f"--algo ppo cannot act in {act} ({where})")
+
+
+def check_training(options: EnvOptions, *, algo: str, timesteps: int, seed: int, n_envs: int,
+                   jobs: int, checkpoint_every: int | None, eval_episodes: int,
+                   eval_seed: int) -> int:
+    """Everything :func:`train` can check before it builds its envs (one-line ValueErrors
+    naming the flag or key and the range); returns the checkpoint interval."""
+    from momentum_highway.rl import checks, preflight
+    from momentum_highway.rl.policies import PolicySpec
+
+    if algo not in ALGOS:
+        raise ValueError(f"--algo must be one of {', '.join(ALGOS)} (got {algo!r})")
+    for name, value in (("--timesteps", timesteps), ("--jobs", jobs),
+                        ("--eval-episodes", eval_episodes)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be an integer >= 1 (got {value!r})")
+    checks.check_seed("--seed", seed, high=checks.SEED_MAX)
+    checks.check_seed("--eval-seed", eval_seed)
+    checks.check_n_envs(n_envs, jobs)
+    every = checkpoint_every or max(100, timesteps // 10)
+    if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+        raise ValueError(f"--checkpoint-every must be an integer >= 1 (got {checkpoint_every!r})")
+    checks.check_episode_memory(eval_episodes, "--eval-episodes")
+    checks.check_task(options.env_id)
+    checks.check_config(options.env_id, options.config)
+    preflight.probe(options, PolicySpec("random"), seed)
+    _check_spaces(algo, options)
+    return every
+
+
+def _fresh_folder(out: Path) -> bool:
+    """No checkpoint and no model: a train.json here is what a refused start left."""
+    if (out / "checkpoint.json").exists() or (out / "model.zip").exists():
+        return False
+    folder = out / "checkpoints"
+    return not (folder.is_dir() and any(folder.iterdir()))
+
+
+def _build(cls, options: EnvOptions, *, n_envs: int, jobs: int, seed: int,
+           params: dict[str, Any], out: Path, checkpoint: dict[str, Any] | None):
+    """The vectorised envs and the model (new, or the checkpoint's with all its state)."""
+    import pickle
+
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    vec_cls = SubprocVecEnv if jobs > 1 else DummyVecEnv
+    vec_env = make_vec_env(functools.partial(make_env, options), n_envs=n_envs, seed=seed,
+                           vec_env_cls=vec_cls, wrapper_class=Snapshot)
+    try:
+        if checkpoint is None:
+            try:
+                model = cls(_policy_name(vec_env.observation_space), vec_env, seed=seed,
+                            device="cpu", verbose=0, **params)
+            except Exception as exc:  # SB3's assertions name no flag
+                from momentum_highway.rl.checks import one_line
+
+                raise ValueError(f"--algo {cls.__name__.lower()} on --env {options.env_id}: "
+                                 f"the model cannot be built: {one_line(exc)}") from None
+            return vec_env, model
+        folder = out / "checkpoints"
+        model = cls.load(folder / checkpoint["model"], env=vec_env, device="cpu",
+                         force_reset=False)
+        if checkpoint.get("replay"):
+            model.load_replay_buffer(folder / checkpoint["replay"])
+        if checkpoint.get("state") and (folder / checkpoint["state"]).is_file():
+            with open(folder / checkpoint["state"], "rb") as fh:
+                _restore_state(model, pickle.load(fh))
+        else:  # a checkpoint of an earlier version: fresh episodes
+            model._last_obs = None
+        return vec_env, model
+    except BaseException:
+        vec_env.close()
+        raise
 
 
 def train(out: str | Path, options: EnvOptions, *, algo: str = "dqn", timesteps: int = 20_000,
           seed: int = 0, n_envs: int = 1, jobs: int = 1, checkpoint_every: int | None = None,
           eval_episodes: int = 20, eval_seed: int = 0, progress: bool = True,
-          hyperparameters: dict[str, Any] | None = None) -> dict[str, Any]:
+          hyperparameters: dict[str, Any] | None = None,
+          keep_going: bool = False) -> dict[str, Any]:
     """Train (or resume) ``algo`` on ``options``, save ``model.zip``, evaluate it; returns a
-    summary (also in ``OUT/train_summary.json``)."""
-    if algo not in ALGOS:
-        raise ValueError(f"--algo must be one of {', '.join(ALGOS)} (got {algo!r})")
-    for name, value in (("--timesteps", timesteps), ("--n-envs", n_envs), ("--jobs", jobs),
-                        ("--eval-episodes", eval_episodes)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ValueError(f"{name} must be an integer >= 1 (got {value!r})")
-    for name, value in (("--seed", seed), ("--eval-seed", eval_seed)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-            raise ValueError(f"{name} must be an integer >= 0 (got {value!r})")
-    every = checkpoint_every or max(100, timesteps // 10)
-    if isinstance(every, bool) or not isinstance(every, int) or every < 1:
-        raise ValueError(f"--checkpoint-every must be an integer >= 1 (got {checkpoint_every!r})")
+    summary (also in ``OUT/train_summary.json``). Everything is checked first
+    (:func:`check_training`); ``keep_going``: as :func:`~momentum_highway.rl.evaluate.evaluate`'s,
+    for the evaluation of the model."""
+    every = check_training(options, algo=algo, timesteps=timesteps, seed=seed, n_envs=n_envs,
+                           jobs=jobs, checkpoint_every=checkpoint_every,
+                           eval_episodes=eval_episodes, eval_seed=eval_seed)
     sb3, torch = _sb3()
     torch.set_num_threads(1)
     out = Path(out)
@@ -152,7 +326,7 @@ def train(out: str | Path, options: EnvOptions, *, algo: str = "dqn", timesteps:
     plan = {"algo": algo, "env": options.to_json(), "timesteps": timesteps, "seed": seed,
             "n_envs": n_envs, "hyperparameters": params}
     plan_path = out / "train.json"
-    if plan_path.is_file():
+    if plan_path.is_file() and not _fresh_folder(out):
         try:
             old = json.loads(plan_path.read_text(encoding="utf-8"))
         except ValueError:
@@ -160,8 +334,6 @@ def train(out: str | Path, options: EnvOptions, *, algo: str = "dqn", timesteps:
         if old != json.loads(json.dumps(plan)):
             raise ValueError(f"--out {out} holds a training with other settings (train.json); "
                              "use another folder, or the same settings to resume it")
-    else:
-        write_json_atomic(plan, plan_path)
 
     t0 = time.perf_counter()
     cls = getattr(sb3, algo.upper())
@@ -171,22 +343,14 @@ def train(out: str | Path, options: EnvOptions, *, algo: str = "dqn", timesteps:
     resumed_from = None
     trained_now = not final.is_file()
     if trained_now:
-        from stable_baselines3.common.env_util import make_vec_env
-        from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
-
-        vec_cls = SubprocVecEnv if jobs > 1 else DummyVecEnv
-        vec_env = make_vec_env(functools.partial(_make_training_env, options), n_envs=n_envs,
-                               seed=seed, vec_env_cls=vec_cls)
+        vec_env, model = _build(cls, options, n_envs=n_envs, jobs=jobs, seed=seed,
+                                params=params, out=out, checkpoint=checkpoint)
         try:
+            # Only now, with the model built: a refused start leaves nothing behind.
+            write_json_atomic(plan, plan_path)
             if checkpoint is not None:
                 resumed_from = done_steps
                 print(f"resuming from the checkpoint at {done_steps} steps", file=sys.stderr)
-                model = cls.load(out / "checkpoints" / checkpoint["model"], env=vec_env,
-                                 device="cpu")
-                if checkpoint.get("replay"):
-                    model.load_replay_buffer(out / "checkpoints" / checkpoint["replay"])
-            else:
-                model = cls("MlpPolicy", vec_env, seed=seed, device="cpu", verbose=0, **params)
             remaining = max(0, timesteps - model.num_timesteps)
             if remaining:
                 model.learn(total_timesteps=remaining, reset_num_timesteps=checkpoint is None,
@@ -209,7 +373,8 @@ def train(out: str | Path, options: EnvOptions, *, algo: str = "dqn", timesteps:
     eval_options = dataclasses.replace(options, risk_weight=0.0)
     evaluation = evaluate(out / "evaluation", eval_options,
                           PolicySpec("sb3", algo=algo, path=str(final.resolve())),
-                          episodes=eval_episodes, seed=eval_seed, jobs=1, progress=progress)
+                          episodes=eval_episodes, seed=eval_seed, jobs=1, progress=progress,
+                          keep_going=keep_going)
     summary = {"algo": algo, "env": options.env_id, "timesteps": timesteps,
                "trained_steps": done_steps, "seed": seed, "resumed_from": resumed_from,
                "train_wall_time_s": train_wall, "model": final.name,

@@ -65,7 +65,7 @@ import numpy as np
 
 from momentum_highway._validation import as_positive
 from momentum_highway.controllers.speed import MomentumSpeedController
-from momentum_highway.envs.momentum_env import MomentumEnv, vehicle_arrays
+from momentum_highway.envs.momentum_env import MomentumEnv, lane_positions, vehicle_arrays
 from momentum_highway.envs.wrappers.hooks import scene_hooks
 from momentum_highway.envs.wrappers.table import VehicleTable
 from momentum_highway.metrics import ExposureTracker, exposure
@@ -158,6 +158,10 @@ class MomentumLayer:
         self.gate_clock: ControlClock | None = None
         self._road_codes: dict = {}
         self._next_id = 0
+        self._agent_key: tuple = ()
+        self._agent_of: dict[int, int] = {}
+        self._episode = 0
+        self._snapshot: tuple[tuple[int, int], dict] | None = None
         hooks = scene_hooks(env)
         hooks.reset.append(self.begin_episode)
         hooks.scene.append(self.on_scene)
@@ -193,6 +197,7 @@ class MomentumLayer:
 
     def on_scene(self) -> None:
         self.time, self.frames, self._next_id = 0.0, 0, 0
+        self._episode += 1
         self._road_codes = {}
         ctrl = self.controller
         self.tracker = ExposureTracker(ctrl.dv_self_max, ctrl.dv_other_max)
@@ -289,7 +294,7 @@ class MomentumLayer:
         self.safety.update_vehicles(
             self.time, dt, [self._id(veh) for veh in rows],
             [self._road_code(veh) for veh in rows], [li[2] for li in lane_of],
-            [veh.lane.local_coordinates(veh.position)[0] for veh in rows],
+            lane_positions(rows),
             [veh.speed for veh in rows], [veh.mass for veh in rows],
             [getattr(veh, "LENGTH", 5.0) for veh in rows],
             target_lane=[t[2] if t[:2] == li[:2] else li[2]
@@ -298,8 +303,13 @@ class MomentumLayer:
     # --- vehicles -------------------------------------------------------------------------------
     def agent_index(self, vehicle) -> int | None:
         """``vehicle``'s index among the env's controlled vehicles; None for traffic."""
-        return next((i for i, ego in enumerate(self.env.controlled_vehicles) if vehicle is ego),
-                    None)
+        # Asked for every vehicle at every frame: a map rebuilt only when the agents change
+        # (the list holds the agents, so their ids cannot be reused while they are in it).
+        key = tuple(map(id, self.env.controlled_vehicles))
+        if key != self._agent_key:
+            self._agent_key = key
+            self._agent_of = {k: i for i, k in enumerate(key)}
+        return self._agent_of.get(id(vehicle))
 
     def _is_ego(self, vehicle) -> bool:
         return self.agent_index(vehicle) is not None
@@ -340,7 +350,18 @@ class MomentumLayer:
 
     # --- info -------------------------------------------------------------------------------
     def snapshot(self) -> dict:
-        """``info["momentum"]``: see the module docstring."""
+        """``info["momentum"]``: see the module docstring.
+
+        Each wrapper of the env asks for it after the same step; it is built once per frame
+        (its tables are read-only, so the wrappers may share them)."""
+        key = (self._episode, self.frames)
+        if self._snapshot is not None and self._snapshot[0] == key:
+            return dict(self._snapshot[1])
+        info = self._build_snapshot()
+        self._snapshot = (key, info)
+        return dict(info)
+
+    def _build_snapshot(self) -> dict:
         self.give_kinds()  # vehicles the env added outside its spawn hook, if any
         vehicles, x, road, v, m, _ = self.arrays()
         dv_self, dv_other = exposure(x, road, v, m, self.controller.radius)
