@@ -599,11 +599,12 @@ def _check_kmh(key: str, value: object, low: float, high: float, *, low_open: bo
     v = as_scalar(key, value)
     if (v > low if low_open else v >= low) and v <= high:
         return v
-    lo = "(" if low_open else "["
-    hi = "inf)" if high == float("inf") else f"{to_kmh(high):.4g}]"
-    limit = f", up to {what}" if what else ""
-    raise ValueError(f"{key}_kmh must be in {lo}{to_kmh(low):.4g}, {hi} km/h{limit} "
-                     f"(got {to_kmh(v):.4g} km/h)")
+    if high == float("inf"):
+        allowed = f"{'>' if low_open else '>='} {to_kmh(low):.4g} km/h"
+    else:
+        allowed = (f"in {'(' if low_open else '['}{to_kmh(low):.4g}, {to_kmh(high):.4g}] km/h"
+                   + (f", up to {what}" if what else ""))
+    raise ValueError(f"{key}_kmh must be {allowed} (got {to_kmh(v):.4g} km/h)")
 
 
 #: Overrides in the units people write (km/h, veh/min, m, shares): user key -> (key of

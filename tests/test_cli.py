@@ -77,7 +77,7 @@ def test_numeric_flags_name_the_flag_and_the_range(argv, said, tmp_path, capsys)
 @pytest.mark.parametrize(("param", "said"), [
     ("v_min_kmh=200", "v_min_kmh must be in [0, 100] km/h, up to the main road's speed limit "
                       "(got 200 km/h)"),
-    ("dv_self_max_kmh=-5", "dv_self_max_kmh must be in (0, inf) km/h (got -5 km/h)"),
+    ("dv_self_max_kmh=-5", "dv_self_max_kmh must be > 0 km/h (got -5 km/h)"),
 ])
 def test_param_ranges_are_said_in_the_users_unit(param, said, tmp_path, capsys):
     code = main(["access", "--engine", "gate", "--scenarios", "A", "--runs", "1", "--no-frame",

@@ -161,10 +161,13 @@ def test_cli_duration_shorter_than_the_warmup(tmp_path, capsys):
     assert not (tmp_path / "runs").exists()
 
 
-def test_cli_negative_seed(tmp_path, capsys):
-    err = _cli_value_error(["access", *QUICK, "--seed", "-1", "--out", str(tmp_path)], capsys)
-    assert "seed" in err
-    assert ">= 0" in err
+@pytest.mark.parametrize("command", ["access", "overtake"])
+def test_cli_negative_seed(command, tmp_path, capsys):
+    # Refused by argparse, naming the flag (not the internal root_seed), exit status 2.
+    args = QUICK if command == "access" else ["--no-video"]
+    err = _cli_usage_error([command, *args, "--seed", "-1", "--out", str(tmp_path)], capsys)
+    assert "argument --seed: must be an integer >= 0 (got -1)" in err
+    assert "root_seed" not in err
 
 
 @pytest.mark.parametrize("flag, value", [("--duration", "abc"), ("--duration", "inf"),
@@ -559,7 +562,6 @@ def test_env_known_keys_do_not_warn(recwarn):
     (["overtake", "--all", "--duration", "2", "--video", "x.gif"], ["--video", "--all"]),
     (["overtake", "--duration", "2", "--no-video", "--jobs", "2"], ["--jobs", "--all"]),
     (["overtake", "--all", "--videos", "--no-video", "--duration", "2"], ["--videos", "conflict"]),
-    (["overtake", "--duration", "2", "--no-video", "--seed", "-1"], ["seed", ">= 0"]),
     (["overtake", "--duration", "0.5", "--no-video"], ["duration", "control period"]),
     (["overtake", "--duration", "1e12", "--no-video"], ["duration", "GiB"]),
     (["overtake", "--duration", "2", "--no-video", "--trajectories", "--engine", "batch"],
