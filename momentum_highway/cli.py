@@ -409,7 +409,7 @@ def _add_env_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ego-mode", default=None, choices=list(EGO_MODES),
                    help="v* for the ego: advice (reported; default), cap (its speed capped at "
                         "v*; --shield implies it), none")
-    p.add_argument("--compliance", type=float, default=0.0,
+    p.add_argument("--compliance", type=_fraction, default=0.0,
                    help="share of the other vehicles that follow v*, in [0, 1] (default 0: "
                         "highway-env's traffic as it is, with masses)")
     p.add_argument("--speed-actuation", default="target", choices=list(SPEED_ACTUATIONS),
@@ -418,9 +418,9 @@ def _add_env_args(p: argparse.ArgumentParser) -> None:
                    help="the access gate where the task creates vehicles")
     p.add_argument("--shield", action="store_true",
                    help="the speed shield: the ego's actions cannot take it above v*")
-    p.add_argument("--shield-tolerance", type=float, default=0.5,
+    p.add_argument("--shield-tolerance", type=_nonnegative_float, default=0.5,
                    help="m/s above v* before the shield brakes (default 0.5)")
-    p.add_argument("--risk-weight", type=float, default=0.0,
+    p.add_argument("--risk-weight", type=_nonnegative_float, default=0.0,
                    help="reward minus W x the ego's risk of the step (m/s * s), W >= 0 "
                         "(default 0: the task's reward)")
 
@@ -464,6 +464,25 @@ def _positive_float(text: str) -> float:
     if not value > 0 or value == float("inf"):
         raise argparse.ArgumentTypeError(f"must be a finite number > 0 (got {text})")
     return value
+
+
+def _float_in(text: str, low: float, high: float) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not low <= value <= high:  # NaN fails too
+        top = "inf)" if high == float("inf") else f"{high:g}]"
+        raise argparse.ArgumentTypeError(f"must be a number in [{low:g}, {top} (got {text!r})")
+    return value
+
+
+def _fraction(text: str) -> float:
+    return _float_in(text, 0.0, 1.0)
+
+
+def _nonnegative_float(text: str) -> float:
+    return _float_in(text, 0.0, float("inf"))
 
 
 def _add_engine_arg(p: argparse.ArgumentParser) -> None:

@@ -161,6 +161,10 @@ def test_models_checked_against_spec_file_and_env(dqn_model, tmp_path, capsys):
     (["--env", "momentum-overtake-v0", "--config", '{"observation": {"type": "MomentumGate"}}'],
      ("observation 'type' must be one of", "gate envs")),
     (["--episodes", "1000000000"], ("--episodes 1000000000", "GiB", "episodes fit")),
+    (["--compliance", "1.5"], ("--compliance", "in [0, 1]")),
+    (["--compliance", "abc"], ("--compliance", "in [0, 1]", "'abc'")),
+    (["--risk-weight", "-1"], ("--risk-weight", "in [0, inf)")),
+    (["--shield-tolerance", "nan"], ("--shield-tolerance", "in [0, inf)")),
 ])
 def test_evaluate_refusals(tmp_path, capsys, argv, needles):
     if "--policy" not in argv:
