@@ -161,10 +161,6 @@ def test_models_checked_against_spec_file_and_env(dqn_model, tmp_path, capsys):
     (["--env", "momentum-overtake-v0", "--config", '{"observation": {"type": "MomentumGate"}}'],
      ("observation 'type' must be one of", "gate envs")),
     (["--episodes", "1000000000"], ("--episodes 1000000000", "GiB", "episodes fit")),
-    (["--compliance", "1.5"], ("--compliance", "in [0, 1]")),
-    (["--compliance", "abc"], ("--compliance", "in [0, 1]", "'abc'")),
-    (["--risk-weight", "-1"], ("--risk-weight", "in [0, inf)")),
-    (["--shield-tolerance", "nan"], ("--shield-tolerance", "in [0, inf)")),
 ])
 def test_evaluate_refusals(tmp_path, capsys, argv, needles):
     if "--policy" not in argv:
@@ -173,6 +169,19 @@ def test_evaluate_refusals(tmp_path, capsys, argv, needles):
         argv = ["--config", '{"duration": 3}', *argv]
     episodes = [] if "--episodes" in argv else ["--episodes", "1"]
     _refused(capsys, tmp_path / "o", ["evaluate", *episodes, *argv], *needles)
+
+
+@pytest.mark.parametrize(("flag", "value", "needle"), [
+    ("--compliance", "1.5", "in [0, 1]"), ("--compliance", "abc", "in [0, 1]"),
+    ("--risk-weight", "-1", "in [0, inf)"), ("--shield-tolerance", "nan", "in [0, inf)"),
+])
+def test_evaluate_float_flags_name_their_range(tmp_path, capsys, flag, value, needle):
+    out = tmp_path / "o"
+    with pytest.raises(SystemExit) as stop:
+        main(["evaluate", "--episodes", "1", flag, value, "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert stop.value.code == 2 and f"argument {flag}: must be a number {needle}" in err
+    assert repr(value) in err and not out.exists()
 
 
 def test_help_names_only_envs_it_supports():
