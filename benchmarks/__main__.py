@@ -9,7 +9,11 @@ in the same run (never a stored figure):
    and, when the ``sumo`` extra is installed, the SUMO engine; as microseconds per
    vehicle-step (one vehicle advanced one 0.2 s frame) and as ratios to our highway engine.
 2. **Scaling** of the batch engine with the number of runs in a batch and with demand.
-3. ``--full``: the combined (6 x 100 x 3600 s) and access (3 x 1000 x 1000 s) studies at the
+3. **The batch engine's frame** (:mod:`benchmarks.bench_frame`): ns per vehicle-step of the
+   compiled frame at 1, 10, 100 and 250 runs with the gate, lane changes, speed control and
+   the safety measures on (combined D), against the numpy frame it replaced (a frozen copy in
+   the benchmark) and a bare compiled IDM floor; a profile; the first call cold and cached.
+4. ``--full``: the combined (6 x 100 x 3600 s) and access (3 x 1000 x 1000 s) studies at the
    paper's size on the batch engine, through the command line as a user runs them: wall time
    and peak memory (resident set of the whole process tree, sampled).
 
@@ -235,6 +239,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--full", action="store_true",
                         help="also run both studies at the paper's size (about 10 minutes)")
     parser.add_argument("--jobs", type=int, default=None, help="workers for --full")
+    parser.add_argument("--frame-duration", type=float, default=200.0,
+                        help="simulated seconds per run of the frame benchmark (default 200)")
     parser.add_argument("--out", default="out/benchmarks")
     args = parser.parse_args(argv)
     out = Path(args.out)
@@ -255,6 +261,11 @@ def main(argv: list[str] | None = None) -> int:
     result["scaling"] = scaling(args.duration)
     _print_rows(result["scaling"]["runs"])
     _print_rows(result["scaling"]["demand"])
+    print("batch engine's frame (combined D: gate, lane changes, speed control, safety "
+          "measures), ns per vehicle-step:")
+    from benchmarks.bench_frame import frame_benchmark
+
+    result["frame"] = frame_benchmark(args.frame_duration)
     if args.full:
         print("full-size studies on the batch engine:")
         result["full"] = [full_study(s, args.jobs) for s in ("combined", "access")]

@@ -25,6 +25,7 @@ import pstats
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 
 import numba
@@ -36,6 +37,7 @@ from momentum_highway.engines.batch import (
     APPROACH,
     LANE_WIDTH,
     MAIN,
+    PARALLEL_MIN_RUNS,
     ROAD_NAMES,
     _BatchRun,
     _not_zero,
@@ -364,10 +366,28 @@ def _floor_run(r, n_frames, dt, s, v, length, v0, order):  # pragma: no cover - 
             v[r, k] += a * dt
 
 
-@numba.njit(cache=True, parallel=True)
-def _floor(n_frames, dt, s, v, length, v0, order):  # pragma: no cover - compiled
-    for r in numba.prange(s.shape[0]):
+@numba.njit(cache=True, nogil=True)
+def _floor(r0, r1, n_frames, dt, s, v, length, v0, order):  # pragma: no cover - compiled
+    for r in range(r0, r1):
         _floor_run(r, n_frames, dt, s, v, length, v0, order)
+
+
+def _floor_threads(n_frames, dt, s, v, length, v0, order) -> None:
+    """The floor on the engine's threads (disjoint ranges of runs, as ``_BatchRun._frames``)."""
+    runs = s.shape[0]
+    threads = min(numba.config.NUMBA_NUM_THREADS, runs // PARALLEL_MIN_RUNS)
+    if threads <= 1:
+        _floor(0, runs, n_frames, dt, s, v, length, v0, order)
+        return
+    bounds = np.linspace(0, runs, threads + 1).astype(int)
+    helpers = [threading.Thread(target=_floor, args=(int(lo), int(hi), n_frames, dt, s, v,
+                                                     length, v0, order))
+               for lo, hi in zip(bounds[1:-1], bounds[2:], strict=True)]
+    for h in helpers:
+        h.start()
+    _floor(0, int(bounds[1]), n_frames, dt, s, v, length, v0, order)
+    for h in helpers:
+        h.join()
 
 
 def idm_floor(runs: int, vehicles: int, frames: int = 3000, repeats: int = 3) -> float:
@@ -380,18 +400,13 @@ def idm_floor(runs: int, vehicles: int, frames: int = 3000, repeats: int = 3) ->
     length = np.full((runs, n), 4.8)
     v0 = np.full((runs, n), 36.1)
     order = np.tile(np.arange(n), (runs, 1))
-    threads = numba.get_num_threads()
-    if runs < 8:
-        numba.set_num_threads(1)  # as the engine does for small batches
-    try:
-        _floor(1, 0.2, s.copy(), v.copy(), length, v0, order.copy())
-        best = np.inf
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            _floor(frames, 0.2, s.copy(), v.copy(), length, v0, order.copy())
-            best = min(best, time.perf_counter() - t0)
-    finally:
-        numba.set_num_threads(threads)
+    floor = _floor_threads
+    floor(1, 0.2, s.copy(), v.copy(), length, v0, order.copy())
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        floor(frames, 0.2, s.copy(), v.copy(), length, v0, order.copy())
+        best = min(best, time.perf_counter() - t0)
     return best / (frames * runs * n) * 1e9
 
 
@@ -409,22 +424,26 @@ def engine_rate(cls, runs: int, duration: float, scenario: str = "D") -> dict:
 
     setup = resolve_gate_setup("combined", scenario, {}, duration, 0.0)
     sim = cls(setup, list(range(runs)))
-    spent = [0.0]
+    spent = [0.0, 0.0]
     frames = sim._frames
 
     def timed(n):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         frames(n)
         spent[0] += time.perf_counter() - t
+        spent[1] += time.process_time() - c
 
     sim._frames = timed
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     episodes = sim.run()
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     steps = _vehicle_steps(episodes)
+    # CPU time (all threads) as well as wall: on a shared machine it moves less with the load.
     return {"runs": runs, "vehicles_per_run": steps / (runs * duration * FRAME_HZ),
             "wall_s": wall, "ns_per_vehicle_step": wall / steps * 1e9,
-            "frame_ns_per_vehicle_step": spent[0] / steps * 1e9}
+            "frame_ns_per_vehicle_step": spent[0] / steps * 1e9,
+            "cpu_ns_per_vehicle_step": cpu / steps * 1e9,
+            "frame_cpu_ns_per_vehicle_step": spent[1] / steps * 1e9}
 
 
 def profile(runs: int, duration: float, top: int = 12) -> str:
@@ -472,13 +491,21 @@ def compilation() -> dict:
     return {"cold": cold, "cached": cached}
 
 
-def frame_benchmark(duration: float = 200.0, runs=RUNS, baseline_max_runs: int = 250) -> dict:
+def frame_benchmark(duration: float = 200.0, runs=RUNS, baseline_max_runs: int = 250,
+                    repeats: int = 2) -> dict:
     """Every measurement of the module (printed as it goes)."""
     rows = []
-    engine_rate(_BatchRun, 1, 10.0)  # compile or load the kernel before timing
+    engine_rate(_BatchRun, 1, 10.0)  # compile (or load) the kernel before timing
+    def best(a, b):
+        return a if b is None or a["wall_s"] <= b["wall_s"] else b
+
     for n in runs:
-        ours = engine_rate(_BatchRun, n, duration)
-        old = engine_rate(NumpyFrameRun, n, duration) if n <= baseline_max_runs else None
+        # Interleaved and repeated, the best of each: the machine's load varies in a run.
+        ours = old = None
+        for _ in range(repeats):
+            ours = best(engine_rate(_BatchRun, n, duration), ours)
+            if n <= baseline_max_runs:
+                old = best(engine_rate(NumpyFrameRun, n, duration), old)
         floor = idm_floor(n, ours["vehicles_per_run"])
         row = {"runs": n, "compiled": ours, "numpy_frame": old, "idm_floor_ns": floor}
         rows.append(row)
@@ -490,7 +517,12 @@ def frame_benchmark(duration: float = 200.0, runs=RUNS, baseline_max_runs: int =
                     f"{old['frame_ns_per_vehicle_step']:7.0f}), frames x"
                     f"{old['frame_ns_per_vehicle_step'] / ours['frame_ns_per_vehicle_step']:.0f}")
         msg += (f" | IDM floor {floor:5.1f} ns, frames x"
-                f"{ours['frame_ns_per_vehicle_step'] / floor:.0f} the floor")
+                f"{ours['frame_ns_per_vehicle_step'] / floor:.0f} the floor | CPU ns: engine "
+                f"{ours['cpu_ns_per_vehicle_step']:.0f}, frames "
+                f"{ours['frame_cpu_ns_per_vehicle_step']:.0f}")
+        if old is not None:
+            msg += (f" (numpy frame: {old['cpu_ns_per_vehicle_step']:.0f}, "
+                    f"{old['frame_cpu_ns_per_vehicle_step']:.0f})")
         print(msg, flush=True)
     prof = profile(max(runs), duration)
     print(f"  profile of the engine, combined D, {max(runs)} runs x {duration:g} s "

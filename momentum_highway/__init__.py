@@ -3,8 +3,8 @@
 Importing the package registers the gymnasium ids ``momentum-overtake-v0``,
 ``momentum-access-v0`` and ``momentum-combined-v0``, and checks that the installed
 highway-env and gymnasium are within the versions the package is tested against
-(:data:`TESTED_VERSIONS`, the ranges of its dependencies in ``pyproject.toml``): outside them,
-one :class:`UntestedVersionWarning` line says so. The wrappers hook highway-env's private
+([`TESTED_VERSIONS`][momentum_highway.TESTED_VERSIONS], the ranges of its dependencies in ``pyproject.toml``): outside them,
+one [`UntestedVersionWarning`][momentum_highway.UntestedVersionWarning] line says so. The wrappers hook highway-env's private
 ``_reset`` and ``_spawn_vehicle``, which a new major release may change without notice.
 """
 
@@ -14,11 +14,11 @@ import re
 import warnings
 from importlib import metadata
 
-#: distribution -> (oldest tested, first untested): the dependency ranges of pyproject.toml.
 TESTED_VERSIONS: dict[str, tuple[str, str]] = {
     "highway-env": ("1.12.1", "2"),
     "gymnasium": ("1.0.0", "2"),
 }
+"""distribution -> (oldest tested, first untested): the dependency ranges of pyproject.toml."""
 
 
 class UntestedVersionWarning(UserWarning):
@@ -42,7 +42,7 @@ def _within(version: str, low: str, high: str) -> bool:
 
 def check_dependency_versions(stacklevel: int = 2) -> list[str]:
     """Warn (one line each) about an installed highway-env or gymnasium outside
-    :data:`TESTED_VERSIONS`; return those lines."""
+    [`TESTED_VERSIONS`][momentum_highway.TESTED_VERSIONS]; return those lines."""
     lines = []
     for dist, (low, high) in TESTED_VERSIONS.items():
         try:
@@ -59,6 +59,7 @@ def check_dependency_versions(stacklevel: int = 2) -> list[str]:
 
 
 __version__ = "0.1.0"
+"""The package version (PEP 440), as in ``pyproject.toml``."""
 
 # stacklevel 3: the importer (frozen importlib for `import momentum_highway`), so the warning
 # is one line, without a source line under it.

@@ -49,7 +49,7 @@ def as_speed(name: str, value: ArrayLike, *, inf_ok: bool = False) -> np.ndarray
     """Vehicle speeds in m/s, checked the same way by the physics and the controller API.
 
     Finite numbers (with ``inf_ok``, +inf too: "no vehicle ahead" in
-    :func:`~momentum_highway.physics.reference_speed`). A negative speed is a vehicle
+    [`reference_speed`][momentum_highway.physics.reference_speed]). A negative speed is a vehicle
     reversing, which highway-env's vehicles do (down to their ``MIN_SPEED`` of -40 m/s, e.g.
     when IDM brakes to a stop); the engines pass those speeds, so it is accepted by both APIs
     and the formula applies as it is.
@@ -70,8 +70,8 @@ def speed_limits(v_min: ArrayLike, v_max: ArrayLike, valid: ArrayLike | None = N
     any placeholder). One rule where a vehicle's ``v_max`` is below ``v_min``: **v_max wins**,
     ``v_min`` is lowered to it. A vehicle is never asked for more than it can do: a road
     minimum above a vehicle's maximum (a stranded car on a 60 km/h-minimum highway) gives way
-    to the maximum, in :func:`~momentum_highway.physics.reference_speed` and in
-    :meth:`~momentum_highway.controllers.MomentumSpeedController.reference_speeds` alike.
+    to the maximum, in [`reference_speed`][momentum_highway.physics.reference_speed] and in
+    [`reference_speeds`][momentum_highway.controllers.speed.MomentumSpeedController.reference_speeds] alike.
     """
     v_min_in, v_max_in = v_min, v_max
     v_min, v_max = as_float_array("v_min", v_min), as_float_array("v_max", v_max)
@@ -90,7 +90,7 @@ def speed_limits(v_min: ArrayLike, v_max: ArrayLike, valid: ArrayLike | None = N
 
 def as_scalar(name: str, value: object, check: Callable[[str, ArrayLike], np.ndarray] = as_finite
               ) -> float:
-    """One number, checked by ``check`` (:func:`as_finite`, :func:`as_positive`, ...); a list
+    """One number, checked by ``check`` (`as_finite`, `as_positive`, ...); a list
     or an array is refused with the parameter's name, not a numpy TypeError."""
     arr = check(name, value)
     if arr.ndim != 0:

@@ -1,6 +1,6 @@
 """How a vehicle's speed is made to follow its reference speed v*: the speed actuation.
 
-The paper's Level 2 computes v* (:mod:`momentum_highway.controllers.speed`); it does not say
+The paper's Level 2 computes v* ([`momentum_highway.controllers.speed`][momentum_highway.controllers.speed]); it does not say
 how a vehicle is made to drive it, and simulators do it differently. Three actuations, each
 one physics whatever the engine (only the model's own limits differ):
 
@@ -34,10 +34,10 @@ from momentum_highway._validation import as_positive, check_choice
 __all__ = ["DEFAULT_SPEED_ACTUATION", "SPEED_ACTUATIONS", "actuated_acceleration",
            "check_speed_actuation", "desired_speed"]
 
-#: The speed actuations, in the order the reports list them.
 SPEED_ACTUATIONS: tuple[str, ...] = ("target", "cap", "hold")
-#: What the highway and batch engines did before the switch existed: v* as the IDM target.
+"""The speed actuations, in the order the reports list them."""
 DEFAULT_SPEED_ACTUATION = "target"
+"""What the highway and batch engines did before the switch existed: v* as the IDM target."""
 
 
 def check_speed_actuation(value: object) -> str:
@@ -61,7 +61,7 @@ def actuated_acceleration(mode: str, acceleration: ArrayLike, speed: ArrayLike,
     """The acceleration (m/s^2) a vehicle applies over the next frame of ``dt`` s.
 
     ``acceleration``: what the car-following model commands, with the desired speed of
-    :func:`desired_speed`; ``reference``: v* (m/s, NaN: no advice); ``decel_limit`` b > 0
+    [`desired_speed`][momentum_highway.actuation.desired_speed]; ``reference``: v* (m/s, NaN: no advice); ``decel_limit`` b > 0
     and ``accel_limit`` a_max > 0: the model's comfortable limits (m/s^2). Under ``target``
     the model's command is returned unchanged.
     """

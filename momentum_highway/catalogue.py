@@ -1,7 +1,7 @@
 """The measures the package reports, one row each: label, unit, which way is better, per class.
 
 Every table, figure, the report and ``evaluate`` read their words and units from here, so a
-new measure is one row in :data:`MEASURES` plus the code that computes it. The constants that
+new measure is one row in [`MEASURES`][momentum_highway.catalogue.MEASURES] plus the code that computes it. The constants that
 older modules published (``experiments.validate.METRICS``, ``experiments.combined.
 SAFETY_MEASURES``, ``experiments.sweep.HEADLINE_METRICS``, ``rl.evaluate.FIGURE_PANELS``) are
 views of this catalogue.
@@ -9,7 +9,7 @@ views of this catalogue.
 A measure's ``key`` is the name its numbers carry: a per-run scalar (``risk_self``), a
 summary entry (``ego_collisions_per_100km``) or, for the surrogate safety measures, the stem
 of the scalars ``ssm_<key>[_<class>]``. A per-class number is ``<key>_<class>`` with the
-class in Roman numerals (``composition_II``); :func:`lookup` resolves both forms.
+class in Roman numerals (``composition_II``); [`lookup`][momentum_highway.catalogue.lookup] resolves both forms.
 
 Ground floor: imports only the standard library.
 """
@@ -39,13 +39,13 @@ __all__ = [
 ]
 
 Direction = Literal["lower", "higher", "neutral"]
-#: Which way is better: ``lower`` (risks, collisions), ``higher`` (flow, min TTC), ``neutral``
-#: (a share or count that is neither good nor bad in itself).
 DIRECTIONS: tuple[str, ...] = ("lower", "higher", "neutral")
-#: Where a measure comes from: the gate (every engine), traffic (an engine that moves
-#: vehicles), the surrogate safety measures (``momentum_highway.safety``), an evaluated
-#: episode (``momentum-highway evaluate``).
+"""Which way is better: ``lower`` (risks, collisions), ``higher`` (flow, min TTC), ``neutral``
+(a share or count that is neither good nor bad in itself)."""
 FAMILIES: tuple[str, ...] = ("gate", "traffic", "safety", "episode")
+"""Where a measure comes from: the gate (every engine), traffic (an engine that moves vehicles),
+the surrogate safety measures (``momentum_highway.safety``), an evaluated episode (``momentum-
+highway evaluate``)."""
 
 
 @dataclass(frozen=True)
@@ -92,7 +92,6 @@ class Measure:
 
 _VEH_H = "per vehicle-hour driven on the protected road"
 
-#: Every measure, in the order tables and figures list them within a family.
 MEASURES: Mapping[str, Measure] = MappingProxyType({m.key: m for m in (
     # The gate: every engine has these.
     Measure("admitted_flow_veh_per_min", "admitted flow", "veh/min", "higher", "gate"),
@@ -156,14 +155,15 @@ MEASURES: Mapping[str, Measure] = MappingProxyType({m.key: m for m in (
     Measure("shield_interventions_per_episode", "shield interventions", "per episode",
             "neutral", "episode"),
 )})
+"""Every measure, in the order tables and figures list them within a family."""
 
-#: The headline measures of each gate study, as a sweep plots them (per-class ones expanded
-#: to one panel per class).
 HEADLINES: Mapping[str, tuple[str, ...]] = MappingProxyType({
     "combined": ("risk_self", "risk_other", "travel_time_s", "composition"),
     "access": ("admitted_share", "composition", "admitted_flow_veh_per_min", "risk_self",
                "risk_other", "travel_time_s"),
 })
+"""The headline measures of each gate study, as a sweep plots them (per-class ones expanded to
+one panel per class)."""
 
 _CLASS = re.compile(r"^(?P<stem>.+)_(?P<cls>[IVXLC]+)$")
 
@@ -193,7 +193,7 @@ def lookup(key: str) -> tuple[Measure, str | None]:
     Raises
     ------
     KeyError
-        When no row of :data:`MEASURES` has the key (or a class was given to a measure that
+        When no row of [`MEASURES`][momentum_highway.catalogue.MEASURES] has the key (or a class was given to a measure that
         has none, or none to one that exists only per class).
     """
     stem, cls = split_class(key)
@@ -204,7 +204,7 @@ def lookup(key: str) -> tuple[Measure, str | None]:
 
 
 def measure(key: str) -> Measure:
-    """The row of ``key`` (a class suffix is allowed): see :func:`lookup`."""
+    """The row of ``key`` (a class suffix is allowed): see [`lookup`][momentum_highway.catalogue.lookup]."""
     return lookup(key)[0]
 
 
@@ -232,7 +232,7 @@ def legend_label(key: str) -> str:
 
 
 def family(name: str) -> tuple[Measure, ...]:
-    """The rows of one family (:data:`FAMILIES`), in catalogue order."""
+    """The rows of one family ([`FAMILIES`][momentum_highway.catalogue.FAMILIES]), in catalogue order."""
     if name not in FAMILIES:
         raise ValueError(f"family must be one of {FAMILIES} (got {name!r})")
     return tuple(m for m in MEASURES.values() if m.family == name)

@@ -705,12 +705,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-#: What `report` reads in its folder; with none of them there is nothing to report on.
 _REPORT_INPUTS = ("access/summary.json", "combined/summary.json", "overtake/summary.json",
                   "curves/summary.json", "reproduce.json")
-#: Commands whose finished runs stay in --out and are resumed by the same command.
+"""What `report` reads in its folder; with none of them there is nothing to report on."""
 _RESUMABLE = frozenset({"access", "combined", "robustness", "sweep", "reproduce",
                         "validate-engines", "overtake", "evaluate", "train"})
+"""Commands whose finished runs stay in --out and are resumed by the same command."""
 
 
 def _resumable(args: argparse.Namespace) -> bool:

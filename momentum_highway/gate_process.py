@@ -11,11 +11,11 @@ to the gate and on along main or alt. What the process owns:
 * **Entry queue.** Arrivals wait, first in first out, until the engine reports that it placed
   them on the road; none is ever dropped.
 * **Classification and the gate.** rho_max = m * min(v_max, main road limit) gives the
-  momentum class; :class:`ErgodicAccessController` decides with the uniform that the *gate*
+  momentum class; [`ErgodicAccessController`][momentum_highway.controllers.access.ErgodicAccessController] decides with the uniform that the *gate*
   stream drew for that arrival, so a vehicle's coin does not depend on which other vehicles
   reach the gate with it, nor on the engine.
 * **Robustness** (``setup.robustness``). Per arrival, from dedicated children of the demand
-  and gate streams (:func:`child_stream`): whether the vehicle follows the speed advice
+  and gate streams ([`child_stream`][momentum_highway.gate_process.child_stream]): whether the vehicle follows the speed advice
   (``compliant``) and the mass it declares and the controllers see (``seen_mass``,
   ``seen_rho``: misreport and noise). Requests and admissions are counted in the true class.
 * **History.** One row per tick: ``arrivals`` (at the entry, ticks x classes), ``requests``
@@ -23,7 +23,7 @@ to the gate and on along main or alt. What the process owns:
   controller's ``pi``, ``yhat``, ``e``, ``y``. Engines add their own columns to the same row.
 
 Common random numbers: the run seed is split with ``SeedSequence.spawn`` into the demand, the
-gate and the engine stream (:func:`run_streams`), so two engines given one seed see the same
+gate and the engine stream ([`run_streams`][momentum_highway.gate_process.run_streams]), so two engines given one seed see the same
 arrivals of the same kinds at the same ticks, and the same coin per vehicle at the gate.
 
 Everything is batched over a leading runs axis (one run is a batch of one), so the gate-level
@@ -46,19 +46,19 @@ __all__ = ["PROCESS_HISTORY_KEYS", "RUN_TICK_BYTES", "GateProcess", "RunStreams"
            "check_gate_memory", "child_stream", "engine_seed", "gate_process_bytes",
            "run_streams"]
 
-#: Bytes a run holds per control tick: the process's draws, queue and decisions (75), its
-#: history of ~22 columns (176) and the controller's doubling history (up to 160), the
-#: episode's copy of the series and the engine's columns; 600 measured (gate engine, combined
-#: D, 8 runs x 20000 s, peak RSS), rounded up.
 RUN_TICK_BYTES = 640
-#: Bytes per tick of advice in transit per run (``advice_delay_s``): the batch engine's
-#: buffers hold (value, vid) for 32 vehicle slots at first, 16 bytes each.
+"""Bytes a run holds per control tick: the process's draws, queue and decisions (75), its
+history of ~22 columns (176) and the controller's doubling history (up to 160), the episode's
+copy of the series and the engine's columns; 600 measured (gate engine, combined D, 8 runs x
+20000 s, peak RSS), rounded up."""
 ADVICE_TICK_BYTES = 32 * 16
+"""Bytes per tick of advice in transit per run (``advice_delay_s``): the batch engine's buffers
+hold (value, vid) for 32 vehicle slots at first, 16 bytes each."""
 
-#: Columns the process writes into every tick's history row.
 PROCESS_HISTORY_KEYS: tuple[str, ...] = (
     "t", "arrivals", "requests", "admitted", "queue", "pi", "yhat", "e", "y",
 )
+"""Columns the process writes into every tick's history row."""
 
 
 class RunStreams(NamedTuple):
@@ -93,7 +93,7 @@ def engine_seed(seed: int) -> int:
 
 def gate_process_bytes(setup: GateSetup, n_runs: int) -> float:
     """Estimated peak bytes of ``n_runs`` runs of ``setup`` in one process (see
-    :data:`RUN_TICK_BYTES`); float, so an absurd duration cannot overflow it."""
+    [`RUN_TICK_BYTES`][momentum_highway.gate_process.RUN_TICK_BYTES]); float, so an absurd duration cannot overflow it."""
     ticks = float(setup.duration) / setup.period + 1.0
     delay = setup.robustness.advice_delay_s / setup.period
     return n_runs * (ticks * RUN_TICK_BYTES + (delay + 1.0) * ADVICE_TICK_BYTES)
@@ -101,7 +101,7 @@ def gate_process_bytes(setup: GateSetup, n_runs: int) -> float:
 
 def check_gate_memory(setup: GateSetup, n_runs: int = 1) -> None:
     """ValueError naming ``duration`` (and the runs per process) unless the per-tick arrays
-    of ``n_runs`` runs of ``setup`` fit in memory (:func:`momentum_highway.memory.check_memory`).
+    of ``n_runs`` runs of ``setup`` fit in memory (`momentum_highway.memory.check_memory`).
     """
     need = gate_process_bytes(setup, n_runs)
     limit = memory_limit()
@@ -117,11 +117,11 @@ class GateProcess:
 
     Per control tick an engine calls, in this order:
 
-    1. :meth:`begin_tick` - this tick's arrivals join the entry queue;
-    2. :meth:`queued` / :meth:`entered` - which arrivals wait, and which the engine placed;
-    3. :meth:`decide` - exactly once, with the arrivals at the gate now (maybe none); the
+    1. [`begin_tick`][momentum_highway.gate_process.GateProcess.begin_tick] - this tick's arrivals join the entry queue;
+    2. [`queued`][momentum_highway.gate_process.GateProcess.queued] / [`entered`][momentum_highway.gate_process.GateProcess.entered] - which arrivals wait, and which the engine placed;
+    3. [`decide`][momentum_highway.gate_process.GateProcess.decide] - exactly once, with the arrivals at the gate now (maybe none); the
        controller steps once per tick, as in the paper;
-    4. :meth:`end_tick` - writes the tick's history row, with the engine's own columns.
+    4. [`end_tick`][momentum_highway.gate_process.GateProcess.end_tick] - writes the tick's history row, with the engine's own columns.
     """
 
     def __init__(self, setup: GateSetup, seeds: Sequence[int] | int) -> None:
@@ -299,7 +299,7 @@ class GateProcess:
         return admitted
 
     def decide_one_run(self, run: int, arrivals: Sequence[int]) -> np.ndarray:
-        """:meth:`decide` for a batch of one run (the simulator-per-run engines)."""
+        """[`decide`][momentum_highway.gate_process.GateProcess.decide] for a batch of one run (the simulator-per-run engines)."""
         if self.n_runs != 1 or run != 0:
             raise ValueError("decide_one_run needs a process of exactly one run (run 0)")
         return self.decide(np.asarray(arrivals, np.int64).reshape(1, -1))[0]

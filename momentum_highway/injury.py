@@ -11,7 +11,7 @@ The report states the curves in miles per hour,
     P(MAIS level or worse | dv) = 1 / (1 + exp(-(b0 + b1 * dv_mph))),
 
 and the coefficients here are exactly those of DESIGN.md's table. The package is SI inside, so
-:meth:`InjuryCurve.probability` and :meth:`InjuryCurve.threshold` take and return dv in m/s
+[`InjuryCurve.probability`][momentum_highway.injury.InjuryCurve.probability] and [`InjuryCurve.threshold`][momentum_highway.injury.InjuryCurve.threshold] take and return dv in m/s
 and convert to mph internally; km/h appears only in plots and summaries.
 
 Caveats worth knowing before using the curves as a cumulative family:
@@ -25,7 +25,7 @@ Caveats worth knowing before using the curves as a cumulative family:
   rear MAIS4+/fatal at about 114 km/h. The paper puts no limit on those curves, so neither
   does this module.
 * Both MAIS1+ curves already give more than 1 % at dv = 0 (18.3 % frontal, 13.9 % rear), so a
-  low-probability threshold does not exist for them and :meth:`InjuryCurve.threshold` raises.
+  low-probability threshold does not exist for them and [`InjuryCurve.threshold`][momentum_highway.injury.InjuryCurve.threshold] raises.
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ __all__ = [
 ]
 
 LEVELS: tuple[str, ...] = ("MAIS1+", "MAIS2+", "MAIS3+", "MAIS4+", "MAIS5+", "fatal")
-"""Injury levels in increasing severity, the keys of :data:`NHTSA_FRONTAL` / :data:`NHTSA_REAR`."""
+"""Injury levels in increasing severity, the keys of [`NHTSA_FRONTAL`][momentum_highway.injury.NHTSA_FRONTAL] / [`NHTSA_REAR`][momentum_highway.injury.NHTSA_REAR]."""
 
 KINDS: tuple[str, ...] = ("frontal", "rear")
 """Collision kinds: ``frontal`` for the striking vehicle, ``rear`` for the struck one."""
@@ -92,15 +92,29 @@ def _out(x: np.ndarray) -> float | np.ndarray:
 class InjuryCurve:
     """One logistic injury-risk curve: P(injury of ``level`` or worse) as a function of dv.
 
-    Attributes:
-        level: injury level, e.g. ``"MAIS3+"`` or ``"fatal"``.
-        kind: ``"frontal"`` or ``"rear"`` collision.
-        b0: intercept of the logit (dimensionless).
-        b1: slope of the logit **per mph**, as the NHTSA report states it; must be > 0 so the
-            risk grows with dv and the curve can be inverted by :meth:`threshold`.
-        dv_valid_max: optional validity limit in m/s; beyond it :meth:`probability` returns
-            NaN, because a number from outside the fitted range would look trustworthy and
-            is not (the rear-end MAIS1+ curve, paper Fig. 2).
+    Parameters
+    ----------
+    level : str
+        Injury level, e.g. ``"MAIS3+"`` or ``"fatal"``.
+    kind : {"frontal", "rear"}
+        The collision the curve is fitted to.
+    b0 : float
+        Intercept of the logit (dimensionless).
+    b1 : float
+        Slope of the logit **per mph**, as the NHTSA report states it; must be > 0 so the
+        risk grows with dv and the curve can be inverted by
+        [`threshold`][momentum_highway.injury.InjuryCurve.threshold].
+    dv_valid_max : float or None
+        Optional validity limit, m/s; beyond it
+        [`probability`][momentum_highway.injury.InjuryCurve.probability] returns NaN, because a
+        number from outside the fitted range would look trustworthy and is not (the rear-end
+        MAIS1+ curve, paper Fig. 2).
+
+    Examples
+    --------
+    >>> curve = nhtsa_curve("frontal", "MAIS3+")
+    >>> curve.kind, curve.level, 0.0 < curve.probability(10.0) < 1.0
+    ('frontal', 'MAIS3+', True)
     """
 
     level: str
@@ -141,13 +155,37 @@ class InjuryCurve:
         return _out(p)
 
     def threshold(self, p: float) -> float:
-        """Speed change dv (m/s) at which this curve's probability equals ``p``.
+        r"""Speed change at which this curve's probability equals ``p``.
 
-        The inverse logistic, dv_mph = (ln(p / (1 - p)) - b0) / b1, converted to m/s. This is
-        how the paper's speed-control thresholds are chosen (1 % MAIS3+). ``p`` must be in
-        (0, 1). Raises ValueError when the answer is outside the curve's domain: below
-        dv = 0 (the curve already exceeds ``p`` at rest, e.g. MAIS1+ at 1 %) or above
-        ``dv_valid_max`` (the curve is not valid there).
+        The inverse logistic, $\Delta v_{\text{mph}} = (\ln\frac{p}{1 - p} - b_0) / b_1$,
+        converted to m/s. This is how the paper's speed-control thresholds are chosen
+        (1 % MAIS3+).
+
+        Parameters
+        ----------
+        p : float
+            The injury probability, in (0, 1).
+
+        Returns
+        -------
+        float
+            The speed change, m/s.
+
+        Raises
+        ------
+        ValueError
+            For ``p`` outside (0, 1), or an answer outside the curve's domain: below 0 (the
+            curve already exceeds ``p`` at rest, e.g. MAIS1+ at 1 %) or above
+            ``dv_valid_max`` (the curve is not valid there).
+
+        Examples
+        --------
+        The 1 % MAIS3+ threshold of the rear-end curve, the paper's cap on the risk to
+        others:
+
+        >>> from momentum_highway.units import to_kmh
+        >>> round(to_kmh(nhtsa_curve("rear", "MAIS3+").threshold(0.01)), 2)
+        30.86
         """
         p = check_in_range("p", p, 0.0, 1.0, low_open=True, high_open=True)
         logit = math.log(p) - math.log1p(-p)
@@ -216,7 +254,7 @@ def paper_thresholds() -> dict[str, float]:
 
     ``dv_self_max`` = 23.19 km/h (frontal curve, striking vehicle) and ``dv_other_max`` =
     30.86 km/h (rear-end curve, struck vehicle), paper Sec. III-A. The presets use these so
-    results compare with the paper; :func:`derived_thresholds` gives what the curves give.
+    results compare with the paper; [`derived_thresholds`][momentum_highway.injury.derived_thresholds] gives what the curves give.
     """
     return {"dv_self_max": kmh(_PAPER_DV_SELF_MAX_KMH), "dv_other_max": kmh(_PAPER_DV_OTHER_MAX_KMH)}
 
@@ -234,11 +272,11 @@ def derived_thresholds(p: float = 0.01, level: str = "MAIS3+") -> dict[str, floa
     a 0.954 % risk, and reproducing 23.19 km/h at exactly 1 % would need b1 of about 0.1653 /
     mph. The paper does not say how it obtained 23.19, so the cause is unknown (a different
     coefficient set or rounding in the authors' source is plausible). DESIGN.md's decision:
-    presets use the paper's 23.19 km/h (:func:`paper_thresholds`) so results compare with
+    presets use the paper's 23.19 km/h ([`paper_thresholds`][momentum_highway.injury.paper_thresholds]) so results compare with
     the paper, and this function lets a user derive thresholds from any curve and
     probability instead.
 
-    Raises ValueError (from :meth:`InjuryCurve.threshold`) if either threshold falls outside
+    Raises ValueError (from [`InjuryCurve.threshold`][momentum_highway.injury.InjuryCurve.threshold]) if either threshold falls outside
     its curve's domain, e.g. MAIS1+ at 1 %.
     """
     check_choice("level", level, set(LEVELS))

@@ -3,7 +3,7 @@
 Python turns SIGINT into KeyboardInterrupt, but dies at once on SIGTERM (the signal that
 ``kill``, systemd, batch schedulers and container runtimes send), skipping every ``finally``:
 worker processes stay behind and the result folder stays locked until they end. Inside
-:func:`termination_as_interrupt`, SIGTERM raises :class:`Terminated`, a KeyboardInterrupt, so
+`termination_as_interrupt`, SIGTERM raises `Terminated`, a KeyboardInterrupt, so
 the code that stops workers and keeps finished runs on Ctrl-C also runs on SIGTERM.
 """
 
@@ -34,7 +34,7 @@ def _raise_terminated(signum: int, frame: object) -> None:
 
 @contextlib.contextmanager
 def termination_as_interrupt() -> Iterator[None]:
-    """While inside, SIGTERM raises :class:`Terminated` in the main thread.
+    """While inside, SIGTERM raises `Terminated` in the main thread.
 
     Does nothing outside the main thread (only it may set signal handlers) or when SIGTERM is
     not at its default action (whoever set another handler or ignores it keeps it).
@@ -51,7 +51,7 @@ def termination_as_interrupt() -> Iterator[None]:
 
 
 def interrupt_signal_name(exc: KeyboardInterrupt) -> str:
-    """``SIGTERM`` for :class:`Terminated`, ``SIGINT`` for a plain KeyboardInterrupt."""
+    """``SIGTERM`` for `Terminated`, ``SIGINT`` for a plain KeyboardInterrupt."""
     return signal.Signals(getattr(exc, "signum", signal.SIGINT)).name
 
 

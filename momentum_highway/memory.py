@@ -13,9 +13,10 @@ import os
 __all__ = ["GIB", "MEMORY_FRACTION", "available_bytes", "check_memory", "memory_limit"]
 
 GIB = 2**30
-#: Share of the memory available now that one allocation may claim: the rest is headroom for
-#: the interpreter, the simulator and whatever else the run creates besides its big arrays.
+"""Bytes in one GiB (2**30)."""
 MEMORY_FRACTION = 0.8
+"""Share of the memory available now that one allocation may claim: the rest is headroom for the
+interpreter, the simulator and whatever else the run creates besides its big arrays."""
 
 
 def available_bytes() -> int | None:
@@ -34,14 +35,14 @@ def available_bytes() -> int | None:
 
 
 def memory_limit() -> float | None:
-    """Bytes one run may allocate: :data:`MEMORY_FRACTION` of what is available (None: no
+    """Bytes one run may allocate: `MEMORY_FRACTION` of what is available (None: no
     limit known, so nothing is refused)."""
     free = available_bytes()
     return None if free is None else MEMORY_FRACTION * free
 
 
 def check_memory(nbytes: float, what: str, advice: str) -> None:
-    """ValueError unless ``nbytes`` fit in :func:`memory_limit`.
+    """ValueError unless ``nbytes`` fit in `memory_limit`.
 
     ``what`` names the parameter and what it sizes ("duration = 1e+12 s: 1 run x 1e12
     ticks of the gate process"), ``advice`` what to change ("at most about 5e7 s fits").

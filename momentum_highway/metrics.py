@@ -4,8 +4,8 @@ Exposure (paper Sec. IV-B and the authors' code): at each step vehicle i is expo
 dv_self = max_{j in S_i} m_j/(m_i+m_j) max(0, v_i - v_j) and
 dv_other = max_{j in S_i} m_i/(m_i+m_j) max(0, v_i - v_j). The risk of a vehicle is the time
 integral of max(0, dv - threshold) over its stay on the controlled road (m/s * s), where a
-step counts only if dv exceeds the threshold by more than :data:`THRESHOLD_TOLERANCE`
-(:func:`exceeds`, the one comparison with a threshold used everywhere).
+step counts only if dv exceeds the threshold by more than [`THRESHOLD_TOLERANCE`][momentum_highway.metrics.THRESHOLD_TOLERANCE]
+([`exceeds`][momentum_highway.metrics.exceeds], the one comparison with a threshold used everywhere).
 """
 
 from __future__ import annotations
@@ -50,26 +50,23 @@ def exposure(
     return dv_self, dv_other
 
 
-#: m/s. How far above a threshold (dv_self_max, dv_other_max) an exposure must lie to
-#: exceed it; within it either way a vehicle is *at the cap*. Why 1 mm/s (0.0036 km/h):
-#:
-#: * it is half a unit of the last digit the thresholds are stated in or less (23.19 and
-#:   30.86 km/h, to 0.01 km/h: an excess below 0.005 km/h = 1.4 mm/s is not resolved by the
-#:   threshold itself);
-#: * it is 11 orders of magnitude above the round-off of v* = v_j + r_ij followed by
-#:   dv = m_j / (m_i + m_j) (v* - v_j): at most 3.6e-15 m/s over every pair of the fleets'
-#:   masses, leader speeds 0-36 m/s and four threshold pairs;
-#: * it covers the settling of a vehicle onto v*: highway-env's IDM approaches its target
-#:   speed only exponentially (time constant 1.96 s for the overtake's car), so a strict
-#:   ``>`` counts a car held at v* as over its cap for as long as it is held (21.5 of the
-#:   38.7 s the headline overtake scene reported, with excesses from 1 mm/s down to 2e-8 m/s);
-#: * it is far below any excess that matters: the smallest one a test requires to count,
-#:   0.1 km/h, is 28 times larger, and the headline scene's real excess peaks at 10.8 m/s.
 THRESHOLD_TOLERANCE: float = 1e-3
+"""m/s. How far above a threshold (dv_self_max, dv_other_max) an exposure must lie to exceed it;
+within it either way a vehicle is *at the cap*. Why 1 mm/s (0.0036 km/h):  * it is half a unit
+of the last digit the thresholds are stated in or less (23.19 and 30.86 km/h, to 0.01 km/h: an
+excess below 0.005 km/h = 1.4 mm/s is not resolved by the threshold itself); * it is 11 orders
+of magnitude above the round-off of v* = v_j + r_ij followed by dv = m_j / (m_i + m_j) (v* -
+v_j): at most 3.6e-15 m/s over every pair of the fleets' masses, leader speeds 0-36 m/s and four
+threshold pairs; * it covers the settling of a vehicle onto v*: highway-env's IDM approaches its
+target speed only exponentially (time constant 1.96 s for the overtake's car), so a strict ``>``
+counts a car held at v* as over its cap for as long as it is held (21.5 of the 38.7 s the
+headline overtake scene reported, with excesses from 1 mm/s down to 2e-8 m/s); * it is far below
+any excess that matters: the smallest one a test requires to count, 0.1 km/h, is 28 times
+larger, and the headline scene's real excess peaks at 10.8 m/s."""
 
 
 def exceeds(dv: ArrayLike, threshold: ArrayLike) -> np.ndarray:
-    """Where ``dv`` exceeds ``threshold`` (m/s) by more than :data:`THRESHOLD_TOLERANCE`.
+    """Where ``dv`` exceeds ``threshold`` (m/s) by more than [`THRESHOLD_TOLERANCE`][momentum_highway.metrics.THRESHOLD_TOLERANCE].
 
     The one comparison of an exposure with its threshold, for every summary, plot, overlay,
     risk integral and report, so that they agree on what "over" means.
@@ -78,7 +75,7 @@ def exceeds(dv: ArrayLike, threshold: ArrayLike) -> np.ndarray:
 
 
 def at_cap(dv: ArrayLike, threshold: ArrayLike) -> np.ndarray:
-    """Where ``dv`` is within :data:`THRESHOLD_TOLERANCE` of ``threshold`` (held at the cap)."""
+    """Where ``dv`` is within [`THRESHOLD_TOLERANCE`][momentum_highway.metrics.THRESHOLD_TOLERANCE] of ``threshold`` (held at the cap)."""
     dv = np.asarray(dv, dtype=float)
     return np.abs(dv - np.asarray(threshold, dtype=float)) <= THRESHOLD_TOLERANCE
 
@@ -98,7 +95,7 @@ def threshold_times(dv: ArrayLike, threshold: float, dt: float) -> tuple[float, 
 
 def exceedance(dv: ArrayLike, threshold: float, dt: float) -> np.ndarray:
     """One step's contribution to the risk integral (m/s * s): (dv - threshold) * dt where
-    :func:`exceeds` holds, else 0.
+    [`exceeds`][momentum_highway.metrics.exceeds] holds, else 0.
 
     The integral counts exactly the samples reported over the threshold, from the threshold
     itself (a real excess is not shortened by the tolerance), so a vehicle reported at its
@@ -111,6 +108,27 @@ def exceedance(dv: ArrayLike, threshold: float, dt: float) -> np.ndarray:
 
 @dataclass
 class VehicleRecord:
+    """What one vehicle of a gate study did: its class, route, times and risks.
+
+    Parameters
+    ----------
+    kind : str
+        The vehicle kind's name.
+    mass : float
+        Mass, kg.
+    momentum_class : int
+        0 for class I, 1 for class II, ...
+    route : str
+        The road it took (``main`` or ``alt``).
+    t_enter, t_exit : float or None
+        When it entered and left the restricted road, s (None: it did not).
+    risk_self, risk_other : float
+        Time integral of the speed change over its threshold, to self and to the other, m/s * s.
+    max_dv_self, max_dv_other : float
+        The largest speed change to self and to the other, m/s.
+    crashed : bool
+        Whether it crashed.
+    """
     kind: str
     mass: float
     momentum_class: int

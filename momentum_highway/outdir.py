@@ -1,21 +1,21 @@
 """The ``--out`` folder of a command: checked, created only as needed, locked while in use.
 
-:class:`OutDir` is what a command holds while it writes into its folder:
+`OutDir` is what a command holds while it writes into its folder:
 
 * **Checked first**: an empty path, a file, a folder that cannot be created or written is
-  refused with one line naming the path and the reason (:class:`OutDirError`, a ValueError,
+  refused with one line naming the path and the reason (`OutDirError`, a ValueError,
   so a command line reports it like any other bad input).
 * **One writer at a time**: ``OUT/.lock`` is locked with ``flock`` and holds the pid and
   command of its holder; a second command into the same folder, or into a folder inside it
   or around it (``reproduce --out X`` and ``access --out X/access``), is refused with
-  :class:`OutDirBusy` naming the other pid. The kernel releases a ``flock`` when its holder
+  `OutDirBusy` naming the other pid. The kernel releases a ``flock`` when its holder
   dies however it dies, so a lock left by a killed command never blocks (a stale file is
   just taken over).
 * **One kind of study per folder**: a command that writes a study (``kind``: its name,
   ``overtake --all`` for the grid) records it in ``OUT/.kind.json``, and a command of another
-  kind is refused in one line (:class:`OutDirKindError`) instead of overwriting that study's
+  kind is refused in one line (`OutDirKindError`) instead of overwriting that study's
   ``summary.json``. A folder written before the record existed is recognised by its
-  ``manifest.json`` (``study``) or its files (:func:`folder_kind`).
+  ``manifest.json`` (``study``) or its files (`folder_kind`).
 * **Nothing left behind**: on exit the lock file is removed, and a folder this command
   created that is still empty (say, the command was refused after parsing) is removed too.
   Files are never deleted, and a folder that existed before is left as it was.
@@ -40,10 +40,10 @@ except ImportError:  # pragma: no cover - Windows
 __all__ = ["KIND_NAME", "LOCK_NAME", "LockHolder", "OutDir", "OutDirBusy", "OutDirError",
            "OutDirKindError", "check_out_path", "folder_kind", "lock_holder"]
 
-#: Name of the lock file inside a locked folder.
 LOCK_NAME = ".lock"
-#: Name of the file that records which kind of study (command) a folder holds.
+"""Name of the lock file inside a locked folder."""
 KIND_NAME = ".kind.json"
+"""Name of the file that records which kind of study (command) a folder holds."""
 
 # How deep below a folder to look for the lock of another command (reproduce writes its
 # studies two levels down, e.g. OUT/engines/sumo); folders of per-run files are not entered.

@@ -1,12 +1,15 @@
-"""Momentum physics of a perfectly inelastic, one-dimensional rear-end collision.
+r"""Momentum physics of a perfectly inelastic, one-dimensional rear-end collision.
 
-Paper Sec. III-A: vehicle i (mass m_i, speed v_i) closes on vehicle j (m_j, v_j). After the
-collision both share the speed (m_i v_i + m_j v_j) / (m_i + m_j), so
+Paper Sec. III-A: vehicle $i$ (mass $m_i$, speed $v_i$) closes on vehicle $j$ ($m_j$, $v_j$).
+After the collision both share the speed $(m_i v_i + m_j v_j) / (m_i + m_j)$, so
 
-    dv_i = m_j / (m_i + m_j) |v_i - v_j|        (risk to self)
-    dv_j = m_i / (m_i + m_j) |v_i - v_j|        (risk to the other)
+$$
+\Delta v_i = \frac{m_j}{m_i + m_j} \lvert v_i - v_j \rvert \ \text{(risk to self)}, \qquad
+\Delta v_j = \frac{m_i}{m_i + m_j} \lvert v_i - v_j \rvert \ \text{(risk to the other)}.
+$$
 
-Every function broadcasts over numpy arrays and returns floats for scalar input.
+Every function broadcasts over numpy arrays and returns floats for scalar input. Units: kg,
+m/s, kg m/s.
 """
 
 from __future__ import annotations
@@ -43,7 +46,37 @@ def _out(x: np.ndarray):
 
 
 def delta_v(m_i: ArrayLike, m_j: ArrayLike, v_i: ArrayLike, v_j: ArrayLike):
-    """Speed change (dv_i, dv_j) in m/s of the striking vehicle i and the struck vehicle j."""
+    r"""Speed changes of the striking vehicle i and the struck vehicle j in a collision.
+
+    $\Delta v_i = \frac{m_j}{m_i + m_j} \lvert v_i - v_j \rvert$ and
+    $\Delta v_j = \frac{m_i}{m_i + m_j} \lvert v_i - v_j \rvert$ (paper Sec. III-A).
+
+    Parameters
+    ----------
+    m_i, m_j : float or array_like
+        Masses of the striking and the struck vehicle, kg (> 0).
+    v_i, v_j : float or array_like
+        Their speeds, m/s (finite); the arrays broadcast together.
+
+    Returns
+    -------
+    dv_i, dv_j : float or numpy.ndarray
+        The speed change of each, m/s (floats for scalar input).
+
+    Raises
+    ------
+    ValueError
+        For a mass that is not finite and > 0, a speed that is not finite, or shapes that do
+        not broadcast.
+
+    Examples
+    --------
+    A 200 kg motorcycle closing on a 20 t HGV at 10 m/s (36 km/h):
+
+    >>> dv_moto, dv_hgv = delta_v(200.0, 20000.0, 10.0, 0.0)
+    >>> round(dv_moto, 2), round(dv_hgv, 3)
+    (9.9, 0.099)
+    """
     m_i = as_positive("m_i", m_i)
     m_j = as_positive("m_j", m_j)
     v_i, v_j = as_finite("v_i", v_i), as_finite("v_j", v_j)
@@ -56,9 +89,40 @@ def delta_v(m_i: ArrayLike, m_j: ArrayLike, v_i: ArrayLike, v_j: ArrayLike):
 def closing_speed_cap(
     m_i: ArrayLike, m_j: ArrayLike, dv_self_max: ArrayLike, dv_other_max: ArrayLike
 ):
-    """Largest closing speed r_ij (m/s) that keeps dv_i <= dv_self_max and dv_j <= dv_other_max.
+    r"""Largest closing speed $r_{ij}$ that keeps both speed changes under their caps.
 
-    r_ij = min((m_i + m_j) / m_j * dv_self_max, (m_i + m_j) / m_i * dv_other_max).
+    $$
+    r_{ij} = \min\Bigl(\frac{m_i + m_j}{m_j}\,\Delta v^{\text{self}}_{\max},\
+                         \frac{m_i + m_j}{m_i}\,\Delta v^{\text{other}}_{\max}\Bigr),
+    $$
+
+    so that $\Delta v_i \le \Delta v^{\text{self}}_{\max}$ and
+    $\Delta v_j \le \Delta v^{\text{other}}_{\max}$ (see [`delta_v`][momentum_highway.physics.delta_v]).
+
+    Parameters
+    ----------
+    m_i, m_j : float or array_like
+        Masses of the follower i and the vehicle j ahead, kg (> 0).
+    dv_self_max, dv_other_max : float or array_like
+        The caps on the speed change to self and to the other, m/s (> 0).
+
+    Returns
+    -------
+    float or numpy.ndarray
+        $r_{ij}$, m/s.
+
+    Raises
+    ------
+    ValueError
+        For a value that is not finite and > 0, or shapes that do not broadcast.
+
+    Examples
+    --------
+    A 2.5 t car behind a 20 t HGV, with the paper's caps (23.19 and 30.86 km/h):
+
+    >>> from momentum_highway.units import kmh, to_kmh
+    >>> round(to_kmh(closing_speed_cap(2500.0, 20000.0, kmh(23.19), kmh(30.86))), 2)
+    26.09
     """
     m_i = as_positive("m_i", m_i)
     m_j = as_positive("m_j", m_j)
@@ -79,16 +143,49 @@ def reference_speed(
     dv_self_max: ArrayLike,
     dv_other_max: ArrayLike,
 ):
-    """Paper eq. (v_i^*): v* = max(v_min, min(v_max, v_j + r_ij)) for one slower vehicle j ahead.
+    r"""The paper's reference speed $v_i^*$ for one slower vehicle j ahead.
 
-    With several vehicles in S_i the reference is the minimum over them of ``v_j + r_ij``
-    (see :class:`momentum_highway.controllers.MomentumSpeedController`); pass ``v_j = inf``
-    (and any mass) when S_i is empty to get ``v_max``.
+    $$
+    v_i^* = \max\bigl(v_{\min},\ \min(v_{\max},\ v_j + r_{ij})\bigr),
+    $$
 
-    Checked as the controller checks its arrays (``_validation.as_speed`` and
-    ``speed_limits``, the same messages): ``v_j`` is finite or +inf (negative: a reversing
-    vehicle, as highway-env's may be), ``v_min`` and ``v_max`` finite and >= 0, and where
-    ``v_max < v_min`` the maximum wins (a vehicle is never asked for more than it can do).
+    with $r_{ij}$ of [`closing_speed_cap`][momentum_highway.physics.closing_speed_cap]. With
+    several vehicles in $S_i$ the reference is the minimum over them of $v_j + r_{ij}$ (see
+    [`MomentumSpeedController`][momentum_highway.controllers.speed.MomentumSpeedController]);
+    pass ``v_j = inf`` (and any mass) when $S_i$ is empty to get ``v_max``.
+
+    Parameters
+    ----------
+    v_j : float or array_like
+        Speed of the vehicle ahead, m/s: finite or +inf (negative: a reversing vehicle, as
+        highway-env's may be).
+    m_i, m_j : float or array_like
+        Masses of the follower and of the vehicle ahead, kg (> 0).
+    v_min, v_max : float or array_like
+        The follower's speed limits, m/s (finite, >= 0); where ``v_max < v_min`` the maximum
+        wins (a vehicle is never asked for more than it can do).
+    dv_self_max, dv_other_max : float or array_like
+        The caps on the speed change to self and to the other, m/s (> 0).
+
+    Returns
+    -------
+    float or numpy.ndarray
+        $v_i^*$, m/s.
+
+    Raises
+    ------
+    ValueError
+        As the controller checks its arrays (the same messages): a value out of range, or
+        shapes that do not broadcast.
+
+    Examples
+    --------
+    The car behind an HGV at 60 km/h, limits 60 and 130 km/h:
+
+    >>> from momentum_highway.units import kmh, to_kmh
+    >>> v = reference_speed(kmh(60), 2500.0, 20000.0, kmh(60), kmh(130), kmh(23.19), kmh(30.86))
+    >>> round(to_kmh(v), 1)
+    86.1
     """
     v_j = as_speed("v_j", v_j, inf_ok=True)  # +inf stands for an empty S_i (see above)
     v_min, v_max = speed_limits(v_min, v_max)
@@ -98,7 +195,30 @@ def reference_speed(
 
 
 def max_momentum(mass: ArrayLike, v_vehicle_max: ArrayLike, v_road_max: ArrayLike):
-    """rho_max = m * min(v_vehicle_max, v_road_max) in kg m/s (paper eq. 1)."""
+    r"""Maximum momentum $\rho_{\max} = m \min(v^{\text{vehicle}}_{\max}, v^{\text{road}}_{\max})$ (paper eq. 1).
+
+    Parameters
+    ----------
+    mass : float or array_like
+        Vehicle mass, kg (> 0).
+    v_vehicle_max, v_road_max : float or array_like
+        The vehicle's top speed and the road's limit, m/s (> 0).
+
+    Returns
+    -------
+    float or numpy.ndarray
+        $\rho_{\max}$, kg m/s.
+
+    Raises
+    ------
+    ValueError
+        For a value that is not finite and > 0.
+
+    Examples
+    --------
+    >>> max_momentum(20000.0, 20.0, 36.0)
+    400000.0
+    """
     mass = as_positive("mass", mass)
     v_vehicle_max = as_positive("v_vehicle_max", v_vehicle_max)
     v_road_max = as_positive("v_road_max", v_road_max)
@@ -108,10 +228,27 @@ def max_momentum(mass: ArrayLike, v_vehicle_max: ArrayLike, v_road_max: ArrayLik
 
 
 class MomentumClasses:
-    """Momentum classes from increasing boundaries (kg m/s).
+    r"""Momentum classes from increasing boundaries.
 
-    Class I is rho <= boundaries[0], class II is boundaries[0] < rho <= boundaries[1], and so
-    on, as in the paper; ``classify`` returns 0 for class I, 1 for class II, ...
+    Class I is $\rho \le b_0$, class II is $b_0 < \rho \le b_1$, and so on, as in the
+    paper; [`classify`][momentum_highway.physics.MomentumClasses.classify] returns 0 for class
+    I, 1 for class II, ...
+
+    Parameters
+    ----------
+    boundaries : sequence of float
+        Strictly increasing class boundaries $b_k$, kg m/s (> 0).
+
+    Raises
+    ------
+    ValueError
+        For empty, non-increasing, non-positive or multi-dimensional boundaries.
+
+    Examples
+    --------
+    >>> classes = MomentumClasses([1e4, 3.3e5])
+    >>> classes.names, classes.classify([5e3, 1e4, 5.6e4, 4e5]).tolist()
+    (['I', 'II', 'III'], [0, 0, 1, 2])
     """
 
     def __init__(self, boundaries: Sequence[float]):
@@ -125,13 +262,16 @@ class MomentumClasses:
 
     @property
     def n_classes(self) -> int:
+        """The number of classes (one more than the boundaries)."""
         return self.boundaries.size + 1
 
     @property
     def names(self) -> list[str]:
+        """The classes' Roman names, I first."""
         return class_names(self.n_classes)
 
     def classify(self, rho: ArrayLike):
+        """The class index (0 for class I) of momentum ``rho`` (kg m/s, >= 0); int or array."""
         rho = as_nonnegative("rho", rho)
         # side="left": a momentum equal to a boundary belongs to the lower class (<=).
         cls = np.searchsorted(self.boundaries, rho, side="left")

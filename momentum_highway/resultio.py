@@ -2,10 +2,10 @@
 
 Every result file of the project goes through here, so a killed run never leaves half a file
 and every JSON is valid for any reader (NaN and infinities become null). A write that fails
-(disk full, a folder made read-only) raises :class:`ResultWriteError` naming the file, never
-the temp file. An ``.npz`` comes with its :class:`FileDigest` (size and CRC32 of its bytes),
+(disk full, a folder made read-only) raises `ResultWriteError` naming the file, never
+the temp file. An ``.npz`` comes with its `FileDigest` (size and CRC32 of its bytes),
 which the writer of a record stores beside it so that a reader can tell a damaged file from
-a good one (:func:`file_damage`).
+a good one (`file_damage`).
 """
 
 from __future__ import annotations
@@ -123,13 +123,13 @@ def write_json_atomic(obj: Any, path: str | os.PathLike[str], *, indent: int | N
     return path
 
 
-#: Timestamp of every member of our ``.npz`` files: a fixed one, so the same arrays always
-#: give the same bytes (and the same digest), whenever and wherever they are written.
 _ZIP_DATE_TIME = (1980, 1, 1, 0, 0, 0)
+"""Timestamp of every member of our ``.npz`` files: a fixed one, so the same arrays always give
+the same bytes (and the same digest), whenever and wherever they are written."""
 
 
 def encode_npz(arrays: Mapping[str, Any], *, compress: bool = True) -> bytes:
-    """The bytes of an ``.npz`` of ``arrays`` (what :func:`numpy.load` reads), no pickles.
+    """The bytes of an ``.npz`` of ``arrays`` (what `numpy.load` reads), no pickles.
 
     numpy's format, deflate level 1 (per-run series are small and many, and level 1 is
     several times faster than the default 6 for nearly the same size), fixed member
@@ -183,7 +183,7 @@ class FileDigest:
 
     @classmethod
     def from_json(cls, obj: Any) -> FileDigest | None:
-        """The digest stored by :meth:`to_json`, or None if ``obj`` is not one."""
+        """The digest stored by `to_json`, or None if ``obj`` is not one."""
         if not isinstance(obj, Mapping):
             return None
         size, crc = obj.get("size_bytes"), obj.get("crc32")
@@ -199,7 +199,7 @@ def write_npz_checked(
 ) -> FileDigest:
     """Write named arrays to an ``.npz`` atomically; return the digest of the bytes written.
 
-    Store the digest with whatever refers to the file, and check it with :func:`file_damage`
+    Store the digest with whatever refers to the file, and check it with `file_damage`
     before trusting the file again.
     """
     data = encode_npz(arrays, compress=compress)
@@ -211,7 +211,7 @@ def write_npz_atomic(
     arrays: Mapping[str, Any], path: str | os.PathLike[str], *, compress: bool = True,
     durable: bool = True,
 ) -> Path:
-    """Write named arrays to an ``.npz`` atomically (:func:`encode_npz`); return the path."""
+    """Write named arrays to an ``.npz`` atomically (`encode_npz`); return the path."""
     write_npz_checked(arrays, path, compress=compress, durable=durable)
     return Path(path)
 

@@ -357,6 +357,8 @@ class SafetyAccumulator:
         self._n = 0
         self._sorted_keys = np.zeros(0, np.int64)
         self._sorted_slots = np.zeros(0, np.int64)
+        #: (keys, slots) registered but not yet merged into the sorted index (:meth:`register`)
+        self._pending: list[tuple[np.ndarray, np.ndarray]] = []
         self._run = np.zeros(0, np.int64)
         self._id = np.zeros(0, np.int64)
         nz = len(self.zones)
@@ -398,7 +400,18 @@ class SafetyAccumulator:
         self._last_lookup = (keys, slots)
         return slots
 
+    def _merge_pending(self) -> None:
+        """Merge the vehicles :meth:`register` appended into the sorted index (one sort)."""
+        if not self._pending:
+            return
+        all_keys = np.concatenate([self._sorted_keys, *(k for k, _ in self._pending)])
+        all_slots = np.concatenate([self._sorted_slots, *(s for _, s in self._pending)])
+        self._pending = []
+        order = np.argsort(all_keys, kind="stable")
+        self._sorted_keys, self._sorted_slots = all_keys[order], all_slots[order]
+
     def _lookup(self, keys: np.ndarray, run: np.ndarray, ids: np.ndarray) -> np.ndarray:
+        self._merge_pending()
         pos = np.searchsorted(self._sorted_keys, keys)
         if self._sorted_keys.size:
             found = self._sorted_keys[np.minimum(pos, self._sorted_keys.size - 1)] == keys
@@ -547,14 +560,21 @@ class SafetyAccumulator:
 
     # --- for engines that evaluate the step in their own compiled code ------------------------
     def register(self, run: ArrayLike, ids: ArrayLike) -> np.ndarray:
-        """The accumulator's row (slot) of each (run, id), created for those not seen yet;
-        for an engine that evaluates :func:`~momentum_highway.ssm_kernel.step_rows` itself
-        on :meth:`kernel_arrays` and then reports the step's conflicts (:meth:`conflict_step`)."""
+        """New rows (slots) for vehicles not seen yet, distinct (run, id) pairs; for an engine
+        that evaluates :func:`~momentum_highway.ssm_kernel.step_rows` itself on
+        :meth:`kernel_arrays` and then reports the step's conflicts (:meth:`conflict_step`).
+        Appended in O(new): the sorted index is merged at the next lookup."""
         run_a = np.asarray(run, np.int64).ravel()
         ids_a = np.asarray(ids, np.int64).ravel()
-        if run_a.size == 0:
-            return np.zeros(0, np.int64)
-        return self._lookup(run_a * _ID_SHIFT + ids_a, run_a, ids_a)
+        start, n = self._n, run_a.size
+        self._grow(start + n)
+        slots = np.arange(start, start + n)
+        self._run[slots] = run_a
+        self._id[slots] = ids_a
+        self._n += n
+        if n:
+            self._pending.append((run_a * _ID_SHIFT + ids_a, slots))
+        return slots
 
     def kernel_arrays(self) -> tuple[np.ndarray, ...]:
         """The totals :func:`~momentum_highway.ssm_kernel.step_rows` adds to, in its argument
@@ -619,6 +639,7 @@ class SafetyAccumulator:
     # --- results ------------------------------------------------------------------------------
     def ttc_now(self, vehicle_id: int, run: int = 0) -> float:
         """The vehicle's TTC (s) at the last step (inf: not closing/no leader; NaN: unseen)."""
+        self._merge_pending()
         key = np.int64(run) * _ID_SHIFT + np.int64(vehicle_id)
         pos = int(np.searchsorted(self._sorted_keys, key))
         if pos >= self._sorted_keys.size or self._sorted_keys[pos] != key:
@@ -627,6 +648,7 @@ class SafetyAccumulator:
 
     def totals(self, vehicle_id: int, run: int = 0) -> dict[str, float]:
         """One vehicle's totals over all zones so far (NaN if never seen)."""
+        self._merge_pending()
         key = np.int64(run) * _ID_SHIFT + np.int64(vehicle_id)
         pos = int(np.searchsorted(self._sorted_keys, key))
         if pos >= self._sorted_keys.size or self._sorted_keys[pos] != key:

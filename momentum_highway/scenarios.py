@@ -26,7 +26,14 @@ from momentum_highway.vehicles import ACCESS_FLEET, COMBINED_FLEET, Fleet
 # Paper Sec. III-A: 1 % MAIS3+ on the frontal (self) and rear-end (other) curves, as the paper
 # states them. The frontal curve of DESIGN.md actually gives ~23.7 km/h; see injury.py.
 DV_SELF_MAX_PAPER = kmh(23.19)
+"""Largest speed change to self, m/s: 23.19 km/h, 1 % MAIS3+ on the frontal curve as the paper
+states it (paper Sec. III-A; the frontal curve itself gives about 23.7 km/h, see
+[`injury`][momentum_highway.injury]).
+"""
 DV_OTHER_MAX_PAPER = kmh(30.86)
+"""Largest speed change to the other vehicle, m/s: 30.86 km/h, 1 % MAIS3+ on the rear-end curve
+(paper Sec. III-A).
+"""
 
 
 class _With:
@@ -64,6 +71,28 @@ class LogisticParams(_With):
 
 @dataclass(frozen=True)
 class AccessControlConfig(_With):
+    """Settings of the access controller (paper Sec. II): the reference, the lag controller, the filter, the classes and their logistic admission functions.
+
+    Parameters
+    ----------
+    reference_veh_per_min : float
+        The reference admitted flow r, vehicles per minute (> 0).
+    alpha, beta, kappa : float
+        The lag controller ``C(z) = kappa (z - alpha) / (z - beta)``; ``|beta| < 1``.
+    filter_window : int
+        Length of the moving-average filter, ticks (>= 1).
+    class_boundaries : tuple of float
+        Increasing momentum boundaries between the classes, kg m/s.
+    logistics : tuple of LogisticParams
+        One admission function per class (``len(class_boundaries) + 1`` of them).
+    period : float
+        The control period, s (> 0).
+
+    Raises
+    ------
+    ValueError
+        For a value out of range, or a number of logistics that does not match the classes.
+    """
     reference_veh_per_min: float
     alpha: float = 0.9
     beta: float = 0.99
@@ -94,6 +123,24 @@ class AccessControlConfig(_With):
 
 @dataclass(frozen=True)
 class SpeedControlConfig(_With):
+    """Settings of the momentum speed controller (paper Sec. III).
+
+    Parameters
+    ----------
+    dv_self_max : float
+        Largest speed change a vehicle may risk for itself, m/s.
+    dv_other_max : float
+        Largest speed change it may inflict on the vehicle ahead, m/s.
+    radius : float
+        How far ahead the set S_i reaches, m.
+    period : float
+        How often the reference speeds are recomputed, s.
+
+    Raises
+    ------
+    ValueError
+        For a value that is not finite and > 0.
+    """
     dv_self_max: float = DV_SELF_MAX_PAPER
     dv_other_max: float = DV_OTHER_MAX_PAPER
     radius: float = 300.0
@@ -129,14 +176,14 @@ class GateNetwork(_With):
             check_positive_int(name, getattr(self, name), MAX_LANES)
 
 
-#: Lanes of one road at most: beyond any real carriageway (the widest carry about a dozen in
-#: one direction); a million lanes never finished building (highway-env's neighbour search).
 MAX_LANES = 16
+"""Lanes of one road at most: beyond any real carriageway (the widest carry about a dozen in one
+direction); a million lanes never finished building (highway-env's neighbour search)."""
 
 
 def check_run_length(duration: float, warmup: float) -> None:
     """A preset's duration > 0 and warm-up >= 0 (finite); how they relate is checked where a
-    run is resolved (:func:`resolve_gate_setup`), since a run may override either."""
+    run is resolved ([`resolve_gate_setup`][momentum_highway.scenarios.resolve_gate_setup]), since a run may override either."""
     check_in_range("duration", duration, 0.0, float("inf"), low_open=True, high_open=True)
     check_in_range("warmup", warmup, 0.0, float("inf"), high_open=True)
 
@@ -173,11 +220,15 @@ class AccessScenario(_With):
 
 
 ACCESS_CONTROL_PAPER = AccessControlConfig(reference_veh_per_min=9.0)
+"""The access study's controller (paper Sec. II-D): reference 9 veh/min, the default lag
+controller, filter, class boundaries and logistic functions.
+"""
 
 ACCESS_SCENARIOS: Mapping[str, AccessScenario] = {
     name: AccessScenario(name, demand, ACCESS_CONTROL_PAPER)
     for name, demand in (("A", 1.0), ("B", 6.0), ("C", 11.0))
 }
+"""The access study's scenarios A, B and C: demand 1, 6 and 11 veh/min against a reference of 9."""
 
 
 # Combined study. The authors' SUMO code uses class boundaries 1.5e4 / 3e5 kg m/s here:
@@ -191,10 +242,17 @@ COMBINED_ACCESS = AccessControlConfig(
         LogisticParams(0.01, 0.98, 1.0, 3.0),
     ),
 )
+"""The combined study's access controller: reference 12 veh/min, class boundaries 1.5e4 / 3e5 kg
+m/s (the authors' SUMO code: with 1e4 a 300 kg motorcycle at 130 km/h, 1.08e4 kg m/s, would be
+class II) and its own logistic functions.
+"""
 
 COMBINED_NETWORK = GateNetwork(
     main_length=800.0, main_lanes=3, main_speed=kmh(130), alt_length=183.0, alt_speed=kmh(50),
 )
+"""The combined study's road: an 800 m three-lane main road at 130 km/h and a 183 m alternative at
+50 km/h.
+"""
 
 
 @dataclass(frozen=True)
@@ -231,6 +289,9 @@ COMBINED_SCENARIOS: Mapping[str, CombinedScenario] = {
     "F": CombinedScenario("F", speed_control=True, access_control=False,
                           arrival_probability=_REDUCED),
 }
+"""The combined study's scenarios A to F: A none, B speed control, C access control, D both; E and
+F are A and B with the demand cut to the admitted flow r.
+"""
 
 
 @dataclass(frozen=True)
@@ -261,25 +322,51 @@ class OvertakeScenario(_With):
 
 
 OVERTAKE_PRESET = OvertakeScenario()
+"""The overtake study's preset (paper Sec. III-C), with its defaults."""
 
 GATE_STUDIES: Mapping[str, Mapping[str, AccessScenario | CombinedScenario]] = {
     "access": ACCESS_SCENARIOS,
     "combined": COMBINED_SCENARIOS,
 }
+"""The gate studies' scenario tables: ``study -> name -> scenario`` (``access``, ``combined``)."""
 
 
 def get_scenario(study: str, name: str):
+    """The preset scenario ``name`` of a gate study.
+
+    Parameters
+    ----------
+    study : str
+        ``"access"`` or ``"combined"`` (a key of [`GATE_STUDIES`][momentum_highway.scenarios.GATE_STUDIES]).
+    name : str
+        The scenario's letter, e.g. ``"C"``.
+
+    Returns
+    -------
+    AccessScenario or CombinedScenario
+
+    Raises
+    ------
+    ValueError
+        For an unknown study or scenario (the message lists the choices).
+
+    Examples
+    --------
+    >>> get_scenario("access", "C").name
+    'C'
+    """
     check_choice("study", study, GATE_STUDIES)
     table = GATE_STUDIES[study]
     check_choice("scenario", name, table)
     return table[name]
 
 
-#: The robustness overrides (the paper's open questions), in the fields of :class:`Robustness`.
 ROBUSTNESS_KEYS: tuple[str, ...] = (
     "compliance", "advice_delay_s", "message_loss", "mass_misreport", "mass_misreport_factor",
     "mass_noise",
 )
+"""The robustness overrides (the paper's open questions), in the fields of
+[`Robustness`][momentum_highway.scenarios.Robustness]."""
 
 
 @dataclass(frozen=True)
@@ -334,10 +421,6 @@ class Robustness(_With):
                 and self.mass_noise == 0.0)
 
 
-#: Lane-change settings of the traffic engines, as overrides: key -> (model, the model's own
-#: parameter name, low, high, low_open). MOBIL's are the attributes of highway-env's
-#: ``IDMVehicle`` (highway and batch engines); LC2013's are SUMO vType attributes (SUMO engines).
-#: Each engine reads its own model's keys and ignores the other's.
 LANE_CHANGE_PARAMS: Mapping[str, tuple[str, str, float, float, bool]] = {
     "mobil_politeness": ("mobil", "POLITENESS", 0.0, 1.0, False),
     "mobil_min_acc_gain": ("mobil", "LANE_CHANGE_MIN_ACC_GAIN", 0.0, 10.0, False),
@@ -353,15 +436,16 @@ LANE_CHANGE_PARAMS: Mapping[str, tuple[str, str, float, float, bool]] = {
     "lc_assertive": ("lc2013", "lcAssertive", 0.0, 100.0, True),
     "lc_sigma": ("lc2013", "lcSigma", 0.0, 1.0, False),
 }
+"""Lane-change settings of the traffic engines, as overrides: key -> (model, the model's own
+parameter name, low, high, low_open). MOBIL's are the attributes of highway-env's ``IDMVehicle``
+(highway and batch engines); LC2013's are SUMO vType attributes (SUMO engines). Each engine
+reads its own model's keys and ignores the other's."""
 
 LANE_CHANGE_MODELS: tuple[str, ...] = ("native", "matched")
+"""Values of ``lane_change``: ``native`` (each engine its own model) or ``matched`` (the engines'
+models set to agree).
+"""
 
-#: SUMO vType attributes set on every kind, as overrides of the SUMO engines (the others
-#: ignore them): key -> (SUMO attribute, low, high, low_open). Unset, the engine ``sumo``
-#: takes highway-env's IDM values and ``sumo-krauss`` SUMO's defaults for the kind's vClass
-#: (a motorcycle accelerates at 6 and brakes at 10 m/s^2 there), with ``speedDev`` 0. The
-#: authors' script gives every type accel 2, decel 4.5 and SUMO's default speedDev 0.1: these
-#: keys switch such differences on one at a time (README "Engines side by side").
 SUMO_VTYPE_PARAMS: Mapping[str, tuple[str, float, float, bool]] = {
     "sumo_accel": ("accel", 0.0, 20.0, True),
     "sumo_decel": ("decel", 0.0, 20.0, True),
@@ -370,22 +454,28 @@ SUMO_VTYPE_PARAMS: Mapping[str, tuple[str, float, float, bool]] = {
     "sumo_min_gap": ("minGap", 0.0, 20.0, False),
     "sumo_speed_dev": ("speedDev", 0.0, 1.0, False),
 }
+"""SUMO vType attributes set on every kind, as overrides of the SUMO engines (the others ignore
+them): key -> (SUMO attribute, low, high, low_open). Unset, the engine ``sumo`` takes highway-
+env's IDM values and ``sumo-krauss`` SUMO's defaults for the kind's vClass (a motorcycle
+accelerates at 6 and brakes at 10 m/s^2 there), with ``speedDev`` 0. The authors' script gives
+every type accel 2, decel 4.5 and SUMO's default speedDev 0.1: these keys switch such
+differences on one at a time (README "Engines side by side")."""
 
 
-#: The fleet's physical make-up, as overrides: key -> (kinds it sets, attribute, low, high).
-#: ``mass_<kind>`` sets the mass of that kind and its variants (``mass_hgv`` the slow HGVs
-#: too), ``vehicle_length`` every kind's length. The authors' SUMO route file has 200 /
-#: 2000 / 40000 kg and 1 m for every type: these keys switch that difference on.
 FLEET_PARAMS: Mapping[str, tuple[str | None, str, float, float]] = {
     "mass_motorcycle": ("motorcycle", "mass", 1.0, 1e6),
     "mass_car": ("car", "mass", 1.0, 1e6),
     "mass_hgv": ("hgv", "mass", 1.0, 1e6),
     "vehicle_length": (None, "length", 0.1, 30.0),
 }
+"""The fleet's physical make-up, as overrides: key -> (kinds it sets, attribute, low, high).
+``mass_<kind>`` sets the mass of that kind and its variants (``mass_hgv`` the slow HGVs too),
+``vehicle_length`` every kind's length. The authors' SUMO route file has 200 / 2000 / 40000 kg
+and 1 m for every type: these keys switch that difference on."""
 
 
 def fleet_with_overrides(fleet: Fleet, overrides: Mapping[str, object]) -> Fleet:
-    """``fleet`` with the :data:`FLEET_PARAMS` among ``overrides`` applied, range-checked.
+    """``fleet`` with the [`FLEET_PARAMS`][momentum_highway.scenarios.FLEET_PARAMS] among ``overrides`` applied, range-checked.
 
     A ``mass_<kind>`` key that names no kind of the fleet is refused (it would do nothing).
     """
@@ -405,20 +495,13 @@ def fleet_with_overrides(fleet: Fleet, overrides: Mapping[str, object]) -> Fleet
 
 
 def sumo_vtype_overrides(overrides: Mapping[str, object]) -> dict[str, float]:
-    """The :data:`SUMO_VTYPE_PARAMS` among ``overrides`` as SUMO attributes, range-checked."""
+    """The [`SUMO_VTYPE_PARAMS`][momentum_highway.scenarios.SUMO_VTYPE_PARAMS] among ``overrides`` as SUMO attributes, range-checked."""
     out = {}
     for key, (attribute, low, high, low_open) in SUMO_VTYPE_PARAMS.items():
         if key in overrides:
             out[attribute] = check_in_range(key, overrides[key], low, high, low_open=low_open)
     return out
 
-#: ``lane_change_model="matched"``: the setting under which MOBIL (batch, highway) and LC2013
-#: (SUMO) change lanes at the same rate on the combined study's main road (scenario A; README
-#: "Engines side by side"). LC2013 loses what MOBIL does not have, the keep-right urge, the
-#: ban on passing on the right and its left/right asymmetries (MOBIL is symmetric), and its
-#: speed-gain urge is raised; MOBIL's incentive threshold is raised from highway-env's
-#: 0.2 m/s^2, whose many marginal changes (gains of 0.2-0.7 m/s^2, which LC2013 never makes)
-#: move neither risk nor travel time (measured). Explicit lane-change overrides win.
 MATCHED_LANE_CHANGE: Mapping[str, float] = {
     "mobil_min_acc_gain": 0.7,
     "lc_keep_right": 0.0,
@@ -427,12 +510,19 @@ MATCHED_LANE_CHANGE: Mapping[str, float] = {
     "lc_lookahead_left": 1.0,
     "lc_speed_gain": 10.0,
 }
+"""``lane_change_model="matched"``: the setting under which MOBIL (batch, highway) and LC2013
+(SUMO) change lanes at the same rate on the combined study's main road (scenario A; README
+"Engines side by side"). LC2013 loses what MOBIL does not have, the keep-right urge, the ban on
+passing on the right and its left/right asymmetries (MOBIL is symmetric), and its speed-gain
+urge is raised; MOBIL's incentive threshold is raised from highway-env's 0.2 m/s^2, whose many
+marginal changes (gains of 0.2-0.7 m/s^2, which LC2013 never makes) move neither risk nor travel
+time (measured). Explicit lane-change overrides win."""
 
 
 @dataclass(frozen=True)
 class LaneChangeConfig(_With):
     """The lane-change behaviour of a run: ``model`` (``native``: each engine's own defaults;
-    ``matched``: :data:`MATCHED_LANE_CHANGE`), then per model the parameters that differ
+    ``matched``: [`MATCHED_LANE_CHANGE`][momentum_highway.scenarios.MATCHED_LANE_CHANGE]), then per model the parameters that differ
     from its defaults (``mobil``: highway-env attribute -> value; ``lc2013``: SUMO attribute
     -> value)."""
 
@@ -453,13 +543,13 @@ class LaneChangeConfig(_With):
         return cls(str(model), per_model["mobil"], per_model["lc2013"])
 
 
-#: What a run of a gate study may change of its preset, in SI units (the "preset terms").
 GATE_OVERRIDES: tuple[str, ...] = (
     "gate_position", "access_control", "speed_control", "arrival_probability",
     "approach_lanes", "main_lanes", "dv_self_max", "dv_other_max", "radius", "v_min",
     "reference_veh_per_min", *ROBUSTNESS_KEYS, "speed_actuation", "lane_change_model",
     *LANE_CHANGE_PARAMS, *SUMO_VTYPE_PARAMS, *FLEET_PARAMS,
 )
+"""What a run of a gate study may change of its preset, in SI units (the "preset terms")."""
 
 
 @dataclass(frozen=True)
@@ -489,7 +579,7 @@ class GateSetup:
     speed_actuation: str = DEFAULT_SPEED_ACTUATION
     #: MOBIL / LC2013 settings of the traffic engines
     lane_change: LaneChangeConfig = field(default_factory=LaneChangeConfig)
-    #: SUMO vType attributes of every kind (SUMO engines; :data:`SUMO_VTYPE_PARAMS`)
+    #: SUMO vType attributes of every kind (SUMO engines; [`SUMO_VTYPE_PARAMS`][momentum_highway.scenarios.SUMO_VTYPE_PARAMS])
     sumo_vtype: Mapping[str, float] = field(default_factory=dict)
     #: the overrides this setup was resolved with (engines that rebuild from preset terms)
     overrides: Mapping[str, object] = field(default_factory=dict)
@@ -607,9 +697,6 @@ def _check_kmh(key: str, value: object, low: float, high: float, *, low_open: bo
     raise ValueError(f"{key}_kmh must be {allowed} (got {to_kmh(v):.4g} km/h)")
 
 
-#: Overrides in the units people write (km/h, veh/min, m, shares): user key -> (key of
-#: ``GATE_OVERRIDES``, conversion to SI). The one place a sweep or a command line turns
-#: human units into preset terms; keys already in SI units map to themselves.
 USER_OVERRIDES: Mapping[str, tuple[str, Callable[[float], float]]] = {
     "dv_self_max_kmh": ("dv_self_max", kmh),
     "dv_other_max_kmh": ("dv_other_max", kmh),
@@ -621,13 +708,16 @@ USER_OVERRIDES: Mapping[str, tuple[str, Callable[[float], float]]] = {
         "speed_actuation", "lane_change_model", *LANE_CHANGE_PARAMS, *SUMO_VTYPE_PARAMS,
         *FLEET_PARAMS)},
 }
+"""Overrides in the units people write (km/h, veh/min, m, shares): user key -> (key of
+``GATE_OVERRIDES``, conversion to SI). The one place a sweep or a command line turns human units
+into preset terms; keys already in SI units map to themselves."""
 
 
 def user_overrides(values: Mapping[str, object]) -> dict[str, object]:
     """``{"dv_self_max_kmh": 15}`` -> ``{"dv_self_max": 4.1667}``: user units to preset terms.
 
     Unknown keys raise ValueError naming them and listing ``USER_OVERRIDES``; the values'
-    ranges are checked by :func:`resolve_gate_setup`. ``gate_position="spawn"`` passes as is.
+    ranges are checked by [`resolve_gate_setup`][momentum_highway.scenarios.resolve_gate_setup]. ``gate_position="spawn"`` passes as is.
     """
     unknown = sorted(set(values) - set(USER_OVERRIDES))
     if unknown:

@@ -2,18 +2,18 @@
 
 Every engine (highway-env, the batch engine, SUMO) and the wrappers for stock highway-env
 tasks run Level 2 through this one class, as they run Level 1 through
-:class:`~momentum_highway.gate_process.GateProcess`; what stays in an engine is moving its
+[`GateProcess`][momentum_highway.gate_process.GateProcess]; what stays in an engine is moving its
 vehicles and its actuator. Once per control period an engine hands the process the vehicles
 on its controlled roads, as ``(runs, slots)`` arrays with a ``valid`` mask (one run is a batch
-of one), and gets back what each vehicle is to do (:class:`SpeedTick`). What the process owns:
+of one), and gets back what each vehicle is to do ([`SpeedTick`][momentum_highway.speed_process.SpeedTick]). What the process owns:
 
 * **Reports.** Each vehicle reports (x, road, v, v_max) once per period; a report is lost
   with probability ``message_loss``. The coin of a report is a function of the run's stream,
-  the vehicle's key and the tick alone (:func:`keyed_uniform`), so the same vehicle loses the
+  the vehicle's key and the tick alone ([`keyed_uniform`][momentum_highway.speed_process.keyed_uniform]), so the same vehicle loses the
   same reports in every engine, whatever order the engine lists its vehicles in. The process
   keeps each present vehicle's last received report and forgets a vehicle that was absent at a
   tick; it never extrapolates one.
-* **v*** (:class:`~momentum_highway.controllers.speed.MomentumSpeedController`) from the
+* **v*** ([`MomentumSpeedController`][momentum_highway.controllers.speed.MomentumSpeedController]) from the
   received reports, with the masses the controllers see (``seen_mass``); a vehicle never
   received is in no S_i and gets no v*. On the ideal path (the paper's) v* is computed from
   the vehicles as they are now, with the same sets S_i as the exposure.
@@ -21,12 +21,12 @@ of one), and gets back what each vehicle is to do (:class:`SpeedTick`). What the
   it never reaches another vehicle); a vehicle keeps its last delivered advice.
 * **Compliance and seen masses.** Taken per vehicle from the caller (the gate process draws
   them per arrival, since the gate classifies by the declared mass too), or drawn here per
-  vehicle key (:meth:`SpeedProcess.vehicle_draws`, the wrappers for stock tasks).
+  vehicle key ([`SpeedProcess.vehicle_draws`][momentum_highway.speed_process.SpeedProcess.vehicle_draws], the wrappers for stock tasks).
 * **The desired speed** of each ``speed_actuation``
-  (:func:`momentum_highway.actuation.desired_speed`) for the engine's actuator.
+  ([`momentum_highway.actuation.desired_speed`][momentum_highway.actuation.desired_speed]) for the engine's actuator.
 * **Exposure and exceedance**: dv_self, dv_other with the true masses and state
-  (:func:`momentum_highway.metrics.exposure`) and one period's risk
-  (:func:`~momentum_highway.metrics.exceedance`).
+  ([`momentum_highway.metrics.exposure`][momentum_highway.metrics.exposure]) and one period's risk
+  ([`exceedance`][momentum_highway.metrics.exceedance]).
 
 Vehicle ids (``vid``) key the process's state: non-negative ints, unique within a run (the
 engines' own ids; the state arrays grow to the largest one). ``key`` (default: ``vid``) keys
@@ -56,9 +56,9 @@ from momentum_highway.scenarios import GateSetup, Robustness
 
 __all__ = ["SpeedProcess", "SpeedTick", "keyed_uniform", "loss_stream", "stream_key"]
 
-#: Salts of the keyed draws, so that the loss, compliance and mass coins of one vehicle are
-#: independent of each other.
 _LOSS, _COMPLY, _LIE, _NOISE_A, _NOISE_B = range(5)
+"""Salts of the keyed draws, so that the loss, compliance and mass coins of one vehicle are
+independent of each other."""
 
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
@@ -77,7 +77,7 @@ def _mix(x: np.ndarray) -> np.ndarray:
 
 
 def stream_key(stream: np.random.SeedSequence) -> np.uint64:
-    """A 64-bit key of ``stream`` for :func:`keyed_uniform`."""
+    """A 64-bit key of ``stream`` for [`keyed_uniform`][momentum_highway.speed_process.keyed_uniform]."""
     return np.uint64(stream.generate_state(1, dtype=np.uint64)[0])
 
 
@@ -161,9 +161,9 @@ class SpeedProcess:
     streams
         One random stream per run for the keyed draws (``len(streams) == n_runs``); None:
         fresh OS entropy. Needed only when a draw is made (``message_loss`` > 0 or
-        :meth:`vehicle_draws`).
+        [`vehicle_draws`][momentum_highway.speed_process.SpeedProcess.vehicle_draws]).
     log
-        Keep the last tick's inputs and outputs per run in :attr:`log` (tests, diagnostics).
+        Keep the last tick's inputs and outputs per run in [`log`][momentum_highway.speed_process.SpeedProcess.log] (tests, diagnostics).
     """
 
     def __init__(self, controller: MomentumSpeedController, n_runs: int = 1, *,
@@ -192,9 +192,9 @@ class SpeedProcess:
         self.keys = np.array([stream_key(s) for s in streams], dtype=np.uint64)
         self.robust = self.enabled and not self.robustness.ideal_speed_control
         self.keep_log = check_bool("log", log)
-        #: per run, the last tick's: observed, received (vids), input (the controller's
-        #: vid, x, road, v, m, v_max), computed and delivered ({vid: v*}); None before
         self.log: list[dict] | None = None
+        """Per run, the last tick's: observed, received (vids), input (the controller's vid,
+        x, road, v, m, v_max), computed and delivered (``{vid: v*}``); None before."""
         self.tick = -1
         self._capacity = 0
         self._state: dict[str, np.ndarray] = {}
@@ -205,7 +205,7 @@ class SpeedProcess:
     def for_gate(cls, setup: GateSetup, seeds: Sequence[int] | int, *,
                  log: bool = False) -> SpeedProcess:
         """The speed process of gate runs of ``setup`` (one per seed), as every engine runs
-        them: the report coins from the run's :func:`loss_stream`."""
+        them: the report coins from the run's [`loss_stream`][momentum_highway.speed_process.loss_stream]."""
         seeds = [seeds] if isinstance(seeds, (int, np.integer)) else list(seeds)
         return cls(MomentumSpeedController.from_config(setup.speed), len(seeds),
                    robustness=setup.robustness, enabled=setup.speed_control,
@@ -224,6 +224,9 @@ class SpeedProcess:
         """
         rob = self.robustness
         keys = np.asarray(keys, dtype=np.int64)
+        mass = np.asarray(mass, dtype=float)
+        if rob.compliance == 1.0 and rob.mass_misreport == 0.0 and rob.mass_noise == 0.0:
+            return np.ones(keys.shape, bool), mass  # nothing to draw: every coin would agree
         k = self.keys[run]
         compliant = keyed_uniform(k, keys, 0, _COMPLY) < rob.compliance
         lie = (keyed_uniform(k, keys, 0, _LIE) < rob.mass_misreport) & np.asarray(heaviest, bool)
@@ -234,7 +237,7 @@ class SpeedProcess:
             u2 = keyed_uniform(k, keys, 0, _NOISE_B)
             z = np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)
             mult = mult * np.maximum(1.0 + rob.mass_noise * z, 1e-3)
-        return compliant, np.asarray(mass, dtype=float) * mult
+        return compliant, mass * mult
 
     # -------------------------------------------------------------------------- state
     def _grow(self, need: int) -> None:

@@ -63,7 +63,7 @@ def _step(n, f, ld, gap, vf, vl, mf, ml, row_zone, counts_time, slot, zone, dt, 
     return ttc, dr, closing, dv_f, dv_l, conflicts[:n_conflicts]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")  # no division by zero can occur: no checks
 def step_rows(rows, n, f, ld, gap, vf, vl, mf, ml, row_zone, counts_time, slot, zone, dt,
               ttc_threshold, drac_threshold, frontal, rear, time_s, tet_s, tit_s2, inj_self_s,
               inj_other_s, inj_received_s, min_ttc, max_drac, last_ttc, ttc, dr, closing, dv_f,

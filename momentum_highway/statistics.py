@@ -30,16 +30,16 @@ __all__ = [
     "wilson_interval",
 ]
 
-#: The standard normal quantile z_{0.975}.
 Z_975 = 1.959963984540054
+"""The standard normal quantile z_{0.975}."""
 
 # Two-sided 95 % Student-t quantiles t_{0.975, df} for df = 1 .. 30.
 _T975 = (12.7062, 4.3027, 3.1824, 2.7764, 2.5706, 2.4469, 2.3646, 2.3060, 2.2622, 2.2281,
          2.2010, 2.1788, 2.1604, 2.1448, 2.1314, 2.1199, 2.1098, 2.1009, 2.0930, 2.0860,
          2.0796, 2.0739, 2.0687, 2.0639, 2.0595, 2.0555, 2.0518, 2.0484, 2.0452, 2.0423)
 
-#: The exact 95 % upper bound of a Poisson mean after zero events (-ln 0.025).
 POISSON_ZERO_UPPER_975 = 3.6888794541139363
+"""The exact 95 % upper bound of a Poisson mean after zero events (-ln 0.025)."""
 
 
 def finite_or_none(value: Any) -> float | None:

@@ -1,6 +1,6 @@
 """Per-vehicle trajectories at the simulation step, as a tidy table any engine can write.
 
-One row per vehicle per step, columns :data:`TRAJECTORY_KEYS` (SI units):
+One row per vehicle per step, columns [`TRAJECTORY_KEYS`][momentum_highway.trajectories.TRAJECTORY_KEYS] (SI units):
 
 ``t`` (s), ``id`` (int, unique within the run), ``kind`` (str), ``mass`` (kg), ``length`` (m),
 ``road`` (str, the engine's road/edge name), ``lane`` (int, 0 = leftmost in highway-env),
@@ -25,7 +25,7 @@ length; scalars broadcast). ``length`` is needed for bumper-to-bumper gaps; ``ta
 None means nobody is changing lanes. A batched engine keeps one recorder per run. Nothing is
 recorded unless the user asks for it (``--trajectories``): a Monte Carlo run stays light.
 
-:func:`momentum_highway.safety.measures_from_trajectories` computes the surrogate safety
+[`momentum_highway.safety.measures_from_trajectories`][momentum_highway.safety.measures_from_trajectories] computes the surrogate safety
 measures from such a table with the same code the engines stream through.
 
 Why npz and not parquet or csv: numpy is the only hard dependency; pandas is optional (a dev
@@ -45,15 +45,20 @@ from momentum_highway._validation import as_float_array
 __all__ = ["FRAME_BYTES", "ROW_BYTES", "TRAJECTORY_KEYS", "TrajectoryRecorder",
            "load_trajectories", "recording_bytes"]
 
-#: Peak bytes of a recording, per recorded step and per row (while recording, then
-#: ``table()``'s concatenation): 3.2 kB per step of 2 vehicles, 0.45 kB per row with 20
-#: (measured with tracemalloc, 2000 steps), rounded up.
 FRAME_BYTES = 3300
+"""Peak bytes of a recording, per recorded step and per row (while recording, then ``table()``'s
+concatenation): 3.2 kB per step of 2 vehicles, 0.45 kB per row with 20 (measured with
+tracemalloc, 2000 steps), rounded up."""
 ROW_BYTES = 320
+"""Peak bytes of a recording per row (see [`FRAME_BYTES`][momentum_highway.trajectories.FRAME_BYTES])."""
 
 TRAJECTORY_KEYS: tuple[str, ...] = (
     "t", "id", "kind", "mass", "length", "road", "lane", "target_lane", "x", "v", "a", "heading",
 )
+"""Columns of a trajectory table, one row per vehicle and step: time (s), id, kind, mass (kg),
+length (m), road, lane, target lane, position x (m), speed v (m/s), acceleration a (m/s^2),
+heading (rad).
+"""
 
 _DTYPES = {"t": float, "id": np.int64, "kind": str, "mass": float, "length": float,
            "road": str, "lane": np.int64, "target_lane": np.int64, "x": float, "v": float,
@@ -66,7 +71,7 @@ def recording_bytes(steps: float, vehicles: float) -> float:
 
 
 class TrajectoryRecorder:
-    """Collects :data:`TRAJECTORY_KEYS` rows step by step (see the module docstring)."""
+    """Collects [`TRAJECTORY_KEYS`][momentum_highway.trajectories.TRAJECTORY_KEYS] rows step by step (see the module docstring)."""
 
     def __init__(self) -> None:
         self._chunks: dict[str, list[np.ndarray]] = {k: [] for k in TRAJECTORY_KEYS}
@@ -120,7 +125,7 @@ class TrajectoryRecorder:
 
 
 def load_trajectories(path: str | Path, as_frame: bool | None = None):
-    """The table written by :meth:`TrajectoryRecorder.save`.
+    """The table written by [`TrajectoryRecorder.save`][momentum_highway.trajectories.TrajectoryRecorder.save].
 
     A pandas DataFrame when pandas is installed (``as_frame=None``) or asked for
     (``as_frame=True``), else a dict of numpy columns.

@@ -8,8 +8,22 @@ MPH = 0.44704
 
 
 def kmh(speed_kmh: float) -> float:
+    """Speed in m/s of ``speed_kmh`` km/h.
+
+    Examples
+    --------
+    >>> kmh(36.0)
+    10.0
+    """
     return speed_kmh * KMH
 
 
 def to_kmh(speed_ms):
+    """Speed in km/h of ``speed_ms`` m/s (a float or a numpy array).
+
+    Examples
+    --------
+    >>> round(to_kmh(10.0), 9)
+    36.0
+    """
     return speed_ms / KMH

@@ -1,7 +1,7 @@
 """Vehicle kinds (mass, maximum speed, footprint, colour) and the fleets of the paper's studies.
 
 Kinds are plain data and know nothing of any simulator; the highway-env vehicle that carries
-a kind is :class:`momentum_highway.envs.vehicle.MomentumVehicle`.
+a kind is `momentum_highway.envs.vehicle.MomentumVehicle`.
 """
 
 from __future__ import annotations
@@ -38,25 +38,58 @@ class VehicleKind:
 
 # Colours follow the momentum order: light = warm, heavy = dark.
 MOTORCYCLE_COLOR = (255, 140, 0)
+"""RGB of motorcycles in frames and figures. Colours follow the momentum order: light is warm,
+heavy is dark.
+"""
 CAR_COLOR = (40, 120, 230)
+"""RGB of cars (passenger vehicles)."""
 HGV_COLOR = (130, 40, 150)
+"""RGB of heavy goods vehicles."""
 STRANDED_COLOR = (120, 120, 120)
+"""RGB of a stranded (stopped) car."""
 
 MOTORCYCLE = VehicleKind("motorcycle", 300.0, kmh(144), 2.2, 0.8, MOTORCYCLE_COLOR)
+"""Motorcycle: 300 kg, 144 km/h, 2.2 m x 0.8 m."""
 CAR = VehicleKind("car", 2500.0, kmh(144), 4.8, 1.9, CAR_COLOR)
+"""Car (the paper's passenger vehicle): 2500 kg, 144 km/h, 4.8 m x 1.9 m."""
 HGV = VehicleKind("hgv", 20000.0, kmh(130), 16.5, 2.55, HGV_COLOR)
+"""Heavy goods vehicle: 20 000 kg, 130 km/h, 16.5 m x 2.55 m."""
 STRANDED_CAR = VehicleKind("stranded", 2500.0, 0.0, 4.8, 1.9, STRANDED_COLOR)
+"""A car that cannot move (``v_max = 0``): the stranded leader of the overtake study."""
 
 SLOW_HGV = HGV.with_(name="hgv_slow", v_max=kmh(60))
+"""An HGV limited to 60 km/h (``name='hgv_slow'``): 30 % of the combined study's HGVs."""
 
 KINDS: Mapping[str, VehicleKind] = {
     k.name: k for k in (MOTORCYCLE, CAR, HGV, SLOW_HGV, STRANDED_CAR)
 }
+"""Every named kind: ``name -> VehicleKind`` (motorcycle, car, hgv, hgv_slow, stranded)."""
 # "passenger vehicle" is the paper's name for a car.
 KIND_ALIASES = {"pv": "car", "passenger": "car", "truck": "hgv", "motorbike": "motorcycle"}
+"""Other names [`get_kind`][momentum_highway.vehicles.get_kind] accepts: ``pv`` and ``passenger``
+(the paper's "passenger vehicle") for ``car``, ``truck`` for ``hgv``, ``motorbike`` for
+``motorcycle``.
+"""
 
 
 def get_kind(name: str) -> VehicleKind:
+    """A named vehicle kind.
+
+    Parameters
+    ----------
+    name : str
+        A key of [`KINDS`][momentum_highway.vehicles.KINDS] or of
+        [`KIND_ALIASES`][momentum_highway.vehicles.KIND_ALIASES], any case.
+
+    Returns
+    -------
+    VehicleKind
+
+    Raises
+    ------
+    ValueError
+        For an unknown name (the message lists the allowed ones).
+    """
     key = KIND_ALIASES.get(name.lower(), name.lower())
     if key not in KINDS:
         raise ValueError(f"unknown vehicle kind {name!r}; allowed: {sorted(KINDS)}")
@@ -100,6 +133,19 @@ class Fleet:
 
 
 def equal_fleet(kinds, name: str = "fleet") -> Fleet:
+    """A fleet of ``kinds`` in equal shares.
+
+    Parameters
+    ----------
+    kinds : iterable of VehicleKind
+        The kinds, each drawn with probability ``1 / len(kinds)``.
+    name : str
+        The fleet's name (shown in summaries).
+
+    Returns
+    -------
+    Fleet
+    """
     kinds = tuple(kinds)
     return Fleet(kinds, tuple([1.0 / len(kinds)] * len(kinds)), name)
 
@@ -114,6 +160,9 @@ ACCESS_FLEET = equal_fleet(
     ),
     name="access",
 )
+"""The access study's fleet (paper Sec. II-D): motorcycle 200 kg / 144 km/h, car 2 t / 144 km/h,
+truck 20 t / 72 km/h, equal shares.
+"""
 
 # Overtake study (paper Sec. III-C): masses 300 / 2500 / 20000 kg; every follower can reach
 # the 130 km/h limit, so the road limit, not the vehicle, is the binding maximum.
@@ -122,12 +171,18 @@ OVERTAKE_FOLLOWERS: Mapping[str, VehicleKind] = {
     "car": CAR,
     "hgv": HGV,
 }
+"""The overtake study's followers (paper Sec. III-C): masses 300 / 2500 / 20000 kg; each can reach
+the 130 km/h limit, so the road limit is the binding maximum.
+"""
 OVERTAKE_LEADERS: Mapping[str, tuple[VehicleKind, float]] = {
     # kind, speed (m/s)
     "hgv": (HGV.with_(v_max=kmh(60)), kmh(60)),
     "motorcycle": (MOTORCYCLE.with_(v_max=kmh(60)), kmh(60)),
     "stranded": (STRANDED_CAR, 0.0),
 }
+"""The overtake study's leaders: ``name -> (kind, speed in m/s)``: an HGV and a motorcycle at 60
+km/h, a stranded car at 0.
+"""
 
 # Combined study (paper Sec. IV): equal class shares, 30 % of HGVs limited to 60 km/h.
 COMBINED_FLEET = Fleet(
@@ -135,4 +190,7 @@ COMBINED_FLEET = Fleet(
     (1 / 3, 1 / 3, 0.7 / 3, 0.3 / 3),
     name="combined",
 )
+"""The combined study's fleet (paper Sec. IV): equal class shares, 30 % of the HGVs limited to 60
+km/h ([`SLOW_HGV`][momentum_highway.vehicles.SLOW_HGV]).
+"""
 

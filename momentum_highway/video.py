@@ -3,7 +3,7 @@
 mp4 files are H.264 / yuv420p with the moov atom first (``+faststart``), so browsers play
 them; a path ending in ``.gif`` gives an animated GIF (frames strided to ``gif_fps``).
 Frames are real pictures under any SDL driver (``envs.rendering.OffscreenViewer``), and a
-video whose frames are all identical (blank, or frozen) warns with :class:`FrozenVideoWarning`.
+video whose frames are all identical (blank, or frozen) warns with [`FrozenVideoWarning`][momentum_highway.video.FrozenVideoWarning].
 
 A video is written to a hidden temporary name in its folder (``.NAME.tmp.mp4``) and renamed
 to its final name only when it is closed successfully: a run interrupted (Ctrl-C, SIGTERM, an

@@ -1,20 +1,20 @@
 """Local worker processes never outlive the process that started them.
 
-A worker of a local pool is bound to its parent by :func:`bind_to_parent` (the pool's
+A worker of a local pool is bound to its parent by `bind_to_parent` (the pool's
 initializer), in two ways, because a parent killed with SIGKILL runs no cleanup at all:
 
 * **Linux**: ``prctl(PR_SET_PDEATHSIG, SIGKILL)``; the kernel kills the worker the moment its
   parent dies, even in the middle of a long C call.
-* **Everywhere**: a daemon thread polls ``os.getppid()`` every :data:`PARENT_POLL_S` s and
+* **Everywhere**: a daemon thread polls ``os.getppid()`` every `PARENT_POLL_S` s and
   ends the process once it has been reparented (the parent is gone).
 
-The workers of a Dask LocalCluster get the same through :func:`watch_parent` once they are up.
+The workers of a Dask LocalCluster get the same through `watch_parent` once they are up.
 
 A SUMO child started over TraCI quits by itself when its client's socket closes ("peer
 shutdown"), but one killed before it accepted the connection would wait for it forever: it
-is started through :func:`die_with_this_process`. Workers also ignore SIGINT: Ctrl-C in a
+is started through `die_with_this_process`. Workers also ignore SIGINT: Ctrl-C in a
 terminal reaches the whole process group, and the parent, which owns the results, is the one
-that stops the experiment (and the workers, with :func:`stop_pool`).
+that stops the experiment (and the workers, with `stop_pool`).
 """
 
 from __future__ import annotations
@@ -34,8 +34,8 @@ from typing import Any
 __all__ = ["PARENT_POLL_S", "bind_to_parent", "die_with_this_process", "stop_local_cluster",
            "stop_pool", "watch_parent"]
 
-#: How often a worker checks that its parent is still alive (s).
 PARENT_POLL_S = 0.5
+"""How often a worker checks that its parent is still alive (s)."""
 
 _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 

@@ -141,15 +141,39 @@ def render(s: Scene, out_dir: Path, seed: int = 0) -> Path:
 
 
 def code_of(s: Scene) -> str:
-    """The Python that builds the scene's env (shown on the page beside its GIF)."""
+    """The Python that builds the scene's env (run by tests/test_docs.py, shown beside its GIF)."""
+    config = ", ".join(f"{json.dumps(k)}: {json.dumps(v) if isinstance(v, str) else repr(v)}"
+                       for k, v in s.config.items())
     lines = [f'env = gym.make("{s.env_id}", render_mode="rgb_array",',
-             f"               config={json.dumps(s.config)})"]
+             f"               config={{{config}}})"]
     for name, kwargs in s.wrappers:
         args = "".join(f", {k}={v!r}" for k, v in kwargs.items())
         lines.append(f"env = {name}(env{args})")
-    lines.append(f"# reset(seed=0), {s.warmup:g} s unrecorded, then {s.record:g} s through "
-                 f"RecordFrames at {FPS:g} frames/s, downscaled to {s.width} px wide")
+    frames = int(gym_frequency(s))
+    stride = max(1, int(round(frames / FPS)))
+    every = "every frame" if stride == 1 else f"every {stride}nd frame"
+    lines += ["obs, info = env.reset(seed=0)",
+              f"# {s.warmup:g} s unrecorded, {s.record:g} s recorded ({every} of {frames}/s), "
+              f"{s.width} px wide",
+              "env.close()"]
     return "\n".join(lines)
+
+
+def gym_frequency(s: Scene) -> float:
+    """The scene's simulation frames per simulated second."""
+    env = make_env(s)
+    try:
+        return float(env.unwrapped.config["simulation_frequency"])
+    finally:
+        env.close()
+
+
+IMPORTS = """import gymnasium as gym
+import highway_env  # noqa: F401  (registers the stock tasks)
+
+import momentum_highway  # noqa: F401  (registers ours)
+from momentum_highway.envs.wrappers import (MassAssignment, MomentumAccessGate,
+                                            MomentumSpeedControl)"""
 
 
 def write_page(paths: dict[str, Path]) -> None:
@@ -160,22 +184,30 @@ def write_page(paths: dict[str, Path]) -> None:
         "",
         "One short animation per environment: our three registered envs and stock highway-env",
         "tasks under our wrappers, rendered headlessly by `python scripts/render_gallery.py`",
-        f"(every simulation frame, strided to {FPS:g} frames per simulated second, "
-        "downscaled).",
+        "and downscaled. A GIF keeps every simulation frame of the envs that simulate 5 frames",
+        "per second (`momentum-access-v0`, `momentum-combined-v0`, `highway-fast-v0`) and",
+        "every second frame of those that simulate 15 (7.5 per simulated second); each plays",
+        f"at {FPS:g} frames per second, so the 5 Hz scenes run {FPS / 5:g} times faster than",
+        "real time and the others at about real time.",
         "Vehicles are drawn at their kind's size and colour: orange motorcycles, blue cars,",
         "purple HGVs, the agent in green. How to build these yourself:",
-        "[Any highway-env task](guide/highway-env.md).",
+        "[Any highway-env task](guide/highway-env.md). Each environment's default config, spaces",
+        "and `info` are on its page under [Environments](envs/index.md).",
         "",
-        "Each config below is the scene's; the blocks are `text` (shown, not run: the",
-        "script itself runs them, and `tests/test_docs.py` runs it on one scene).",
+        "Each block below builds the scene's env as the script does; the blocks run in order",
+        "(`tests/test_docs.py` runs them), after these imports:",
         "",
+        "```python", IMPORTS, "```", "",
     ]
     for s in SCENES:
         if s.env_id not in paths:
             continue
-        lines += [f"## {s.env_id}", "", s.what, "",
+        own = s.env_id.startswith("momentum-")
+        link = (f"[the {s.env_id} page](envs/{s.env_id}.md)" if own
+                else "[Wrapped stock tasks](envs/stock-tasks.md)")
+        lines += [f"## {s.env_id}", "", s.what, "", f"Config, spaces and `info`: {link}.", "",
                   f"![{s.env_id}](gallery/{s.env_id}.gif)", "",
-                  "```text", code_of(s), "```", ""]
+                  "```python", code_of(s), "```", ""]
     PAGE.write_text("\n".join(lines))
 
 

@@ -177,3 +177,51 @@ def test_trajectories_and_safety_measures(tmp_path):
     scalars = safety_scalars(episodes[0].series(), class_names(3))
     assert scalars["ssm_vehicle_hours"] > 0
     assert scalars["ssm_min_ttc_s"] is None or scalars["ssm_min_ttc_s"] > 0
+
+
+def _digest(episodes) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    for ep in episodes:
+        for key, arr in sorted(ep.series().items()):
+            h.update(key.encode())
+            h.update(np.ascontiguousarray(arr).tobytes())
+    return h.hexdigest()
+
+
+_DIGEST_SCRIPT = """
+import sys
+sys.path.insert(0, {tests!r})
+from test_batch_engine import _digest, _setup
+from momentum_highway.engines import get_engine
+from momentum_highway.engines.batch import PARALLEL_MIN_RUNS
+n = 2 * PARALLEL_MIN_RUNS
+print(_digest(get_engine("batch").run_gate_batch([_setup("combined", "D", 40.0)] * n,
+                                                 list(range(n)))))
+"""
+
+
+def test_same_numbers_whatever_the_batch_and_the_threads():
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from momentum_highway.engines.batch import PARALLEL_MIN_RUNS
+
+    # A batch large enough for two threads: each run as alone (one thread).
+    n = 2 * PARALLEL_MIN_RUNS
+    setup = _setup("combined", "D", 40.0)
+    batch = get_engine("batch").run_gate_batch([setup] * n, list(range(n)))
+    for seed in (0, n - 1):
+        alone = get_engine("batch").run_gate(setup, seed)
+        for key, arr in alone.series().items():
+            np.testing.assert_array_equal(arr, batch[seed].series()[key], err_msg=key)
+    # One thread or two: the same numbers, bit for bit.
+    script = _DIGEST_SCRIPT.format(tests=str(Path(__file__).resolve().parent))
+    digests = {subprocess.run([sys.executable, "-c", script], check=True, text=True,
+                              capture_output=True,
+                              env={**os.environ, "NUMBA_NUM_THREADS": str(t)}).stdout.strip()
+               for t in (1, 2)}
+    assert digests == {_digest(batch)}

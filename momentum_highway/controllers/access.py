@@ -6,12 +6,12 @@ The loop of the paper's Fig. "interconnection", one sample per control period (1
         ^                                                                      |
         +------------------------- pi <--C-- e = r - yhat <--------------------+
 
-* ``C`` is any *stable* LTI SISO controller (:class:`LTIController`); the paper uses a lag
-  controller (:class:`LagController`) because the PI pole at z = 1 breaks the ergodicity result
+* ``C`` is any *stable* LTI SISO controller ([`LTIController`][momentum_highway.controllers.access.LTIController]); the paper uses a lag
+  controller ([`LagController`][momentum_highway.controllers.access.LagController]) because the PI pole at z = 1 breaks the ergodicity result
   the design rests on (Fioravanti et al. 2019, Theorem 12).
 * ``F`` is any stable LTI filter; the paper uses a causal 20-sample moving average in veh/min
-  (:class:`MovingAverageFilter`).
-* ``p_c`` is a per-class logistic admission probability (:class:`LogisticAdmission`).
+  ([`MovingAverageFilter`][momentum_highway.controllers.access.MovingAverageFilter]).
+* ``p_c`` is a per-class logistic admission probability ([`LogisticAdmission`][momentum_highway.controllers.access.LogisticAdmission]).
 
 Everything here is engine-agnostic numpy: nothing imports a simulator, so highway-env, the fast
 batched engine and SUMO drive the same code. Every stateful block carries an optional leading
@@ -79,7 +79,7 @@ def _out(x: np.ndarray):
 
 @runtime_checkable
 class SISOSystem(Protocol):
-    """What :class:`ErgodicAccessController` needs from its controller and its filter."""
+    """What [`ErgodicAccessController`][momentum_highway.controllers.access.ErgodicAccessController] needs from its controller and its filter."""
 
     batch_shape: tuple[int, ...]
 
@@ -136,7 +136,7 @@ class _DiscreteLTI:
         """One sample for every run; runs with ``where == False`` keep their state untouched.
 
         ``where`` lets one run of a batch advance on its own (see
-        :meth:`ErgodicAccessController.step` with ``run_index``).
+        [`ErgodicAccessController.step`][momentum_highway.controllers.access.ErgodicAccessController.step] with ``run_index``).
         """
         b, a, z = self._b, self._a, self._z
         y = np.asarray(b[0] * u + (z[..., 0] if self.order else 0.0), dtype=float)
@@ -264,12 +264,34 @@ def _sigmoid(z: np.ndarray) -> np.ndarray:
 
 
 class LogisticAdmission:
-    """Admission probability p(pi) = delta_l + delta_u / (1 + exp(-lam (pi - pi0))).
+    r"""Admission probability $p(\pi) = \delta_l + \dfrac{\delta_u}{1 + e^{-\lambda (\pi - \pi_0)}}$.
 
     p ranges over [delta_l, delta_l + delta_u]; both ends must be probabilities. delta_l > 0
     keeps every class admissible now and then (the paper's stochastic fairness), pi0 shifts the
     class along the pi axis (a smaller pi0 means priority), lam > 0 makes p increase with pi, so
     a positive error (too little flow) raises every class's chance.
+
+    Parameters
+    ----------
+    delta_l : float
+        The lowest admission probability $\delta_l$ (in [0, 1]).
+    delta_u : float
+        The range $\delta_u$ above it ($\delta_l + \delta_u \le 1$).
+    lam : float
+        The slope $\lambda$ (> 0), per unit of $\pi$.
+    pi0 : float
+        The midpoint $\pi_0$: a smaller one means priority.
+
+    Raises
+    ------
+    ValueError
+        For bounds that are not probabilities, or ``lam <= 0``.
+
+    Examples
+    --------
+    >>> p = LogisticAdmission(0.05, 0.9, 1.0, 0.0)
+    >>> round(p.probability(0.0), 3), round(p.probability(float("inf")), 3)
+    (0.5, 0.95)
     """
 
     def __init__(self, delta_l: float, delta_u: float, lam: float, pi0: float):
@@ -369,7 +391,7 @@ class _History:
 
 
 class ErgodicAccessController:
-    """The paper's access gate (Sec. II-B, algorithm steps 1-5) around a controller and a filter.
+    r"""The paper's access gate (Sec. II-B, algorithm steps 1-5) around a controller and a filter.
 
     Per control step k:
 
@@ -383,8 +405,44 @@ class ErgodicAccessController:
     the y of the step that decided it, and pi[k] acts at step k+1. The loop is the same (one
     sample of delay from pi to the pi it causes), only the label of y moves by one.
 
-    ``batch_shape`` runs independent copies in lockstep (:meth:`step_batch`); one vectorised
-    function serves the batched and the single-run :meth:`step`.
+    ``batch_shape`` runs independent copies in lockstep ([`step_batch`][momentum_highway.controllers.access.ErgodicAccessController.step_batch]); one vectorised
+    function serves the batched and the single-run [`step`][momentum_highway.controllers.access.ErgodicAccessController.step].
+
+    Parameters
+    ----------
+    reference : float
+        The reference admitted flow $r$, veh/min (> 0).
+    controller : SISOSystem
+        The controller $C$ from the error $e$ to $\pi$, e.g. a
+        [`LagController`][momentum_highway.controllers.access.LagController].
+    filter : SISOSystem
+        The filter $F$ from admitted vehicles per step to $\hat y$ (veh/min), e.g. a
+        [`MovingAverageFilter`][momentum_highway.controllers.access.MovingAverageFilter].
+    classes : MomentumClasses
+        The momentum classes ([`MomentumClasses`][momentum_highway.physics.MomentumClasses]).
+    admissions : sequence of LogisticAdmission
+        One admission function per class.
+    batch_shape : int or tuple of int
+        Independent copies run in lockstep; ``()`` for one.
+
+    Raises
+    ------
+    ValueError
+        For a reference that is not > 0, or a number of admissions that does not match the
+        classes.
+
+    Examples
+    --------
+    The access study's gate (reference 9 veh/min) deciding one control period's vehicles:
+
+    >>> import numpy as np
+    >>> from momentum_highway.scenarios import ACCESS_CONTROL_PAPER
+    >>> gate = ErgodicAccessController.from_config(ACCESS_CONTROL_PAPER)
+    >>> gate.classes.names
+    ['I', 'II', 'III']
+    >>> admitted = gate.step(np.array([5e3, 5e4, 6e5]), np.random.default_rng(0))
+    >>> admitted.shape, admitted.dtype
+    ((3,), dtype('bool'))
     """
 
     def __init__(
@@ -544,7 +602,7 @@ class ErgodicAccessController:
         * batched, ``run_index=i`` (int, or tuple into ``batch_shape``): only run i advances, with
           the arrivals ``rho_max`` and its own ``rng``; the other runs keep their state. This lets
           e.g. one simulator per run share a single batched controller; read per-run history
-          with :meth:`run_history` while the runs are out of step.
+          with [`run_history`][momentum_highway.controllers.access.ErgodicAccessController.run_history] while the runs are out of step.
         """
         if not self.batch_shape:
             if run_index is not None:

@@ -4,7 +4,7 @@ Each vehicle i gets the reference speed
 
     v_i* = max(v_min_i, min(v_max_i, min_{j in S_i} (v_j + r_ij)))
 
-with r_ij the closing-speed cap of :func:`momentum_highway.physics.closing_speed_cap` and S_i
+with r_ij the closing-speed cap of [`momentum_highway.physics.closing_speed_cap`][momentum_highway.physics.closing_speed_cap] and S_i
 the vehicles ahead of i on the same road (any lane), not faster than i, within ``radius``.
 Arrays may carry leading batch axes (independent runs): the last axis indexes vehicles and
 pairs are only formed within one batch entry; ``valid`` masks padding.
@@ -107,7 +107,38 @@ class MomentumSpeedController:
     """Reference speeds v* for arrays of vehicles; engine-agnostic and vectorised.
 
     Parameters are SI: thresholds in m/s, radius in m, period in s (the engines call
-    :meth:`reference_speeds` once per ``period``).
+    [`reference_speeds`][momentum_highway.controllers.speed.MomentumSpeedController.reference_speeds] once per ``period``).
+
+    Parameters
+    ----------
+    dv_self_max : float
+        The cap on the speed change a vehicle risks for itself, m/s (> 0).
+    dv_other_max : float
+        The cap on the speed change it may inflict on the vehicle ahead, m/s (> 0).
+    radius : float
+        How far ahead the set $S_i$ reaches, m (> 0).
+    period : float
+        How often the engines recompute the references, s (> 0).
+
+    Raises
+    ------
+    ValueError
+        For a value that is not finite and > 0.
+
+    Examples
+    --------
+    A 20 t HGV at 60 km/h, a 2.5 t car 200 m behind it at 130 km/h and a 300 kg motorcycle 250 m
+    further back:
+
+    >>> import numpy as np
+    >>> from momentum_highway.units import kmh, to_kmh
+    >>> ctrl = MomentumSpeedController(kmh(23.19), kmh(30.86), radius=300.0)
+    >>> v = ctrl.reference_speeds(np.array([500.0, 300.0, 50.0]), road=np.zeros(3),
+    ...                           speed=kmh(np.array([60.0, 130.0, 130.0])),
+    ...                           mass=np.array([20000.0, 2500.0, 300.0]),
+    ...                           v_max=kmh(130), v_min=kmh(60))
+    >>> to_kmh(v).round(1).tolist()
+    [130.0, 86.1, 130.0]
     """
 
     def __init__(
@@ -124,7 +155,7 @@ class MomentumSpeedController:
 
     @classmethod
     def from_config(cls, cfg) -> MomentumSpeedController:
-        """From a :class:`~momentum_highway.scenarios.SpeedControlConfig` (or anything with
+        """From a [`SpeedControlConfig`][momentum_highway.scenarios.SpeedControlConfig] (or anything with
         its four fields)."""
         missing = [k for k in ("dv_self_max", "dv_other_max", "radius", "period")
                    if not hasattr(cfg, k)]
@@ -150,9 +181,9 @@ class MomentumSpeedController:
         in_set: np.ndarray | None = None,
     ) -> np.ndarray:
         """v* for every vehicle (same shape as ``speed``); ``in_set``: the sets S_i if already
-        formed (:func:`ahead_set` of the same arrays and ``self.radius``).
+        formed ([`ahead_set`][momentum_highway.controllers.speed.ahead_set] of the same arrays and ``self.radius``).
 
-        Checked as :func:`~momentum_highway.physics.reference_speed` checks its numbers, with
+        Checked as [`reference_speed`][momentum_highway.physics.reference_speed] checks its numbers, with
         the same messages (``_validation.as_speed`` and ``speed_limits``), on valid entries
         only: speeds finite (negative: reversing), ``v_min`` and ``v_max`` finite and >= 0,
         and where a vehicle's ``v_max`` is below ``v_min`` the maximum wins."""

@@ -2,8 +2,8 @@
 
 ``get_engine("highway")`` imports the engine's module only when it is asked for, so the gate
 engine runs without pygame and an engine whose optional extra is missing fails with one
-message that names the extra. A third engine registers itself with :func:`register_engine`
-(see :mod:`momentum_highway.engines.base` for the contract it implements and the
+message that names the extra. A third engine registers itself with [`register_engine`][momentum_highway.engines.register_engine]
+(see [`momentum_highway.engines.base`][momentum_highway.engines.base] for the contract it implements and the
 capabilities it declares, ``get_engine(name).capabilities()``).
 """
 
@@ -54,8 +54,8 @@ class EngineSpec:
     description: str = ""
 
 
-#: name -> EngineSpec, like gymnasium's env registry
 registry: dict[str, EngineSpec] = {}
+"""name -> EngineSpec, like gymnasium's env registry"""
 _INSTANCES: dict[str, Engine] = {}
 
 
@@ -69,6 +69,7 @@ def register_engine(name: str, entry_point: str, *, extra: str | None = None,
 
 
 def engine_names() -> list[str]:
+    """The names of the registered engines, sorted."""
     return sorted(registry)
 
 

@@ -1,11 +1,11 @@
 """The engine contract: what every simulator returns, and the interface it implements.
 
-An engine turns a run in preset terms (a resolved :class:`~momentum_highway.scenarios.GateSetup`
-or :class:`~momentum_highway.scenarios.OvertakeScenario`, and a run seed) into an episode
+An engine turns a run in preset terms (a resolved [`GateSetup`][momentum_highway.scenarios.GateSetup]
+or [`OvertakeScenario`][momentum_highway.scenarios.OvertakeScenario], and a run seed) into an episode
 defined here, once. Metrics, summaries, figures and reports are computed from these episodes
 only, never from an engine's internals, so a table of two engines side by side compares like
 with like. Level 1 is shared: every gate engine runs
-:class:`~momentum_highway.gate_process.GateProcess`, seeded from the run seed, so engines given
+[`GateProcess`][momentum_highway.gate_process.GateProcess], seeded from the run seed, so engines given
 one seed see the same demand (common random numbers).
 """
 
@@ -34,29 +34,29 @@ __all__ = [
     "OvertakeEpisode",
 ]
 
-#: Per-tick history of a gate run: the gate process's columns, then the engine's.
-#: ``on_main`` is ticks x classes; an engine without traffic fills traffic columns with NaN.
 HISTORY_KEYS: tuple[str, ...] = (
     *PROCESS_HISTORY_KEYS, "on_main", "on_approach", "on_alt", "risk_self", "risk_other",
 )
+"""Per-tick history of a gate run: the gate process's columns, then the engine's. ``on_main`` is
+ticks x classes; an engine without traffic fills traffic columns with NaN."""
 
-#: One row per vehicle that arrived and entered the network. ``arrival`` is the tick at which
-#: it arrived (the common-random-numbers key that pairs a vehicle across engines); ``route``
-#: is "main", "alt", or "approach" while undecided; undefined numbers are NaN.
 VEHICLE_KEYS: tuple[str, ...] = (
     "vid", "arrival", "kind", "mass", "class", "route", "t_enter_main", "t_exit_main",
     "travel_time_s", "risk_self", "risk_other", "crashed",
 )
+"""One row per vehicle that arrived and entered the network. ``arrival`` is the tick at which it
+arrived (the common-random-numbers key that pairs a vehicle across engines); ``route`` is
+"main", "alt", or "approach" while undecided; undefined numbers are NaN."""
 
-#: Vehicle columns an engine may add (written to the run's series when present):
-#: ``lane_changes``, the lane changes completed on the protected road; ``reports_lost``, the
-#: vehicle's speed-control reports lost on it (``message_loss``, the speed process's count).
 OPTIONAL_VEHICLE_KEYS: tuple[str, ...] = ("lane_changes", "reports_lost")
+"""Vehicle columns an engine may add (written to the run's series when present):
+``lane_changes``, the lane changes completed on the protected road; ``reports_lost``, the
+vehicle's speed-control reports lost on it (``message_loss``, the speed process's count)."""
 
-#: The follower's series of an overtake run, one sample per simulation frame.
 OVERTAKE_TRACE_KEYS: tuple[str, ...] = (
     "t", "speed", "reference_speed", "dv_self", "dv_other", "gap", "lane", "leader_speed",
 )
+"""The follower's series of an overtake run, one sample per simulation frame."""
 
 
 class EngineUnsupported(ValueError):
@@ -73,8 +73,8 @@ def _check_keys(what: str, got: Mapping[str, Any], want: Sequence[str]) -> None:
 class GateEpisode:
     """One run of a gate study (access or combined), engine-independent.
 
-    ``history``: :data:`HISTORY_KEYS`, one row per control tick. ``vehicles``:
-    :data:`VEHICLE_KEYS`, one entry per vehicle. Crash counts are every collision the engine
+    ``history``: [`HISTORY_KEYS`][momentum_highway.engines.base.HISTORY_KEYS], one row per control tick. ``vehicles``:
+    [`VEHICLE_KEYS`][momentum_highway.engines.base.VEHICLE_KEYS], one entry per vehicle. Crash counts are every collision the engine
     reports between simulated vehicles, and those on the protected road.
     """
 
@@ -85,7 +85,7 @@ class GateEpisode:
     period: float
     engine: str
     #: Surrogate safety measures of the run, or None if the engine computes none: the
-    #: per-vehicle table of :meth:`momentum_highway.safety.SafetyAccumulator.vehicle_table`
+    #: per-vehicle table of [`momentum_highway.safety.SafetyAccumulator.vehicle_table`][momentum_highway.safety.SafetyAccumulator.vehicle_table]
     #: as ``veh_<column>`` and its conflict events as ``event_<column>``, zones ``main``
     #: (the protected road) and ``other``. Stored in the series as ``ssm_<key>``.
     safety: dict[str, np.ndarray] | None = None
@@ -158,7 +158,6 @@ class OvertakeEpisode:
                     ("radius", "dv_self_max", "dv_other_max", "v_max", "v_min"))
 
 
-#: What an engine declares it can do, and the type of each declaration (see :class:`Engine`).
 CAPABILITIES: Mapping[str, type] = {
     "traffic": bool,
     "batch_size": int,
@@ -167,6 +166,8 @@ CAPABILITIES: Mapping[str, type] = {
     "overtake_trajectories": bool,
     "one_run_per_process": bool,
 }
+"""What an engine declares it can do, and the type of each declaration (see
+[`Engine`][momentum_highway.engines.base.Engine])."""
 
 
 def _asked_for(trajectories: Any) -> bool:
@@ -178,7 +179,7 @@ def _asked_for(trajectories: Any) -> bool:
 
 def _refused_unless(flag: str, what: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
     """Wrap an engine method so that ``trajectories=`` reaches it only if the engine declares
-    ``flag``; asked anyway, the engine raises :class:`EngineUnsupported`. This is why an
+    ``flag``; asked anyway, the engine raises [`EngineUnsupported`][momentum_highway.engines.base.EngineUnsupported]. This is why an
     engine that records nothing needs no ``trajectories`` parameter, and why every caller can
     ask every engine the same way. The flag is read per call, so a subclass that turns it on
     inherits a method that passes the paths through."""
@@ -210,9 +211,9 @@ class Engine:
 
     Callers read these declarations and nothing else: no ``getattr`` for an attribute the
     class may lack, no look at a method's signature. Asked for what it does not declare, an
-    engine raises :class:`EngineUnsupported` with one line naming itself and the capability
+    engine raises [`EngineUnsupported`][momentum_highway.engines.base.EngineUnsupported] with one line naming itself and the capability
     (``trajectories=`` to an engine that records none, the overtake study to one without
-    ``supports_overtake``); :meth:`capabilities` lists the declarations. A declaration of the
+    ``supports_overtake``); [`capabilities`][momentum_highway.engines.base.Engine.capabilities] lists the declarations. A declaration of the
     wrong type, or an overtake declaration that its ``run_overtake`` contradicts, fails when
     the class is defined.
     """
@@ -221,15 +222,15 @@ class Engine:
     #: Simulates traffic: travel times, risks and collisions are meaningful. False: they are
     #: NaN in the series and None in the summaries, never zero.
     traffic: ClassVar[bool] = True
-    #: Runs of one scenario the runner hands to :meth:`run_gate_batch` at once (1: one at a
+    #: Runs of one scenario the runner hands to [`run_gate_batch`][momentum_highway.engines.base.Engine.run_gate_batch] at once (1: one at a
     #: time). Each run's result must not depend on the batch it ran in.
     batch_size: ClassVar[int] = 1
-    #: :meth:`run_gate`/:meth:`run_gate_batch` write a trajectory table when given
-    #: ``trajectories=`` (:mod:`momentum_highway.trajectories`).
+    #: [`run_gate`][momentum_highway.engines.base.Engine.run_gate]/[`run_gate_batch`][momentum_highway.engines.base.Engine.run_gate_batch] write a trajectory table when given
+    #: ``trajectories=`` ([`momentum_highway.trajectories`][momentum_highway.trajectories]).
     records_trajectories: ClassVar[bool] = False
-    #: :meth:`run_overtake` runs the overtake study.
+    #: [`run_overtake`][momentum_highway.engines.base.Engine.run_overtake] runs the overtake study.
     supports_overtake: ClassVar[bool] = False
-    #: :meth:`run_overtake` writes the scene's trajectory table when given ``trajectories=``
+    #: [`run_overtake`][momentum_highway.engines.base.Engine.run_overtake] writes the scene's trajectory table when given ``trajectories=``
     #: (needs ``supports_overtake``).
     overtake_trajectories: ClassVar[bool] = False
     #: Holds one simulation per process (libsumo): parallel runs need worker processes with
@@ -259,14 +260,14 @@ class Engine:
 
     @classmethod
     def capabilities(cls) -> dict[str, bool | int]:
-        """The engine's declared capabilities, :data:`CAPABILITIES` order."""
+        """The engine's declared capabilities, [`CAPABILITIES`][momentum_highway.engines.base.CAPABILITIES] order."""
         return {key: getattr(cls, key) for key in CAPABILITIES}
 
     @_refused_unless("records_trajectories", "trajectories")
     def run_gate(self, setup: GateSetup, seed: int, *,
                  trajectories: str | Path | None = None) -> GateEpisode:
         """One run. With ``records_trajectories``, ``trajectories`` (a ``.npz`` path, or
-        None) is where the run's :class:`momentum_highway.trajectories.TrajectoryRecorder`
+        None) is where the run's [`momentum_highway.trajectories.TrajectoryRecorder`][momentum_highway.trajectories.TrajectoryRecorder]
         table is written."""
         raise EngineUnsupported(f"engine {self.name!r} does not run the {setup.study} study")
 
@@ -274,7 +275,7 @@ class Engine:
     def run_gate_batch(self, setups: Sequence[GateSetup], seeds: Sequence[int], *,
                        trajectories: Sequence[str | Path | None] | None = None
                        ) -> list[GateEpisode]:
-        """Runs, one per setup and seed, each as :meth:`run_gate` would give it;
+        """Runs, one per setup and seed, each as [`run_gate`][momentum_highway.engines.base.Engine.run_gate] would give it;
         ``trajectories``: one path or None per run."""
         setups, seeds = list(setups), list(seeds)
         paths = [None] * len(setups) if trajectories is None else list(trajectories)

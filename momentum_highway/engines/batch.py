@@ -1,8 +1,12 @@
-"""``--engine batch``: the highway engine's traffic model, many runs stepped as numpy arrays.
+"""``--engine batch``: the highway engine's traffic model, many runs stepped together, compiled.
 
 The gate network and its traffic are those of ``momentum-access-v0`` / ``momentum-combined-v0``
 (:mod:`momentum_highway.envs.gate`), written as a structure of arrays over runs x vehicle
-slots, with no Python loop over vehicles. What is the same, number for number:
+slots. The frames of a control period (IDM, MOBIL, lateral motion, lanes, collisions and the
+surrogate safety measures) are one call of a compiled kernel
+(:mod:`momentum_highway.engines.batch_kernel`, numba, threads over runs); the control tick
+(entries, the gate, the speed process, exits) works on whole batches of arrays in numpy, with
+no Python loop over vehicles. What is the same, number for number:
 
 * **Level 1**: the same :class:`~momentum_highway.gate_process.GateProcess` (demand, FIFO
   entry queue, classes, the gate's coins), so a run has the same arrivals as in every other
@@ -49,14 +53,19 @@ Robustness: compliance, the advice delay, lost reports and the masses the contro
 (misreport, noise) are the speed process's, as in every engine: the same seed loses the same
 reports of the same vehicles here and in the highway engine.
 
-Cost: all runs of a batch advance in one set of numpy calls per frame; arrays are as wide as
-the largest number of vehicles any run of the batch has at once. Each run's numbers depend
-only on its own slots (reductions over slots are sequential sums or exact min/max), so a run
-gives the same result in any batch.
+Cost: Python is entered once per control period, for the tick; the kernel advances every
+vehicle of every run through the period's frames and streams the safety measures into the
+run's :class:`~momentum_highway.safety.SafetyAccumulator` (its totals in compiled code,
+``ssm_kernel.step_rows``; the rare conflict events in Python). Arrays are as wide as the
+largest number of vehicles any run of the batch has at once. Each run's numbers depend only on
+its own slots (a run's vehicles are sorted by (s, slot), reductions are sequential), so a run
+gives the same result, bit for bit, in any batch and on any number of threads. The kernel is
+compiled on first use and cached on disk next to the module (numba ``cache=True``).
 """
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
@@ -68,7 +77,12 @@ from highway_env.vehicle.controller import ControlledVehicle
 
 from momentum_highway.actuation import SPEED_ACTUATIONS
 from momentum_highway.engines.base import Engine, GateEpisode
-from momentum_highway.engines.batch_kernel import P_NAMES, advance
+from momentum_highway.engines.batch_kernel import (
+    P_NAMES,
+    advance,
+    approach_clearance,
+    road_counts,
+)
 from momentum_highway.envs.vehicle import (
     IDM_CONSTANTS,
     JAM_DISTANCE,
@@ -90,8 +104,10 @@ APPROACH, MAIN, ALT = 0, 1, 2  # road codes
 ROAD_NAMES = np.array(["approach", "main", "alt"])  # as the gate envs name them
 #: zones of the surrogate safety measures, as the highway engine's (envs/momentum_env.py)
 SAFETY_ZONES = ("main", "other")
-#: batches smaller than this run the compiled frame on one thread (results are the same)
-PARALLEL_MIN_RUNS = 8
+#: at least this many runs per thread of the compiled frame (at most ``NUMBA_NUM_THREADS``
+#: threads; the same results on any number): a thread costs about 0.1 ms per control period,
+#: the frames of a period about 10 us per run
+PARALLEL_MIN_RUNS = 32
 
 
 @dataclass(frozen=True)
@@ -293,22 +309,28 @@ class _BatchRun:
         out_f = [np.zeros(shape) for _ in range(4)]
         *stats, frontal, rear = self.safety.kernel_arrays()
         bad = np.zeros(runs, np.int64)
-        threads = numba.get_num_threads()
-        if runs < PARALLEL_MIN_RUNS and threads > 1:
-            numba.set_num_threads(1)  # a few runs: a second thread costs more than it saves
-        try:
-            advance(n_frames, self.dt, self._P, self.valid, a["kind"], a["s"], a["y"], a["v"],
-                    a["v0"], a["lane"], a["tlane"], a["route"], a["timer"], a["lat_v"], a["vref"],
-                    a["lane_changes"], a["crashed"], a["t_enter"], times, self.lanes, self.limit,
-                    self.k_len, self.k_wid, self.k_vmax, self.k_cap_sin,
-                    float(self.approach_length), float(LANE_WIDTH), self._actuation_code,
-                    bool(self.count_straddlers), self.order, self.n_order, self.crashes,
-                    self.crashes_on_main, record, *out_i, *out_f, a["vid"], a["ssm_slot"],
-                    self.k_mass, tuple(stats), self.safety.ttc_threshold,
-                    self.safety.drac_threshold, frontal, rear, self._conf, self._n_conf, bad)
-        finally:
-            if numba.get_num_threads() != threads:
-                numba.set_num_threads(threads)
+        args = (n_frames, self.dt, self._P, self.valid, a["kind"], a["s"], a["y"], a["v"],
+                a["v0"], a["lane"], a["tlane"], a["route"], a["timer"], a["lat_v"], a["vref"],
+                a["lane_changes"], a["crashed"], a["t_enter"], times, self.lanes, self.limit,
+                self.k_len, self.k_wid, self.k_vmax, self.k_cap_sin,
+                float(self.approach_length), float(LANE_WIDTH), self._actuation_code,
+                bool(self.count_straddlers), self.order, self.n_order, self.crashes,
+                self.crashes_on_main, record, *out_i, *out_f, a["vid"], a["ssm_slot"],
+                self.k_mass, tuple(stats), self.safety.ttc_threshold,
+                self.safety.drac_threshold, frontal, rear, self._conf, self._n_conf, bad)
+        threads = min(numba.config.NUMBA_NUM_THREADS, runs // PARALLEL_MIN_RUNS)
+        if threads <= 1:
+            advance(0, runs, *args)
+        else:
+            # Disjoint ranges of runs, one per thread (the kernel releases the GIL).
+            bounds = np.linspace(0, runs, threads + 1).astype(int)
+            helpers = [threading.Thread(target=advance, args=(int(lo), int(hi), *args))
+                       for lo, hi in zip(bounds[1:-1], bounds[2:], strict=True)]
+            for h in helpers:
+                h.start()
+            advance(0, int(bounds[1]), *args)
+            for h in helpers:
+                h.join()
         if bad.any():
             raise FloatingPointError(f"non-finite position or speed in runs "
                                      f"{np.flatnonzero(bad).tolist()}")
@@ -414,16 +436,9 @@ class _BatchRun:
         heads = proc.queue_heads(n_lanes)
         if not (heads >= 0).any():
             return
-        w = self._width()
-        clear = np.full((self.n_runs, n_lanes), np.inf)
-        if w:
-            a = self._view(w)
-            kind = a["kind"].astype(int)
-            on = self.valid[:, :w] & (self.road_of(a["s"], a["route"]) == APPROACH)
-            rear = a["s"] - 0.5 * self.k_len[kind]
-            lane = a["lane"].astype(int)
-            for k in range(n_lanes):
-                clear[:, k] = np.where(on & (lane == k), rear, np.inf).min(axis=1)
+        a = self.a
+        clear = approach_clearance(self.valid, a["s"], a["route"], a["lane"], a["kind"],
+                                   self.k_len, float(self.approach_length), n_lanes)
         placed = np.zeros(self.n_runs, np.int64)
         going = np.ones(self.n_runs, bool)
         runs = np.arange(self.n_runs)
@@ -534,20 +549,11 @@ class _BatchRun:
     def _end_tick(self) -> None:
         proc = self.proc
         n_classes = proc.n_classes
-        on_main = np.zeros((self.n_runs, n_classes), np.int64)
-        on_approach = np.zeros(self.n_runs, np.int64)
-        on_alt = np.zeros(self.n_runs, np.int64)
-        w = self._width()
-        if w:
-            a = self._view(w)
-            valid = self.valid[:, :w]
-            road = self.road_of(a["s"], a["route"])
-            cls = proc.kind_class[a["kind"].astype(int)]
-            main = valid & (road == MAIN)
-            for c in range(n_classes):
-                on_main[:, c] = (main & (cls == c)).sum(axis=1)
-            on_approach = (valid & (road == APPROACH)).sum(axis=1)
-            on_alt = (valid & (road == ALT)).sum(axis=1)
+        a = self.a
+        on_main, on_approach, on_alt = road_counts(
+            self.valid, a["s"], a["route"], a["kind"],
+            np.ascontiguousarray(proc.kind_class, np.int64), float(self.approach_length),
+            n_classes)
         proc.end_tick(on_main=on_main, on_approach=on_approach, on_alt=on_alt,
                       risk_self=self.tick_risk[:, 0].copy(),
                       risk_other=self.tick_risk[:, 1].copy())
@@ -593,9 +599,10 @@ class BatchEngine(Engine):
     """Many runs of one gate setup stepped together (see the module docstring)."""
 
     name = "batch"
-    # Runs per batch: numpy's per-call cost is shared by all of them (1.5 us per vehicle-step
-    # at 100 runs, 1.0 at 250, measured by ``python -m benchmarks``), and 250 runs of the
-    # paper's 3600 s hold well under 1 GB per worker.
+    # Runs per batch: the tick's numpy calls are shared by all of them and the compiled
+    # frame runs in parallel over them (``python -m benchmarks``,
+    # docs/results/benchmarks.md), and 250 runs of the paper's 3600 s hold well under 1 GB
+    # per worker.
     batch_size = 250
     traffic = True
     records_trajectories = True

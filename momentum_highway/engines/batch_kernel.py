@@ -14,11 +14,16 @@ from the previous frame's order (nearly sorted: linear), then dealt into lane gr
 approach lane k + main lane k; group n_lanes + k: approach lane k + alt lane k; an approach
 vehicle is in both, a vehicle changing lanes, or whose body still reaches into the next lane,
 also in that lane's group). A run reads and writes only its own slots, so its result does not
-depend on the batch it is in nor on the number of threads (``prange`` over runs).
+depend on the batch it is in nor on the number of threads: :func:`advance` runs without the
+GIL on a range of runs, and the engine gives disjoint ranges to its threads (plain Python
+threads: no numba threading layer, fork-safe, one compiled kernel for any batch).
 
-The per-frame results the safety measures and the trajectories need (road, lane, target lane,
-s, v, acceleration, lateral speed after the frame) are written to ``out`` arrays of
-(frames, runs, slots).
+After each frame, the run's surrogate safety measures (:func:`_safety_frame`): the rows of
+``SafetyAccumulator.update_vehicles`` (each vehicle on its lane, a vehicle changing lanes also
+on its target lane, leaders by x on each road and lane), then ``ssm_kernel.step_rows`` into
+the accumulator's totals; the step's conflict rows go back to Python for the events. When a
+run records trajectories, what the table needs (road, lane, target lane, s, v, acceleration,
+lateral speed after the frame) is written to ``out`` arrays of (frames, runs, slots).
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ import numpy as np
 
 from momentum_highway.ssm_kernel import step_rows
 
-__all__ = ["P_NAMES", "advance"]
+__all__ = ["P_NAMES", "advance", "approach_clearance", "road_counts"]
 
 APPROACH, MAIN, ALT = 0, 1, 2
 #: the order of the IDM/MOBIL constants in the parameter vector ``P``
@@ -40,21 +45,21 @@ P_NAMES = ("comfort_acc_max", "comfort_acc_min", "acc_max", "time_wanted", "delt
 _CAM, _CMIN, _AMAX, _TW, _DELTA, _JAM, _POL, _GAIN, _BRAKE, _DELAY, _KP = range(11)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy")
 def _not_zero(x):  # pragma: no cover - compiled
     if abs(x) > 1e-2:
         return x
     return 1e-2 if x >= 0 else -1e-2
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy")
 def _gap(v_ego, v_front, len_ego, len_front, P, two_sqrt_ab):  # pragma: no cover - compiled
     """``batch.desired_gap``."""
     return (P[_JAM] + 0.5 * (len_ego + len_front) + v_ego * P[_TW]
             + v_ego * (v_ego - v_front) / two_sqrt_ab)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy")
 def _idm(v_ego, v0_ego, distance, v_front, len_ego, len_front, P, two_sqrt_ab
          ):  # pragma: no cover - compiled
     """``batch.idm_acceleration`` of one vehicle (``distance`` inf: no front vehicle)."""
@@ -71,7 +76,7 @@ def _idm(v_ego, v0_ego, distance, v_front, len_ego, len_front, P, two_sqrt_ab
     return free - P[_CAM] * (g * g)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy")
 def _pair_idm(e, ld, s, v, v0c, length, P, two_sqrt_ab):  # pragma: no cover - compiled
     """IDM of slot ``e`` behind slot ``ld`` (-1: free road)."""
     if ld < 0:
@@ -79,7 +84,7 @@ def _pair_idm(e, ld, s, v, v0c, length, P, two_sqrt_ab):  # pragma: no cover - c
     return _idm(v[e], v0c[e], s[ld] - s[e], v[ld], length[e], length[ld], P, two_sqrt_ab)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _run_frames(r, n_frames, dt, P, valid, kind_f, s_a, y_a, v_a, v0_a, lane_a, tlane_a,
                 route_a, timer_a, latv_a, vref_a, lc_a, crashed_a, tenter_a, times, lanes,
                 limit, k_len, k_wid, k_vmax, k_cap_sin, approach_length, lane_width,
@@ -399,7 +404,7 @@ def _run_frames(r, n_frames, dt, P, valid, kind_f, s_a, y_a, v_a, v0_a, lane_a, 
                       ssm[8], conf, n_conf)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _safety_frame(r, f, n, n_slots, nl, ordr, s, v, length, tlane, new_road, lane_a, vid_a,
                   loc, slot_of, approach_length, last_row, x, m_v, zone_v, slot_v, counts_v,
                   row_f, row_l, row_gap, row_vf, row_vl, row_mf, row_ml, row_zone, extra_row,
@@ -485,15 +490,16 @@ def _safety_frame(r, f, n, n_slots, nl, ordr, s, v, length, tlane, new_road, lan
         row[10] = r_dvl[q]
 
 
-@numba.njit(cache=True, parallel=True)
-def advance(n_frames, dt, P, valid, kind, s, y, v, v0, lane, tlane, route, timer, lat_v,
-            vref, lane_changes, crashed, t_enter, times, lanes, limit, k_len, k_wid, k_vmax,
-            k_cap_sin, approach_length, lane_width, actuation, count_straddlers, order,
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def advance(r0, r1, n_frames, dt, P, valid, kind, s, y, v, v0, lane, tlane, route, timer,
+            lat_v, vref, lane_changes, crashed, t_enter, times, lanes, limit, k_len, k_wid,
+            k_vmax, k_cap_sin, approach_length, lane_width, actuation, count_straddlers, order,
             n_order, crashes, crashes_on_main, record, out_road, out_lane, out_tlane, out_s,
             out_v, out_acc, out_latv, vid, ssm_slot, k_mass, ssm, ttc_threshold,
             drac_threshold, frontal, rear, conf, n_conf, bad):  # pragma: no cover - compiled
-    """``n_frames`` frames of every run (in place on the runs x slots state arrays)."""
-    for r in numba.prange(valid.shape[0]):
+    """``n_frames`` frames of runs ``r0`` to ``r1 - 1`` (in place on the runs x slots state
+    arrays). Without the GIL: threads may advance disjoint ranges of runs at once."""
+    for r in range(r0, r1):
         _run_frames(r, n_frames, dt, P, valid, kind, s, y, v, v0, lane, tlane, route, timer,
                     lat_v, vref, lane_changes, crashed, t_enter, times, lanes, limit, k_len,
                     k_wid, k_vmax, k_cap_sin, approach_length, lane_width, actuation,
@@ -501,3 +507,48 @@ def advance(n_frames, dt, P, valid, kind, s, y, v, v0, lane, tlane, route, timer
                     out_road, out_lane, out_tlane, out_s, out_v, out_acc, out_latv, vid,
                     ssm_slot, k_mass, ssm, ttc_threshold, drac_threshold, frontal, rear, conf,
                     n_conf, bad)
+
+
+# ------------------------------------------------------------------- the control tick's counts
+@numba.njit(cache=True, error_model="numpy")
+def road_counts(valid, s, route, kind, kind_class, approach_length, n_classes
+                ):  # pragma: no cover - compiled
+    """Per run: vehicles on main per class, on the approach, on alt (``_BatchRun.road_of``)."""
+    runs, slots = valid.shape
+    on_main = np.zeros((runs, n_classes), np.int64)
+    on_approach = np.zeros(runs, np.int64)
+    on_alt = np.zeros(runs, np.int64)
+    for r in range(runs):
+        for k in range(slots):
+            if not valid[r, k]:
+                continue
+            rt = int(route[r, k])
+            rd = APPROACH if (s[r, k] < approach_length or rt == 0) else rt
+            if rd == MAIN:
+                on_main[r, kind_class[int(kind[r, k])]] += 1
+            elif rd == APPROACH:
+                on_approach[r] += 1
+            else:
+                on_alt[r] += 1
+    return on_main, on_approach, on_alt
+
+
+@numba.njit(cache=True, error_model="numpy")
+def approach_clearance(valid, s, route, lane, kind, k_len, approach_length, n_lanes
+                       ):  # pragma: no cover - compiled
+    """Per run and approach lane: the rear of the last vehicle on it (inf: none)."""
+    runs, slots = valid.shape
+    clear = np.full((runs, n_lanes), np.inf)
+    for r in range(runs):
+        for k in range(slots):
+            if not valid[r, k]:
+                continue
+            rt = int(route[r, k])
+            if not (s[r, k] < approach_length or rt == 0):
+                continue
+            ln = int(lane[r, k])
+            if 0 <= ln < n_lanes:
+                rear = s[r, k] - 0.5 * k_len[int(kind[r, k])]
+                if rear < clear[r, ln]:
+                    clear[r, ln] = rear
+    return clear

@@ -4,7 +4,7 @@ Each arrival enters at once (no entry bottleneck) and reaches the gate after the
 approach takes at its free speed, min(approach limit, vehicle maximum), from its entry
 position (its half length, as in highway-env) to the gate; with the gate at spawn it is
 decided when it arrives. Everything else is the shared
-:class:`~momentum_highway.gate_process.GateProcess` with its common random numbers.
+[`GateProcess`][momentum_highway.gate_process.GateProcess] with its common random numbers.
 
 What it is for: the admitted shares, the composition and the control error it gives come
 from the controller and the demand alone, so beside a traffic engine it tells how much of
@@ -51,6 +51,13 @@ def ticks_to_gate(setup: GateSetup) -> np.ndarray:
 
 
 class GateLevelEngine(Engine):
+    """The gate-level engine ``gate``: the access controller and its gate without traffic.
+
+    Each vehicle reaches the gate a fixed number of ticks after it is requested
+    ([`ticks_to_gate`][momentum_highway.engines.gate.ticks_to_gate]); there is no road, so no
+    safety measures, trajectories or overtake scenes. It runs 250 runs per batch, vectorised: the
+    baseline of how much of each access number is the controller and how much the traffic.
+    """
     name = "gate"
     traffic = False
     batch_size = 250

@@ -18,12 +18,12 @@ from momentum_highway.scenarios import GateSetup, OvertakeScenario
 
 __all__ = ["STUDY_ENV_IDS", "HighwayEngine", "overtake_env_config"]
 
-#: gymnasium ids of the highway engine, per study.
 STUDY_ENV_IDS: Mapping[str, str] = {
     "access": "momentum-access-v0",
     "combined": "momentum-combined-v0",
     "overtake": "momentum-overtake-v0",
 }
+"""gymnasium ids of the highway engine, per study."""
 
 
 def overtake_env_config(scenario: OvertakeScenario) -> dict[str, Any]:
@@ -59,6 +59,11 @@ def _save_trajectories(base, path: str | Path | None) -> None:
 
 
 class HighwayEngine(Engine):
+    """The highway-env engine ``highway``: the registered gymnasium envs, one run at a time.
+
+    Every study and the overtake scenes run here, with trajectories; the reference engine of the
+    paper's reproduction.
+    """
     name = "highway"
     traffic = True
     batch_size = 1

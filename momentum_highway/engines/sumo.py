@@ -1,14 +1,14 @@
 """``--engine sumo`` and ``--engine sumo-krauss``: Eclipse SUMO behind the engine contract.
 
 The independent cross-check: the same presets, the same
-:class:`~momentum_highway.gate_process.GateProcess` (demand, entry queue, classes, the
-:class:`~momentum_highway.controllers.access.ErgodicAccessController`), the same
-:class:`~momentum_highway.controllers.speed.MomentumSpeedController` and the same metrics
-(:mod:`momentum_highway.metrics`) drive a different simulator. Only moving vehicles is SUMO's.
+[`GateProcess`][momentum_highway.gate_process.GateProcess] (demand, entry queue, classes, the
+[`ErgodicAccessController`][momentum_highway.controllers.access.ErgodicAccessController]), the same
+[`MomentumSpeedController`][momentum_highway.controllers.speed.MomentumSpeedController] and the same metrics
+([`momentum_highway.metrics`][momentum_highway.metrics]) drive a different simulator. Only moving vehicles is SUMO's.
 
 **Inputs from the preset, at run time.** Each run writes the network as plain ``.nod.xml`` /
 ``.edg.xml`` / ``.con.xml`` into a temporary folder and builds it with ``netconvert``
-(:mod:`momentum_highway.engines.sumo_net`, which mirrors the highway engine's geometry), with
+(`momentum_highway.engines.sumo_net`, which mirrors the highway engine's geometry), with
 one vType per vehicle kind (length, width, maximum speed). The mass stays ours: SUMO's
 ``mass`` feeds only its emission models, so the controllers and metrics take it from the kind.
 
@@ -32,8 +32,8 @@ vehicles whose centre has passed the gate are decided by ``proc.decide`` and a r
 rerouted to alt (``vehicle.setRoute``); speed control and exposure run on the vehicles on
 main; ``proc.end_tick``.
 
-**Speed control follows ``speed_actuation``** (:mod:`momentum_highway.actuation`, SUMO's side
-in :mod:`momentum_highway.engines.sumo_actuation`): ``cap`` sets the vehicle's speed factor so
+**Speed control follows ``speed_actuation``** ([`momentum_highway.actuation`][momentum_highway.actuation], SUMO's side
+in `momentum_highway.engines.sumo_actuation`): ``cap`` sets the vehicle's speed factor so
 that its desired speed, which SUMO also enforces as a bound, is v*; ``hold`` commands v* with
 ``vehicle.setSpeed`` as the paper's authors do; ``target`` is ``cap`` with Krauss and, with the
 IDM, drives a vehicle above its v* by the IDM's free approach (SUMO alone would stop it at
@@ -49,11 +49,11 @@ the same quantities.
 **Surrogate safety measures, lane changes, trajectories: after every SUMO step** (0.2 s with
 ``sumo``, 1 s with ``sumo-krauss``), as the highway env's ``observe_frame`` and the batch
 engine after every frame. The step's subscription results (read anyway, one call) feed
-:class:`~momentum_highway.safety.SafetyAccumulator` (zones ``main`` and ``other``, ids the
+[`SafetyAccumulator`][momentum_highway.safety.SafetyAccumulator] (zones ``main`` and ``other``, ids the
 vehicle table's ``vid``, lanes in highway-env's order, ``x`` the centre along the vehicle's
 edge, length and mass per kind; ``GateEpisode.safety``), count the lane changes completed on
 main (``lane_changes`` of the vehicle table) and, with ``trajectories=``, a
-:class:`~momentum_highway.trajectories.TrajectoryRecorder` (roads ``approach``/``main``/
+[`TrajectoryRecorder`][momentum_highway.trajectories.TrajectoryRecorder] (roads ``approach``/``main``/
 ``alt``; ``a`` is SUMO's acceleration over the step, ``heading`` from SUMO's angle; only
 then are acceleration and angle subscribed too). The target lane is the lane: LC2013 without
 ``--lanechange.duration`` moves a vehicle across within one step. After the last tick SUMO
@@ -72,7 +72,7 @@ SUMO child) is used when ``MOMENTUM_SUMO_GUI=1`` (``sumo-gui``, to watch a run) 
 
 Robustness options (``setup.robustness``) act as in every engine: mass errors at the gate
 (the gate process), and compliance, advice delay, lost reports and seen masses in speed
-control (the speed process, :mod:`momentum_highway.speed_process`).
+control (the speed process, [`momentum_highway.speed_process`][momentum_highway.speed_process]).
 """
 
 from __future__ import annotations
@@ -117,18 +117,19 @@ from momentum_highway.vehicles import OVERTAKE_FOLLOWERS, OVERTAKE_LEADERS, Vehi
 
 __all__ = ["SumoEngine", "SumoKraussEngine", "read_ssm_conflicts", "sumo_session"]
 
-#: highway-env's bumper-to-bumper jam gap (m), which the entry check of the highway engine uses.
 _JAM_GAP = 5.0
-#: zones of the surrogate safety measures, as the highway engine's (envs/momentum_env.py)
+"""highway-env's bumper-to-bumper jam gap (m), which the entry check of the highway engine
+uses."""
 SAFETY_ZONES: tuple[str, ...] = ("main", "other")
-#: road codes of the gate network in the per-step arrays, and their trajectory-table names
+"""zones of the surrogate safety measures, as the highway engine's (envs/momentum_env.py)"""
 _ROADS: tuple[str, ...] = (APPROACH, MAIN, ALT)
+"""road codes of the gate network in the per-step arrays, and their trajectory-table names"""
 _ROAD_CODE: dict[str, int] = {name: k for k, name in enumerate(_ROADS)}
 _MAIN_CODE = _ROAD_CODE[MAIN]
-#: SUMO's SSM device when ``ssm_device`` is on: TTC and DRAC with the thresholds of
-#: ``momentum_highway.safety`` (SUMO's defaults, 3 s and 3 m/s^2); range 300 m (SUMO's default
-#: 50 m would miss a fast follower 3 s from a standing queue); no per-step trajectories.
 SSM_DEVICE_RANGE = 300.0
+"""SUMO's SSM device when ``ssm_device`` is on: TTC and DRAC with the thresholds of
+``momentum_highway.safety`` (SUMO's defaults, 3 s and 3 m/s^2); range 300 m (SUMO's default 50 m
+would miss a fast follower 3 s from a standing queue); no per-step trajectories."""
 
 
 def _constants():
@@ -265,7 +266,7 @@ class _GateFrames:
 
     Fed with the step's ``getAllSubscriptionResults()`` (the engine reads it anyway), turned
     into arrays with one pass per quantity, so the cost per step is a few list passes and one
-    :meth:`~momentum_highway.safety.SafetyAccumulator.update_vehicles`. Ids are the vehicle
+    [`update_vehicles`][momentum_highway.safety.SafetyAccumulator.update_vehicles]. Ids are the vehicle
     numbers (``vid`` of the vehicle table); lanes in highway-env's order (0 = leftmost: SUMO
     counts from the right); ``x`` is the centre along the vehicle's edge (front bumper minus
     half the length, so just after entering an edge it is negative, the rear still on the
@@ -385,7 +386,7 @@ class SumoEngine(Engine):
         self.record = bool(record)
         self.last_log: dict[str, np.ndarray] | None = None
         #: with ``ssm_device``, the conflicts SUMO's SSM device logged in the last run (gate or
-        #: overtake), as :func:`read_ssm_conflicts` returns them
+        #: overtake), as [`read_ssm_conflicts`][momentum_highway.engines.sumo.read_ssm_conflicts] returns them
         self.ssm_device = bool(ssm_device)
         self.last_ssm_device: dict[str, np.ndarray] | None = None
 
@@ -479,7 +480,7 @@ class SumoEngine(Engine):
     def run_gate(self, setup: GateSetup, seed: int, *,
                  trajectories: str | Path | None = None) -> GateEpisode:
         """One gate run; ``trajectories``: a ``.npz`` path for the run's trajectory table
-        (:mod:`momentum_highway.trajectories`, roads ``approach``/``main``/``alt``, every SUMO
+        ([`momentum_highway.trajectories`][momentum_highway.trajectories], roads ``approach``/``main``/``alt``, every SUMO
         step), or None. The surrogate safety measures are always streamed (``safety``)."""
         self._check_gate(setup)
         steps = self._steps_per_period(setup.period)

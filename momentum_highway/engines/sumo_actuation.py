@@ -1,4 +1,4 @@
-"""The speed actuations of :mod:`momentum_highway.actuation` on SUMO vehicles, through TraCI.
+"""The speed actuations of [`momentum_highway.actuation`][momentum_highway.actuation] on SUMO vehicles, through TraCI.
 
 SUMO gives a vehicle's car-following model one desired speed, the lane's limit times the
 vehicle's speed factor (bounded by its vType's maxSpeed), and bounds the speed by it too
@@ -18,7 +18,7 @@ from above for seconds). So:
     with Krauss, the same as ``cap``: Krauss's desired speed is its bound (it has no free-road
     term that could approach a speed from above). With the IDM, the bound is SUMO's, not the
     IDM's: while a vehicle is above its v*, the engine drives it by highway-env's IDM formula
-    with v0 = v* (the batch engine's :func:`~momentum_highway.engines.batch.idm_acceleration`,
+    with v0 = v* (the batch engine's [`idm_acceleration`][momentum_highway.engines.batch.idm_acceleration],
     with the leader SUMO reports), commanded each SUMO step through ``setSpeed`` within SUMO's
     safe speed; once at or below v* it is SUMO's IDM again with the desired speed v*.
 """
@@ -32,16 +32,16 @@ from momentum_highway.actuation import check_speed_actuation
 
 __all__ = ["SumoActuator"]
 
-#: SUMO's default speed mode (safe speed, accel, decel, right of way, red lights), and the one
-#: for the IDM ``target`` drive: the same without the decel bound, so highway-env's IDM may
-#: brake up to its ACC_MAX as it does in the other engines (SUMO's emergencyDecel, set to it).
 SPEED_MODE_DEFAULT = 31
+"""SUMO's default speed mode (safe speed, accel, decel, right of way, red lights), and the one
+for the IDM ``target`` drive: the same without the decel bound, so highway-env's IDM may brake
+up to its ACC_MAX as it does in the other engines (SUMO's emergencyDecel, set to it)."""
 SPEED_MODE_NO_DECEL_BOUND = 27
-#: m/s above v* from which the IDM ``target`` drive takes over (below: SUMO's own IDM).
 TARGET_MARGIN = 1e-3
-#: m, how far ahead the IDM ``target`` drive looks for a leader (the IDM's term is negligible
-#: beyond: 1.5 s x 36 m/s and the jam gap give a desired gap of 60 m, (60 / 300)^2 = 0.04)
+"""m/s above v* from which the IDM ``target`` drive takes over (below: SUMO's own IDM)."""
 LEADER_RANGE = 300.0
+"""m, how far ahead the IDM ``target`` drive looks for a leader (the IDM's term is negligible
+beyond: 1.5 s x 36 m/s and the jam gap give a desired gap of 60 m, (60 / 300)^2 = 0.04)"""
 
 
 class _Advice:

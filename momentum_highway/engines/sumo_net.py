@@ -3,7 +3,7 @@
 Nothing here is checked in as a SUMO file: each run writes plain ``.nod.xml``, ``.edg.xml`` and
 ``.con.xml`` into a temporary folder and builds the ``.net.xml`` with ``netconvert``, so the
 network always is the preset's (lengths, lanes, speed limits). The geometry mirrors the
-highway engine's (:func:`momentum_highway.envs.networks.gate_network`):
+highway engine's (`momentum_highway.envs.networks.gate_network`):
 
 * ``approach`` (``approach_lanes`` lanes) ends at the node ``split``; from there ``main``
   (straight on) and ``alt`` (bending off to the right by ``ALT_ANGLE``) both continue every
@@ -52,11 +52,12 @@ __all__ = [
 ]
 
 APPROACH, MAIN, ALT = "approach", "main", "alt"
-#: m, highway-env's lane width (StraightLane.DEFAULT_WIDTH)
 LANE_WIDTH = 4.0
+"""m, highway-env's lane width (StraightLane.DEFAULT_WIDTH)"""
 HIGHWAY = "highway"
-#: degrees between main and alt, as in the highway engine (drawing only: lengths are explicit)
 ALT_ANGLE = 12.0
+"""degrees between main and alt, as in the highway engine (drawing only: lengths are
+explicit)"""
 
 
 # --------------------------------------------------------------------------- binaries
@@ -115,7 +116,7 @@ def idm_parameters() -> dict[str, float]:
 
     highway-env: a = COMFORT_ACC_MAX, b = -COMFORT_ACC_MIN (in sqrt(a b) of the desired gap),
     T = TIME_WANTED, delta = DELTA, and our bumper-to-bumper jam distance
-    (:data:`momentum_highway.envs.vehicle.JAM_DISTANCE`) as SUMO's ``minGap``.
+    (`momentum_highway.envs.vehicle.JAM_DISTANCE`) as SUMO's ``minGap``.
     """
     from momentum_highway.envs.vehicle import IDM_CONSTANTS, JAM_DISTANCE
 
@@ -128,7 +129,6 @@ def idm_parameters() -> dict[str, float]:
     }
 
 
-#: The two settings: engine ``sumo`` (like-for-like IDM) and ``sumo-krauss`` (SUMO defaults).
 CAR_FOLLOWING: Mapping[str, CarFollowing] = {
     "idm": CarFollowing(
         "idm", "IDM", None, 0.2,
@@ -137,10 +137,11 @@ CAR_FOLLOWING: Mapping[str, CarFollowing] = {
         "krauss", "Krauss", None, 1.0,
         "SUMO's default Krauss and LC2013 with the vClass defaults, 1 s steps (the authors')"),
 }
+"""The two settings: engine ``sumo`` (like-for-like IDM) and ``sumo-krauss`` (SUMO defaults)."""
 
-#: SUMO vehicle classes of our kinds (their defaults apply in the Krauss setting).
 _VCLASS = {"motorcycle": "motorcycle", "car": "passenger", "hgv": "truck",
            "hgv_slow": "truck", "stranded": "passenger"}
+"""SUMO vehicle classes of our kinds (their defaults apply in the Krauss setting)."""
 
 
 def _IDM_ACC_MAX() -> float:  # noqa: N802 (highway-env's constant's name)

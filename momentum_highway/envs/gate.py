@@ -49,7 +49,7 @@ class GateEnv(MomentumEnv):
     """Shared machinery of the access and combined envs; every number comes from a preset.
 
     Level 1 (demand, entry queue, classes, the gate) is the engine-neutral
-    :class:`~momentum_highway.gate_process.GateProcess`; this env adds what is highway-env's:
+    [`GateProcess`][momentum_highway.gate_process.GateProcess]; this env adds what is highway-env's:
     placing vehicles, routing them, the fly-over and the overlay. The run seed given to
     ``reset`` is split into the demand, gate and engine streams, so another engine given the
     same seed sees the same arrivals.

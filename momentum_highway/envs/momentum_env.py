@@ -36,8 +36,8 @@ from momentum_highway.scenarios import DV_OTHER_MAX_PAPER, DV_SELF_MAX_PAPER, Ro
 from momentum_highway.speed_process import SpeedProcess
 from momentum_highway.trajectories import TrajectoryRecorder, recording_bytes
 
-#: Zones of the surrogate safety measures: the controlled (protected) road, and the rest.
 SAFETY_ZONES: tuple[str, ...] = ("main", "other")
+"""Zones of the surrogate safety measures: the controlled (protected) road, and the rest."""
 
 
 def lane_positions(vehicles) -> np.ndarray:
@@ -403,8 +403,9 @@ class MomentumEnv(AbstractEnv):
                             actuation=self.speed_actuation, log=True)
 
     def _speed_tick(self) -> None:
-        """Level 2 on the controlled roads (:class:`~momentum_highway.speed_process.
-        SpeedProcess`): v* into the IDM target speeds, dv exposure and one period of risk."""
+        """Level 2 on the controlled roads
+        ([`SpeedProcess`][momentum_highway.speed_process.SpeedProcess]): `v*` into the IDM target
+        speeds, dv exposure and one period of risk."""
         vehicles, x, road, v, m, vmax = self._controlled_arrays()
         out = self.speed_process.step(
             np.ones(len(vehicles), bool), [veh.vid for veh in vehicles], x, road, v, m, vmax,

@@ -1,8 +1,8 @@
 """Observations: highway-env's own types, plus a gate-state vector for envs with no agent.
 
-:func:`check_observation_config` is what our envs check their ``observation`` config with, at
+[`check_observation_config`][momentum_highway.envs.observation.check_observation_config] is what our envs check their ``observation`` config with, at
 construction and at every reset: a dict with a ``type`` they can serve, or one line naming
-the key and the allowed types. :func:`observation_config` turns the JSON lists of a config
+the key and the allowed types. [`observation_config`][momentum_highway.envs.observation.observation_config] turns the JSON lists of a config
 into the tuples highway-env expects (``GrayscaleObservation``'s ``observation_shape``).
 """
 
@@ -19,18 +19,18 @@ __all__ = ["HIGHWAY_OBSERVATIONS", "SCENE_OBSERVATIONS", "VEHICLE_OBSERVATIONS",
            "GateObservation", "check_observation_config", "env_name", "make_observation",
            "observation_config"]
 
-#: highway-env's observation types that observe from a vehicle (the ego, or every agent).
 VEHICLE_OBSERVATIONS: tuple[str, ...] = (
     "Kinematics", "OccupancyGrid", "TimeToCollision", "KinematicsGoal", "LidarObservation",
     "LaneLidarObservation", "ExitObservation", "NavigationObservation",
     "RelativeGoalObservation", "MultiAgentObservation", "TupleObservation", "DictObservation")
-#: Types that observe the scene or the env, with no observer vehicle.
+"""highway-env's observation types that observe from a vehicle (the ego, or every agent)."""
 SCENE_OBSERVATIONS: tuple[str, ...] = ("GrayscaleObservation", "AttributesObservation")
-#: Every type ``observation_factory`` knows (highway-env 1.10 to 1.12).
+"""Types that observe the scene or the env, with no observer vehicle."""
 HIGHWAY_OBSERVATIONS: tuple[str, ...] = VEHICLE_OBSERVATIONS + SCENE_OBSERVATIONS
+"""Every type ``observation_factory`` knows (highway-env 1.10 to 1.12)."""
 
-#: Keys of an observation config that highway-env concatenates as tuples.
 _TUPLE_KEYS = ("observation_shape",)
+"""Keys of an observation config that highway-env concatenates as tuples."""
 
 
 class GateObservation(ObservationType):
@@ -123,6 +123,20 @@ def check_observation_config(config: Any, allowed: Iterable[str], env_name: str,
 
 
 def make_observation(env, config: dict) -> ObservationType:
+    """The observation type of ``config`` for ``env``: ours (``MomentumGate``) or highway-env's.
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        The highway-env environment the observation reads.
+    config : dict
+        An observation config (``type`` and its options), checked by
+        [`observation_config`][momentum_highway.envs.observation.observation_config].
+
+    Returns
+    -------
+    highway_env.envs.common.observation.ObservationType
+    """
     config = observation_config(config)
     if config["type"] == "MomentumGate":
         return GateObservation(env, **config)

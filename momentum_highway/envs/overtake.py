@@ -33,12 +33,15 @@ from momentum_highway.scenarios import MAX_LANES, OVERTAKE_PRESET
 from momentum_highway.units import to_kmh
 from momentum_highway.vehicles import OVERTAKE_FOLLOWERS, OVERTAKE_LEADERS
 
-#: m: where the follower starts, and how far before the road's end the scene ends.
 X_FOLLOWER = 50.0
+"""m: where the follower starts, and how far before the road's end the scene ends."""
 END_MARGIN = 50.0
-#: Bytes of the trace per simulation frame: 8 Python lists of floats (32 B a value) and their
-#: arrays at the end (8 B), rounded up.
+"""m: how far before the road's end the scene ends (the same as
+[`X_FOLLOWER`][momentum_highway.envs.overtake.X_FOLLOWER]).
+"""
 TRACE_BYTES_PER_FRAME = 320
+"""Bytes of the trace per simulation frame: 8 Python lists of floats (32 B a value) and their
+arrays at the end (8 B), rounded up."""
 
 
 def check_trace_memory(duration: float, simulation_frequency: float) -> None:

@@ -2,7 +2,7 @@
 
 ``render_mode="rgb_array"`` gives real pictures with the ``offscreen`` driver (the default set
 here when there is no display), with ``dummy`` (where highway-env's own viewer draws nothing:
-see :class:`OffscreenViewer`) and with a display (nothing is shown, the surfaces are read).
+see [`OffscreenViewer`][momentum_highway.envs.rendering.OffscreenViewer]) and with a display (nothing is shown, the surfaces are read).
 """
 
 from __future__ import annotations
@@ -69,8 +69,8 @@ class DisplayUnavailable(RuntimeError):
     """SDL cannot open a display with the driver asked for, and a window was wanted."""
 
 
-#: Drivers tried, in order, when the one asked for cannot open and only surfaces are drawn.
 _FALLBACK_DRIVERS = ("offscreen", "dummy")
+"""Drivers tried, in order, when the one asked for cannot open and only surfaces are drawn."""
 
 
 def open_display(offscreen: bool = True) -> str:
@@ -80,7 +80,7 @@ def open_display(offscreen: bool = True) -> str:
     (``SDL_VIDEODRIVER=x11`` with no display, a driver SDL lacks) it falls back to SDL's
     ``offscreen`` (else ``dummy``) driver with one warning line; the user's variable is
     left as it was. A window (``render_mode="human"``) needs the driver: refused with
-    :class:`DisplayUnavailable` in one line.
+    [`DisplayUnavailable`][momentum_highway.envs.rendering.DisplayUnavailable] in one line.
     """
     if pygame.display.get_init():
         return pygame.display.get_driver()
@@ -118,7 +118,7 @@ def open_display(offscreen: bool = True) -> str:
 class OverlayEnv(Protocol):
     """An env that says where its picture is centred and draws its own overlay (our envs).
 
-    :func:`ensure_drawing_viewer` gives such an env a :class:`MomentumViewer`; asking for the
+    [`ensure_drawing_viewer`][momentum_highway.envs.rendering.ensure_drawing_viewer] gives such an env a [`MomentumViewer`][momentum_highway.envs.rendering.MomentumViewer]; asking for the
     two methods instead of the env class keeps this module free of the env module, which
     imports it.
     """
@@ -131,7 +131,7 @@ class OverlayEnv(Protocol):
 def ensure_drawing_viewer(env) -> None:
     """Make ``env``'s ``rgb_array`` frames real pictures under any SDL driver.
 
-    For a highway-env env whose viewer is not open yet, opens an :class:`OffscreenViewer`
+    For a highway-env env whose viewer is not open yet, opens an [`OffscreenViewer`][momentum_highway.envs.rendering.OffscreenViewer]
     (``AbstractEnv.render`` then uses it instead of making a plain ``EnvViewer``); an open
     off-screen viewer that highway-env disabled under the dummy driver is enabled again.
     Does nothing for other render modes.
@@ -163,7 +163,7 @@ def draw_frame(env) -> np.ndarray:
 
 class MomentumViewer(OffscreenViewer):
     """The off-screen viewer, centred where the env says, with the env's overlay drawn on top
-    (``env`` is an :class:`OverlayEnv`)."""
+    (``env`` is an [`OverlayEnv`][momentum_highway.envs.rendering.OverlayEnv])."""
 
     def __init__(self, env, config: dict | None = None) -> None:
         super().__init__(env, config)
@@ -189,6 +189,9 @@ _FONT_CACHE: dict[int, pygame.font.Font] = {}
 
 def font(size: int) -> pygame.font.Font:
     # Closing a viewer calls pygame.quit(), which invalidates every font made before it.
+    """pygame's default font at ``size`` pixels, cached (the cache is renewed after
+    ``pygame.quit()``, which invalidates every font made before it).
+    """
     if not pygame.font.get_init():
         pygame.font.init()
         _FONT_CACHE.clear()

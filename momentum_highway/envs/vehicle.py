@@ -1,25 +1,25 @@
 """highway-env vehicles that carry a mass and a kind.
 
-Besides the mass, :class:`MomentumVehicle` changes four things in highway-env's (1.12) lateral
+Besides the mass, `MomentumVehicle` changes four things in highway-env's (1.12) lateral
 behaviour, all for one reason: highway-env's lane change is tuned for 5 m cars, and with
 16.5 m HGVs among them its traffic collided (4-8 collisions, 8-16 crashed vehicles, per
 simulated hour of the combined study's scenario A, every one involving an HGV: changing lanes,
 swaying in its lane, or cut in on by a car), while the paper's SUMO traffic has none. The IDM
 and MOBIL's incentive are unchanged. What was measured, and what each override does:
 
-1. **Heading of a lane change** (``steering_control``, :meth:`MomentumVehicle.max_heading`).
+1. **Heading of a lane change** (``steering_control``, `MomentumVehicle.max_heading`).
    highway-env steers with a lateral speed of ``KP_LATERAL`` x the lateral offset (6.7 m/s
    for one 4 m lane) and a heading of arcsin(lateral speed / speed), clipped only at pi/4:
    0.5 rad at 50 km/h. The body turns about its centre, so at heading h it covers
    L sin h + W cos h of lateral road (length L, width W): an HGV at 0.25 rad (the crashes had
    0.1-0.3 rad) covers 6.6 m, more than 1.5 lanes, with its nose deep in the target lane
    while its tail is still deep in its own; at 40 km/h its nose overshoots the target lane's
-   far line by 1.2 m. The heading is capped at :func:`max_lane_change_heading` (0.0886 rad
+   far line by 1.2 m. The heading is capped at `max_lane_change_heading` (0.0886 rad
    for an HGV, 0.51 rad for a car, pi/4 for a motorcycle), the largest heading at which the
    body covers at most one lane width: while its centre moves from one lane centre to the
    next no corner crosses the outer line of either lane. The slower lateral motion also gives
    highway-env's abort of a lane change (another vehicle entering the same lane) time to act.
-2. **Lateral gain at low speed** (:meth:`MomentumVehicle.lateral_gain`). The kinematic model
+2. **Lateral gain at low speed** (`MomentumVehicle.lateral_gain`). The kinematic model
    slides the centre sideways by the slip angle, arcsin(L/2 / speed x heading rate): for a
    long, slow vehicle that dominates the lateral motion, and at the gate envs' 5 Hz the
    lateral loop is unstable below L x KP_LATERAL / 2 / (1 + KP_LATERAL dt / 2): 42 km/h for an
@@ -61,15 +61,15 @@ JAM_DISTANCE = 5.0
 STOCK_MAX_HEADING = np.pi / 4
 """highway-env's clip of the lane-change heading command (rad, relative to the lane)."""
 
-#: highway-env's IDM and MOBIL constants, as its classes define them at import, pinned on
-#: :class:`MomentumVehicle` (below): highway-env's ``IntersectionEnv`` writes its own values
-#: (COMFORT_ACC_MAX 6, COMFORT_ACC_MIN -3, DISTANCE_WANTED 7) onto ``IDMVehicle`` itself,
-#: for the whole process, whenever it builds a scene, and a subclass would inherit them.
 IDM_CONSTANTS: dict[str, float] = {
     name: float(getattr(IDMVehicle, name)) for name in (
         "ACC_MAX", "COMFORT_ACC_MAX", "COMFORT_ACC_MIN", "DISTANCE_WANTED", "TIME_WANTED",
         "DELTA", "POLITENESS", "LANE_CHANGE_MIN_ACC_GAIN", "LANE_CHANGE_MAX_BRAKING_IMPOSED",
         "LANE_CHANGE_DELAY")}
+"""highway-env's IDM and MOBIL constants, as its classes define them at import, pinned on
+`MomentumVehicle` (below): highway-env's ``IntersectionEnv`` writes its own values
+(COMFORT_ACC_MAX 6, COMFORT_ACC_MIN -3, DISTANCE_WANTED 7) onto ``IDMVehicle`` itself, for the
+whole process, whenever it builds a scene, and a subclass would inherit them."""
 
 
 def max_lane_change_heading(length: float, width: float, half_lane_width: float) -> float:
@@ -197,7 +197,7 @@ class MomentumVehicle(IDMVehicle):
 
     # --- lateral control -----------------------------------------------------------------
     def max_heading(self, lane=None) -> float:
-        """Cap of the lane-change heading (rad): :func:`max_lane_change_heading` on ``lane``."""
+        """Cap of the lane-change heading (rad): `max_lane_change_heading` on ``lane``."""
         lane = lane or self.lane
         half = 0.5 * lane.width_at(lane.local_coordinates(self.position)[0])
         return max_lane_change_heading(self.LENGTH, self.WIDTH, half)
@@ -220,8 +220,8 @@ class MomentumVehicle(IDMVehicle):
 
     def steering_control(self, target_lane_index) -> float:
         """highway-env 1.12's ``ControlledVehicle.steering_control`` with two changes: the
-        lateral gain is :meth:`lateral_gain` instead of ``KP_LATERAL``, and the heading command
-        is clipped at :meth:`max_heading` (length-dependent) instead of pi/4.
+        lateral gain is `lateral_gain` instead of ``KP_LATERAL``, and the heading command
+        is clipped at `max_heading` (length-dependent) instead of pi/4.
 
         The lateral speed of a lane change is therefore at most about speed x sin(cap): an HGV
         changes lanes at 1.0 m/s at 40 km/h and 3.2 m/s at 130 km/h (highway-env commands

@@ -32,7 +32,7 @@ def toy_run(task: RunTask) -> RunResult:
 
 
 def failing_run(task: RunTask) -> RunResult:
-    """Like :func:`toy_run`, but raises for the run index ``config["fail_run"]``."""
+    """Like `toy_run`, but raises for the run index ``config["fail_run"]``."""
     if task.run == task.config.get("fail_run"):
         raise ValueError(f"planned failure in run {task.run}")
     return toy_run(task)
@@ -50,7 +50,7 @@ def bad_result_run(task: RunTask) -> RunResult:
 
 
 def sleepy_run(task: RunTask) -> RunResult:
-    """Like :func:`toy_run` after ``config["sleep_s"]`` s: a run that is still going when the
+    """Like `toy_run` after ``config["sleep_s"]`` s: a run that is still going when the
     test interrupts the experiment."""
     import time
 

@@ -1,8 +1,8 @@
 """The access case study (paper Sec. II-D): its summary, figures and notes.
 
 Everything a gate study shares (tasks in preset terms, engines, the runner, summary and
-manifest) is in :mod:`momentum_highway.experiments.gate_study`; numbers of one run come from
-its series through :func:`momentum_highway.experiments.summaries.gate_scalars`. With access
+manifest) is in `momentum_highway.experiments.gate_study`; numbers of one run come from
+its series through `momentum_highway.experiments.summaries.gate_scalars`. With access
 control off the controller is not stepped and pi/yhat/e are NaN: every average is NaN-aware
 and an all-NaN average becomes ``None`` in JSON, never a fake zero.
 """
@@ -108,7 +108,7 @@ def access_figures(out: Path, records: Sequence[Mapping[str, Any]], names: Seque
                    pooled: Mapping[str, Mapping[str, np.ndarray]] | None = None) -> list[Path]:
     """Arrival rates, control error, access shares per scenario, the logistic functions.
 
-    ``pooled``: :func:`access_pools` of the runs, if already read.
+    ``pooled``: [`access_pools`][momentum_highway.experiments.access.access_pools] of the runs, if already read.
     """
     from momentum_highway.plots import studies as ps
 
@@ -136,6 +136,7 @@ ACCESS_NOTES: Mapping[str, str] = {
         "model_admitted_share": "admissions the logistic functions predict for the "
                                 "requests at the pi the gate actually used, per request",
     }
+"""What each field of the access study's ``summary.json`` means (written into it as ``notes``)."""
 
 
 def _summarise(records: Sequence[Mapping[str, Any]], names: Sequence[str], pooled: Any
@@ -145,13 +146,16 @@ def _summarise(records: Sequence[Mapping[str, Any]], names: Sequence[str], poole
 
 ACCESS_STUDY = GateStudy(name="access", summarise=_summarise, figures=access_figures,
                          notes=ACCESS_NOTES, frame_scenario="C", pool=access_pools)
+"""The access study (paper Sec. II-D) as the gate-study runner runs it: its summary, figures, notes
+and pooling.
+"""
 
 
 def run_access_study(out: str | Path, scenarios: Sequence[str] | str | None = None,
                      runs: int = 10, duration: float | None = None, jobs: int | None = None,
                      seed: int = 0, engine: str = "highway", progress: bool = True,
                      render_frame: bool | str = True, **kwargs: Any) -> dict[str, Any]:
-    """Run (or resume) the access study into ``out``; see :func:`run_gate_study`."""
+    """Run (or resume) the access study into ``out``; see `run_gate_study`."""
     return run_gate_study(ACCESS_STUDY, out, scenarios, runs=runs, duration=duration,
                           jobs=jobs, seed=seed, engine=engine, progress=progress,
                           render_frame=render_frame, **kwargs)

@@ -14,7 +14,7 @@ Why the statistics are done this way:
 * **Crashes are counted, never hidden.** Every collision the engine reports is summed, and
   those on the restricted road separately.
 
-The driver shared with the access study is :mod:`momentum_highway.experiments.gate_study`.
+The driver shared with the access study is `momentum_highway.experiments.gate_study`.
 """
 
 from __future__ import annotations
@@ -49,22 +49,22 @@ __all__ = ["COMBINED_NOTES", "COMBINED_STUDY", "SAFETY_COMPARISONS", "SAFETY_MEA
            "combined_figures", "run_combined_study", "safety_finding", "safety_summary",
            "summarise_combined", "travel_times_by_class", "travel_times_of"]
 
-#: Surrogate safety measures in the summary (``momentum_highway.safety``), on the protected
-#: road, name -> (unit, higher is worse). Per-run scalars are ``ssm_<name>[_<class>]``. A view
-#: of the catalogue's ``safety`` family: a new measure is a row there.
 SAFETY_MEASURES: Mapping[str, tuple[str, bool]] = {
     m.key: (m.unit, m.higher_is_worse) for m in catalogue.family("safety")}
+"""Surrogate safety measures in the summary (``momentum_highway.safety``), on the protected
+road, name -> (unit, higher is worse). Per-run scalars are ``ssm_<name>[_<class>]``. A view of
+the catalogue's ``safety`` family: a new measure is a row there."""
 
-#: The comparisons the safety finding makes: (treated, baseline, what the treatment adds).
 SAFETY_COMPARISONS: tuple[tuple[str, str, str], ...] = (
     ("B", "A", "speed control"), ("C", "A", "access control"),
     ("D", "A", "both controls"), ("F", "E", "speed control at reduced demand"),
 )
+"""The comparisons the safety finding makes: (treated, baseline, what the treatment adds)."""
 
 
 def safety_summary(runs: Sequence[Mapping[str, Any]], names: Sequence[str]
                    ) -> dict[str, Any] | None:
-    """Mean and 95 % t interval over runs of every :data:`SAFETY_MEASURES` entry, for all
+    """Mean and 95 % t interval over runs of every [`SAFETY_MEASURES`][momentum_highway.experiments.combined.SAFETY_MEASURES] entry, for all
     vehicles on the protected road and per class (the follower's class); ``net``: the whole
     network. None when the runs carry no safety measures (e.g. the gate-level engine)."""
     if not runs or "ssm_vehicle_hours" not in runs[0]["scalars"]:
@@ -95,7 +95,7 @@ def safety_finding(records: Sequence[Mapping[str, Any]], scenarios: Sequence[str
                    ) -> dict[str, Any] | None:
     """Does speed or access control make a classic conflict measure worse, and for which class?
 
-    For each comparison of :data:`SAFETY_COMPARISONS` whose two scenarios ran, the difference
+    For each comparison of [`SAFETY_COMPARISONS`][momentum_highway.experiments.combined.SAFETY_COMPARISONS] whose two scenarios ran, the difference
     of each measure (all vehicles and per class) with its Welch 95 % interval over runs (the
     scenarios have their own seeds, so runs are not paired). "worse" means the interval lies
     wholly on the worse side (above 0, below 0 for the minimum TTC), "better" the reverse.
@@ -176,7 +176,7 @@ def travel_times_by_class(out_dir: str | Path, records: Sequence[Mapping[str, An
 
 def travel_times_of(out_dir: str | Path, records: Sequence[Mapping[str, Any]],
                     scenarios: Sequence[str]) -> dict[str, dict[str, np.ndarray]]:
-    """:func:`travel_times_by_class` of every scenario: what the study pools from the runs'
+    """[`travel_times_by_class`][momentum_highway.experiments.combined.travel_times_by_class] of every scenario: what the study pools from the runs'
     series (read once per command, for the summary and the figure)."""
     return {n: travel_times_by_class(out_dir, records, n) for n in scenarios}
 
@@ -188,7 +188,7 @@ def summarise_combined(out_dir: Path | None, records: Sequence[Mapping[str, Any]
     """Headline numbers per scenario (keys documented in the module docstring and README).
 
     Travel times per class are pooled from the runs' series too: ``travel_times`` when
-    given (:func:`travel_times_of`), else read from ``out_dir`` (the result folder) when
+    given ([`travel_times_of`][momentum_highway.experiments.combined.travel_times_of]), else read from ``out_dir`` (the result folder) when
     that is given.
     """
     if travel_times is None and out_dir is not None:
@@ -258,7 +258,7 @@ def combined_figures(out: Path, records: Sequence[Mapping[str, Any]], names: Seq
                      ) -> list[Path]:
     """Class mix, risk exceedance with CIs, travel times per class, the logistic functions.
 
-    ``travel_times``: :func:`travel_times_of` of the runs, if already read.
+    ``travel_times``: [`travel_times_of`][momentum_highway.experiments.combined.travel_times_of] of the runs, if already read.
     """
     from momentum_highway.plots import studies as ps
 
@@ -302,6 +302,7 @@ COMBINED_NOTES: Mapping[str, str] = {
                   "leader's for received and conflicts_as_leader); mean and t 95 % CI over "
                   "runs; null where undefined",
     }
+"""What each field of the combined study's ``summary.json`` means (written into it as ``notes``)."""
 
 
 def _summarise(records: Sequence[Mapping[str, Any]], names: Sequence[str],
@@ -317,16 +318,19 @@ def _findings(records: Sequence[Mapping[str, Any]], names: Sequence[str]) -> dic
 COMBINED_STUDY = GateStudy(name="combined", summarise=_summarise, figures=combined_figures,
                            notes=COMBINED_NOTES, frame_scenario="D", pool=travel_times_of,
                            findings=_findings)
+"""The combined study (paper Sec. IV) as the gate-study runner runs it: its summary, figures,
+notes, pooling and findings.
+"""
 
 
 def run_combined_study(out: str | Path, scenarios: Sequence[str] | str | None = None,
                        runs: int = 5, duration: float | None = None, jobs: int | None = None,
                        seed: int = 0, engine: str = "highway", progress: bool = True,
                        render_frame: bool | str = True, **kwargs: Any) -> dict[str, Any]:
-    """Run (or resume) the combined study into ``out``; see :func:`run_gate_study`.
+    """Run (or resume) the combined study into ``out``; see `run_gate_study`.
 
     Besides the gate-study summary, ``summary.json`` carries ``safety_finding``
-    (:func:`safety_finding`: does a control make a conflict measure worse, for which class),
+    ([`safety_finding`][momentum_highway.experiments.combined.safety_finding]: does a control make a conflict measure worse, for which class),
     computed from the same runs as every other number of the summary.
     """
     return run_gate_study(COMBINED_STUDY, out, scenarios, runs=runs, duration=duration,

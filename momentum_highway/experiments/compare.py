@@ -7,7 +7,7 @@ gate streams, so run ``r`` of two engines sees the same arrivals and the same co
 taken run by run, and its 95 % t interval is far tighter than that of two independent samples.
 A difference whose interval holds 0 is within the Monte Carlo noise.
 
-The arithmetic is :func:`momentum_highway.statistics.paired_difference` (re-exported here):
+The arithmetic is [`momentum_highway.statistics.paired_difference`][momentum_highway.statistics.paired_difference] (re-exported here):
 ``b - a``, the change from a to b.
 """
 

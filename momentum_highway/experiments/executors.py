@@ -1,7 +1,7 @@
 """Executors of the runner: where runs are computed (this process, a pool, a Dask cluster).
 
 Whatever the executor, workers only compute and send each run's result back; this process
-writes the files (:mod:`~momentum_highway.experiments.records`) as results arrive.
+writes the files ([`records`][momentum_highway.experiments.records]) as results arrive.
 """
 
 from __future__ import annotations
@@ -27,8 +27,8 @@ from momentum_highway.workers import (
 
 __all__ = ["EXECUTORS", "SCHEDULER_TIMEOUT_S", "ExecutorUnavailable", "connect_scheduler"]
 
-#: The ``executor`` values :func:`~momentum_highway.experiments.runner.run_experiment` takes.
 EXECUTORS = ("process", "dask")
+"""The ``executor`` values `run_experiment` takes."""
 
 @dataclass(frozen=True)
 class _Failure:
@@ -41,8 +41,8 @@ class _Failure:
     error: dict[str, str]
 
 
-#: One run's outcome as computed by a worker: (result or failure, wall seconds).
 _Outcome = tuple[Any, float]
+"""One run's outcome as computed by a worker: (result or failure, wall seconds)."""
 
 
 def _compute_unit(unit: Sequence[RunTask], fn: Any, batched: bool) -> list[_Outcome]:
@@ -50,7 +50,7 @@ def _compute_unit(unit: Sequence[RunTask], fn: Any, batched: bool) -> list[_Outc
 
     Runs in the worker (a local process, a Dask worker, or this process with ``jobs=1``); the
     client writes the files, so workers need no access to the result folder. Exceptions of the
-    run function are returned as :class:`_Failure`; a failure of a whole batch is returned for
+    run function are returned as `_Failure`; a failure of a whole batch is returned for
     every task in it, and each run's wall time is its share of the batch's.
     """
     t0 = time.perf_counter()
@@ -92,8 +92,8 @@ def _store_unit(unit: Sequence[RunTask], outcomes: Sequence[_Outcome], root: Pat
     return records
 
 
-#: Takes the records of a unit just written (the runner keeps them: no file is read back).
 Keep = Callable[[list[dict[str, Any]]], None]
+"""Takes the records of a unit just written (the runner keeps them: no file is read back)."""
 
 
 def _batches(tasks: Sequence[RunTask], size: int) -> list[list[RunTask]]:
@@ -131,8 +131,8 @@ class ExecutorUnavailable(RuntimeError):
     """
 
 
-#: Seconds to wait for a scheduler to answer, and for its first worker to appear.
 SCHEDULER_TIMEOUT_S = 10.0
+"""Seconds to wait for a scheduler to answer, and for its first worker to appear."""
 
 
 def _import_distributed() -> Any:
@@ -183,7 +183,7 @@ def connect_scheduler(address: str, timeout: float | None = None,
                       one_run_per_process: bool = False) -> Any:
     """A ``distributed.Client`` connected to the scheduler at ``address``, checked for use.
 
-    Checks, each with an :class:`ExecutorUnavailable` naming ``--scheduler`` and the address:
+    Checks, each with an `ExecutorUnavailable` naming ``--scheduler`` and the address:
     the scheduler answers within ``timeout`` s (None: ``SCHEDULER_TIMEOUT_S``); at least one
     worker joins within ``timeout`` s; every worker imports this package at the same version as the client (workers import
     run functions by name, and a different version would give different numbers). With
@@ -263,7 +263,7 @@ def _collect(get_result: Callable[[], Any], unit: list[RunTask], root: Path
              ) -> list[dict[str, Any]]:
     """Write what a worker returned; record an infrastructure failure against its tasks.
 
-    Exceptions of run functions come back as data (:class:`_Failure`); an exception here is
+    Exceptions of run functions come back as data (`_Failure`); an exception here is
     the infrastructure's (a worker killed, a result that cannot be unpickled). It is recorded
     against the unit's tasks so the experiment goes on and a rerun retries them.
     """

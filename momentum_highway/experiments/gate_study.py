@@ -1,22 +1,22 @@
 """One driver for the gate studies (access and combined): tasks, runs, summary, manifest.
 
 The steps after the tasks (run -> runs.csv -> summary -> figures -> manifest) are the study
-pipeline's (:mod:`~momentum_highway.experiments.pipeline`), shared with ``sweep`` and
+pipeline's (`pipeline`), shared with ``sweep`` and
 ``robustness``.
 
-A study is data (:class:`GateStudy`: its presets, its summary and figures, its notes); the
+A study is data (`GateStudy`: its presets, its summary and figures, its notes); the
 driver does the rest the same way for both:
 
 * **Tasks in preset terms.** A run's config is ``{"study", "scenario", "overrides" (SI),
   "duration", "warmup"}``, never one engine's config; each engine builds its own model from it
-  (:func:`~momentum_highway.scenarios.resolve_gate_setup`), so a resumed folder, a manifest
+  ([`resolve_gate_setup`][momentum_highway.scenarios.resolve_gate_setup]), so a resumed folder, a manifest
   and a side-by-side table all speak the same terms.
-* **Engines by name** through :mod:`momentum_highway.engines`; an engine that steps many runs
+* **Engines by name** through [`momentum_highway.engines`][momentum_highway.engines]; an engine that steps many runs
   at once (``batch_size``) gets them in batches, and each run is still written on its own.
-* **Scalars recomputable from the series** (:func:`~.summaries.gate_scalars`), so a result
+* **Scalars recomputable from the series** (`gate_scalars`), so a result
   folder can be re-analysed without re-simulating.
 * **A setup is resolved once** per distinct scenario config in a process
-  (:func:`gate_setup`): the checks, the tasks, the runs of this process and the summary
+  (`gate_setup`): the checks, the tasks, the runs of this process and the summary
   share it.
 """
 
@@ -79,10 +79,10 @@ def parse_scenarios(value: str | Sequence[str] | None, allowed: Iterable[str]) -
     return names
 
 
-#: Bytes a run costs the process that runs a study, beyond the run's own arrays: its task
-#: (0.45 kB, measured over 1e5 tasks), its record once done (4-15 kB of scalars) and its
-#: row of runs.csv; rounded up.
 TASK_BYTES = 16 * 1024
+"""Bytes a run costs the process that runs a study, beyond the run's own arrays: its task (0.45
+kB, measured over 1e5 tasks), its record once done (4-15 kB of scalars) and its row of runs.csv;
+rounded up."""
 
 
 def check_task_count(n_tasks: int, what: str) -> None:
@@ -99,9 +99,9 @@ def check_run_memory(configs: Iterable[Mapping[str, Any]], runs: int, engine: st
         check_gate_memory(_config_setup(cfg), together)
 
 
-#: Resolved setups by their inputs; bounded so a long-lived process (a Dask worker serving
-#: many sweeps) does not grow without end.
 _SETUPS: OrderedDict[str, GateSetup] = OrderedDict()
+"""Resolved setups by their inputs; bounded so a long-lived process (a Dask worker serving many
+sweeps) does not grow without end."""
 _SETUPS_MAX = 4096
 
 
@@ -121,7 +121,7 @@ def _remember(key: str, setup: GateSetup) -> None:
 
 def gate_setup(study: str, scenario: str, overrides: Mapping[str, Any] | None = None,
                duration: float | None = None, warmup: float | None = None) -> GateSetup:
-    """:func:`~momentum_highway.scenarios.resolve_gate_setup`, once per distinct input in
+    """[`resolve_gate_setup`][momentum_highway.scenarios.resolve_gate_setup], once per distinct input in
     this process. Why: a study checks, builds tasks for, runs and summarises the same
     scenario config; resolving (and validating) it each time was four times per scenario.
     A setup is frozen, so sharing it cannot leak one run's state into another."""
@@ -153,7 +153,7 @@ def gate_task_config(study: str, scenario: str, duration: float | None = None,
 
 def gate_settings(record: Mapping[str, Any]) -> dict[str, Any]:
     """The settings a gate-study run was made with (runs of other settings never share a
-    folder; :mod:`~momentum_highway.experiments.pipeline`). Not the trajectories option:
+    folder; `pipeline`). Not the trajectories option:
     it records more of a run, it does not change its numbers."""
     cfg = record.get("config") or {}
     return {"study": record.get("study"), "engine": record.get("engine"),
@@ -168,7 +168,7 @@ def gate_tasks(study: str, scenarios: Sequence[str] | str | None, runs: int,
     """Tasks of a gate study; ``duration``/``warmup`` None: the presets'.
 
     ``trajectories``: a folder; each run then writes its trajectory table to
-    ``<folder>/<scenario>/run_<run>.npz`` (:mod:`momentum_highway.trajectories`).
+    ``<folder>/<scenario>/run_<run>.npz`` ([`momentum_highway.trajectories`][momentum_highway.trajectories]).
     """
     check_engine(engine)
     check_positive_int("runs", runs)
@@ -240,7 +240,7 @@ def run_gate_batch(tasks: Sequence[RunTask]) -> list[RunResult]:
 def one_run_per_process(engine: Engine) -> bool:
     """True for an engine that holds one simulation per process (SUMO through libsumo).
 
-    Its declared :attr:`~momentum_highway.engines.Engine.one_run_per_process`; Dask workers
+    Its declared [`one_run_per_process`][momentum_highway.engines.base.Engine.one_run_per_process]; Dask workers
     for it must then run one thread each (``dask worker ADDRESS --nthreads 1``), which the
     runner checks.
     """
@@ -316,7 +316,7 @@ def run_gate_study(study: GateStudy, out: str | Path,
     ``out/trajectories/`` (refused with ``scheduler``: a worker writes to its own disk).
 
     ``scheduler``: address of a Dask scheduler to run on (see
-    :func:`~momentum_highway.experiments.runner.run_experiment`); None: local processes.
+    `run_experiment`); None: local processes.
 
     ``render_frame``: ``gate_frame.png``, a highway-env frame of the network, is drawn when
     the engine is ``highway`` (True), with any engine (``"always"``), or not (False).
@@ -324,7 +324,7 @@ def run_gate_study(study: GateStudy, out: str | Path,
     Writes ``runs/`` (per-run JSON + npz), ``runs.csv``, ``manifest.json``, ``summary.json``
     and the PNG figures; returns the summary (with ``"figures"``, the PNG names). Every
     number of the summary comes from the runs of this call (resumed or fresh); a folder
-    holding runs of other settings is refused (:class:`~.pipeline.SettingsMismatch`).
+    holding runs of other settings is refused (`SettingsMismatch`).
     """
     out = Path(out)
     names = parse_scenarios(scenarios, GATE_STUDIES[study.name])

@@ -1,6 +1,6 @@
 """The overtake case study (paper Sec. III-C): one scene, or the 3 x 3 grid.
 
-A scene is an :class:`~momentum_highway.scenarios.OvertakeScenario` (the preset with a leader,
+A scene is an [`OvertakeScenario`][momentum_highway.scenarios.OvertakeScenario] (the preset with a leader,
 a follower and overrides in SI units) run by an engine behind the contract; the grid goes
 through the Monte Carlo runner like the other studies (one task per scene, written
 atomically, resumable, in worker processes).
@@ -34,13 +34,15 @@ from momentum_highway.vehicles import OVERTAKE_FOLLOWERS, OVERTAKE_LEADERS
 __all__ = ["FOLLOWERS", "LEADERS", "SAFETY_KEYS", "expected_reference_speed", "overtake_scenario",
            "run_grid", "run_overtake", "run_overtake_task", "summarise_episode"]
 
-#: Surrogate safety measures of a scene's summary, per role (``OvertakeEnv.safety_summary``).
 SAFETY_KEYS = tuple(f"{stat}_{role}{unit}" for role in ("follower", "leader")
                     for stat, unit in (("min_ttc", "_s"), ("max_drac", ""), ("tet", "_s"),
                                        ("conflicts", "")))
+"""Surrogate safety measures of a scene's summary, per role (``OvertakeEnv.safety_summary``)."""
 
 LEADERS = ("hgv", "motorcycle", "stranded")
+"""The overtake study's leaders, in the order of the paper's figure."""
 FOLLOWERS = ("motorcycle", "car", "hgv")
+"""The overtake study's followers, lightest first."""
 _SPEED_KEYS = ("dv_self_max", "dv_other_max", "radius")
 _SCENE_KEYS = ("duration", "v_max", "v_min", "road_length")
 
@@ -140,7 +142,7 @@ def run_overtake(leader: str = "hgv", follower: str = "car", speed_control: bool
                  trajectories: str | Path | None = None) -> dict:
     """Run one overtake scene; returns ``{"trace": arrays, "summary": numbers}``.
 
-    ``config`` overrides the preset (SI units, see :func:`overtake_scenario`). With ``video``
+    ``config`` overrides the preset (SI units, see [`overtake_scenario`][momentum_highway.experiments.overtake.overtake_scenario]). With ``video``
     set, every simulation frame is rendered off-screen into that file; with ``trajectories``
     (a ``.npz`` path) the scene's trajectory table is written there.
     """

@@ -11,11 +11,11 @@ same for all of them:
 * **``summary.json`` is written once**, after the figures (it lists them); the manifest last.
 * **A run's JSON is never read back after it is written**, and its series are read once per
   command: the summariser may leave what it pooled from the series in
-  :attr:`StudyRuns.derived` for the figure makers.
+  `StudyRuns.derived` for the figure makers.
 * **One folder, one set of settings.** Before any run starts, every finished run in the folder
   and the folder's manifest are compared with the command's settings (engine, study, seed,
   duration, overrides, ...; not the number of runs or which scenarios). A difference is
-  refused with one line naming the setting and the folder (:class:`SettingsMismatch`, a
+  refused with one line naming the setting and the folder (`SettingsMismatch`, a
   ValueError: exit code 2 on the command line), so runs of two settings never mix in a
   folder. Why refuse rather than keep apart: the folder layout (``runs/<scenario>/``) is
   what reports, resumes and users read; a second layout keyed by settings would make every
@@ -62,9 +62,9 @@ class StudyRuns:
         return self.result.records
 
 
-#: ``settings_of(record)``: the settings a run was made with, from its record (or a task's
-#: fields in record form); two runs may share a folder only if these are equal.
 SettingsOf = Callable[[Mapping[str, Any]], Mapping[str, Any]]
+"""``settings_of(record)``: the settings a run was made with, from its record (or a task's
+fields in record form); two runs may share a folder only if these are equal."""
 Summariser = Callable[[StudyRuns], dict[str, Any]]
 FigureMaker = Callable[[StudyRuns, Mapping[str, Any]], Iterable[Path]]
 
@@ -88,7 +88,7 @@ def check_folder_settings(out: Path, tasks: Sequence[RunTask], *, study: str, ro
     Compared: the folder's ``manifest.json`` (study, root seed, settings of the last command
     that finished there) and every finished run under ``out/runs`` (its settings, and its
     seed where the command has the same run). Unreadable or failed runs are not compared:
-    the runner redoes those of the command anyway. Raises :class:`SettingsMismatch`.
+    the runner redoes those of the command anyway. Raises `SettingsMismatch`.
     """
     if not tasks:
         return {}
@@ -129,8 +129,8 @@ class StudyPipeline:
     """Run a study's tasks into ``out`` and write its tables, summary, figures and manifest.
 
     ``pipeline.execute(summarise, figures)`` does every step; a driver that draws its
-    figures itself calls :meth:`run`, then :meth:`finish` with the summary and figure paths.
-    ``run_options`` go to :func:`~momentum_highway.experiments.runner.run_experiment`
+    figures itself calls `run`, then `finish` with the summary and figure paths.
+    ``run_options`` go to `run_experiment`
     (``jobs``, ``progress``, ``desc``, ``executor``, ``batch_fn``, ``batch_size``,
     ``scheduler``, ``one_run_per_process``).
     """

@@ -2,7 +2,7 @@
 
 Every result file is written here, from the client process only (workers compute, the client
 writes): the ``.npz`` first, the JSON record last (its presence marks a complete run), each
-atomically. :func:`_store` returns the record it wrote, so a study never reads a run's JSON
+atomically. `_store` returns the record it wrote, so a study never reads a run's JSON
 straight back after writing it.
 """
 
@@ -40,8 +40,8 @@ from momentum_highway.resultio import (
 __all__ = ["CSV_BASE_COLUMNS", "ExperimentResult", "flatten_record", "load_records",
            "write_runs_csv"]
 
-#: Leading columns of ``runs.csv``; the run's scalars follow (sorted), then ``error``.
 CSV_BASE_COLUMNS: tuple[str, ...] = ("study", "scenario", "run", "seed", "status", "wall_time_s")
+"""Leading columns of ``runs.csv``; the run's scalars follow (sorted), then ``error``."""
 _CSV_TAIL_COLUMNS: tuple[str, ...] = ("error",)
 _RESERVED_SCALARS = frozenset(CSV_BASE_COLUMNS + _CSV_TAIL_COLUMNS)
 
@@ -228,7 +228,7 @@ def load_records(out_dir: str | os.PathLike[str]) -> list[dict[str, Any]]:
 
 @dataclass
 class ExperimentResult:
-    """Outcome of :func:`run_experiment`.
+    """Outcome of `run_experiment`.
 
     ``records`` holds one dict per task, in task order, exactly as in its run's JSON file
     (read once on resume for a skipped run, kept as written for a fresh one), so skipped and
@@ -261,7 +261,7 @@ class ExperimentResult:
         """Time series of one run (empty dict if the run stored none).
 
         Raises KeyError if the run has no successful record in this folder, and
-        :class:`DamagedRunError` if its ``.npz`` is damaged.
+        `DamagedRunError` if its ``.npz`` is damaged.
         """
         path = run_files(self.out_dir, scenario, run)[0]
         record = read_record(path)

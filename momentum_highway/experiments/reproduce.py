@@ -25,9 +25,9 @@ from momentum_highway.scenarios import ACCESS_SCENARIOS, COMBINED_SCENARIOS, res
 
 __all__ = ["DEFAULT_ENGINE", "SIZES", "estimate_wall_time", "reproduce"]
 
-#: Krauss's desired speed is its speed bound (no free-road approach as in the IDM), so its
-#: ``target`` is ``cap`` by construction (engines.sumo_actuation): the matrix runs it once.
 _KRAUSS_ACTS: Mapping[str, list[str]] = {"sumo-krauss": ["cap", "hold"]}
+"""Krauss's desired speed is its speed bound (no free-road approach as in the IDM), so its
+``target`` is ``cap`` by construction (engines.sumo_actuation): the matrix runs it once."""
 
 SIZES: Mapping[str, Mapping[str, Any]] = {
     "quick": {
@@ -76,10 +76,13 @@ SIZES: Mapping[str, Mapping[str, Any]] = {
         "curves": True,
     },
 }
+"""The sizes of ``reproduce``: ``size -> study -> settings`` (scenarios, runs, duration in s),
+``quick`` for a check and ``paper`` for the paper's numbers of runs.
+"""
 
-#: The engine of each size when none is given: the paper's run counts take minutes on the
-#: batch engine and about 12 hours on the highway engine (same model; see validate-engines).
 DEFAULT_ENGINE: Mapping[str, str] = {"quick": "highway", "paper": "batch"}
+"""The engine of each size when none is given: the paper's run counts take minutes on the batch
+engine and about 12 hours on the highway engine (same model; see validate-engines)."""
 
 _CALIBRATION_S = 200.0
 

@@ -36,7 +36,6 @@ from momentum_highway.scenarios import Robustness
 __all__ = ["IDEAL_POINT", "SWEEPS", "find_crossing", "point_scenario", "robustness_findings",
            "robustness_settings", "run_robustness", "summarise_sweeps"]
 
-#: Option -> values swept (SI units). The first value of each is the paper's ideal case.
 SWEEPS: Mapping[str, tuple[float, ...]] = {
     "compliance": (1.0, 0.75, 0.5, 0.25, 0.0),
     "advice_delay_s": (0.0, 1.0, 2.0, 4.0, 8.0),
@@ -44,6 +43,7 @@ SWEEPS: Mapping[str, tuple[float, ...]] = {
     "mass_misreport": (0.0, 0.25, 0.5, 0.75, 1.0),
     "mass_noise": (0.0, 0.1, 0.3, 0.5),
 }
+"""Option -> values swept (SI units). The first value of each is the paper's ideal case."""
 
 _METRICS = ("risk_self", "risk_other", "travel_time_s")
 
@@ -53,14 +53,14 @@ def point_name(option: str, value: float) -> str:
     return f"{option}={value:g}"
 
 
-#: The sweep point at which every option has its ideal value (the paper's case): one point,
-#: run once and shared by every option's curve, not once per option.
 IDEAL_POINT = "ideal"
+"""The sweep point at which every option has its ideal value (the paper's case): one point, run
+once and shared by every option's curve, not once per option."""
 
 
 def point_scenario(option: str, value: float) -> str:
-    """The scenario (folder) a sweep point runs as: :data:`IDEAL_POINT` where ``value`` is the
-    option's ideal value, else :func:`point_name`."""
+    """The scenario (folder) a sweep point runs as: [`IDEAL_POINT`][momentum_highway.experiments.robustness.IDEAL_POINT] where ``value`` is the
+    option's ideal value, else `point_name`."""
     ideal = Robustness(**{option: float(value)}) == Robustness()
     return IDEAL_POINT if ideal else point_name(option, value)
 
@@ -68,7 +68,7 @@ def point_scenario(option: str, value: float) -> str:
 def sweep_tasks(study: str, base: str, sweeps: Mapping[str, Sequence[float]], runs: int,
                 duration: float | None, seed: int, engine: str) -> list[RunTask]:
     """One task per (sweep point, run), every point with the seeds of ``base``; the options'
-    ideal values are one point, :data:`IDEAL_POINT`."""
+    ideal values are one point, [`IDEAL_POINT`][momentum_highway.experiments.robustness.IDEAL_POINT]."""
     check_engine(engine)
     check_positive_int("runs", runs)
     for option, values in sweeps.items():
@@ -94,7 +94,7 @@ def sweep_tasks(study: str, base: str, sweeps: Mapping[str, Sequence[float]], ru
 
 def robustness_settings(record: Mapping[str, Any]) -> dict[str, Any]:
     """The settings a robustness run was made with (one set per folder,
-    :mod:`~momentum_highway.experiments.pipeline`): the gate-study settings and the base
+    `pipeline`): the gate-study settings and the base
     scenario, but not the point's option value, which its folder names."""
     settings = {k: v for k, v in gate_settings(record).items() if k != "overrides"}
     settings["base scenario"] = (record.get("config") or {}).get("scenario")

@@ -3,9 +3,9 @@
 A run is ``runs/<scenario>/run_NNNNN.json`` (its record, written last) and, if it recorded time
 series, ``run_NNNNN.npz`` beside it; the record holds the ``.npz``'s size and CRC32
 (``"npz"``, written before the record). Nothing is trusted on its name alone: on resume
-:func:`check_run` reads both files of every finished run and says whether the run is done,
+`check_run` reads both files of every finished run and says whether the run is done,
 missing, failed, made with other inputs, or damaged (and why, naming the file), and
-:func:`read_series` refuses a damaged ``.npz`` with :class:`DamagedRunError` instead of a
+`read_series` refuses a damaged ``.npz`` with `DamagedRunError` instead of a
 ``zipfile.BadZipFile`` deep inside a summary.
 
 Why size + CRC32 and not opening the zip: a stat catches truncation without reading, and the
@@ -13,8 +13,8 @@ CRC reads each byte once at memory speed without inflating anything, so checking
 runs of the paper's size takes seconds; a record written before the digest existed is checked
 the slow way (every zip member inflated and its CRC checked).
 
-A record is checked like any input (:func:`value_problem`): its numbers must be finite and
-within :data:`MAX_MAGNITUDE`, those that cannot be negative by their name (times ``*_s``,
+A record is checked like any input (`value_problem`): its numbers must be finite and
+within `MAX_MAGNITUDE`, those that cannot be negative by their name (times ``*_s``,
 risks ``risk_*``, counts, distances ``*_m``, masses ``*_kg``, shares) must not be, and a
 number-named scalar (a unit suffix, a risk, a count) must be a number. A record edited to hold
 ``NaN``, ``1e308``, ``"abc"`` or a negative time is damaged: redone on resume, with the file
@@ -42,9 +42,9 @@ from momentum_highway.resultio import FileDigest, file_damage, npz_damage, to_js
 __all__ = ["MAX_MAGNITUDE", "DamagedRunError", "RunCheck", "check_run", "check_scenario_name",
            "read_record", "read_series", "record_damage", "run_files", "value_problem"]
 
-#: The largest magnitude a run's number may have: far beyond any time, distance, risk or
-#: count of a run, far below where arithmetic on it overflows or prints 300 digits.
 MAX_MAGNITUDE = 1e12
+"""The largest magnitude a run's number may have: far beyond any time, distance, risk or count
+of a run, far below where arithmetic on it overflows or prints 300 digits."""
 
 # By name, the scalars that are numbers (a unit suffix, a risk, a count) and those of them
 # that cannot be negative. Names outside both may hold text, booleans or None.
@@ -88,7 +88,7 @@ def read_record(path: str | os.PathLike[str]) -> dict[str, Any] | None:
 
 @dataclass(frozen=True)
 class RunCheck:
-    """What :func:`check_run` found for one task.
+    """What `check_run` found for one task.
 
     ``state``: ``"done"`` (``record`` is the finished run), ``"missing"`` (never finished),
     ``"failed"`` (recorded an error), ``"changed"`` (made with another seed, config, engine or
@@ -129,7 +129,7 @@ def value_problem(key: str, value: Any) -> str | None:
 
 def record_damage(record: Mapping[str, Any]) -> str | None:
     """What makes the numbers of a run record untrustworthy (its wall time, seed, run index
-    and scalars, see :func:`value_problem`); None if nothing."""
+    and scalars, see `value_problem`); None if nothing."""
     for key in ("run", "seed"):
         value = record.get(key)
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
@@ -209,7 +209,7 @@ def read_series(out_dir: str | os.PathLike[str], record: Mapping[str, Any],
     a run's 72 arrays reads 6: over the paper's 3000 access runs that is a minute saved.
 
     Checked against the digest in the record first; a damaged file raises
-    :class:`DamagedRunError` naming it (rerunning the command that wrote the folder redoes
+    `DamagedRunError` naming it (rerunning the command that wrote the folder redoes
     that run).
     """
     if not record.get("series"):

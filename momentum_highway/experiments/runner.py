@@ -1,6 +1,6 @@
 """Engine-agnostic Monte Carlo runner: seeded tasks, worker processes, resumable results.
 
-An experiment is a list of :class:`RunTask` (scenario x run index), each executed by a
+An experiment is a list of `RunTask` (scenario x run index), each executed by a
 user-supplied run function ``run_fn(task) -> RunResult``. The runner knows nothing about
 simulators: the run function decides which engine to use from ``task.engine`` and
 ``task.config``.
@@ -17,14 +17,14 @@ Why it is built this way:
   (temp file in the same folder + ``os.replace``), and the JSON is written last, so its
   presence marks a complete run; it records the size and CRC32 of its ``.npz``. Rerunning the
   same command skips runs already done with the same seed, config and engine whose files are
-  intact (:func:`~momentum_highway.experiments.runfiles.check_run`); failed runs are retried,
+  intact (`check_run`); failed runs are retried,
   and a damaged run (a truncated or corrupt file, a missing ``.npz``) is done again with one
   warning line naming the file. A file that cannot be written (disk full, a read-only
-  folder) stops the experiment with :class:`~momentum_highway.resultio.ResultWriteError`
+  folder) stops the experiment with `ResultWriteError`
   naming it; every run finished before stays.
 * **No orphans.** Local worker processes die with this process however it ends (SIGKILL
-  included; :mod:`momentum_highway.workers`), and an interrupted experiment
-  (KeyboardInterrupt, or SIGTERM turned into one by :mod:`momentum_highway.interrupts`)
+  included; `momentum_highway.workers`), and an interrupted experiment
+  (KeyboardInterrupt, or SIGTERM turned into one by `momentum_highway.interrupts`)
   kills its running workers instead of waiting for them.
 * **Failure isolation.** An exception in one run is recorded in that run's JSON (type,
   message, traceback) with ``status: "error"``; the other runs go on.
@@ -33,12 +33,12 @@ Why it is built this way:
   process writes every file, through one code path, as results arrive. Workers therefore need
   no shared file system, and the executor changes nothing but where the numbers are computed.
 
-Where each part lives (this module keeps :func:`run_experiment` and re-exports the rest):
-:mod:`~momentum_highway.experiments.tasks` (tasks, results, seeds),
-:mod:`~momentum_highway.experiments.records` (writing a run's files, records, ``runs.csv``),
-:mod:`~momentum_highway.experiments.executors` (this process, a pool, Dask) and
-:mod:`~momentum_highway.experiments.manifest`. A study's steps after the runs are
-:mod:`~momentum_highway.experiments.pipeline`'s.
+Where each part lives (this module keeps `run_experiment` and re-exports the rest):
+`tasks` (tasks, results, seeds),
+[`records`][momentum_highway.experiments.records] (writing a run's files, records, ``runs.csv``),
+`executors` (this process, a pool, Dask) and
+`manifest`. A study's steps after the runs are
+`pipeline`'s.
 
 Run functions must be picklable, i.e. defined at module level in an importable module (not in
 a notebook cell or as a lambda), because worker processes import them by name. Scripts that use
@@ -148,7 +148,7 @@ def run_experiment(
 
     Parameters
     ----------
-    tasks: from :func:`make_tasks`; (scenario, run) pairs must be unique.
+    tasks: from `make_tasks`; (scenario, run) pairs must be unique.
     run_fn: module-level function ``run_fn(task) -> RunResult`` (picklable: workers import it).
     out_dir: result folder; per-run files go to ``out_dir/runs/<scenario>/``.
     jobs: local worker processes (None: the cores available). ``jobs=1`` with the process
@@ -165,7 +165,7 @@ def run_experiment(
         steps many runs together); each run's files are still written on their own, and a
         run's result must not depend on the batch it ran in.
     scheduler: address of a running Dask scheduler (``tcp://host:8786``): the units go to
-        that cluster instead (see :func:`connect_scheduler` for the checks made first).
+        that cluster instead (see `connect_scheduler` for the checks made first).
     one_run_per_process: the engine holds one simulation per process (SUMO): refuse cluster
         workers with more than one thread.
 
@@ -176,7 +176,7 @@ def run_experiment(
     and study, and its ``.npz`` (if it recorded series) matches the size and CRC32 in the JSON;
     errors are retried, and a damaged run is done again with one line on stderr naming the
     file (listed in ``ExperimentResult.damaged``). A file that cannot be written raises
-    :class:`ResultWriteError` at once (the runs written before stay). Results do not depend on
+    `ResultWriteError` at once (the runs written before stay). Results do not depend on
     ``jobs``, ``executor`` or ``scheduler``, since each run uses only its own seed.
     """
     if executor not in EXECUTORS:
@@ -259,8 +259,8 @@ def run_experiment(
     )
 
 
-#: Damaged runs named one per line on resume; beyond this many, one line counts the rest.
 MAX_DAMAGE_LINES = 20
+"""Damaged runs named one per line on resume; beyond this many, one line counts the rest."""
 
 
 def _pending_tasks(tasks: Sequence[RunTask], root: Path

@@ -140,18 +140,18 @@ def gate_scalars(series: Mapping[str, np.ndarray], warmup: float,
     return out
 
 
-#: Per-vehicle-hour safety totals of :func:`safety_scalars` (stat column -> scalar stem).
 _SSM_RATES = {"conflicts": "conflicts_per_veh_h", "drac_conflicts": "drac_conflicts_per_veh_h",
               "conflicts_as_leader": "conflicts_as_leader_per_veh_h",
               "tet_s": "tet_s_per_veh_h", "tit_s2": "tit_s2_per_veh_h",
               "inj_self_s": "inj_self_s_per_veh_h", "inj_other_s": "inj_other_s_per_veh_h",
               "inj_received_s": "inj_received_s_per_veh_h"}
+"""Per-vehicle-hour safety totals of `safety_scalars` (stat column -> scalar stem)."""
 
 
 def safety_scalars(series: Mapping[str, np.ndarray], names: Sequence[str]) -> dict[str, Any]:
     """Surrogate safety measures of one run (``ssm_*``), from its ``ssm_veh_*`` series.
 
-    On the protected road (zone ``main``): totals of :data:`_SSM_RATES` per vehicle-hour
+    On the protected road (zone ``main``): totals of `_SSM_RATES` per vehicle-hour
     driven there, ``ssm_max_drac`` (m/s^2) and ``ssm_min_ttc_s`` over its vehicles, and the
     same per momentum class (``_<class>``, the class of the follower, or of the leader for
     ``conflicts_as_leader`` and ``inj_received``). ``ssm_net_*``: the whole network. Empty
@@ -207,7 +207,7 @@ def load_run_series(out_dir: str | Path, record: Mapping[str, Any],
     """The ``.npz`` series of one run record (empty dict if it stored none); ``keys``: only
     those series.
 
-    A damaged file raises :class:`~momentum_highway.experiments.runfiles.DamagedRunError`
+    A damaged file raises `DamagedRunError`
     naming it (a ValueError: the command line prints it as one line).
     """
     return read_series(out_dir, record, keys)
@@ -219,8 +219,8 @@ def ok_records(records: Iterable[Mapping[str, Any]], scenario: str) -> list[Mapp
 
 
 
-#: The series :func:`aggregate_series` reads of each run.
 _AGGREGATED = ("t", "period", "requests", "admitted", "on_main", "e")
+"""The series `aggregate_series` reads of each run."""
 
 
 def aggregate_series(out_dir: str | Path, records: Sequence[Mapping[str, Any]],

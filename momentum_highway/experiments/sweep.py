@@ -8,8 +8,8 @@ grid (lines for one parameter, heatmaps for two, small multiples of heatmaps for
 Why it is built this way:
 
 * **Parameters in the units people write.** Keys are those of
-  :data:`~momentum_highway.scenarios.USER_OVERRIDES` (km/h, veh/min, m, shares), converted
-  to preset terms by :func:`~momentum_highway.scenarios.user_overrides` - the one place that
+  [`USER_OVERRIDES`][momentum_highway.scenarios.USER_OVERRIDES] (km/h, veh/min, m, shares), converted
+  to preset terms by [`user_overrides`][momentum_highway.scenarios.user_overrides] - the one place that
   conversion lives - and every value is checked before any run starts, naming the parameter.
 * **Common random numbers across the grid.** Run r of scenario S has the same seed at every
   point (the seed of run r of S in the plain study), so all points see the same demand and
@@ -61,14 +61,14 @@ from momentum_highway.scenarios import (
 __all__ = ["HEADLINE_METRICS", "SweepPoint", "metric_value", "parse_overrides", "parse_param",
            "point_label", "run_sweep", "sweep_points", "sweep_settings"]
 
-#: Headline metrics of each study, as plotted; ``composition``/``admitted_share`` are per
-#: class (one panel per class). The catalogue's ``HEADLINES``.
 HEADLINE_METRICS: Mapping[str, tuple[str, ...]] = catalogue.HEADLINES
+"""Headline metrics of each study, as plotted; ``composition``/``admitted_share`` are per class
+(one panel per class). The catalogue's ``HEADLINES``."""
 _PER_CLASS = ("composition", "admitted_share")
 _BOOL_KEYS = ("access_control", "speed_control")
-#: Keys whose values are words, and the words each allows.
 _WORD_KEYS: Mapping[str, tuple[str, ...]] = {"speed_actuation": SPEED_ACTUATIONS,
                                             "lane_change_model": LANE_CHANGE_MODELS}
+"""Keys whose values are words, and the words each allows."""
 _INT_KEYS = ("approach_lanes", "main_lanes")
 _TRUE = ("true", "yes", "on", "1")
 _FALSE = ("false", "no", "off", "0")
@@ -218,7 +218,7 @@ def sweep_points(study: str, params: Mapping[str, Sequence[Any]], scenarios: Seq
 
 def sweep_settings(record: Mapping[str, Any]) -> dict[str, Any]:
     """The settings a sweep run was made with; a folder holds one sweep's settings
-    (:mod:`~momentum_highway.experiments.pipeline`). The point's overrides are not among
+    (`pipeline`). The point's overrides are not among
     them: they are named by the run's folder, so another grid only adds points."""
     return {k: v for k, v in gate_settings(record).items() if k != "overrides"}
 
@@ -267,7 +267,7 @@ def _point_summary(gs: GateStudy, records: Sequence[Mapping[str, Any]], point: S
 
 def metric_value(entry: Mapping[str, Any], metric: str) -> float | None:
     """A headline number of a scenario entry: ``risk_self`` or a class's ``composition_II``
-    (:func:`momentum_highway.catalogue.entry_value`)."""
+    ([`momentum_highway.catalogue.entry_value`][momentum_highway.catalogue.entry_value])."""
     return entry_value(entry, metric)
 
 

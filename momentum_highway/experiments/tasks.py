@@ -65,8 +65,8 @@ class RunResult:
 
 
 RunFn = Callable[[RunTask], RunResult]
-#: Runs several tasks of one scenario at once; returns one result (or exception) per task.
 BatchRunFn = Callable[[Sequence[RunTask]], Sequence["RunResult | BaseException"]]
+"""Runs several tasks of one scenario at once; returns one result (or exception) per task."""
 
 
 def derive_seed(root_seed: int, scenario: str, run: int) -> int:
@@ -95,7 +95,7 @@ def make_tasks(
     root_seed: int,
     engine: str,
 ) -> list[RunTask]:
-    """Tasks for every (scenario, run), scenario-major, with seeds from :func:`derive_seed`.
+    """Tasks for every (scenario, run), scenario-major, with seeds from `derive_seed`.
 
     ``runs`` is a count (runs 0 .. runs-1) or an explicit iterable of run indices (to add runs
     100-199 to an experiment later, say). Each task gets its own JSON-normalised deep copy of

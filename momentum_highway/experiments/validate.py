@@ -4,7 +4,7 @@ Each engine runs the study into ``OUT/<engine>/`` (a normal, resumable study fol
 of a scenario has the same seed in every engine, so the gate process gives it the same
 arrivals and the same coin per vehicle (common random numbers). Every number is then compared
 with the first engine's (the reference) run by run: the paired difference variant -
-reference and its 95 % t interval (:func:`~momentum_highway.statistics.paired_difference`). A difference
+reference and its 95 % t interval ([`paired_difference`][momentum_highway.statistics.paired_difference]). A difference
 whose interval holds 0 is within the Monte Carlo noise; one that does not is a real
 difference between the engines' models, and the README says where each comes from.
 
@@ -21,8 +21,8 @@ engines' gap with the actuation held fixed) and with its own engine under the fi
 removes is a gap of actuation, demonstrated by the switch.
 
 This module runs the studies and computes the table, criteria and claims; the markdown
-(:mod:`momentum_highway.report.validation`) and the figure
-(:mod:`momentum_highway.plots.validation`) lay out those values, and their names stay
+(`momentum_highway.report.validation`) and the figure
+(`momentum_highway.plots.validation`) lay out those values, and their names stay
 importable from here.
 """
 
@@ -60,10 +60,10 @@ __all__ = ["COMBINED_CLAIMS", "MATRIX_METRICS", "METRICS", "combined_claims",
            "plot_validation", "render_markdown", "report_section", "run_validate_engines",
            "validation_table", "variant_label"]
 
-#: (scalar key, label, unit) of the numbers only an engine with traffic has (the catalogue's
-#: ``traffic`` family); the gate numbers (admitted flow, shares and composition per class)
-#: are added per study by metrics_for.
 _TRAFFIC = [(m.key, m.label, m.unit) for m in catalogue.family("traffic")]
+"""(scalar key, label, unit) of the numbers only an engine with traffic has (the catalogue's
+``traffic`` family); the gate numbers (admitted flow, shares and composition per class) are
+added per study by metrics_for."""
 
 
 def _gate_metrics(n_classes: int) -> list[tuple[str, str, str]]:
@@ -250,8 +250,6 @@ def _criteria(study: str, engines: Sequence[str], table: Mapping[str, Any],
     return out
 
 
-#: The combined study's qualitative claims (paper Sec. IV-C): (name, lower, higher) of risk.
-#: "D is lowest" is checked against every other scenario.
 COMBINED_CLAIMS: tuple[tuple[str, str, str], ...] = (
     ("access control alone cuts risk (C < A)", "C", "A"),
     ("speed control alone cuts risk (B < A)", "B", "A"),
@@ -260,6 +258,8 @@ COMBINED_CLAIMS: tuple[tuple[str, str, str], ...] = (
     ("C beats E (access control beats cutting the demand)", "C", "E"),
     ("D beats F", "D", "F"),
 )
+"""The combined study's qualitative claims (paper Sec. IV-C): (name, lower, higher) of risk. "D
+is lowest" is checked against every other scenario."""
 
 
 def _compare(lo: Mapping[str, Any], hi: Mapping[str, Any]) -> str:
@@ -311,10 +311,10 @@ def _order_note(table, key, ref, e, order) -> str:
     return "swapped: " + ", ".join(swaps) if swaps else "orders differ"
 
 
-#: The paper's claim 8 (Sec. IV-C): speed control does not lengthen travel times on the
-#: protected road; (controlled scenario, its uncontrolled twin) and the tolerance, as in
-#: ``report.claims`` (a travel time "grows" only if it is more than 2 % longer).
 TRAVEL_TIME_PAIRS: tuple[tuple[str, str], ...] = (("B", "A"), ("D", "C"), ("F", "E"))
+"""The paper's claim 8 (Sec. IV-C): speed control does not lengthen travel times on the
+protected road; (controlled scenario, its uncontrolled twin) and the tolerance, as in
+``report.claims`` (a travel time "grows" only if it is more than 2 % longer)."""
 TRAVEL_TIME_TOLERANCE = TT_TOLERANCE
 
 
@@ -349,7 +349,7 @@ def render_markdown(study: str, engines: Sequence[str], table: Mapping[str, Any]
                     overrides: Mapping[str, Any] | None = None) -> str:
     """``validation.md`` of a validation: the claims are judged here (they need the
     engines' capabilities), the text is laid out by
-    :func:`momentum_highway.report.validation.render_validation_markdown`."""
+    `momentum_highway.report.validation.render_validation_markdown`."""
     engine_of = dict(engine_of or {e: e for e in engines})
     claims = combined_claims(engines, table, engine_of) if study == "combined" else {}
     return render_validation_markdown(

@@ -26,7 +26,7 @@ def threshold_label(dv: np.ndarray, threshold: float, dt: float) -> tuple[str, b
     """The status text of a dv trace against its threshold (m/s) and whether it is over.
 
     "over 17.2 s, at cap 21.5 s", "at cap 21.5 s" or "below": over and at cap as
-    :func:`momentum_highway.metrics.exceeds` and ``at_cap`` have it, so a vehicle held at
+    [`momentum_highway.metrics.exceeds`][momentum_highway.metrics.exceeds] and ``at_cap`` have it, so a vehicle held at
     its cap is labelled so, not drawn as over it.
     """
     over, cap = threshold_times(dv, threshold, dt)
@@ -72,7 +72,7 @@ def _decorate(axes, summary: Mapping, first_col: bool = True) -> None:
 
 
 def overtake_figure(trace: Mapping[str, np.ndarray], summary: Mapping):
-    """The figure of :func:`plot_overtake`, unsaved."""
+    """The figure of `plot_overtake`, unsaved."""
     fig = new_figure((7.5, 7.0))
     axes = fig.subplots(3, 1, sharex=True)
     color = KIND_COLORS.get(summary["follower"], "C0")

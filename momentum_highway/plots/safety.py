@@ -14,12 +14,12 @@ from momentum_highway.plots.figure import CLASS_COLORS, new_figure, save_figure
 
 __all__ = ["SAFETY_PANELS", "plot_safety"]
 
-#: The measures of the panels (keys of the summary's ``safety`` entry, in the catalogue).
 _PANEL_KEYS = ("conflicts_per_veh_h", "tet_s_per_veh_h", "tit_s2_per_veh_h", "max_drac",
                "inj_self_s_per_veh_h", "inj_other_s_per_veh_h")
-#: (measure, axis label) of each panel; the labels are the catalogue's.
+"""The measures of the panels (keys of the summary's ``safety`` entry, in the catalogue)."""
 SAFETY_PANELS: tuple[tuple[str, str], ...] = tuple(
     (key, catalogue.axis_label(key)) for key in _PANEL_KEYS)
+"""(measure, axis label) of each panel; the labels are the catalogue's."""
 
 
 def _bar(ax, x: float, width: float, stat: Mapping[str, Any] | None, color: str,
@@ -34,7 +34,7 @@ def _bar(ax, x: float, width: float, stat: Mapping[str, Any] | None, color: str,
 
 
 def plot_safety(summary: Mapping[str, Mapping[str, Any]], path: str | os.PathLike) -> Path:
-    """One panel per measure of :data:`SAFETY_PANELS`: scenarios on x, all vehicles (grey)
+    """One panel per measure of `SAFETY_PANELS`: scenarios on x, all vehicles (grey)
     and each class (its colour) side by side; error bars: 95 % t interval over runs; x: the
     measure is undefined (no vehicle-hours of that class, no vehicle ahead)."""
     names = [n for n in summary if summary[n].get("safety")]

@@ -38,15 +38,15 @@ __all__ = [
 AGREES, PARTLY, DISAGREES, NOT_TESTED = "agrees", "partly agrees", "disagrees", "not tested"
 VERDICTS: tuple[str, ...] = (AGREES, PARTLY, DISAGREES, NOT_TESTED)
 
-#: Tolerances of the tests (stated in the report next to every verdict).
 NEAR_ZERO_ERROR_FRACTION_OF_R = 0.10  # |mean error| <= 10 % of r counts as "near zero"
+"""Tolerances of the tests (stated in the report next to every verdict)."""
 NEARLY_ALL = 0.90  # admitted / requested >= 90 % counts as "nearly all"
 THIRD_RANGE = (0.2, 0.5)  # "about 1/3"
 DRASTIC = 0.2  # risk ratio <= 0.2 counts as "drastic"
 TT_TOLERANCE = 0.02  # a travel time "grows" only if it is > 2 % above A's
-#: How every risk number of the claims compares dv with its threshold (metrics.exceeds).
 RISK_NOTE = (f" (risk: a step counts only where dv exceeds its threshold by more than "
              f"{THRESHOLD_TOLERANCE * 1e3:g} mm/s, metrics.THRESHOLD_TOLERANCE)")
+"""How every risk number of the claims compares dv with its threshold (metrics.exceeds)."""
 
 
 @dataclass

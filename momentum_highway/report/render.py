@@ -25,9 +25,9 @@ from momentum_highway.units import to_kmh
 
 __all__ = ["build_report"]
 
-#: The one tolerance of every comparison with a dv threshold, as the report states it.
 _TOLERANCE_TEXT = (f"{THRESHOLD_TOLERANCE * 1e3:g} mm/s ({to_kmh(THRESHOLD_TOLERANCE):g} km/h, "
                    "`metrics.THRESHOLD_TOLERANCE`)")
+"""The one tolerance of every comparison with a dv threshold, as the report states it."""
 
 
 def _load(path: Path) -> dict[str, Any] | None:
@@ -107,9 +107,9 @@ def _stat(entry: Mapping[str, Any] | None, fmt: str = ".3g") -> str:
     return f"{fnum(entry['mean'], fmt)}{fci(entry.get('ci95'), fmt)}"
 
 
-#: The safety measures of the report's tables, all vehicles and per class (catalogue keys).
 _SAFETY_COLUMNS = ("conflicts_per_veh_h", "drac_conflicts_per_veh_h", "tet_s_per_veh_h",
                    "tit_s2_per_veh_h", "max_drac", "min_ttc_s")
+"""The safety measures of the report's tables, all vehicles and per class (catalogue keys)."""
 _SAFETY_CLASS_COLUMNS = ("conflicts_per_veh_h", "tet_s_per_veh_h", "max_drac",
                          "inj_self_s_per_veh_h", "inj_other_s_per_veh_h",
                          "inj_received_s_per_veh_h")
@@ -166,12 +166,12 @@ def _overtake_table(ov: Mapping[str, Any]) -> list[str]:
     return rows
 
 
-#: Per-run numbers of the access study compared between the highway and the gate engine.
 ENGINE_COMPARISON_KEYS: tuple[str, ...] = (
     "admitted_share_I", "admitted_share_II", "admitted_share_III",
     "composition_I", "composition_II", "composition_III",
     "admitted_flow_veh_per_min", "mean_error_veh_per_min",
 )
+"""Per-run numbers of the access study compared between the highway and the gate engine."""
 
 
 def _ok_runs(folder: Path) -> dict[tuple[str, int], dict[str, str]]:
@@ -201,7 +201,7 @@ def engine_comparison(traffic_dir: Path, gate_dir: Path) -> dict[str, dict[str, 
     """Paired differences traffic engine - gate engine of the access study's per-run numbers.
 
     From the ``runs.csv`` of both folders; runs are paired by index where both carry the same
-    seed. Each entry is :func:`momentum_highway.statistics.paired_difference` with the gate
+    seed. Each entry is [`momentum_highway.statistics.paired_difference`][momentum_highway.statistics.paired_difference] with the gate
     engine as ``a`` (the baseline) and the traffic engine as ``b``.
     """
     traffic, gate = _ok_runs(Path(traffic_dir)), _ok_runs(Path(gate_dir))
@@ -242,7 +242,6 @@ def _engine_table(cmp: Mapping[str, Mapping[str, Any]], engine: str = "highway")
     return rows
 
 
-#: How the report names the engine its numbers come from.
 _ENGINE_WORDS = {
     "highway": "**highway-env** engine (IDM/MOBIL vehicles)",
     "batch": "**batch** engine (highway-env's IDM/MOBIL model, runs stepped together as "
@@ -250,6 +249,7 @@ _ENGINE_WORDS = {
     "sumo": "**SUMO** engine (SUMO's IDM with highway-env's parameters)",
     "sumo-krauss": "**SUMO** engine (SUMO's default Krauss car following, as the paper)",
 }
+"""How the report names the engine its numbers come from."""
 
 
 def build_report(out_dir: str | os.PathLike) -> Path:

@@ -15,9 +15,9 @@ from momentum_highway.report.claims import TT_TOLERANCE
 __all__ = ["MATRIX_METRICS", "PAPER_SETTING", "actuation_groups", "claims_overview",
            "render_validation_markdown", "report_section"]
 
-#: The numbers the matrix shows per variant, in its order.
 MATRIX_METRICS: tuple[str, ...] = ("risk_self", "risk_other", "travel_time_s",
                                    "lane_changes_per_vehicle")
+"""The numbers the matrix shows per variant, in its order."""
 
 
 def _fmt(x: float | None, digits: int = 3) -> str:
@@ -216,8 +216,8 @@ def render_validation_markdown(
     return "\n".join(lines)
 
 
-#: The paper's own setting: SUMO's Krauss and LC2013 with the speed commanded by setSpeed.
 PAPER_SETTING = "sumo-krauss:hold"
+"""The paper's own setting: SUMO's Krauss and LC2013 with the speed commanded by setSpeed."""
 
 
 def claims_overview(result: Mapping[str, Any], key: str = "risk_self") -> list[str]:

@@ -2,12 +2,12 @@
 
 Each check raises a one-line ValueError that names the flag or config key and what is
 allowed, in the user's units; the command line turns it into exit code 2 with nothing
-written. In order: the task (:func:`check_task`: a highway-env task with an ego vehicle that
-the policy kind can drive), its config (:func:`check_config`: known keys, the types of the
+written. In order: the task (`check_task`: a highway-env task with an ego vehicle that
+the policy kind can drive), its config (`check_config`: known keys, the types of the
 task's defaults, the ranges highway-env needs), the memory an episode count needs
-(:func:`check_episode_memory`); then :mod:`momentum_highway.rl.preflight` checks a
+(`check_episode_memory`); then `momentum_highway.rl.preflight` checks a
 Stable-Baselines3 model against its spec and the env and makes one real start, the policy's
-action on the first observation checked here (:func:`check_action`).
+action on the first observation checked here (`check_action`).
 """
 
 from __future__ import annotations
@@ -29,25 +29,26 @@ __all__ = ["EPISODE_BYTES", "MAX_N_ENVS", "SEED_MAX", "ActionError", "check_acti
            "check_config", "check_episode_memory", "check_seed", "check_task",
            "checked_policy", "env_class", "one_line"]
 
-#: Bytes an episode costs the process that evaluates, beyond the episode's own env: its task,
-#: its record (about 40 scalars) and its row of runs.csv; as the studies count a run
-#: (``experiments.gate_study.TASK_BYTES``), rounded up.
 EPISODE_BYTES = 16 * 1024
-#: Largest seed the libraries take: numpy's global seed (Stable-Baselines3 seeds it) is 32 bits.
+"""Bytes an episode costs the process that evaluates, beyond the episode's own env: its task,
+its record (about 40 scalars) and its row of runs.csv; as the studies count a run
+(``experiments.gate_study.TASK_BYTES``), rounded up."""
 SEED_MAX = 2**32 - 1
-#: Most vectorised envs a training may ask for (each is a whole highway-env scene; with
-#: ``--jobs`` > 1 each is a process).
+"""Largest seed the libraries take: numpy's global seed (Stable-Baselines3 seeds it) is 32
+bits."""
 MAX_N_ENVS = 64
-#: Measured memory of one highway-fast-v0 env with the wrappers (DummyVecEnv), and of a
-#: SubprocVecEnv worker process (Python, torch and highway-env imported), rounded up.
+"""Most vectorised envs a training may ask for (each is a whole highway-env scene; with
+``--jobs`` > 1 each is a process)."""
 ENV_BYTES = 64 * 2**20
+"""Measured memory of one highway-fast-v0 env with the wrappers (DummyVecEnv), and of a
+SubprocVecEnv worker process (Python, torch and highway-env imported), rounded up."""
 PROCESS_BYTES = 400 * 2**20
 
-#: highway-env's action types (``action_factory``).
 HIGHWAY_ACTIONS = ("ContinuousAction", "DiscreteAction", "DiscreteMetaAction",
                    "MultiAgentAction")
-#: Our gate envs: no vehicle for a policy to drive.
+"""highway-env's action types (``action_factory``)."""
 GATE_ENVS = ("momentum-access-v0", "momentum-combined-v0")
+"""Our gate envs: no vehicle for a policy to drive."""
 
 
 def one_line(exc: BaseException) -> str:
@@ -199,7 +200,7 @@ def check_episode_memory(episodes: int, flag: str = "--episodes") -> None:
 
 
 def check_n_envs(n_envs: int, jobs: int) -> None:
-    """``--n-envs`` in [1, :data:`MAX_N_ENVS`], and their envs (processes) in memory."""
+    """``--n-envs`` in [1, `MAX_N_ENVS`], and their envs (processes) in memory."""
     if isinstance(n_envs, bool) or not isinstance(n_envs, int) or not 1 <= n_envs <= MAX_N_ENVS:
         raise ValueError(f"--n-envs must be an integer in [1, {MAX_N_ENVS}] (got {n_envs!r})")
     each = PROCESS_BYTES if jobs > 1 else ENV_BYTES
@@ -232,7 +233,7 @@ def _action_names(env) -> str:
 
 
 def check_action(action: Any, space: spaces.Space, env=None) -> Any:
-    """``action`` as an action of ``space``, or :class:`ActionError` saying why not: None,
+    """``action`` as an action of ``space``, or `ActionError` saying why not: None,
     NaN, a float that is not a whole number, an index out of range or an array of the wrong
     shape is never turned into something else silently."""
     if action is None:
@@ -289,8 +290,8 @@ def check_action(action: Any, space: spaces.Space, env=None) -> Any:
 
 
 def checked_policy(policy: Callable[[Any], Any], env, label: str) -> Callable[[Any], Any]:
-    """``policy`` whose every action is checked (:func:`check_action`); a bad one raises
-    :class:`ActionError` naming the policy and the step."""
+    """``policy`` whose every action is checked (`check_action`); a bad one raises
+    `ActionError` naming the policy and the step."""
     step = [0]
 
     def act(obs):

@@ -1,8 +1,8 @@
 """The env a learning agent drives or is judged in: any highway-env task, our wrappers on it.
 
-:class:`EnvOptions` says which task and which momentum wrappers (fleet, speed control, gate,
-shield, risk reward); :func:`make_env` builds it the same way for ``evaluate`` and ``train``,
-so a model is judged in the env it learnt in. :class:`IDMEgo` hands the ego to highway-env's
+[`EnvOptions`][momentum_highway.rl.envs.EnvOptions] says which task and which momentum wrappers (fleet, speed control, gate,
+shield, risk reward); [`make_env`][momentum_highway.rl.envs.make_env] builds it the same way for ``evaluate`` and ``train``,
+so a model is judged in the env it learnt in. [`IDMEgo`][momentum_highway.rl.envs.IDMEgo] hands the ego to highway-env's
 own IDM/MOBIL model (the ``idm`` policy).
 
 Our own envs (``momentum-*-v0``) run their own momentum control (config keys
@@ -34,8 +34,8 @@ from momentum_highway.vehicles import ACCESS_FLEET, COMBINED_FLEET, KINDS, Fleet
 
 __all__ = ["FLEETS", "EnvOptions", "IDMEgo", "is_momentum_env", "make_env"]
 
-#: Fleets by name: the combined study's (paper Sec. IV) and the access study's (Sec. II-D).
 FLEETS: dict[str, Fleet] = {"combined": COMBINED_FLEET, "access": ACCESS_FLEET}
+"""Fleets by name: the combined study's (paper Sec. IV) and the access study's (Sec. II-D)."""
 
 
 @dataclass(frozen=True)
@@ -43,13 +43,13 @@ class EnvOptions:
     """A task and the momentum wrappers on it; every field JSON-plain, so it is stored as is.
 
     ``env_id``: a registered gymnasium id (highway-env's, or ours). ``config``: the task's
-    config overrides (highway-env keys). ``fleet``: a name of :data:`FLEETS`. ``ego_kind``:
+    config overrides (highway-env keys). ``fleet``: a name of [`FLEETS`][momentum_highway.rl.envs.FLEETS]. ``ego_kind``:
     the agent's vehicle kind (``"car"``, ``"hgv"``, ... or ``"fleet"``). ``ego_mode``:
     ``MomentumSpeedControl``'s ``ego`` (``advice``: v* reported, ``cap``: the ego's speed
     capped at v*, ``none``). ``compliance`` (in [0, 1]): the share of the other vehicles that
     follow v*, under ``speed_actuation``. ``gate``: the access gate where the task spawns.
     ``risk_weight`` (>= 0): the wrappers' reward term, minus W x the ego's risk of the step
-    (m/s * s). ``shield``: :class:`~momentum_highway.rl.shield.SpeedShield` on the actions
+    (m/s * s). ``shield``: [`SpeedShield`][momentum_highway.rl.shield.SpeedShield] on the actions
     (needs ``ego_mode="cap"``); ``shield_tolerance`` its margin above v* (m/s).
     """
 
@@ -120,7 +120,7 @@ class IDMEgo(gym.Wrapper):
     """The ego is driven by highway-env's own IDM (longitudinal) and MOBIL (lane changes).
 
     At every reset, once the task has built its scene and before anything observes it (a scene
-    hook, :mod:`momentum_highway.envs.wrappers.hooks`, run before the momentum layer's), each
+    hook, [`momentum_highway.envs.wrappers.hooks`][momentum_highway.envs.wrappers.hooks], run before the momentum layer's), each
     controlled vehicle is replaced by an ``IDMVehicle`` in the same state: position, heading,
     speed, lane and route. Its desired speed is the agent's fastest target speed
     (``MDPVehicle.target_speeds[-1]``, 30 m/s on highway-v0) or else its own target speed or
@@ -172,7 +172,35 @@ class IDMEgo(gym.Wrapper):
 def make_env(options: EnvOptions, *, idm_ego: bool = False,
              render_mode: str | None = None) -> gym.Env:
     """The task of ``options`` with its wrappers: IDM ego (innermost), kinds, gate, speed
-    control, then the shield outermost (it sees the agent's actions first)."""
+    control, then the shield outermost (it sees the agent's actions first).
+
+    Parameters
+    ----------
+    options : EnvOptions
+        The task and the wrappers on it ([`EnvOptions`][momentum_highway.rl.envs.EnvOptions]).
+    idm_ego : bool
+        Drive the agent's vehicle by the IDM (the baseline arm of ``evaluate``).
+    render_mode : str or None
+        gymnasium's render mode (``"rgb_array"`` for videos).
+
+    Returns
+    -------
+    gymnasium.Env
+        The wrapped env; its ``info["momentum"]`` carries the momentum layer's snapshot.
+
+    Raises
+    ------
+    ValueError
+        For options the task cannot take (checked by ``EnvOptions``).
+
+    Examples
+    --------
+    >>> env = make_env(EnvOptions("highway-fast-v0", ego_mode="cap", shield=True))
+    >>> obs, info = env.reset(seed=0)
+    >>> "momentum" in info
+    True
+    >>> env.close()
+    """
     from momentum_highway.envs.observation import observation_config
 
     config = dict(options.config)

@@ -1,11 +1,11 @@
 """``momentum-highway evaluate``: any policy on any highway-env task, judged with the field's
 safety measures and our injury-weighted exposure.
 
-Each episode is one run of :func:`momentum_highway.experiments.runner.run_experiment`: its seed
+Each episode is one run of `momentum_highway.experiments.runner.run_experiment`: its seed
 comes from the root seed and the episode index only (``derive_seed(seed, "episodes", k)``), so
 two policies evaluated with the same ``--seed`` see the same traffic in episode k (kinds,
 compliance and the task's own draws all come from that seed) and their per-episode numbers
-can be paired (:func:`paired_differences`); and the numbers do not depend on ``--jobs``. Every
+can be paired ([`paired_differences`][momentum_highway.rl.evaluate.paired_differences]); and the numbers do not depend on ``--jobs``. Every
 episode lands in ``OUT/runs/episodes/run_<k>.json`` as soon as it ends, so a rerun resumes.
 
 Per episode (``runs.csv``), SI units:
@@ -15,7 +15,7 @@ Per episode (``runs.csv``), SI units:
 * ``time_s`` (simulated), ``distance_m`` (integral of the ego's speed), ``mean_speed_mps``,
   ``return`` (the sum of the task's rewards, with the risk term if set), ``steps``;
 * ``ego_inj_self_s``, ``ego_inj_other_s``: the ego's injury-weighted exposure
-  (:mod:`momentum_highway.safety`: the time integral of P(MAIS3+), NHTSA frontal curve for
+  ([`momentum_highway.safety`][momentum_highway.safety]: the time integral of P(MAIS3+), NHTSA frontal curve for
   itself, rear-end curve for the vehicle it would strike), s;
 * ``ego_ttc_conflicts``, ``ego_tet_s``, ``ego_tit_s2``, ``ego_min_ttc_s``: the ego as
   follower (TTC* = 3 s; min TTC empty if it never closed on a leader);
@@ -73,8 +73,9 @@ __all__ = ["EPISODE_SCENARIO", "FIGURE_PANELS", "POISSON_ZERO_UPPER_975", "STUDY
            "paired_differences", "plot_arms", "run_episode", "summarise_episodes"]
 
 STUDY = "evaluate"
-#: The one scenario name of the episode tasks: the seeds of episode k depend on it.
+"""The study name written into an evaluation's ``manifest.json``."""
 EPISODE_SCENARIO = "episodes"
+"""The one scenario name of the episode tasks: the seeds of episode k depend on it."""
 BOOTSTRAP_RESAMPLES = 2000
 
 
@@ -230,7 +231,7 @@ def _values(runs: Sequence[Mapping[str, Any]], key: str) -> np.ndarray:
 def _bootstrap_ratio(num: np.ndarray, den: np.ndarray, scale: float, events: bool = False
                      ) -> tuple[float | None, list[float] | None]:
     """scale x sum(num) / sum(den) with its bootstrap over episodes (exact Poisson interval
-    for events none of which happened): :func:`momentum_highway.statistics.bootstrap_ratio`."""
+    for events none of which happened): [`momentum_highway.statistics.bootstrap_ratio`][momentum_highway.statistics.bootstrap_ratio]."""
     return bootstrap_ratio(num, den, scale, events=events, resamples=BOOTSTRAP_RESAMPLES)
 
 
@@ -332,7 +333,7 @@ def paired_differences(runs_a: Sequence[Mapping[str, Any]], runs_b: Sequence[Map
                        ) -> dict[str, Any]:
     """Mean and 95 % t interval of b - a (the change from evaluation a to evaluation b) over
     the episodes both evaluated with the same seed: per key of the episodes' scalars,
-    :func:`momentum_highway.statistics.paired_difference`'s ``difference`` and its interval."""
+    [`momentum_highway.statistics.paired_difference`][momentum_highway.statistics.paired_difference]'s ``difference`` and its interval."""
     a_by_seed = {r["seed"]: r for r in runs_a}
     b_by_seed = {r["seed"]: r for r in runs_b}
     seeds = [s for s in b_by_seed if s in a_by_seed]
@@ -344,18 +345,18 @@ def paired_differences(runs_a: Sequence[Mapping[str, Any]], runs_b: Sequence[Map
     return out
 
 
-#: The panels of the figure: summary key, axis label, scale from the summary's unit (the
-#: catalogue's label, displayed unit and scale).
 FIGURE_PANELS: tuple[tuple[str, str, float], ...] = tuple(
     (key, catalogue.axis_label(key), catalogue.measure(key).scale)
     for key in ("ego_collisions_per_episode", "ego_collisions_per_100km",
                 "ego_injury_self_per_hour", "ego_injury_other_per_hour", "mean_speed",
                 "return_per_episode"))
+"""The panels of the figure: summary key, axis label, scale from the summary's unit (the
+catalogue's label, displayed unit and scale)."""
 
 
 def plot_arms(summaries: Mapping[str, Mapping[str, Any]], path: str | Path,
               per_model: Mapping[str, Sequence[Mapping[str, Any]]] | None = None):
-    """One panel per measure of :data:`FIGURE_PANELS`, one point with its 95 % interval per
+    """One panel per measure of [`FIGURE_PANELS`][momentum_highway.rl.evaluate.FIGURE_PANELS], one point with its 95 % interval per
     arm (policy), and beside it, hollow, the value of each model of the arm in ``per_model``
     (its training seeds: the spread the pooled interval does not show); returns the path."""
     import matplotlib
@@ -407,10 +408,10 @@ def _failure_line(record: Mapping[str, Any], label: str, out: Path) -> str:
 
 def check_evaluation(options: EnvOptions, policy: PolicySpec, *, episodes: int, seed: int,
                      jobs: int | None = 1, paired_with: str | Path | None = None):
-    """Everything :func:`evaluate` can check before its first episode (one-line ValueErrors
+    """Everything [`evaluate`][momentum_highway.rl.evaluate.evaluate] can check before its first episode (one-line ValueErrors
     naming the flag or key): the numbers, the memory of the episodes, the task and its
     config, the baseline, the model, and one real start of episode 0 with the policy's first
-    action (:mod:`momentum_highway.rl.checks`). Returns the baseline (or None)."""
+    action (`momentum_highway.rl.checks`). Returns the baseline (or None)."""
     from momentum_highway.rl import checks, preflight
 
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
@@ -433,14 +434,14 @@ def evaluate(out: str | Path, options: EnvOptions, policy: PolicySpec, *, episod
     """Evaluate ``policy`` for ``episodes`` seeded episodes; write ``summary.json``,
     ``runs.csv``, ``manifest.json`` and ``evaluation.png`` into ``out``; return the summary.
 
-    Everything that can be checked is checked first (:func:`check_evaluation`). Episodes already in ``out`` with the same seed, env and policy are kept
-    (resume). An episode that fails stops the evaluation with :class:`EpisodeFailed` (the
+    Everything that can be checked is checked first ([`check_evaluation`][momentum_highway.rl.evaluate.check_evaluation]). Episodes already in ``out`` with the same seed, env and policy are kept
+    (resume). An episode that fails stops the evaluation with [`EpisodeFailed`][momentum_highway.rl.evaluate.EpisodeFailed] (the
     episode, the policy, the reason; the episodes finished stay for a rerun) and nothing is
     summarised; with ``keep_going`` the other episodes run and the summary counts the failed
     ones (``n_failed``, ``failed_episodes``, ``failures``: reason -> count).
     ``paired_with``: the folder of another evaluation on the same env with the same seed;
     ``summary["paired_with"]`` then holds the per-episode differences this - that
-    (:func:`paired_differences`).
+    ([`paired_differences`][momentum_highway.rl.evaluate.paired_differences]).
     """
     baseline = check_evaluation(options, policy, episodes=episodes, seed=seed, jobs=jobs,
                                 paired_with=paired_with)

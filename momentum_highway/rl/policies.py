@@ -1,16 +1,16 @@
 """Policy specs of ``evaluate``: who drives the ego.
 
-* ``idm``: highway-env's own IDM/MOBIL (:class:`~momentum_highway.rl.envs.IDMEgo`); the actions
+* ``idm``: highway-env's own IDM/MOBIL ([`IDMEgo`][momentum_highway.rl.envs.IDMEgo]); the actions
   passed are ignored;
 * ``random``: ``action_space.sample()``, the action space seeded with the episode's seed;
-* ``sb3:ALGO:PATH``: a saved Stable-Baselines3 model (``ALGO`` one of :data:`SB3_ALGOS`, case
+* ``sb3:ALGO:PATH``: a saved Stable-Baselines3 model (``ALGO`` one of [`SB3_ALGOS`][momentum_highway.rl.policies.SB3_ALGOS], case
   free; ``PATH`` its ``.zip``), deterministic actions (``model.predict(obs,
   deterministic=True)``); needs the ``rl`` extra;
 * ``module:callable``: any importable function from observation to action
   (``mypkg.policies:keep_lane``).
 
-:func:`parse_policy` checks a spec without loading anything heavy and says in one line what is
-wrong; :func:`load_policy` makes the callable.
+[`parse_policy`][momentum_highway.rl.policies.parse_policy] checks a spec without loading anything heavy and says in one line what is
+wrong; [`load_policy`][momentum_highway.rl.policies.load_policy] makes the callable.
 """
 
 from __future__ import annotations
@@ -28,11 +28,12 @@ from momentum_highway.rl.checks import checked_policy
 __all__ = ["POLICY_FORMS", "SB3_ALGOS", "PolicySpec", "load_policy", "parse_policy", "raw_policy",
            "sb3_class"]
 
-#: Stable-Baselines3 algorithms a ``sb3:`` spec may name (lower case).
 SB3_ALGOS: tuple[str, ...] = ("a2c", "dqn", "ppo", "sac", "td3", "ddpg")
+"""Stable-Baselines3 algorithms a ``sb3:`` spec may name (lower case)."""
 
 POLICY_FORMS = "idm, random, sb3:ALGO:PATH (ALGO one of " + "|".join(SB3_ALGOS) + \
     "), or module:callable"
+"""The forms a policy spec may take, as the CLI's help prints them."""
 
 
 @dataclass(frozen=True)
@@ -67,7 +68,7 @@ class PolicySpec:
 
 
 def parse_policy(text: str) -> PolicySpec:
-    """The spec ``text`` as a :class:`PolicySpec`, or a one-line ValueError."""
+    """The spec ``text`` as a [`PolicySpec`][momentum_highway.rl.policies.PolicySpec], or a one-line ValueError."""
     if not isinstance(text, str) or not text.strip():
         raise ValueError(f"--policy must be one of {POLICY_FORMS} (got {text!r})")
     text = text.strip()
@@ -146,7 +147,7 @@ def load_policy(spec: PolicySpec, env) -> Callable[[Any], Any]:
     ``random`` samples ``env.action_space`` (seed it at each reset); ``idm`` returns the
     space's sample too, which the IDM ego ignores. The actions of a model or a function are
     checked against the action space at every step
-    (:func:`momentum_highway.rl.checks.checked_policy`): an action that is not one is an
+    (`momentum_highway.rl.checks.checked_policy`): an action that is not one is an
     error naming the policy and the step, never turned into another action.
     """
     policy = raw_policy(spec, env)

@@ -1,7 +1,7 @@
 """Before the first episode or step: the model file against its spec, then one real start.
 
-:func:`check_model` reads what a Stable-Baselines3 zip holds and the spaces it was trained on;
-:func:`probe` builds the task, resets it, checks the policy's action on the first observation
+`check_model` reads what a Stable-Baselines3 zip holds and the spaces it was trained on;
+`probe` builds the task, resets it, checks the policy's action on the first observation
 and takes one step, so that ``evaluate`` and ``train`` refuse a bad start in one line before
 they write anything.
 """

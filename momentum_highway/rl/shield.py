@@ -2,7 +2,7 @@
 
 ``MomentumSpeedControl(ego="cap")`` already caps the ego's speed in the vehicle model, at
 every frame: its target speed is lowered to its cap and its acceleration bounded so that no
-action takes it past the cap within a frame (``SpeedPolicy.actuate``). :class:`SpeedShield`
+action takes it past the cap within a frame (``SpeedPolicy.actuate``). [`SpeedShield`][momentum_highway.rl.shield.SpeedShield]
 adds the cap to the *actions*, so the agent sees which actions were changed
 (``info["shield"]``) and a learner is never credited for an action it could not take. With
 v* the ego's cap, min(its v*, its v_max), and ``tolerance`` (m/s, default 0.5):
@@ -15,7 +15,7 @@ v* the ego's cap, min(its v*, its v_max), and ``tolerance`` (m/s, default 0.5):
   a <= (v* - v) / T, within the action's acceleration range (above v* this is a brake).
   Steering is untouched.
 
-:func:`shield_meta_action` and :func:`shield_acceleration` are the rules on their own, for
+[`shield_meta_action`][momentum_highway.rl.shield.shield_meta_action] and [`shield_acceleration`][momentum_highway.rl.shield.shield_acceleration] are the rules on their own, for
 hand-made states. The guarantee the tests check, frame by frame on random-policy episodes
 whatever IDM constants the process holds: the ego never speeds up past the v* in force
 (after a frame its speed is at most max(v*, its speed before - b dt), b its comfortable
@@ -65,7 +65,7 @@ def ego_cap(vehicle) -> float:
 
 
 class SpeedShield(gym.ActionWrapper):
-    """Applies :func:`shield_meta_action` / :func:`shield_acceleration` to the ego's actions.
+    """Applies [`shield_meta_action`][momentum_highway.rl.shield.shield_meta_action] / [`shield_acceleration`][momentum_highway.rl.shield.shield_acceleration] to the ego's actions.
 
     Needs ``MomentumSpeedControl(..., ego="cap")`` inside (a ValueError otherwise) and a
     single-agent task with a ``DiscreteMetaAction`` or a ``ContinuousAction`` with throttle.

@@ -26,13 +26,13 @@ from momentum_highway.rl.policies import PolicySpec
 
 __all__ = ["ARMS", "run_study"]
 
-#: Arm name -> the env options it trains and is judged in (None: the IDM ego, not trained).
 ARMS: dict[str, dict[str, Any] | None] = {
     "idm": None,
     "dqn": {},
     "dqn_shield": {"ego_mode": "cap", "shield": True},
     "dqn_risk": {"risk_weight": 0.1},
 }
+"""Arm name -> the env options it trains and is judged in (None: the IDM ego, not trained)."""
 
 
 def _study_task(out: Path, arm: str, seed: int, timesteps: int, episodes: int,

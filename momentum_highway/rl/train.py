@@ -20,11 +20,11 @@ The folder ``OUT``:
 * ``model.zip``: the final model; ``evaluation/``: ``evaluate`` on it (seeded by
   ``eval_seed``, the same traffic for every model evaluated with that seed).
 
-Vectorised envs: ``n_envs`` copies (at most :data:`~momentum_highway.rl.checks.MAX_N_ENVS`),
+Vectorised envs: ``n_envs`` copies (at most `MAX_N_ENVS`),
 ``DummyVecEnv`` with ``jobs`` = 1 (in this process), ``SubprocVecEnv`` (one process per env)
 with ``jobs`` > 1; env k is seeded ``seed + k``.
 
-Everything is checked before ``train.json`` is written (:func:`check_training`): the numbers
+Everything is checked before ``train.json`` is written (`check_training`): the numbers
 and their ranges (``--seed`` in [0, 2**32 - 1], numpy's), the task, its config and one real
 start of it, the algorithm against its action and observation spaces, and the model built; a
 refusal leaves nothing in ``OUT``. A folder holding only a ``train.json`` (no checkpoint, no
@@ -51,6 +51,7 @@ from momentum_highway.rl.policies import PolicySpec
 __all__ = ["ALGOS", "default_hyperparameters", "train"]
 
 ALGOS = ("dqn", "ppo")
+"""The algorithms ``train`` accepts (Stable-Baselines3's DQN and PPO)."""
 
 
 def default_hyperparameters(algo: str, timesteps: int, n_envs: int) -> dict[str, Any]:
@@ -236,7 +237,7 @@ def _check_spaces(algo: str, options: EnvOptions) -> None:
 def check_training(options: EnvOptions, *, algo: str, timesteps: int, seed: int, n_envs: int,
                    jobs: int, checkpoint_every: int | None, eval_episodes: int,
                    eval_seed: int) -> int:
-    """Everything :func:`train` can check before it builds its envs (one-line ValueErrors
+    """Everything [`train`][momentum_highway.rl.train.train] can check before it builds its envs (one-line ValueErrors
     naming the flag or key and the range); returns the checkpoint interval."""
     from momentum_highway.rl import checks, preflight
     from momentum_highway.rl.policies import PolicySpec
@@ -314,7 +315,7 @@ def train(out: str | Path, options: EnvOptions, *, algo: str = "dqn", timesteps:
           keep_going: bool = False) -> dict[str, Any]:
     """Train (or resume) ``algo`` on ``options``, save ``model.zip``, evaluate it; returns a
     summary (also in ``OUT/train_summary.json``). Everything is checked first
-    (:func:`check_training`); ``keep_going``: as :func:`~momentum_highway.rl.evaluate.evaluate`'s,
+    (`check_training`); ``keep_going``: as [`evaluate`][momentum_highway.rl.evaluate.evaluate]'s,
     for the evaluation of the model."""
     every = check_training(options, algo=algo, timesteps=timesteps, seed=seed, n_envs=n_envs,
                            jobs=jobs, checkpoint_every=checkpoint_every,

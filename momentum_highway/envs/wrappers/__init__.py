@@ -3,9 +3,9 @@
     env = gym.make("highway-v0", render_mode="rgb_array")
     env = MomentumSpeedControl(MomentumAccessGate(MassAssignment(env)), compliance=0.8)
 
-* :class:`MassAssignment` gives every vehicle (now and spawned later) a kind from a fleet;
-* :class:`MomentumSpeedControl` writes v* into the target speeds of compliant vehicles;
-* :class:`MomentumAccessGate` admits or refuses vehicles where the task creates them.
+* [`MassAssignment`][momentum_highway.envs.wrappers.mass.MassAssignment] gives every vehicle (now and spawned later) a kind from a fleet;
+* [`MomentumSpeedControl`][momentum_highway.envs.wrappers.speed.MomentumSpeedControl] writes v* into the target speeds of compliant vehicles;
+* [`MomentumAccessGate`][momentum_highway.envs.wrappers.access.MomentumAccessGate] admits or refuses vehicles where the task creates them.
 
 They share one layer per env (``layer.py``), so they compose in any order; each adds
 ``info["momentum"]`` (documented in ``layer.py``) and takes an optional ``risk_weight`` reward

@@ -106,8 +106,37 @@ class MomentumAccessGate(MomentumWrapper):
     Admission draws use the wrapper's own generator (``seed``: None or an integer >= 0, then
     reset's seed).
 
-    Masses come from :class:`MassAssignment` on the same env. ``info["momentum"]`` gains
+    Masses come from [`MassAssignment`][momentum_highway.envs.wrappers.mass.MassAssignment] on the same env. ``info["momentum"]`` gains
     ``requested``, ``admitted`` and ``refused`` (per class name, since reset) and ``pi``.
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        A highway-env task (any id), possibly wrapped.
+    access : AccessControlConfig
+        The controller, classes and logistic functions
+        ([`AccessControlConfig`][momentum_highway.scenarios.AccessControlConfig]); the combined
+        study's by default.
+    seed : int or None
+        Seed of the admission draws (>= 0); None takes reset's seed.
+    risk_weight : float
+        Weight (>= 0) of the agent's momentum risk subtracted from the reward, per m/s * s.
+
+    Raises
+    ------
+    ValueError
+        For a negative seed or risk weight.
+
+    Examples
+    --------
+    >>> import gymnasium as gym
+    >>> import highway_env  # noqa: F401
+    >>> from momentum_highway.envs.wrappers import MassAssignment
+    >>> env = MomentumAccessGate(MassAssignment(gym.make("highway-fast-v0")), seed=0)
+    >>> _, info = env.reset(seed=0)
+    >>> "momentum" in info
+    True
+    >>> env.close()
     """
 
     def __init__(self, env: gym.Env, access: AccessControlConfig = COMBINED_ACCESS,

@@ -16,7 +16,7 @@ __all__ = ["MomentumWrapper"]
 
 
 class MomentumWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
-    """Base of the momentum wrappers; subclasses plug their part into :attr:`layer`.
+    """Base of the momentum wrappers; subclasses plug their part into [`layer`][momentum_highway.envs.wrappers.base.MomentumWrapper.layer].
 
     ``risk_weight`` (>= 0, default 0: off) subtracts ``risk_weight`` x the risk the agents'
     vehicles accrued during the step (their risk_self + risk_other, m/s * s) from the reward,
@@ -30,6 +30,7 @@ class MomentumWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.Wrapper.__init__(self, env)
         self.risk_weight = as_scalar("risk_weight", risk_weight, as_nonnegative)
         self.layer: MomentumLayer = momentum_layer(env)
+        """The env's one momentum layer, shared by every momentum wrapper around it."""
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         ensure_drawing_viewer(self.env)

@@ -4,7 +4,7 @@ a vehicle during the episode, and after every simulation frame.
 highway-env has no such extension points: ``AbstractEnv.reset`` builds the scene in ``_reset``
 and observes it at once, ``_simulate`` steps the road ``simulation_frequency //
 policy_frequency`` times per policy step, and ``IntersectionEnv.step`` spawns vehicles through
-``_spawn_vehicle`` after those frames. :func:`scene_hooks` installs the hooks once per env by
+``_spawn_vehicle`` after those frames. [`scene_hooks`][momentum_highway.envs.wrappers.hooks.scene_hooks] installs the hooks once per env by
 wrapping these methods on that env instance only (its class, and every other env, are
 untouched):
 
@@ -126,7 +126,7 @@ def _hooked_road_step(road, dt: float) -> None:
 
 
 def scene_hooks(env: gym.Env) -> SceneHooks:
-    """The :class:`SceneHooks` of ``env``'s unwrapped highway-env env, installed on first use."""
+    """The [`SceneHooks`][momentum_highway.envs.wrappers.hooks.SceneHooks] of ``env``'s unwrapped highway-env env, installed on first use."""
     base = env.unwrapped
     hooks = getattr(base, _ATTRIBUTE, None)
     if hooks is None:

@@ -1,6 +1,6 @@
 """The momentum layer of one highway-env env: the part every wrapper of this package shares.
 
-One :class:`MomentumLayer` lives on each wrapped env (``momentum_layer(env)``); the wrappers
+One [`MomentumLayer`][momentum_highway.envs.wrappers.layer.MomentumLayer] lives on each wrapped env (``momentum_layer(env)``); the wrappers
 only plug their piece into it: the kinds (``MassAssignment``), the spawn gate
 (``MomentumAccessGate``) and the speed policy (``MomentumSpeedControl``). The layer runs them
 in one fixed order, whatever the order the wrappers were stacked in:
@@ -14,21 +14,21 @@ in one fixed order, whatever the order the wrappers were stacked in:
 * after every simulation frame: kinds for any new vehicle (and every kind's colour), then, on
   the simulated-time clock of each (``period``), a gate tick and a speed tick.
 
-A speed tick runs the same Level 2 as every engine (:class:`~momentum_highway.speed_process.
-SpeedProcess`) on ``vehicle_arrays`` of the road's vehicles (S_i is formed per highway-env edge,
+A speed tick runs the same Level 2 as every engine
+([`SpeedProcess`][momentum_highway.speed_process.SpeedProcess]) on ``vehicle_arrays`` of the road's vehicles (S_i is formed per highway-env edge,
 any lane, as in the paper's SUMO code): the reports and their loss, the advice delay, the
 compliance and seen-mass draws per vehicle, v*, ``metrics.exposure`` for dv_self / dv_other;
 the speed policy (if any) writes v* into target speeds (``target``, ``cap``), and
 ``ExposureTracker`` keeps the running risks (time integral of max(0, dv - threshold), sampled
 once per period).
 
-``info["momentum"]`` (:meth:`MomentumLayer.snapshot`), SI units, a dict of:
+``info["momentum"]`` ([`MomentumLayer.snapshot`][momentum_highway.envs.wrappers.layer.MomentumLayer.snapshot]), SI units, a dict of:
 
 * scalars: ``time`` (simulated s since reset), ``ego_index`` (row of highway-env's first
   controlled vehicle in ``vehicles``, -1 if none); with a gate, ``requested``, ``admitted``,
   ``refused`` (dicts of class name -> count since reset, ``{"I": n, ...}``) and ``pi`` (the
   controller output the next decision uses);
-* ``vehicles``: a :class:`~momentum_highway.envs.wrappers.table.VehicleTable`, one row per
+* ``vehicles``: a [`VehicleTable`][momentum_highway.envs.wrappers.table.VehicleTable], one row per
   vehicle on the road in road order, columns ``id`` (int, unique within the episode), ``kind``
   (str), ``mass`` (kg), ``speed`` (m/s), ``reference_speed`` (v* of the last control tick, m/s;
   NaN before the vehicle's first tick and for an agent under ``ego="none"``), ``target_speed``
@@ -122,7 +122,7 @@ class LayerPart(Protocol):
 class ControlClock:
     """Ticks once every ``period`` s of simulated time, counted in frames since reset.
 
-    The tick at t = 0 is the caller's (at reset); :meth:`due` is then true at the first frame
+    The tick at t = 0 is the caller's (at reset); [`due`][momentum_highway.envs.wrappers.layer.ControlClock.due] is then true at the first frame
     at or past each multiple of the period, so a period that is not a whole number of frames
     still ticks on average once per period.
     """
@@ -132,6 +132,7 @@ class ControlClock:
         self.next = self.period
 
     def due(self, t: float) -> bool:
+        """Whether a tick is due at time ``t`` (s); if so, the next one is scheduled."""
         if t < self.next - 1e-9:
             return False
         self.next += self.period
@@ -426,7 +427,7 @@ class MomentumLayer:
 
 
 def momentum_layer(env: gym.Env) -> MomentumLayer:
-    """The :class:`MomentumLayer` of ``env``'s unwrapped highway-env env, made on first use.
+    """The [`MomentumLayer`][momentum_highway.envs.wrappers.layer.MomentumLayer] of ``env``'s unwrapped highway-env env, made on first use.
 
     Our own envs (``momentum-*-v0``) already carry masses, speed control and a gate; the
     wrappers are for every other highway-env task, so they refuse ours.

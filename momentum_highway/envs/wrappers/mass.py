@@ -61,7 +61,7 @@ class AgentKinds:
 
 
 def resolve_ego_kind(ego_kind: EgoKind | Sequence[EgoKind]) -> AgentKinds:
-    """``ego_kind`` as :class:`AgentKinds`: a kind, a kind name or ``"fleet"`` for every agent,
+    """``ego_kind`` as [`AgentKinds`][momentum_highway.envs.wrappers.mass.AgentKinds]: a kind, a kind name or ``"fleet"`` for every agent,
     or a sequence of those, one per controlled vehicle (multi-agent tasks)."""
     if isinstance(ego_kind, (VehicleKind, str)):
         return AgentKinds((_one_kind(ego_kind, "ego_kind"),), per_agent=False)

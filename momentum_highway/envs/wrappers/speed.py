@@ -27,6 +27,9 @@ SPEED_STREAM = 2
 seen masses (see ``layer.part_rng``)."""
 
 EGO_MODES = ("advice", "cap", "none")
+"""What the speed control does to the ego vehicle: ``advice`` (reported only), ``cap`` (its speed
+is capped at v*) or ``none``.
+"""
 
 
 def comfort_limits(vehicle) -> tuple[float, float]:
@@ -50,7 +53,7 @@ class SpeedPolicy:
     for a vehicle that must yield, and the lane's limit once it may go) becomes the vehicle's
     own target, so the momentum cap only ever lowers what the task asks for. Under ``hold``
     the target stays the vehicle's own. Under ``cap`` and ``hold`` the acceleration its
-    behaviour model chose for the frame is then bounded (:meth:`actuate`).
+    behaviour model chose for the frame is then bounded ([`actuate`][momentum_highway.envs.wrappers.speed.SpeedPolicy.actuate]).
     """
 
     def __init__(self, robustness: Robustness, ego: str, seed: int | None,
@@ -121,7 +124,7 @@ class SpeedPolicy:
 
         Works on any highway-env vehicle class, since every one stores what it will apply in
         ``action["acceleration"]`` before the road steps it; its own limits (b, a_max) come
-        from :func:`comfort_limits`. One vectorised call per mode and set of limits.
+        from [`comfort_limits`][momentum_highway.envs.wrappers.speed.comfort_limits]. One vectorised call per mode and set of limits.
         """
         groups: dict[tuple[str, float, float], list] = {}
         for veh, ego in zip(vehicles, is_ego, strict=True):
@@ -184,7 +187,7 @@ class MomentumSpeedControl(MomentumWrapper):
 
     ``compliance`` (in [0, 1]): the share of the other vehicles that follow v*; the others keep
     their own behaviour. The robustness options of the studies act as in every engine (the
-    speed process, :mod:`momentum_highway.speed_process`): ``advice_delay_s`` (s, >= 0, a
+    speed process, [`momentum_highway.speed_process`][momentum_highway.speed_process]): ``advice_delay_s`` (s, >= 0, a
     multiple of ``period``: the advice delivered now was computed that long ago),
     ``message_loss`` (in [0, 1): each vehicle's report of a period is lost with that
     probability and the controller keeps its last received one), ``mass_misreport`` (in
@@ -211,7 +214,7 @@ class MomentumSpeedControl(MomentumWrapper):
     it, after v* dropped at a tick, it brakes at least at b); ``"none"`` leaves the agents
     out.
 
-    Masses come from :class:`MassAssignment`, which must wrap the same env (inside or outside
+    Masses come from [`MassAssignment`][momentum_highway.envs.wrappers.mass.MassAssignment], which must wrap the same env (inside or outside
     this wrapper). Adds ``info["momentum"]`` (see ``momentum_highway.envs.wrappers.layer``).
     """
 
