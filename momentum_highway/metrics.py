@@ -205,7 +205,7 @@ class ExposureTracker:
             rec.t_exit = t
 
     def summary(self) -> dict:
-        """Means over vehicles that drove on the controlled road (paper Fig. 12-13)."""
+        """Means over vehicles that drove on the controlled road (paper Figs. 13-14 and 16-17)."""
         on = [r for r in self.records.values() if r.t_enter is not None]
         done = [r for r in on if r.travel_time is not None]
         return {

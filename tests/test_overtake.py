@@ -1,4 +1,4 @@
-"""The overtake case study on the real env (paper Sec. III-C, Fig. 9)."""
+"""The overtake case study on the real env (paper Sec. III-C, Fig. 11)."""
 
 import numpy as np
 import pytest

@@ -317,7 +317,7 @@ def _engine_matrix(base: Path, engine: str, cross: Mapping[str, Any], comb: Mapp
 
 def _overtake(out: Path, seed: int, jobs: int | None, progress: bool,
               scheduler: str | None = None) -> dict[str, Any]:
-    """The 3 x 3 overtake grid with speed control and the paper's Fig. 9 (as ``overtake --all``)."""
+    """The 3 x 3 overtake grid with speed control and the paper's Fig. 11 (as ``overtake --all``)."""
     from momentum_highway.experiments.overtake import run_grid
     from momentum_highway.plots import plot_overtake_grid
 

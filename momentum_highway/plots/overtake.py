@@ -1,4 +1,4 @@
-"""The overtake figures (paper Fig. 9): speed, dv_self and dv_other of a follower over time."""
+"""The overtake figures (paper Fig. 11): speed, dv_self and dv_other of a follower over time."""
 
 from __future__ import annotations
 
@@ -100,7 +100,7 @@ def plot_overtake(trace: Mapping[str, np.ndarray], summary: Mapping,
 def plot_overtake_grid(results: Mapping[tuple[str, str], Mapping], path: str | os.PathLike,
                        leaders=("hgv", "motorcycle", "stranded"),
                        followers=("motorcycle", "car", "hgv")) -> Path:
-    """The paper's Fig. 9: rows speed / dv_self / dv_other, columns leaders A-C."""
+    """The paper's Fig. 11: rows speed / dv_self / dv_other, columns leaders A-C."""
     fig = new_figure((13.0, 8.5))
     axes = fig.subplots(3, len(leaders), sharex="col", sharey="row", squeeze=False)
     for c, lead in enumerate(leaders):

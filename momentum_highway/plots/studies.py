@@ -94,7 +94,7 @@ def plot_arrival_rates(aggs: Mapping[str, Mapping[str, np.ndarray]], path: str |
 
 def plot_control_error(aggs: Mapping[str, Mapping[str, np.ndarray]], path: str | os.PathLike,
                        reference: float | None = None) -> Path:
-    """Mean error e(k) = r - yhat(k) over runs, shaded +- sigma/2 (the paper's Fig. 6)."""
+    """Mean error e(k) = r - yhat(k) over runs, shaded +- sigma/2 (the paper's Fig. 7)."""
     fig = new_figure((7.5, 4.0))
     ax = fig.add_subplot()
     for i, (name, a) in enumerate(aggs.items()):
@@ -116,7 +116,7 @@ def plot_control_error(aggs: Mapping[str, Mapping[str, np.ndarray]], path: str |
 
 def plot_access_share(agg: Mapping[str, np.ndarray], scenario: str, path: str | os.PathLike,
                       window: int = 60) -> Path:
-    """Access share of classes I-III over time (the paper's Figs. 7-9), two readings of it.
+    """Access share of classes I-III over time (the paper's Figs. 8-10), two readings of it.
 
     Top: composition of the admitted flow (admitted of class c / admitted total). Bottom:
     admission rate (admitted of class c / requests of class c), the reading behind the paper's
@@ -150,7 +150,7 @@ def plot_access_share(agg: Mapping[str, np.ndarray], scenario: str, path: str | 
 def plot_probability_functions(logistics: Sequence[Any], path: str | os.PathLike,
                                pi_range: tuple[float, float] = (-10.0, 10.0),
                                title: str = "Admission probability per class") -> Path:
-    """p_yes(pi) of every class's LogisticAdmission (the paper's Fig. 4)."""
+    """p_yes(pi) of every class's LogisticAdmission (the paper's Fig. 5)."""
     pi = np.linspace(*pi_range, 401)
     fig = new_figure((6.5, 3.8))
     ax = fig.add_subplot()
@@ -174,7 +174,7 @@ def plot_probability_functions(logistics: Sequence[Any], path: str | os.PathLike
 
 def plot_class_mix(summary: Mapping[str, Mapping[str, Any]], path: str | os.PathLike,
                    reference: float | None = None) -> Path:
-    """Admitted flow per class, stacked, per scenario (the paper's Figs. 11 and 14).
+    """Admitted flow per class, stacked, per scenario (the paper's Figs. 12 and 15).
 
     The bar height is the admitted flow (veh/min); the labels give each class's share of it.
     """

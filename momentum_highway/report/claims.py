@@ -178,7 +178,7 @@ def _access_claims(acc: Mapping[str, Any] | None) -> list[Claim]:
     paper = "Scenario C: light vehicles are admitted far more often than heavy ones " \
             "(about 60 % of class I vs about 10 % of class III)."
     test = ("the paper's 60 % / 10 % can be read as admitted/requested per class or as the "
-            "class's share of the admitted flow (its Figs. 7-9 plot 'access share', and in A "
+            "class's share of the admitted flow (its Figs. 8-10 plot 'access share', and in A "
             "that share is said to mirror the demand mix, which fits the second reading); "
             "qualitative: class I >= 3 x class III in both readings; quantitative: class I "
             "within 10 points of 60 % and class III within 10 points of 10 % in at least one "
