@@ -1,25 +1,25 @@
-"""How a vehicle's speed is made to follow its reference speed v*: the speed actuation.
+"""How a vehicle's speed is made to follow its reference speed ``v*``: the speed actuation.
 
-The paper's Level 2 computes v* ([`momentum_highway.controllers.speed`][momentum_highway.controllers.speed]); it does not say
+The paper's Level 2 computes ``v*`` ([`momentum_highway.controllers.speed`][momentum_highway.controllers.speed]); it does not say
 how a vehicle is made to drive it, and simulators do it differently. Three actuations, each
 one physics whatever the engine (only the model's own limits differ):
 
 ``target``
-    v* is the desired speed of the car-following model: the IDM's v0 = min(own, v*). Above
-    v* the IDM's free-road term, a_max (1 - (v / v0)^delta), brakes gently for a small excess
-    (5 % above v* with delta 4: -0.65 m/s^2 for a_max 3) and hard for a large one.
+    ``v*`` is the desired speed of the car-following model: the IDM's v0 = min(own, ``v*``). Above
+    ``v*`` the IDM's free-road term, a_max (1 - (v / v0)^delta), brakes gently for a small excess
+    (5 % above ``v*`` with delta 4: -0.65 m/s^2 for a_max 3) and hard for a large one.
 ``cap``
-    as ``target``, and v* is also a hard bound on the speed: a vehicle above it brakes to it at
-    least at the model's deceleration limit b, a = min(a_model, max((v* - v) / dt, -b)), and
+    as ``target``, and ``v*`` is also a hard bound on the speed: a vehicle above it brakes to it at
+    least at the model's deceleration limit b, a = min(a_model, max((``v*`` - v) / dt, -b)), and
     never drives above it. SUMO bounds every vehicle this way by its desired speed.
 ``hold``
-    the speed is commanded to v* each frame, up or down, within the model's acceleration
+    the speed is commanded to ``v*`` each frame, up or down, within the model's acceleration
     limits and the safe speed to its leader: the model keeps its own desired speed (its
-    acceleration a_model carries the leader term) and a = min(a_model, clip((v* - v) / dt,
-    -b, a_max)). This is TraCI ``vehicle.setSpeed(v*)`` in SUMO's default speed mode, which
+    acceleration a_model carries the leader term) and a = min(a_model, clip((``v*`` - v) / dt,
+    -b, a_max)). This is TraCI ``vehicle.setSpeed(``v*``)`` in SUMO's default speed mode, which
     the paper's authors call on every vehicle on the protected road once per second.
 
-A vehicle without advice (NaN v*: not on the controlled road, not compliant) is left alone
+A vehicle without advice (NaN ``v*``: not on the controlled road, not compliant) is left alone
 in every mode. The functions broadcast over numpy arrays (engines with batch axes) and
 accept scalars (a vehicle of the highway engine).
 """
@@ -37,7 +37,7 @@ __all__ = ["DEFAULT_SPEED_ACTUATION", "SPEED_ACTUATIONS", "actuated_acceleration
 SPEED_ACTUATIONS: tuple[str, ...] = ("target", "cap", "hold")
 """The speed actuations, in the order the reports list them."""
 DEFAULT_SPEED_ACTUATION = "target"
-"""What the highway and batch engines did before the switch existed: v* as the IDM target."""
+"""What the highway and batch engines did before the switch existed: ``v*`` as the IDM target."""
 
 
 def check_speed_actuation(value: object) -> str:
@@ -46,8 +46,8 @@ def check_speed_actuation(value: object) -> str:
 
 
 def desired_speed(mode: str, own: ArrayLike, reference: ArrayLike) -> np.ndarray:
-    """The car-following model's desired speed: min(own, v*) under target and cap, own under
-    hold (where v* acts on the acceleration instead). NaN v* (no advice): own."""
+    """The car-following model's desired speed: min(own, ``v*``) under target and cap, own under
+    hold (where ``v*`` acts on the acceleration instead). NaN ``v*`` (no advice): own."""
     own = np.asarray(own, dtype=float)
     ref = np.asarray(reference, dtype=float)
     if check_speed_actuation(mode) == "hold":
@@ -61,7 +61,7 @@ def actuated_acceleration(mode: str, acceleration: ArrayLike, speed: ArrayLike,
     """The acceleration (m/s^2) a vehicle applies over the next frame of ``dt`` s.
 
     ``acceleration``: what the car-following model commands, with the desired speed of
-    [`desired_speed`][momentum_highway.actuation.desired_speed]; ``reference``: v* (m/s, NaN: no advice); ``decel_limit`` b > 0
+    [`desired_speed`][momentum_highway.actuation.desired_speed]; ``reference``: ``v*`` (m/s, NaN: no advice); ``decel_limit`` b > 0
     and ``accel_limit`` a_max > 0: the model's comfortable limits (m/s^2). Under ``target``
     the model's command is returned unchanged.
     """

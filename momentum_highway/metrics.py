@@ -55,11 +55,11 @@ THRESHOLD_TOLERANCE: float = 1e-3
 within it either way a vehicle is *at the cap*. Why 1 mm/s (0.0036 km/h):  * it is half a unit
 of the last digit the thresholds are stated in or less (23.19 and 30.86 km/h, to 0.01 km/h: an
 excess below 0.005 km/h = 1.4 mm/s is not resolved by the threshold itself); * it is 11 orders
-of magnitude above the round-off of v* = v_j + r_ij followed by dv = m_j / (m_i + m_j) (v* -
+of magnitude above the round-off of ``v*`` = v_j + r_ij followed by dv = m_j / (m_i + m_j) (``v*`` -
 v_j): at most 3.6e-15 m/s over every pair of the fleets' masses, leader speeds 0-36 m/s and four
-threshold pairs; * it covers the settling of a vehicle onto v*: highway-env's IDM approaches its
+threshold pairs; * it covers the settling of a vehicle onto ``v*``: highway-env's IDM approaches its
 target speed only exponentially (time constant 1.96 s for the overtake's car), so a strict ``>``
-counts a car held at v* as over its cap for as long as it is held (21.5 of the 38.7 s the
+counts a car held at ``v*`` as over its cap for as long as it is held (21.5 of the 38.7 s the
 headline overtake scene reported, with excesses from 1 mm/s down to 2e-8 m/s); * it is far below
 any excess that matters: the smallest one a test requires to count, 0.1 km/h, is 28 times
 larger, and the headline scene's real excess peaks at 10.8 m/s."""

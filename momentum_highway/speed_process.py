@@ -15,7 +15,7 @@ of one), and gets back what each vehicle is to do ([`SpeedTick`][momentum_highwa
   tick; it never extrapolates one.
 * **v*** ([`MomentumSpeedController`][momentum_highway.controllers.speed.MomentumSpeedController]) from the
   received reports, with the masses the controllers see (``seen_mass``); a vehicle never
-  received is in no S_i and gets no v*. On the ideal path (the paper's) v* is computed from
+  received is in no S_i and gets no ``v*``. On the ideal path (the paper's) ``v*`` is computed from
   the vehicles as they are now, with the same sets S_i as the exposure.
 * **Delay.** The advice computed ``advice_delay_s`` ago is delivered now (keyed by vehicle, so
   it never reaches another vehicle); a vehicle keeps its last delivered advice.
@@ -146,7 +146,7 @@ class SpeedProcess:
     Parameters
     ----------
     controller
-        The v* controller (thresholds, radius, control period).
+        The ``v*`` controller (thresholds, radius, control period).
     n_runs
         Runs stepped together (>= 1).
     robustness
@@ -155,9 +155,9 @@ class SpeedProcess:
     enabled
         Speed control on; off, the process still gives the exposure and the risks.
     v_min
-        Road minimum of v* (m/s, >= 0).
+        Road minimum of ``v*`` (m/s, >= 0).
     actuation
-        How a vehicle follows v* (``momentum_highway.actuation``).
+        How a vehicle follows ``v*`` (``momentum_highway.actuation``).
     streams
         One random stream per run for the keyed draws (``len(streams) == n_runs``); None:
         fresh OS entropy. Needed only when a draw is made (``message_loss`` > 0 or
@@ -194,7 +194,7 @@ class SpeedProcess:
         self.keep_log = check_bool("log", log)
         self.log: list[dict] | None = None
         """Per run, the last tick's: observed, received (vids), input (the controller's vid,
-        x, road, v, m, v_max), computed and delivered (``{vid: v*}``); None before."""
+        x, road, v, m, v_max), computed and delivered (``{vid: ``v*``}``); None before."""
         self.tick = -1
         self._capacity = 0
         self._state: dict[str, np.ndarray] = {}
@@ -218,7 +218,7 @@ class SpeedProcess:
         """(compliant, seen_mass) of the vehicles ``keys`` of run ``run``, drawn per key.
 
         For engines without a gate process (the wrappers for stock tasks): ``compliance``
-        decides who follows v*; a ``heaviest`` vehicle declares ``mass_misreport_factor``
+        decides who follows ``v*``; a ``heaviest`` vehicle declares ``mass_misreport_factor``
         times its ``mass`` with probability ``mass_misreport``; ``mass_noise`` is a relative
         Gaussian error on the declared mass, floored at 1e-3.
         """
@@ -277,7 +277,7 @@ class SpeedProcess:
         vehicles on the controlled roads; ``position`` (m along the road), ``road`` (int code:
         S_i never spans two), ``speed`` (m/s), ``mass`` (kg, true), ``v_max`` (m/s, the
         vehicle's own desired speed: its maximum capped by the lane). ``seen_mass``: the
-        masses the controllers see (default: the true ones); ``compliant``: who follows v*
+        masses the controllers see (default: the true ones); ``compliant``: who follows ``v*``
         (default: all); ``key``: the coins' vehicle keys (default: ``vid``).
         """
         one_run = np.ndim(valid) == 1

@@ -3,8 +3,10 @@
 The set was stored from the numpy batch engine before its frame was compiled (issue 23): every
 series of a few 200 s runs of every combined (A-F) and access (A-C) scenario, the robust
 options on combined D, every speed actuation on combined B, trajectories of two runs. The
-compiled frame evaluates the same expressions in the same order, so every series must agree
-to 1e-9 relative (integers, strings and booleans exactly).
+compiled frame evaluates the same expressions in the same order (no fastmath, no fused
+multiply-adds), and it reproduces every one of the set's 3017 arrays bit for bit: the test
+asks for exact equality (NaN where NaN). A future change of the order of arithmetic may loosen
+a series in :data:`TOLERANCE`, with the reason.
 """
 
 from __future__ import annotations
@@ -21,8 +23,7 @@ _spec = importlib.util.spec_from_file_location("make_batch_regression",
 make = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(make)
 
-RTOL = 1e-9
-#: series allowed a looser tolerance than RTOL, with the reason (none needed so far)
+#: series name -> (relative tolerance, reason) where exact equality is not asked (none so far)
 TOLERANCE: dict[str, tuple[float, str]] = {}
 
 
@@ -41,9 +42,8 @@ def test_batch_engine_reproduces_the_regression_set(case, stored):
         actual = got[key]
         assert actual.shape == expected.shape, key
         series = key.split("__", 2)[2]
-        if expected.dtype.kind == "f":
-            rtol = TOLERANCE.get(series, (RTOL, ""))[0]
-            np.testing.assert_allclose(actual, expected, rtol=rtol, atol=1e-12,
-                                       equal_nan=True, err_msg=key)
+        if expected.dtype.kind == "f" and series in TOLERANCE:
+            np.testing.assert_allclose(actual, expected, rtol=TOLERANCE[series][0],
+                                       atol=1e-12, equal_nan=True, err_msg=key)
         else:
             np.testing.assert_array_equal(actual, expected, err_msg=key)

@@ -2,7 +2,7 @@
 
 Each vehicle i gets the reference speed
 
-    v_i* = max(v_min_i, min(v_max_i, min_{j in S_i} (v_j + r_ij)))
+    ``v_i*`` = max(v_min_i, min(v_max_i, min_{j in S_i} (v_j + r_ij)))
 
 with r_ij the closing-speed cap of [`momentum_highway.physics.closing_speed_cap`][momentum_highway.physics.closing_speed_cap] and S_i
 the vehicles ahead of i on the same road (any lane), not faster than i, within ``radius``.
@@ -104,7 +104,7 @@ def neutralise_padding(valid, position, speed, mass):
 
 
 class MomentumSpeedController:
-    """Reference speeds v* for arrays of vehicles; engine-agnostic and vectorised.
+    """Reference speeds ``v*`` for arrays of vehicles; engine-agnostic and vectorised.
 
     Parameters are SI: thresholds in m/s, radius in m, period in s (the engines call
     [`reference_speeds`][momentum_highway.controllers.speed.MomentumSpeedController.reference_speeds] once per ``period``).
@@ -180,7 +180,7 @@ class MomentumSpeedController:
         valid: ArrayLike | None = None,
         in_set: np.ndarray | None = None,
     ) -> np.ndarray:
-        """v* for every vehicle (same shape as ``speed``); ``in_set``: the sets S_i if already
+        """``v*`` for every vehicle (same shape as ``speed``); ``in_set``: the sets S_i if already
         formed ([`ahead_set`][momentum_highway.controllers.speed.ahead_set] of the same arrays and ``self.radius``).
 
         Checked as [`reference_speed`][momentum_highway.physics.reference_speed] checks its numbers, with

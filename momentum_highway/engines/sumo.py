@@ -34,10 +34,10 @@ main; ``proc.end_tick``.
 
 **Speed control follows ``speed_actuation``** ([`momentum_highway.actuation`][momentum_highway.actuation], SUMO's side
 in `momentum_highway.engines.sumo_actuation`): ``cap`` sets the vehicle's speed factor so
-that its desired speed, which SUMO also enforces as a bound, is v*; ``hold`` commands v* with
+that its desired speed, which SUMO also enforces as a bound, is ``v*``; ``hold`` commands ``v*`` with
 ``vehicle.setSpeed`` as the paper's authors do; ``target`` is ``cap`` with Krauss and, with the
-IDM, drives a vehicle above its v* by the IDM's free approach (SUMO alone would stop it at
-v*). Vehicles that follow no advice (robustness options) are released.
+IDM, drives a vehicle above its ``v*`` by the IDM's free approach (SUMO alone would stop it at
+``v*``). Vehicles that follow no advice (robustness options) are released.
 
 **State through subscriptions.** Each vehicle is subscribed at insertion to road, lane, lane
 position and speed; once per period one ``vehicle.getAllSubscriptionResults()`` returns all

@@ -7,20 +7,20 @@ then at its ``decel`` of 5 m/s^2 and stops at exactly 20, where highway-env's ID
 from above for seconds). So:
 
 ``cap``
-    ``vehicle.setSpeedFactor(v* / lane limit)``: the desired speed is v*, the bound is v*,
+    ``vehicle.setSpeedFactor(``v*`` / lane limit)``: the desired speed is ``v*``, the bound is ``v*``,
     reached at the model's own braking and at least at ``decel``. (``setMaxSpeed``, which this
     engine used before, is the same bound reached at ``emergencyDecel``: 9 m/s^2 for a
     Krauss passenger car.)
 ``hold``
-    ``vehicle.setSpeed(v*)`` in SUMO's default speed mode: the speed is commanded to v*, within
+    ``vehicle.setSpeed(``v*``)`` in SUMO's default speed mode: the speed is commanded to ``v*``, within
     ``accel``/``decel`` and the safe speed to the leader, as the paper's authors do.
 ``target``
     with Krauss, the same as ``cap``: Krauss's desired speed is its bound (it has no free-road
     term that could approach a speed from above). With the IDM, the bound is SUMO's, not the
-    IDM's: while a vehicle is above its v*, the engine drives it by highway-env's IDM formula
-    with v0 = v* (the batch engine's [`idm_acceleration`][momentum_highway.engines.batch.idm_acceleration],
+    IDM's: while a vehicle is above its ``v*``, the engine drives it by highway-env's IDM formula
+    with v0 = ``v*`` (the batch engine's [`idm_acceleration`][momentum_highway.engines.batch.idm_acceleration],
     with the leader SUMO reports), commanded each SUMO step through ``setSpeed`` within SUMO's
-    safe speed; once at or below v* it is SUMO's IDM again with the desired speed v*.
+    safe speed; once at or below ``v*`` it is SUMO's IDM again with the desired speed ``v*``.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ for the IDM ``target`` drive: the same without the decel bound, so highway-env's
 up to its ACC_MAX as it does in the other engines (SUMO's emergencyDecel, set to it)."""
 SPEED_MODE_NO_DECEL_BOUND = 27
 TARGET_MARGIN = 1e-3
-"""m/s above v* from which the IDM ``target`` drive takes over (below: SUMO's own IDM)."""
+"""m/s above ``v*`` from which the IDM ``target`` drive takes over (below: SUMO's own IDM)."""
 LEADER_RANGE = 300.0
 """m, how far ahead the IDM ``target`` drive looks for a leader (the IDM's term is negligible
 beyond: 1.5 s x 36 m/s and the jam gap give a desired gap of 60 m, (60 / 300)^2 = 0.04)"""
@@ -56,9 +56,9 @@ class _Advice:
 
 
 class SumoActuator:
-    """Applies each vehicle's v* in one SUMO simulation under one speed actuation.
+    """Applies each vehicle's ``v*`` in one SUMO simulation under one speed actuation.
 
-    ``advise`` once per control tick per vehicle on the controlled road (v* NaN: no advice,
+    ``advise`` once per control tick per vehicle on the controlled road (``v*`` NaN: no advice,
     the vehicle is released); ``after_step`` after every SUMO step (only the IDM ``target``
     drive acts there); ``forget`` when a vehicle leaves.
     """
@@ -78,7 +78,7 @@ class SumoActuator:
 
     # --- per control tick ----------------------------------------------------------------
     def advise(self, vid: str, ref: float, limit: float, speed: float) -> None:
-        """v* ``ref`` (m/s, NaN: none) for vehicle ``vid`` on a lane limited to ``limit``,
+        """``v*`` ``ref`` (m/s, NaN: none) for vehicle ``vid`` on a lane limited to ``limit``,
         driving at ``speed`` now."""
         adv = self.advice.get(vid)
         if math.isnan(ref):

@@ -428,7 +428,7 @@ class MomentumEnv(AbstractEnv):
         self._step_risk += sum(self.tick_risk)
 
     def _actuate(self, veh, top: float, ref: float) -> None:
-        """Make a vehicle follow ``ref`` (v*, NaN: none) under ``speed_actuation``; ``top``
+        """Make a vehicle follow ``ref`` (``v*``, NaN: none) under ``speed_actuation``; ``top``
         is its own desired speed (its maximum capped by the lane's limit)."""
         if isinstance(veh, MomentumVehicle) and not (self.config["agent"] and veh is self.vehicle):
             veh.speed_actuation = self.speed_actuation

@@ -118,7 +118,7 @@ def _lateral_extent(vehicle: Vehicle, lane) -> tuple[float, float]:
 class MomentumVehicle(IDMVehicle):
     """An IDM/MOBIL vehicle with a mass (kg), a kind and its own maximum speed (m/s).
 
-    ``target_speed`` is the IDM desired speed; the speed controller writes v* into it once per
+    ``target_speed`` is the IDM desired speed; the speed controller writes ``v*`` into it once per
     control period. The IDM jam distance is measured bumper to bumper, so a 16.5 m HGV keeps
     the same 5 m standstill gap as a car (highway-env's centre-to-centre 10 m would overlap).
     Lane changes are geometry-aware (see the module docstring): a length-dependent heading

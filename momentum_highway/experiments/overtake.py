@@ -76,7 +76,7 @@ def overtake_scenario(leader: str = "hgv", follower: str = "car", speed_control:
 
 
 def expected_reference_speed(leader: str, follower: str, params: Mapping[str, float]) -> float:
-    """v* of the paper's formula for this pair (m/s): the plateau the follower should hold."""
+    """``v*`` of the paper's formula for this pair (m/s): the plateau the follower should hold."""
     lead_kind, lead_speed = OVERTAKE_LEADERS[leader]
     f_kind = OVERTAKE_FOLLOWERS[follower]
     cap = closing_speed_cap(f_kind.mass, lead_kind.mass, params["dv_self_max"],

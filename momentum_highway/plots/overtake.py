@@ -92,7 +92,7 @@ def overtake_figure(trace: Mapping[str, np.ndarray], summary: Mapping):
 
 def plot_overtake(trace: Mapping[str, np.ndarray], summary: Mapping,
                   path: str | os.PathLike) -> Path:
-    """One scene: speed (and v*, dotted), dv_self and dv_other against time, with thresholds
+    """One scene: speed (and ``v*``, dotted), dv_self and dv_other against time, with thresholds
     and, per dv panel, the time over the threshold and at the cap (red only when over)."""
     return save_figure(overtake_figure(trace, summary), path)
 

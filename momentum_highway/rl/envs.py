@@ -45,12 +45,12 @@ class EnvOptions:
     ``env_id``: a registered gymnasium id (highway-env's, or ours). ``config``: the task's
     config overrides (highway-env keys). ``fleet``: a name of [`FLEETS`][momentum_highway.rl.envs.FLEETS]. ``ego_kind``:
     the agent's vehicle kind (``"car"``, ``"hgv"``, ... or ``"fleet"``). ``ego_mode``:
-    ``MomentumSpeedControl``'s ``ego`` (``advice``: v* reported, ``cap``: the ego's speed
-    capped at v*, ``none``). ``compliance`` (in [0, 1]): the share of the other vehicles that
-    follow v*, under ``speed_actuation``. ``gate``: the access gate where the task spawns.
+    ``MomentumSpeedControl``'s ``ego`` (``advice``: ``v*`` reported, ``cap``: the ego's speed
+    capped at ``v*``, ``none``). ``compliance`` (in [0, 1]): the share of the other vehicles that
+    follow ``v*``, under ``speed_actuation``. ``gate``: the access gate where the task spawns.
     ``risk_weight`` (>= 0): the wrappers' reward term, minus W x the ego's risk of the step
     (m/s * s). ``shield``: [`SpeedShield`][momentum_highway.rl.shield.SpeedShield] on the actions
-    (needs ``ego_mode="cap"``); ``shield_tolerance`` its margin above v* (m/s).
+    (needs ``ego_mode="cap"``); ``shield_tolerance`` its margin above ``v*`` (m/s).
     """
 
     env_id: str = "highway-fast-v0"

@@ -18,12 +18,12 @@ Per episode (``runs.csv``), SI units:
   ([`momentum_highway.safety`][momentum_highway.safety]: the time integral of P(MAIS3+), NHTSA frontal curve for
   itself, rear-end curve for the vehicle it would strike), s;
 * ``ego_ttc_conflicts``, ``ego_tet_s``, ``ego_tit_s2``, ``ego_min_ttc_s``: the ego as
-  follower (TTC* = 3 s; min TTC empty if it never closed on a leader);
+  follower (``TTC*`` = 3 s; min TTC empty if it never closed on a leader);
 * ``behind_ttc_conflicts``, ``behind_min_ttc_s``: the vehicles following the ego (conflict
   events with the ego as leader); their min TTC is that of their conflict events, so it is
-  empty when none came under TTC*;
+  empty when none came under ``TTC*``;
 * ``max_speed_above_vstar_mps``: the largest amount by which the ego's speed after a
-  simulation frame exceeded the cap min(v*, v_max) in force during the frame (v* dropping at
+  simulation frame exceeded the cap min(``v*``, v_max) in force during the frame (``v*`` dropping at
   a control tick below the ego's speed counts); ``max_rise_above_vstar_mps``: the same over
   the frames in which the ego sped up, i.e. how far above its cap its own driving took it
   (under ``ego_mode="cap"`` at most 0, up to rounding); ``shield_interventions``.
@@ -81,7 +81,7 @@ BOOTSTRAP_RESAMPLES = 2000
 
 class EpisodeMonitor:
     """Per simulation frame: the ego's distance, crashes of the ego and of the others, and
-    the ego's speed against the cap min(v*, v_max) in force during the frame (the one set
+    the ego's speed against the cap min(``v*``, v_max) in force during the frame (the one set
     before the frame: a control tick at the frame's end only acts on the next)."""
 
     def __init__(self, env) -> None:

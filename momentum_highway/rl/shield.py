@@ -1,27 +1,27 @@
-"""The speed advice as a shield: the ego's own action cannot take it above its v*.
+"""The speed advice as a shield: the ego's own action cannot take it above its ``v*``.
 
 ``MomentumSpeedControl(ego="cap")`` already caps the ego's speed in the vehicle model, at
 every frame: its target speed is lowered to its cap and its acceleration bounded so that no
 action takes it past the cap within a frame (``SpeedPolicy.actuate``). [`SpeedShield`][momentum_highway.rl.shield.SpeedShield]
 adds the cap to the *actions*, so the agent sees which actions were changed
 (``info["shield"]``) and a learner is never credited for an action it could not take. With
-v* the ego's cap, min(its v*, its v_max), and ``tolerance`` (m/s, default 0.5):
+``v*`` the ego's cap, min(its ``v*``, its v_max), and ``tolerance`` (m/s, default 0.5):
 
-* ``DiscreteMetaAction`` (highway-env's default): at or above v* (speed >= v*), FASTER becomes
-  IDLE; above v* + tolerance, every action becomes SLOWER (a lane change is refused while the
-  ego is too fast, it brakes first). Below v* nothing changes.
+* ``DiscreteMetaAction`` (highway-env's default): at or above ``v*`` (speed >= ``v*``), FASTER becomes
+  IDLE; above ``v*`` + tolerance, every action becomes SLOWER (a lane change is refused while the
+  ego is too fast, it brakes first). Below ``v*`` nothing changes.
 * ``ContinuousAction`` with throttle: the acceleration is clipped so that, held for the
-  policy period T = 1 / policy_frequency, it does not take the speed above v*:
-  a <= (v* - v) / T, within the action's acceleration range (above v* this is a brake).
+  policy period T = 1 / policy_frequency, it does not take the speed above ``v*``:
+  a <= (``v*`` - v) / T, within the action's acceleration range (above ``v*`` this is a brake).
   Steering is untouched.
 
 [`shield_meta_action`][momentum_highway.rl.shield.shield_meta_action] and [`shield_acceleration`][momentum_highway.rl.shield.shield_acceleration] are the rules on their own, for
 hand-made states. The guarantee the tests check, frame by frame on random-policy episodes
-whatever IDM constants the process holds: the ego never speeds up past the v* in force
-(after a frame its speed is at most max(v*, its speed before - b dt), b its comfortable
-braking). v* itself may drop at a control tick below the speed the ego has; the ego then
+whatever IDM constants the process holds: the ego never speeds up past the ``v*`` in force
+(after a frame its speed is at most max(``v*``, its speed before - b dt), b its comfortable
+braking). ``v*`` itself may drop at a control tick below the speed the ego has; the ego then
 brakes at least at b, and from the next policy step on the shield turns every action into
-SLOWER while it is more than ``tolerance`` above v*. How far above v* a step can end depends
+SLOWER while it is more than ``tolerance`` above ``v*``. How far above ``v*`` a step can end depends
 on the drop and on b: measured, not guaranteed (docs/guide/learning-agents.md).
 """
 
@@ -57,7 +57,7 @@ def shield_acceleration(acceleration: float, speed: float, v_star: float, period
 
 
 def ego_cap(vehicle) -> float:
-    """The ego's cap (m/s): min(v*, v_max); inf before its first control tick."""
+    """The ego's cap (m/s): min(``v*``, v_max); inf before its first control tick."""
     ref = getattr(vehicle, "reference_speed", None)
     if ref is None or np.isnan(ref):
         return float("inf")

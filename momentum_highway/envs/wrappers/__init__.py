@@ -4,7 +4,7 @@
     env = MomentumSpeedControl(MomentumAccessGate(MassAssignment(env)), compliance=0.8)
 
 * [`MassAssignment`][momentum_highway.envs.wrappers.mass.MassAssignment] gives every vehicle (now and spawned later) a kind from a fleet;
-* [`MomentumSpeedControl`][momentum_highway.envs.wrappers.speed.MomentumSpeedControl] writes v* into the target speeds of compliant vehicles;
+* [`MomentumSpeedControl`][momentum_highway.envs.wrappers.speed.MomentumSpeedControl] writes ``v*`` into the target speeds of compliant vehicles;
 * [`MomentumAccessGate`][momentum_highway.envs.wrappers.access.MomentumAccessGate] admits or refuses vehicles where the task creates them.
 
 They share one layer per env (``layer.py``), so they compose in any order; each adds

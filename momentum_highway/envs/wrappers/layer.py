@@ -17,8 +17,8 @@ in one fixed order, whatever the order the wrappers were stacked in:
 A speed tick runs the same Level 2 as every engine
 ([`SpeedProcess`][momentum_highway.speed_process.SpeedProcess]) on ``vehicle_arrays`` of the road's vehicles (S_i is formed per highway-env edge,
 any lane, as in the paper's SUMO code): the reports and their loss, the advice delay, the
-compliance and seen-mass draws per vehicle, v*, ``metrics.exposure`` for dv_self / dv_other;
-the speed policy (if any) writes v* into target speeds (``target``, ``cap``), and
+compliance and seen-mass draws per vehicle, ``v*``, ``metrics.exposure`` for dv_self / dv_other;
+the speed policy (if any) writes ``v*`` into target speeds (``target``, ``cap``), and
 ``ExposureTracker`` keeps the running risks (time integral of max(0, dv - threshold), sampled
 once per period).
 
@@ -30,18 +30,18 @@ once per period).
   controller output the next decision uses);
 * ``vehicles``: a [`VehicleTable`][momentum_highway.envs.wrappers.table.VehicleTable], one row per
   vehicle on the road in road order, columns ``id`` (int, unique within the episode), ``kind``
-  (str), ``mass`` (kg), ``speed`` (m/s), ``reference_speed`` (v* of the last control tick, m/s;
+  (str), ``mass`` (kg), ``speed`` (m/s), ``reference_speed`` (``v*`` of the last control tick, m/s;
   NaN before the vehicle's first tick and for an agent under ``ego="none"``), ``target_speed``
   (the IDM/agent target, m/s; NaN without one), ``dv_self``, ``dv_other`` (m/s, now),
   ``risk_self``, ``risk_other`` (m/s * s, since the vehicle appeared), ``ego`` (bool: a
-  controlled vehicle), ``compliant`` (bool: it follows v*), ``road`` (int code of its
+  controlled vehicle), ``compliant`` (bool: it follows ``v*``), ``road`` (int code of its
   highway-env edge; S_i never spans two codes), ``position`` (m along its lane), ``ttc`` (s,
   now, to the vehicle ahead on its lane or target lane; inf: not closing or none ahead, NaN:
   overlapping it alongside, or before the first frame; ``momentum_highway.safety``);
 * ``agents``: a ``VehicleTable`` with one row per controlled vehicle, in highway-env's order
   (``env.controlled_vehicles``; one row for a single-agent task): ``row`` (its row in
   ``vehicles``, -1 if it is not on the road), ``id``, ``kind``, ``mass``, ``speed``,
-  ``reference_speed`` (its v*: advice, or its cap under ``ego="cap"``), ``ttc``,
+  ``reference_speed`` (its ``v*``: advice, or its cap under ``ego="cap"``), ``ttc``,
   ``injury_self`` and ``injury_other`` (s: time integral since reset, sampled every simulation
   frame, of P(MAIS3+) of the NHTSA frontal curve at the speed change it would suffer striking
   the vehicle ahead, and of the rear-end curve at the one it would inflict), ``risk_self``,
@@ -77,7 +77,7 @@ __all__ = ["ControlClock", "LayerPart", "MomentumLayer", "check_seed", "momentum
            "part_rng", "task_name"]
 
 SPEED_DEFAULTS = SpeedControlConfig()
-"""Thresholds, radius and period of v* and of the exposure when no speed control is set."""
+"""Thresholds, radius and period of ``v*`` and of the exposure when no speed control is set."""
 
 _ATTRIBUTE = "momentum_layer"
 
@@ -251,7 +251,7 @@ class MomentumLayer:
 
     def new_speed_process(self) -> SpeedProcess:
         """This episode's Level 2: the speed policy's robustness options and stream, or the
-        ideal process (v* as advice) without one."""
+        ideal process (``v*`` as advice) without one."""
         if self.speed is None:
             return SpeedProcess(self.controller, v_min=self.v_min)
         return SpeedProcess(self.controller, robustness=self.speed.robustness, v_min=self.v_min,
@@ -265,7 +265,7 @@ class MomentumLayer:
         return mass >= top
 
     def speed_tick(self) -> None:
-        """The speed process's tick (v*, the speed policy, dv exposure, one period of risk) on
+        """The speed process's tick (``v*``, the speed policy, dv exposure, one period of risk) on
         every vehicle; every period, with or without vehicles (advice in transit ages)."""
         vehicles, x, road, v, m, vmax = self.arrays()
         ids = np.array([self._id(veh) for veh in vehicles], dtype=np.int64)

@@ -131,7 +131,7 @@ class MassAssignment(MomentumWrapper):
     kind, name or ``"fleet"`` per controlled vehicle, in highway-env's order.
 
     Adds ``info["momentum"]`` (see ``momentum_highway.envs.wrappers.layer``) at reset and at
-    every step: masses, kinds, speeds, v* as advice, dv exposure and running risks.
+    every step: masses, kinds, speeds, ``v*`` as advice, dv exposure and running risks.
     """
 
     def __init__(self, env: gym.Env, fleet: Fleet = COMBINED_FLEET, seed: int | None = None,

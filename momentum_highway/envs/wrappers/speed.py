@@ -28,7 +28,7 @@ seen masses (see ``layer.part_rng``)."""
 
 EGO_MODES = ("advice", "cap", "none")
 """What the speed control does to the ego vehicle: ``advice`` (reported only), ``cap`` (its speed
-is capped at v*) or ``none``.
+is capped at ``v*``) or ``none``.
 """
 
 
@@ -43,12 +43,12 @@ def comfort_limits(vehicle) -> tuple[float, float]:
 
 
 class SpeedPolicy:
-    """Who follows v*, and how: the vehicles the speed process finds compliant (a
+    """Who follows ``v*``, and how: the vehicles the speed process finds compliant (a
     ``robustness.compliance`` share of the other vehicles, drawn per vehicle), the agent per
     ``ego``, each compliant vehicle under ``speed_actuation`` (``momentum_highway.actuation``).
 
-    Under ``target`` and ``cap`` a compliant vehicle's target speed is min(its own target, v*)
-    at every frame, with v* of the last control tick. Its own target is what the env (or its
+    Under ``target`` and ``cap`` a compliant vehicle's target speed is min(its own target, ``v*``)
+    at every frame, with ``v*`` of the last control tick. Its own target is what the env (or its
     behaviour model) last set: a change the wrapper did not write (``intersection-v0`` sets 0
     for a vehicle that must yield, and the lane's limit once it may go) becomes the vehicle's
     own target, so the momentum cap only ever lowers what the task asks for. Under ``hold``
@@ -65,7 +65,7 @@ class SpeedPolicy:
 
     @property
     def compliance(self) -> float:
-        """The share of the other vehicles that follow v*."""
+        """The share of the other vehicles that follow ``v*``."""
         return self.robustness.compliance
 
     def reseed(self, seed: int | None) -> None:
@@ -80,7 +80,7 @@ class SpeedPolicy:
         self._episodes += 1
 
     def apply(self, vehicles: list, is_ego: list[bool], compliant: np.ndarray) -> None:
-        """At a control tick, after ``reference_speed`` (v*) was written on every vehicle;
+        """At a control tick, after ``reference_speed`` (``v*``) was written on every vehicle;
         ``compliant``: the speed process's draw per vehicle."""
         for veh, ego, draw in zip(vehicles, is_ego, compliant.tolist(), strict=True):
             if ego:
@@ -118,8 +118,8 @@ class SpeedPolicy:
 
     def actuate(self, vehicles: list, is_ego: list[bool], dt: float) -> None:
         """Before every frame, once the vehicles have chosen their actions: under ``cap`` and
-        ``hold``, bound each compliant vehicle's acceleration for the frame by v*; under
-        ``ego="cap"``, bound the agents' by ``cap`` (their cap min(v*, v_max)), so no action
+        ``hold``, bound each compliant vehicle's acceleration for the frame by ``v*``; under
+        ``ego="cap"``, bound the agents' by ``cap`` (their cap min(``v*``, v_max)), so no action
         of theirs, discrete or continuous, takes them above it within a frame.
 
         Works on any highway-env vehicle class, since every one stores what it will apply in
@@ -179,13 +179,13 @@ class MomentumSpeedControl(MomentumWrapper):
     """Momentum-based speed control (paper Sec. III) on any highway-env task.
 
     Once per ``period`` s (> 0) of simulated time (checked after every simulation frame,
-    whatever the policy frequency) every vehicle gets v* = max(v_min, min(v_max, min_j (v_j +
+    whatever the policy frequency) every vehicle gets ``v*`` = max(v_min, min(v_max, min_j (v_j +
     r_ij))) over the vehicles ahead of it on the same highway-env edge (any lane), not faster,
     within ``radius`` m (> 0), with the closing-speed caps r_ij from ``dv_self_max`` /
     ``dv_other_max`` (m/s, > 0): the same ``MomentumSpeedController`` and ``vehicle_arrays``
     as our envs. ``v_min`` (m/s, >= 0) is the road minimum.
 
-    ``compliance`` (in [0, 1]): the share of the other vehicles that follow v*; the others keep
+    ``compliance`` (in [0, 1]): the share of the other vehicles that follow ``v*``; the others keep
     their own behaviour. The robustness options of the studies act as in every engine (the
     speed process, [`momentum_highway.speed_process`][momentum_highway.speed_process]): ``advice_delay_s`` (s, >= 0, a
     multiple of ``period``: the advice delivered now was computed that long ago),
@@ -198,20 +198,20 @@ class MomentumSpeedControl(MomentumWrapper):
     vehicle follows it (``momentum_highway.actuation``; dt = 1 / simulation_frequency, b and
     a_max its behaviour class's comfortable limits, 5 and 3 m/s^2 for highway-env's IDM):
 
-    * ``"target"`` (default): v* is the desired speed of its car-following model, target
-      speed = min(own target, v*);
-    * ``"cap"``: as ``"target"``, and v* also bounds its speed: after its behaviour model has
-      chosen the frame's acceleration a, a = min(a, max((v* - v) / dt, -b)); above v* it
-      brakes to v* at least at b and never drives above it;
-    * ``"hold"``: its speed is commanded to v*, up or down, within its limits and the safe
-      speed to its leader: its target stays its own and a = min(a, clip((v* - v) / dt, -b,
+    * ``"target"`` (default): ``v*`` is the desired speed of its car-following model, target
+      speed = min(own target, ``v*``);
+    * ``"cap"``: as ``"target"``, and ``v*`` also bounds its speed: after its behaviour model has
+      chosen the frame's acceleration a, a = min(a, max((``v*`` - v) / dt, -b)); above ``v*`` it
+      brakes to ``v*`` at least at b and never drives above it;
+    * ``"hold"``: its speed is commanded to ``v*``, up or down, within its limits and the safe
+      speed to its leader: its target stays its own and a = min(a, clip((``v*`` - v) / dt, -b,
       a_max)), a carrying the model's leader term.
 
-    ``ego``: ``"advice"`` (default) reports the agents' v* in ``info["momentum"]`` only;
-    ``"cap"`` also caps each agent's speed at its cap min(v*, v_max), at every frame and
+    ``ego``: ``"advice"`` (default) reports the agents' ``v*`` in ``info["momentum"]`` only;
+    ``"cap"`` also caps each agent's speed at its cap min(``v*``, v_max), at every frame and
     for any action: its target speed is lowered to the cap and its acceleration bounded as
     under ``speed_actuation="cap"`` (it never accelerates past the cap within a frame; above
-    it, after v* dropped at a tick, it brakes at least at b); ``"none"`` leaves the agents
+    it, after ``v*`` dropped at a tick, it brakes at least at b); ``"none"`` leaves the agents
     out.
 
     Masses come from [`MassAssignment`][momentum_highway.envs.wrappers.mass.MassAssignment], which must wrap the same env (inside or outside

@@ -8,7 +8,7 @@ table per sub-env, ``info["momentum"]["vehicles"][k]["mass"]``, whatever their v
 
 gymnasium's ``check_env`` compares infos with ``data_equivalence``, which compares ndarrays
 with ``np.allclose`` (NaN != NaN) and other objects with ``==``; a table's ``==`` counts NaN
-equal to NaN (no v* yet, no TTC yet), so the same seed and actions give equal tables.
+equal to NaN (no ``v*`` yet, no TTC yet), so the same seed and actions give equal tables.
 """
 
 from __future__ import annotations
