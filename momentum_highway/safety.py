@@ -1,7 +1,7 @@
 """Surrogate safety measures (SSMs) and injury-weighted exposure, from arrays of any engine.
 
 The paper judges safety by one new metric (the time integral of dv above a threshold,
-:mod:`momentum_highway.metrics`). Traffic-safety research judges a controller with the field's
+``momentum_highway.metrics``). Traffic-safety research judges a controller with the field's
 surrogate safety measures; this module computes them from per-step arrays that every engine
 can produce (highway-env, the batched numpy engine, SUMO, or a recorded trajectory table), so
 one code path serves them all.
@@ -29,24 +29,24 @@ positions x along the lane, lengths L).
   g <= 0. SUMO's default conflict threshold is 3 m/s^2.
 * **Time exposed TTC (TET) and time integrated TTC (TIT)** (Minderhoud & Bovy 2001, "Extended
   time-to-collision measures for road traffic safety assessment", Accident Analysis and
-  Prevention 33): for vehicle i with TTC_i(t) at steps of length dt and threshold TTC*,
-  TET_i = sum_t dt [0 < TTC_i(t) < TTC*] (s) and TIT_i = sum_t dt (TTC* - TTC_i(t))
-  [0 < TTC_i(t) < TTC*] (s^2). With two leaders (a lane change) TTC_i(t) is the smaller.
-  Default TTC* = 3 s, SUMO's default. (Minderhoud & Bovy write <= TTC*; the two differ only
+  Prevention 33): for vehicle i with TTC_i(t) at steps of length dt and threshold ``TTC*``,
+  TET_i = sum_t dt [0 < TTC_i(t) < ``TTC*``] (s) and TIT_i = sum_t dt (``TTC*`` - TTC_i(t))
+  [0 < TTC_i(t) < ``TTC*``] (s^2). With two leaders (a lane change) TTC_i(t) is the smaller.
+  Default ``TTC*`` = 3 s, SUMO's default. (Minderhoud & Bovy write <= ``TTC*``; the two differ only
   at equality.)
 * **Conflict events** (SSAM; SUMO's SSM device): an *encounter* is a follower/leader pair; it
-  is a conflict while TTC < TTC* or DRAC > DRAC* (SUMO's rule: any measure past its
+  is a conflict while TTC < ``TTC*`` or DRAC > DRAC* (SUMO's rule: any measure past its
   threshold). An event is a maximal run of consecutive steps in which the same pair is in
   conflict; a step without it ends the event. Per event: the minimum TTC and its time, the
   maximum DRAC, the closing speed at the minimum TTC (SSAM's DeltaS), and **MaxDeltaV**
   (SSAM): the speed change each vehicle would undergo in a perfectly inelastic collision at
   that closing speed, dv_f = m_l / (m_f + m_l) (v_f - v_l) and dv_l = m_f / (m_f + m_l)
-  (v_f - v_l) (:func:`momentum_highway.physics.delta_v`), with the vehicles' real masses
+  (v_f - v_l) (``momentum_highway.physics.delta_v``), with the vehicles' real masses
   (SSAM, lacking masses, estimates them), and MaxDeltaV = max(dv_f, dv_l). ``ttc_conflict``
   and ``drac_conflict`` flag which threshold the event crossed; "conflicts" in the studies
   count TTC conflicts (the issue's definition), DRAC conflicts are counted apart.
 * **Injury-weighted exposure** (this package; NHTSA MAIS(05/08) curves of Wang 2022,
-  :mod:`momentum_highway.injury`). At each step a closing pair has the collision speed
+  ``momentum_highway.injury``). At each step a closing pair has the collision speed
   changes dv_f, dv_l above. Following the paper's pairing (Sec. III-A, ``injury.py``: the
   frontal curve for the striking vehicle, the rear-end curve for the struck one):
 
@@ -74,10 +74,10 @@ lane too (exact for the straight parallel lanes of every road but alt's short be
 
 One code path, streaming
 ------------------------
-:class:`SafetyAccumulator` is fed once per simulation step and never stores a trajectory:
+``SafetyAccumulator`` is fed once per simulation step and never stores a trajectory:
 
 * ``update_vehicles(t, dt, ids, road, lane, x, v, mass, length, target_lane=, zone=, run=)``
-  takes one row per vehicle, finds the following pairs (:func:`following_pairs`) and calls
+  takes one row per vehicle, finds the following pairs (``following_pairs``) and calls
 * ``update_pairs(t, dt, follower, leader, gap, v_follower, v_leader, m_follower, m_leader,
   zone=, run=)``, one row per pair (``leader = -1``: no leader; the row still counts the
   follower's time on the road), if an engine knows its leaders itself (SUMO's ``getLeader``).
@@ -89,8 +89,8 @@ unique within a run. The results are then split with ``vehicle_table(run=r)`` an
 ``events(run=r)``. ``zone`` (an index into ``zones``) says where the follower is (e.g. the
 protected road or elsewhere); every per-vehicle total is kept per zone.
 
-:func:`measures_from_trajectories` builds the same per-step arrays from a trajectory table
-(:mod:`momentum_highway.trajectories`) and runs the same accumulator, so a recorded run and
+``measures_from_trajectories`` builds the same per-step arrays from a trajectory table
+(``momentum_highway.trajectories``) and runs the same accumulator, so a recorded run and
 the streaming measures of that run agree by construction.
 """
 
@@ -135,14 +135,14 @@ TTC_THRESHOLD = 3.0
 DRAC_THRESHOLD = 3.0
 """m/s^2; SUMO's SSM device default DRAC conflict threshold."""
 
-#: Columns of :meth:`SafetyAccumulator.events`, one row per conflict event.
 EVENT_KEYS: tuple[str, ...] = (
     "run", "follower", "leader", "zone", "t_start", "t_end", "duration_s", "min_ttc_s",
     "t_min_ttc", "max_drac", "closing_speed", "mass_follower", "mass_leader", "dv_follower",
     "dv_leader", "max_delta_v", "ttc_conflict", "drac_conflict", "open_at_end",
 )
+"""Columns of the conflict events (``SafetyAccumulator.events``), one row per conflict."""
 
-#: Per-zone statistics of :meth:`SafetyAccumulator.vehicle_table` (column ``<stat>_<zone>``).
+#: Per-zone statistics of ``SafetyAccumulator.vehicle_table`` (column ``<stat>_<zone>``).
 _VEHICLE_STATS: tuple[str, ...] = (
     "time_s", "tet_s", "tit_s2", "min_ttc_s", "max_drac", "inj_self_s", "inj_other_s",
     "inj_received_s", "conflicts", "drac_conflicts", "conflicts_as_leader",
@@ -150,7 +150,7 @@ _VEHICLE_STATS: tuple[str, ...] = (
 
 
 def vehicle_keys(zones: Sequence[str]) -> tuple[str, ...]:
-    """Columns of :meth:`SafetyAccumulator.vehicle_table` for these zones."""
+    """Columns of ``SafetyAccumulator.vehicle_table`` for these zones."""
     return ("run", "id", *(f"{s}_{z}" for z in zones for s in _VEHICLE_STATS))
 
 
@@ -196,7 +196,7 @@ def closing_delta_v(m_follower: ArrayLike, m_leader: ArrayLike, v_follower: Arra
                     v_leader: ArrayLike):
     """(dv_f, dv_l) m/s of a perfectly inelastic collision at the closing speed, 0 if opening.
 
-    :func:`momentum_highway.physics.delta_v` of max(0, v_f - v_l): SSAM's MaxDeltaV with masses.
+    ``momentum_highway.physics.delta_v`` of max(0, v_f - v_l): SSAM's MaxDeltaV with masses.
     """
     from momentum_highway.physics import delta_v
 
@@ -294,7 +294,7 @@ def following_pairs(road: ArrayLike, lane: ArrayLike, x: ArrayLike, length: Arra
 def _pairs(road: np.ndarray, lane: np.ndarray, x: np.ndarray, length: np.ndarray,
            target_lane: ArrayLike | None, run: ArrayLike | None, ids: ArrayLike | None
            ) -> dict[str, np.ndarray]:
-    """:func:`following_pairs` of checked 1-D inputs (``lane`` int64)."""
+    """``following_pairs`` of checked 1-D inputs (``lane`` int64)."""
     n = x.size
     run_a = np.zeros(n, np.int64) if run is None else np.asarray(run).ravel().astype(np.int64)
     ids_a = np.arange(n) if ids is None else np.asarray(ids).ravel()
@@ -357,7 +357,7 @@ class SafetyAccumulator:
         self._n = 0
         self._sorted_keys = np.zeros(0, np.int64)
         self._sorted_slots = np.zeros(0, np.int64)
-        #: (keys, slots) registered but not yet merged into the sorted index (:meth:`register`)
+        #: (keys, slots) registered but not yet merged into the sorted index (``register``)
         self._pending: list[tuple[np.ndarray, np.ndarray]] = []
         self._run = np.zeros(0, np.int64)
         self._id = np.zeros(0, np.int64)
@@ -401,7 +401,7 @@ class SafetyAccumulator:
         return slots
 
     def _merge_pending(self) -> None:
-        """Merge the vehicles :meth:`register` appended into the sorted index (one sort)."""
+        """Merge the vehicles ``register`` appended into the sorted index (one sort)."""
         if not self._pending:
             return
         all_keys = np.concatenate([self._sorted_keys, *(k for k, _ in self._pending)])
@@ -561,8 +561,8 @@ class SafetyAccumulator:
     # --- for engines that evaluate the step in their own compiled code ------------------------
     def register(self, run: ArrayLike, ids: ArrayLike) -> np.ndarray:
         """New rows (slots) for vehicles not seen yet, distinct (run, id) pairs; for an engine
-        that evaluates :func:`~momentum_highway.ssm_kernel.step_rows` itself on
-        :meth:`kernel_arrays` and then reports the step's conflicts (:meth:`conflict_step`).
+        that evaluates ``step_rows`` itself on
+        ``kernel_arrays`` and then reports the step's conflicts (``conflict_step``).
         Appended in O(new): the sorted index is merged at the next lookup."""
         run_a = np.asarray(run, np.int64).ravel()
         ids_a = np.asarray(ids, np.int64).ravel()
@@ -577,9 +577,9 @@ class SafetyAccumulator:
         return slots
 
     def kernel_arrays(self) -> tuple[np.ndarray, ...]:
-        """The totals :func:`~momentum_highway.ssm_kernel.step_rows` adds to, in its argument
+        """The totals ``step_rows`` adds to, in its argument
         order (``time_s ... inj_received_s, min_ttc, max_drac, last_ttc``; rows: slots), then
-        the frontal and rear curve coefficients. Valid until the next :meth:`register`."""
+        the frontal and rear curve coefficients. Valid until the next ``register``."""
         s = self._stats
         return (s["time_s"], s["tet_s"], s["tit_s2"], s["inj_self_s"], s["inj_other_s"],
                 s["inj_received_s"], self._min_ttc, self._max_drac, self._last_ttc,
@@ -658,7 +658,7 @@ class SafetyAccumulator:
 
     def events(self, run: int | None = None, *, include_open: bool = True
                ) -> dict[str, np.ndarray]:
-        """Conflict events (:data:`EVENT_KEYS` columns); events still open are closed as
+        """Conflict events (``EVENT_KEYS`` columns); events still open are closed as
         ``open_at_end`` (their duration is censored) unless ``include_open`` is False."""
         rows = list(self._closed)
         if include_open:
@@ -675,7 +675,7 @@ class SafetyAccumulator:
         return out
 
     def vehicle_table(self, run: int | None = None) -> dict[str, np.ndarray]:
-        """Per-vehicle totals (:func:`vehicle_keys` columns), one row per vehicle seen.
+        """Per-vehicle totals (``vehicle_keys`` columns), one row per vehicle seen.
 
         ``min_ttc_s_<zone>`` is inf if the vehicle never closed on a leader there and NaN if
         it was never there; ``max_drac_<zone>`` is NaN without any leader there.
@@ -717,10 +717,10 @@ class SafetyAccumulator:
 def measures_from_trajectories(table: Any, zone_of_road: Mapping[str, str] | None = None,
                                zones: Sequence[str] | None = None, dt: float | None = None,
                                **thresholds: Any) -> SafetyAccumulator:
-    """Run the :class:`SafetyAccumulator` over a trajectory table, step by step.
+    """Run the ``SafetyAccumulator`` over a trajectory table, step by step.
 
     ``table``: a mapping of columns or a pandas DataFrame with the columns of
-    :data:`momentum_highway.trajectories.TRAJECTORY_KEYS` (``run`` optional). Rows of one
+    ``momentum_highway.trajectories.TRAJECTORY_KEYS`` (``run`` optional). Rows of one
     time step are one update. ``zone_of_road`` maps a road name to a zone name (roads not in
     it go to the zone ``"other"``); without it every row is in the single zone ``"all"``.
     ``dt``: the step (s); None infers it from the spacing of the recorded times.

@@ -1,11 +1,11 @@
-"""The arithmetic of one step of :class:`momentum_highway.safety.SafetyAccumulator`, compiled.
+"""The arithmetic of one step of ``momentum_highway.safety.SafetyAccumulator``, compiled.
 
 Why compiled: the accumulator runs after every simulation step of every engine, on arrays of
 a few dozen to a few thousand rows. In numpy its sixty-odd array operations per step cost
 their call overhead, not their arithmetic: about half of a SUMO run's wall time and a third
 of a batch-engine run's went there. One pass in a numba loop does the same sums in
 microseconds. The definitions (TTC, DRAC, dv, TET, TIT, injury-weighted exposure) are the
-module docstring of :mod:`momentum_highway.safety`; this module only evaluates them, and is
+module docstring of ``momentum_highway.safety``; this module only evaluates them, and is
 the only place they are evaluated per step.
 
 Floating-point operations follow the numpy formulation they replace term by term (the same
@@ -167,7 +167,7 @@ def accumulate_step(n: int, follower: np.ndarray, leader: np.ndarray, gap: np.nd
     Pair rows: ``follower``/``leader`` are vehicle indices in ``[0, n)`` (``leader = -1``:
     none), with the row's ``gap`` (m), speeds, masses and zone (the follower's). Vehicles:
     ``counts_time`` (bool) marks those whose time on the road counts this step, ``slot`` their
-    row in the totals, ``zone`` their zone. ``frontal``/``rear``: :func:`curve_coefficients`.
+    row in the totals, ``zone`` their zone. ``frontal``/``rear``: ``curve_coefficients``.
     ``stats``: the accumulator's ``time_s, tet_s, tit_s2, inj_self_s, inj_other_s,
     inj_received_s`` arrays of shape (slots, zones).
     """
@@ -295,7 +295,7 @@ def _first_bad(x, v, mass, length):  # pragma: no cover - compiled
     return 0
 
 
-#: What :func:`check_vehicle_rows` reports, by the code of :func:`_first_bad`.
+#: What ``check_vehicle_rows`` reports, by the code of ``_first_bad``.
 _BAD_ROWS = {1: "x must be finite", 2: "v must be finite", 3: "mass must be > 0",
              4: "length must be finite and > 0"}
 

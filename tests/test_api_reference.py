@@ -32,9 +32,8 @@ import gen_api_reference as gen  # noqa: E402
 ROLE = re.compile(r":(?:class|func|meth|data|mod|attr|exc|obj):`")
 # Modules being rewritten in parallel (issue 24): their Sphinx roles and missing docstrings are
 # allowed here until then; each entry must still need its allowance, so the list only shrinks.
-PENDING_ROLES = {"momentum_highway.safety", "momentum_highway.engines.batch"}
-PENDING_DOCSTRINGS = {"momentum_highway.safety.EVENT_KEYS",
-                      "momentum_highway.engines.batch.IDM_PARAMS"}
+PENDING_ROLES: set[str] = set()
+PENDING_DOCSTRINGS: set[str] = set()
 # The main entry points: their docstrings carry Examples, run here.
 DOCTEST_MODULES = ["momentum_highway.physics", "momentum_highway.controllers.speed",
                    "momentum_highway.controllers.access", "momentum_highway.injury",

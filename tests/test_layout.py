@@ -67,11 +67,13 @@ def test_one_class_names_function():
 
 
 def test_public_reexports():
-    from momentum_highway import plots, report
-    from momentum_highway.plots import figure, injury, overtake, robustness, studies
-    from momentum_highway.report import claims, render
+    import importlib
+    import pkgutil
 
-    for pkg, modules in ((plots, (figure, injury, overtake, robustness, studies)),
-                         (report, (claims, render))):
+    from momentum_highway import plots, report
+
+    for pkg in (plots, report):
+        modules = [importlib.import_module(f"{pkg.__name__}.{m.name}")
+                   for m in pkgutil.iter_modules(pkg.__path__)]
         for name in pkg.__all__:
             assert any(getattr(m, name, None) is getattr(pkg, name) for m in modules), name

@@ -51,7 +51,8 @@ def test_bad_options_name_the_parameter(tmp_path, capsys):
                        (["--fleet", "big"], "--fleet"),
                        (["--config", "{bad"], "--config"),
                        (["--ego-kind", "tank"], "--ego-kind")):
-        with pytest.raises(SystemExit) if flag == "--fleet" else _no_raise():
+        # argparse refuses --fleet and --compliance itself (exit 2 through SystemExit)
+        with pytest.raises(SystemExit) if flag in ("--fleet", "--compliance") else _no_raise():
             code = main(["evaluate", "--policy", "idm", *argv, "--out", str(tmp_path / "o")])
             assert code == 2
         assert flag in capsys.readouterr().err

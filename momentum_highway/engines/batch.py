@@ -1,20 +1,20 @@
 """``--engine batch``: the highway engine's traffic model, many runs stepped together, compiled.
 
 The gate network and its traffic are those of ``momentum-access-v0`` / ``momentum-combined-v0``
-(:mod:`momentum_highway.envs.gate`), written as a structure of arrays over runs x vehicle
+(``momentum_highway.envs.gate``), written as a structure of arrays over runs x vehicle
 slots. The frames of a control period (IDM, MOBIL, lateral motion, lanes, collisions and the
 surrogate safety measures) are one call of a compiled kernel
-(:mod:`momentum_highway.engines.batch_kernel`, numba, threads over runs); the control tick
+(``momentum_highway.engines.batch_kernel``, numba, threads over runs); the control tick
 (entries, the gate, the speed process, exits) works on whole batches of arrays in numpy, with
 no Python loop over vehicles. What is the same, number for number:
 
-* **Level 1**: the same :class:`~momentum_highway.gate_process.GateProcess` (demand, FIFO
+* **Level 1**: the same ``GateProcess`` (demand, FIFO
   entry queue, classes, the gate's coins), so a run has the same arrivals as in every other
   engine given its seed. Entry as in the env: at each control tick the queue's head enters the
   approach lane with the most clearance if that is at least its length + the jam distance +
   1 s at the entry speed, one vehicle per lane and tick; the gate decides at the first tick at
   which a vehicle's centre is past it (or at spawn); a refused vehicle drives on alt.
-* **IDM** (highway-env 1.12 ``IDMVehicle.acceleration``, with :class:`MomentumVehicle`'s
+* **IDM** (highway-env 1.12 ``IDMVehicle.acceleration``, with ``MomentumVehicle``'s
   bumper-to-bumper jam distance): the same parameters, read from highway-env's classes, the
   desired speed clipped by the lane's limit, the acceleration clipped at +-``ACC_MAX``, no
   reversing, the vehicle's maximum speed, explicit Euler at 5 Hz with the position advanced
@@ -29,7 +29,7 @@ no Python loop over vehicles. What is the same, number for number:
   vehicles. A lane change is aborted, as in highway-env, when a vehicle ahead changes into the
   same lane within the desired gap.
 * **Speed control and exposure**: the same
-  :class:`~momentum_highway.speed_process.SpeedProcess` as every engine, once per control
+  ``SpeedProcess`` as every engine, once per control
   period on the runs x vehicles arrays of main (its batch axis); it gives the IDM desired
   speed of each vehicle and the risks.
 * **Leaving**: at each control tick, a vehicle within 1 m of the end of main or alt leaves;
@@ -39,7 +39,7 @@ What is simpler (and why the numbers can differ a little; ``validate-engines`` m
 
 * **Lateral motion** is first order: the lateral speed is the env's lateral command,
   -min(KP_LATERAL, speed / length) x offset, limited to speed x sin(heading cap)
-  (:func:`~momentum_highway.envs.vehicle.max_lane_change_heading`), without highway-env's
+  (``max_lane_change_heading``), without highway-env's
   0.2 s heading lag and its bicycle slip. The vehicle's lane is the one its centre is on.
 * **Geometry** is one-dimensional per lane: approach lane k continues into main lane k and
   alt lane k (as in the env, where an approach vehicle sees the nearest vehicle on either);
@@ -55,7 +55,7 @@ reports of the same vehicles here and in the highway engine.
 
 Cost: Python is entered once per control period, for the tick; the kernel advances every
 vehicle of every run through the period's frames and streams the safety measures into the
-run's :class:`~momentum_highway.safety.SafetyAccumulator` (its totals in compiled code,
+run's ``SafetyAccumulator`` (its totals in compiled code,
 ``ssm_kernel.step_rows``; the rare conflict events in Python). Arrays are as wide as the
 largest number of vehicles any run of the batch has at once. Each run's numbers depend only on
 its own slots (a run's vehicles are sorted by (s, slot), reductions are sequential), so a run
@@ -128,8 +128,9 @@ class IDMParams:
 
 
 IDM_PARAMS = IDMParams()
+"""highway-env's IDM/MOBIL constants as the batch engine uses them (no lane-change overrides)."""
 
-#: highway-env's MOBIL attribute -> the :class:`IDMParams` field it sets (lane-change overrides).
+#: highway-env's MOBIL attribute -> the ``IDMParams`` field it sets (lane-change overrides).
 _MOBIL_FIELDS = {"POLITENESS": "politeness", "LANE_CHANGE_MIN_ACC_GAIN": "min_acc_gain",
                  "LANE_CHANGE_MAX_BRAKING_IMPOSED": "max_braking_imposed",
                  "LANE_CHANGE_DELAY": "lane_change_delay"}
@@ -281,7 +282,7 @@ class _BatchRun:
     def _frames(self, n_frames: int) -> None:
         """``n_frames`` frames of every vehicle of every run, with the safety measures of each
         frame: one call of the compiled kernel
-        (:func:`~momentum_highway.engines.batch_kernel.advance`); then the frames' conflict
+        (``advance``); then the frames' conflict
         events and, for the runs that record them, the trajectories."""
         times = np.empty(n_frames)
         t = self.time

@@ -1,7 +1,7 @@
 """The batch engine's frame, compiled: every vehicle of every run, ``n_frames`` frames per call.
 
-:class:`momentum_highway.engines.batch._BatchRun` holds the state of its runs as runs x slots
-arrays; :func:`advance` moves them through the frames of one control period (entries, exits,
+``momentum_highway.engines.batch._BatchRun`` holds the state of its runs as runs x slots
+arrays; ``advance`` moves them through the frames of one control period (entries, exits,
 the gate and the speed process happen between calls, once per period, in Python). The model is
 the batch engine's (its module docstring): IDM with the jam distance bumper to bumper, MOBIL
 with its safety and gain checks and the politeness term, the abort of a lane change, the
@@ -14,11 +14,11 @@ from the previous frame's order (nearly sorted: linear), then dealt into lane gr
 approach lane k + main lane k; group n_lanes + k: approach lane k + alt lane k; an approach
 vehicle is in both, a vehicle changing lanes, or whose body still reaches into the next lane,
 also in that lane's group). A run reads and writes only its own slots, so its result does not
-depend on the batch it is in nor on the number of threads: :func:`advance` runs without the
+depend on the batch it is in nor on the number of threads: ``advance`` runs without the
 GIL on a range of runs, and the engine gives disjoint ranges to its threads (plain Python
 threads: no numba threading layer, fork-safe, one compiled kernel for any batch).
 
-After each frame, the run's surrogate safety measures (:func:`_safety_frame`): the rows of
+After each frame, the run's surrogate safety measures (``_safety_frame``): the rows of
 ``SafetyAccumulator.update_vehicles`` (each vehicle on its lane, a vehicle changing lanes also
 on its target lane, leaders by x on each road and lane), then ``ssm_kernel.step_rows`` into
 the accumulator's totals; the step's conflict rows go back to Python for the events. When a
