@@ -13,7 +13,10 @@ in the same run (never a stored figure):
    compiled frame at 1, 10, 100 and 250 runs with the gate, lane changes, speed control and
    the safety measures on (combined D), against the numpy frame it replaced (a frozen copy in
    the benchmark) and a bare compiled IDM floor; a profile; the first call cold and cached.
-4. ``--full``: the combined (6 x 100 x 3600 s) and access (3 x 1000 x 1000 s) studies at the
+4. **The wrappers' cost** (:mod:`benchmarks.bench_wrappers`): the median step of stock
+   ``highway-fast-v0`` and ``highway-v0`` against the same tasks wrapped in
+   ``MassAssignment`` + ``MomentumSpeedControl`` (safety measures every frame), interleaved.
+5. ``--full``: the combined (6 x 100 x 3600 s) and access (3 x 1000 x 1000 s) studies at the
    paper's size on the batch engine, through the command line as a user runs them: wall time
    and peak memory (resident set of the whole process tree, sampled).
 
@@ -266,6 +269,13 @@ def main(argv: list[str] | None = None) -> int:
     from benchmarks.bench_frame import frame_benchmark
 
     result["frame"] = frame_benchmark(args.frame_duration)
+    print("the wrappers' cost per step (MassAssignment + MomentumSpeedControl):")
+    from benchmarks.bench_wrappers import TASKS, wrapper_overhead
+
+    result["wrappers"] = [wrapper_overhead(task) for task in TASKS]
+    for r in result["wrappers"]:
+        print(f"  {r['task']:16s} stock {r['stock_ms']:7.1f} ms  wrapped {r['wrapped_ms']:7.1f} ms"
+              f"  +{100 * r['overhead']:.1f} %")
     if args.full:
         print("full-size studies on the batch engine:")
         result["full"] = [full_study(s, args.jobs) for s in ("combined", "access")]
