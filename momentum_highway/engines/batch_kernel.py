@@ -85,6 +85,20 @@ def _pair_idm(e, ld, s, v, v0c, length, P, two_sqrt_ab):  # pragma: no cover - c
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _sort_by_s(ordr, s, n):  # pragma: no cover - compiled
+    """``ordr[:n]`` sorted by (s, slot) in place: an insertion sort, nearly free on the last
+    frame's order."""
+    for i in range(1, n):
+        k = ordr[i]
+        sk = s[k]
+        j = i - 1
+        while j >= 0 and (s[ordr[j]] > sk or (s[ordr[j]] == sk and ordr[j] > k)):
+            ordr[j + 1] = ordr[j]
+            j -= 1
+        ordr[j + 1] = k
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _run_frames(r, n_frames, dt, P, valid, kind_f, s_a, y_a, v_a, v0_a, lane_a, tlane_a,
                 route_a, timer_a, latv_a, vref_a, lc_a, crashed_a, tenter_a, times, lanes,
                 limit, k_len, k_wid, k_vmax, k_cap_sin, approach_length, lane_width,
@@ -180,15 +194,8 @@ def _run_frames(r, n_frames, dt, P, valid, kind_f, s_a, y_a, v_a, v0_a, lane_a, 
         m_v[j] = k_mass[int(kind_f[r, k])]
         slot_v[j] = int(ssm_slot_a[r, k])
     for f in range(n_frames):
-        # --- sort by (s, slot): insertion sort from the last frame's order
-        for i in range(1, n):
-            k = ordr[i]
-            sk = s[k]
-            j = i - 1
-            while j >= 0 and (s[ordr[j]] > sk or (s[ordr[j]] == sk and ordr[j] > k)):
-                ordr[j + 1] = ordr[j]
-                j -= 1
-            ordr[j + 1] = k
+        # --- sort by (s, slot), from the last frame's order
+        _sort_by_s(ordr, s, n)
         # --- per vehicle: road, lanes, membership
         for g in range(n_groups):
             gc[g] = 0
@@ -415,15 +422,8 @@ def _safety_frame(r, f, n, n_slots, nl, ordr, s, v, length, tlane, new_road, lan
     """The safety measures of one run after one frame, as ``SafetyAccumulator.update_vehicles``
     of the frame's rows (``safety.following_pairs``, then ``ssm_kernel.step_rows``): rows in
     the numpy feed's order, leaders by x on each (road, lane)."""
-    # sort by the new s (insertion sort; the next frame starts from this order)
-    for i in range(1, n):
-        k = ordr[i]
-        sk = s[k]
-        j = i - 1
-        while j >= 0 and (s[ordr[j]] > sk or (s[ordr[j]] == sk and ordr[j] > k)):
-            ordr[j + 1] = ordr[j]
-            j -= 1
-        ordr[j + 1] = k
+    # sort by the new s (the next frame starts from this order)
+    _sort_by_s(ordr, s, n)
     rows = n
     for j in range(n):
         k = slot_of[j]
