@@ -16,11 +16,12 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from momentum_highway._validation import as_finite, as_nonnegative, as_positive, as_scalar
+from momentum_highway.controllers.pairs import worst_exposure
 from momentum_highway.controllers.speed import (
-    ahead_set,
     check_vehicle_arrays,
     neutralise_padding,
-    pair_mass_shares,
+    pair_rows,
+    set_rows,
 )
 
 
@@ -40,14 +41,15 @@ def exposure(
     """
     check_vehicle_arrays(position, road, speed, mass, valid, in_set)
     position, speed, mass = neutralise_padding(valid, position, speed, mass)
+    position = as_finite("position", position)
     speed = as_finite("speed", speed)
-    self_share, other_share = pair_mass_shares(mass)
-    if in_set is None:
-        in_set = ahead_set(position, road, speed, radius, valid)
-    closing = np.maximum(0.0, speed[..., :, None] - speed[..., None, :])
-    dv_self = np.where(in_set, self_share * closing, 0.0).max(axis=-1, initial=0.0)
-    dv_other = np.where(in_set, other_share * closing, 0.0).max(axis=-1, initial=0.0)
-    return dv_self, dv_other
+    mass = as_positive("mass", mass)
+    radius = as_scalar("radius", radius, as_positive)
+    rows = pair_rows(position, road, speed, mass, valid)
+    sets, has_set = set_rows(in_set, speed.shape[-1])
+    dv_self, dv_other = worst_exposure(rows.position, rows.road, rows.speed, rows.mass,
+                                       rows.valid, float(radius), sets, has_set)
+    return dv_self.reshape(speed.shape), dv_other.reshape(speed.shape)
 
 
 THRESHOLD_TOLERANCE: float = 1e-3

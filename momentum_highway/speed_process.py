@@ -49,9 +49,15 @@ from momentum_highway.actuation import (
     check_speed_actuation,
     desired_speed,
 )
-from momentum_highway.controllers.speed import MomentumSpeedController, ahead_set
+from momentum_highway.controllers.pairs import (
+    BAD_INPUT,
+    capped_references,
+    first_bad_input,
+    worst_exposure,
+)
+from momentum_highway.controllers.speed import NO_SET, MomentumSpeedController
 from momentum_highway.gate_process import child_stream, run_streams
-from momentum_highway.metrics import exceedance, exposure
+from momentum_highway.metrics import exceedance
 from momentum_highway.scenarios import GateSetup, Robustness
 
 __all__ = ["SpeedProcess", "SpeedTick", "keyed_uniform", "loss_stream", "stream_key"]
@@ -304,35 +310,46 @@ class SpeedProcess:
         coin_key = vid if key is None else arr("key", key, np.int64, 0)
         if valid.any() and vid[valid].min() < 0:
             raise ValueError("vid must be >= 0 for every valid vehicle")
+        # One check of the whole tick's inputs (padding is filled with usable values above);
+        # the compiled pair loops below then take the arrays as they are.
+        bad = first_bad_input(x, v, m, seen, top)
+        if bad:
+            raise ValueError(BAD_INPUT[bad])
         self.tick += 1
         ctrl = self.controller
-        in_set = ahead_set(x, road, v, ctrl.radius, valid)
         lost = np.zeros(shape, bool)
         if not self.enabled:
             reference = np.where(valid, top, np.nan)
             follows = np.zeros(shape, bool)
         elif not self.robust:
-            reference = ctrl.reference_speeds(x, road, v, seen, top, self.v_min, valid=valid,
-                                              in_set=in_set)
-            reference = np.where(valid, reference, np.nan)
+            reference = np.where(valid, self._references(x, road, v, seen, top, valid), np.nan)
             follows = valid.copy()
         else:
             reference, follows, lost = self._robust(valid, vid, x, road, v, seen, top, comply,
                                                     coin_key)
         actuated = np.where(follows, reference, np.nan)
         desired = np.where(valid, desired_speed(self.actuation, top, actuated), np.nan)
-        dv_self, dv_other = exposure(x, road, v, m, ctrl.radius, valid=valid, in_set=in_set)
+        # metrics.exposure's loops on the checked arrays (an invalid slot has an empty S_i:
+        # exposure 0, risk 0)
+        dv_self, dv_other = worst_exposure(x, road, v, m, valid, float(ctrl.radius), NO_SET,
+                                           False)
+        risk_self = exceedance(dv_self, ctrl.dv_self_max, ctrl.period)
+        risk_other = exceedance(dv_other, ctrl.dv_other_max, ctrl.period)
         dv_self = np.where(valid, dv_self, np.nan)
         dv_other = np.where(valid, dv_other, np.nan)
-        risk_self = np.where(valid, exceedance(np.nan_to_num(dv_self), ctrl.dv_self_max,
-                                               ctrl.period), 0.0)
-        risk_other = np.where(valid, exceedance(np.nan_to_num(dv_other), ctrl.dv_other_max,
-                                                ctrl.period), 0.0)
         out = SpeedTick(reference, follows, actuated, desired, dv_self, dv_other, risk_self,
                         risk_other, lost)
         if one_run:
             out = SpeedTick(*(getattr(out, f)[0] for f in SpeedTick.__dataclass_fields__))
         return out
+
+    def _references(self, x, road, v, seen, top, valid) -> np.ndarray:
+        """``MomentumSpeedController.reference_speeds`` of checked (runs, slots) arrays: its
+        loops, with ``v_min`` lowered to a vehicle's ``v_max`` where that is below."""
+        ctrl = self.controller
+        return capped_references(x, road, v, seen, valid, np.minimum(self.v_min, top), top,
+                                 float(ctrl.radius), float(ctrl.dv_self_max),
+                                 float(ctrl.dv_other_max), NO_SET, False)
 
     def _robust(self, valid, vid, x, road, v, seen, top, comply, coin_key):
         rob = self.robustness
@@ -370,9 +387,8 @@ class SpeedProcess:
             for name, col in (("x", "rep_x"), ("v", "rep_v"), ("top", "rep_top"),
                               ("road", "rep_road")):
                 inputs[name][r, c] = st[col][r, ids]
-        computed = self.controller.reference_speeds(
-            inputs["x"], inputs["road"], inputs["v"], seen, inputs["top"], self.v_min,
-            valid=known)
+        computed = self._references(inputs["x"], inputs["road"], inputs["v"], seen,
+                                    inputs["top"], known)
         kr, kc = np.nonzero(known)
         self._transit.append((kr, vid[kr, kc], computed[kr, kc]))
         delivered = (self._transit.popleft() if len(self._transit) > self.delay

@@ -24,6 +24,7 @@ from momentum_highway._validation import (
     check_shapes,
     speed_limits,
 )
+from momentum_highway.controllers.pairs import ahead_matrix, capped_references
 
 
 def check_vehicle_arrays(position: ArrayLike, road: ArrayLike, speed: ArrayLike,
@@ -67,18 +68,52 @@ def ahead_set(
     radius = as_scalar("radius", radius, as_positive)
     x = as_finite("position", position)
     v = as_finite("speed", speed)
+    rows = pair_rows(x, road, v, np.ones(x.shape), valid)
+    out = ahead_matrix(rows.position, rows.road, rows.speed, rows.valid, float(radius))
+    return out.reshape(*x.shape, x.shape[-1])
+
+
+class PairRows:
+    """Vehicle arrays as the compiled pair loops take them: (runs, n) contiguous, roads as
+    integer codes (equal where the roads are equal), ``valid`` as bool."""
+
+    __slots__ = ("mass", "position", "road", "speed", "valid")
+
+    def __init__(self, position, road, speed, mass, valid) -> None:
+        self.position, self.road, self.speed = position, road, speed
+        self.mass, self.valid = mass, valid
+
+
+def pair_rows(position: ArrayLike, road: ArrayLike, speed: ArrayLike, mass: ArrayLike,
+              valid: ArrayLike | None = None) -> PairRows:
+    """The arrays (shape (..., n), already checked) as [`PairRows`][momentum_highway.controllers.speed.PairRows]."""
+    x = np.atleast_1d(np.asarray(position, dtype=float))
+    n, runs = x.shape[-1], int(np.prod(x.shape[:-1]))
     road = np.asarray(road)
-    gap = x[..., None, :] - x[..., :, None]  # [i, j] = x_j - x_i
-    mask = (
-        (road[..., None, :] == road[..., :, None])
-        & (gap > 0)
-        & (gap <= radius)
-        & (v[..., None, :] <= v[..., :, None])
-    )
-    if valid is not None:
-        valid = np.asarray(valid, dtype=bool)
-        mask &= valid[..., None, :] & valid[..., :, None]
-    return mask
+    if road.dtype.kind not in "iub":
+        # Names (or float codes): their order among the distinct values, the same equalities.
+        road = np.unique(road, return_inverse=True)[1].reshape(road.shape)
+
+    def rows(a, dtype):
+        return np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype), x.shape)
+                                    ).reshape(runs, n)
+
+    ok = np.ones(x.shape, bool) if valid is None else valid
+    return PairRows(rows(x, float), rows(road, np.int64), rows(speed, float),
+                    rows(mass, float), rows(ok, np.bool_))
+
+
+#: the placeholder of "no precomputed sets" for the compiled loops
+NO_SET = np.zeros((1, 1, 1), np.bool_)
+
+
+def set_rows(in_set: np.ndarray | None, n: int) -> tuple[np.ndarray, bool]:
+    """``in_set`` (..., n, n) as the compiled loops take it: (runs, n, n) bool and True, or a
+    placeholder and False for None (the loops then form S_i themselves)."""
+    if in_set is None:
+        return NO_SET, False
+    in_set = np.asarray(in_set, np.bool_)
+    return np.ascontiguousarray(in_set).reshape(int(np.prod(in_set.shape[:-2])), n, n), True
 
 
 def pair_mass_shares(mass: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
@@ -189,12 +224,18 @@ class MomentumSpeedController:
         and where a vehicle's ``v_max`` is below ``v_min`` the maximum wins."""
         check_vehicle_arrays(position, road, speed, mass, valid, in_set)
         position, speed, mass = neutralise_padding(valid, position, speed, mass)
+        position = as_finite("position", position)
         speed = as_speed("speed", speed)
+        mass = as_positive("mass", mass)
         check_shapes("speed, v_max and v_min", speed=speed, v_max=v_max, v_min=v_min)
         v_min, v_max = speed_limits(v_min, v_max, valid)
         v_min, v_max = np.broadcast_to(v_min, speed.shape), np.broadcast_to(v_max, speed.shape)
-        if in_set is None:
-            in_set = ahead_set(position, road, speed, self.radius, valid)
-        bound = np.where(in_set, speed[..., None, :] + self.closing_caps(mass), np.inf)
-        cap = bound.min(axis=-1, initial=np.inf)
-        return np.maximum(v_min, np.minimum(v_max, cap))
+        rows = pair_rows(position, road, speed, mass, valid)
+        n = speed.shape[-1]
+        sets, has_set = set_rows(in_set, n)
+        v_star = capped_references(
+            rows.position, rows.road, rows.speed, rows.mass, rows.valid,
+            np.ascontiguousarray(v_min, float).reshape(rows.speed.shape),
+            np.ascontiguousarray(v_max, float).reshape(rows.speed.shape), float(self.radius),
+            float(self.dv_self_max), float(self.dv_other_max), sets, has_set)
+        return v_star.reshape(speed.shape)

@@ -514,37 +514,22 @@ class _BatchRun:
         a["route"][r, k] = np.where(admitted[r, j], MAIN, ALT)
 
     def _speed_control_and_exposure(self) -> None:
-        """The speed process's tick on the vehicles on main (once per tick, even with none)."""
+        """The speed process's tick on the vehicles on main (once per tick, even with none),
+        given the slots as they are: S_i, v* and the exposure depend on who is on main, not
+        on their slot order, and a run's risk is summed sequentially, zeros included."""
         w = self._width()
-        on_main = np.zeros((self.n_runs, 0), bool)
-        if w:
-            a = self._view(w)
-            on_main = self.valid[:, :w] & (self.road_of(a["s"], a["route"]) == MAIN)
-        m = int(on_main.sum(axis=1).max()) if on_main.size else 0
-        if m == 0:
-            empty = np.zeros((self.n_runs, 0))
-            self.speed.step(empty.astype(bool), empty, empty, empty, empty, empty + 1.0, empty)
-            return
-        # Compact the vehicles on main to (runs, m), in slot order (fixed within a run).
-        order = np.argsort(~on_main, axis=1, kind="stable")[:, :m]
-        ok = np.take_along_axis(on_main, order, axis=1)
-        r_idx = np.broadcast_to(np.arange(self.n_runs)[:, None], order.shape)
-        rows, cols = r_idx[ok], order[ok]
-
-        def take(x):
-            return np.take_along_axis(x, order, axis=1)
-
-        kind = take(a["kind"]).astype(int)
+        a = self._view(w)
+        on_main = self.valid[:, :w] & (self.road_of(a["s"], a["route"]) == MAIN)
+        kind = a["kind"].astype(np.int64)
         top = np.minimum(self.k_vmax[kind], self.limit[MAIN])
-        out = self.speed.step(ok, take(a["vid"]).astype(np.int64),
-                              take(a["s"]) - self.approach_length, np.zeros_like(kind),
-                              take(a["v"]), self.k_mass[kind], top,
-                              seen_mass=take(a["seen_mass"]), compliant=take(a["compliant"]) > 0,
-                              key=take(a["arrival"]).astype(np.int64))
-        a["vref"][rows, cols] = out.actuated[ok]
-        a["v0"][rows, cols] = out.desired[ok]
-        a["risk_self"][rows, cols] += out.risk_self[ok]
-        a["risk_other"][rows, cols] += out.risk_other[ok]
+        out = self.speed.step(on_main, a["vid"].astype(np.int64), a["s"] - self.approach_length,
+                              np.zeros_like(kind), a["v"], self.k_mass[kind], top,
+                              seen_mass=a["seen_mass"], compliant=a["compliant"] > 0,
+                              key=a["arrival"].astype(np.int64))
+        a["vref"][on_main] = out.actuated[on_main]
+        a["v0"][on_main] = out.desired[on_main]
+        a["risk_self"][on_main] += out.risk_self[on_main]
+        a["risk_other"][on_main] += out.risk_other[on_main]
         self.tick_risk[:] = out.run_risk()
 
     def _end_tick(self) -> None:

@@ -18,7 +18,7 @@ depend on the batch it is in nor on the number of threads: ``advance`` runs with
 GIL on a range of runs, and the engine gives disjoint ranges to its threads (plain Python
 threads: no numba threading layer, fork-safe, one compiled kernel for any batch).
 
-After each frame, the run's surrogate safety measures (``_safety_frame``): the rows of
+After each frame, the run's surrogate safety measures: the rows of
 ``SafetyAccumulator.update_vehicles`` (each vehicle on its lane, a vehicle changing lanes also
 on its target lane, leaders by x on each road and lane), then ``ssm_kernel.step_rows`` into
 the accumulator's totals; the step's conflict rows go back to Python for the events. When a
@@ -99,7 +99,7 @@ def _sort_by_s(ordr, s, n):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _run_frames(r, n_frames, dt, P, valid, kind_f, s_a, y_a, v_a, v0_a, lane_a, tlane_a,
+def _run_frames(r0, r1, n_frames, dt, P, valid, kind_f, s_a, y_a, v_a, v0_a, lane_a, tlane_a,
                 route_a, timer_a, latv_a, vref_a, lc_a, crashed_a, tenter_a, times, lanes,
                 limit, k_len, k_wid, k_vmax, k_cap_sin, approach_length, lane_width,
                 actuation, count_straddlers, order, n_order, crashes, crashes_on_main,
@@ -111,32 +111,13 @@ def _run_frames(r, n_frames, dt, P, valid, kind_f, s_a, y_a, v_a, v0_a, lane_a, 
     n_groups = 2 * nl
     two_sqrt_ab = 2.0 * np.sqrt(-P[_CAM] * P[_CMIN])
     half_w = lane_width / 2
-    # --- the run's vehicles: yesterday's order, minus those gone, plus the new ones
+    b_ = -P[_CMIN]
+    # Scratch, as wide as the batch's slots, allocated once for the range of runs (per run
+    # its forty-odd allocations cost more than a frame of its vehicles).
     seen = np.zeros(n_slots, np.bool_)
-    ordr = order[r]
-    n = 0
-    for i in range(n_order[r]):
-        k = ordr[i]
-        if k < n_slots and valid[r, k] and not seen[k]:
-            seen[k] = True
-            ordr[n] = k
-            n += 1
-    for k in range(n_slots):
-        if valid[r, k] and not seen[k]:
-            ordr[n] = k
-            n += 1
-    n_order[r] = n
-    if n == 0:
-        return
-    s, y, v = s_a[r], y_a[r], v_a[r]
     kind = np.empty(n_slots, np.int64)
     length = np.empty(n_slots)
     width = np.empty(n_slots)
-    for i in range(n):
-        k = ordr[i]
-        kind[k] = int(kind_f[r, k])
-        length[k] = k_len[kind[k]]
-        width[k] = k_wid[kind[k]]
     road = np.empty(n_slots, np.int64)
     lane = np.empty(n_slots, np.int64)
     tlane = np.empty(n_slots, np.int64)
@@ -153,341 +134,350 @@ def _run_frames(r, n_frames, dt, P, valid, kind_f, s_a, y_a, v_a, v0_a, lane_a, 
     pos2 = np.empty(n_slots, np.int64)  # in its second group (alt chain / target lane), -1
     g1 = np.empty(n_slots, np.int64)
     g2 = np.empty(n_slots, np.int64)
-    b_ = -P[_CMIN]
-    n_conf[r] = 0
-    # --- the safety measures' rows: primary rows in slot order, then target-lane rows
+    # the safety measures' rows: primary rows in slot order, then target-lane rows
     loc = np.empty(n_slots, np.int64)  # the vehicle's index among the run's, in slot order
-    slot_of = np.empty(n, np.int64)
-    j = 0
-    for k in range(n_slots):
-        if valid[r, k]:
-            loc[k] = j
-            slot_of[j] = k
-            j += 1
+    slot_of = np.empty(n_slots, np.int64)
     new_road = np.empty(n_slots, np.int64)
-    n_ssm_groups = 3 * nl
-    last_row = np.empty(n_ssm_groups, np.int64)
-    x = np.empty(n)
-    m_v = np.empty(n)
-    zone_v = np.empty(n, np.int64)
-    slot_v = np.empty(n, np.int64)
-    counts_v = np.ones(n, np.bool_)
-    row_f = np.empty(2 * n, np.int64)
-    row_l = np.empty(2 * n, np.int64)
-    row_gap = np.empty(2 * n)
-    row_vf = np.empty(2 * n)
-    row_vl = np.empty(2 * n)
-    row_mf = np.empty(2 * n)
-    row_ml = np.empty(2 * n)
-    row_zone = np.empty(2 * n, np.int64)
+    last_row = np.empty(3 * nl, np.int64)
+    x = np.empty(n_slots)
+    m_v = np.empty(n_slots)
+    zone_v = np.empty(n_slots, np.int64)
+    slot_v = np.empty(n_slots, np.int64)
+    counts_v = np.ones(n_slots, np.bool_)
+    row_f = np.empty(2 * n_slots, np.int64)
+    row_l = np.empty(2 * n_slots, np.int64)
+    row_gap = np.empty(2 * n_slots)
+    row_vf = np.empty(2 * n_slots)
+    row_vl = np.empty(2 * n_slots)
+    row_mf = np.empty(2 * n_slots)
+    row_ml = np.empty(2 * n_slots)
+    row_zone = np.empty(2 * n_slots, np.int64)
     extra_row = np.empty(n_slots, np.int64)
-    r_ttc = np.empty(2 * n)
-    r_dr = np.empty(2 * n)
-    r_cl = np.empty(2 * n)
-    r_dvf = np.empty(2 * n)
-    r_dvl = np.empty(2 * n)
-    r_conf = np.empty(2 * n, np.int64)
-    work = np.empty((5, n))
-    lzone = np.empty(n, np.int64)
-    for j in range(n):
-        k = slot_of[j]
-        m_v[j] = k_mass[int(kind_f[r, k])]
-        slot_v[j] = int(ssm_slot_a[r, k])
-    for f in range(n_frames):
-        # --- sort by (s, slot), from the last frame's order
-        _sort_by_s(ordr, s, n)
-        # --- per vehicle: road, lanes, membership
-        for g in range(n_groups):
-            gc[g] = 0
+    r_ttc = np.empty(2 * n_slots)
+    r_dr = np.empty(2 * n_slots)
+    r_cl = np.empty(2 * n_slots)
+    r_dvf = np.empty(2 * n_slots)
+    r_dvl = np.empty(2 * n_slots)
+    r_conf = np.empty(2 * n_slots, np.int64)
+    work = np.empty((5, n_slots))
+    lzone = np.empty(n_slots, np.int64)
+    (time_s, tet_s, tit_s2, inj_self_s, inj_other_s, inj_received_s, min_ttc, max_drac,
+     last_ttc) = ssm
+    for r in range(r0, r1):
+        # --- the run's vehicles: yesterday's order, minus those gone, plus the new ones
+        seen[:] = False
+        ordr = order[r]
+        n = 0
+        for i in range(n_order[r]):
+            k = ordr[i]
+            if k < n_slots and valid[r, k] and not seen[k]:
+                seen[k] = True
+                ordr[n] = k
+                n += 1
+        for k in range(n_slots):
+            if valid[r, k] and not seen[k]:
+                ordr[n] = k
+                n += 1
+        n_order[r] = n
+        n_conf[r] = 0
+        if n == 0:
+            continue
+        s, y, v = s_a[r], y_a[r], v_a[r]
         for i in range(n):
             k = ordr[i]
-            rank[k] = i
-            rt = int(route_a[r, k])
-            rd = APPROACH if (s[k] < approach_length or rt == 0) else rt
-            road[k] = rd
-            ln = int(lane_a[r, k])
-            tl = int(tlane_a[r, k])
-            lane[k], tlane[k] = ln, tl
-            v0c[k] = min(max(v0_a[r, k], 0.0), limit[rd])
-            n_road = lanes[rd]
-            chain = nl if rd == ALT else 0
-            sin_h = min(max(latv_a[r, k] / _not_zero(v[k]), -1.0), 1.0)
-            offset = y[k] - ln * lane_width
-            reach = (abs(offset) + 0.5 * width[k] * np.sqrt(1.0 - sin_h * sin_h)
-                     + 0.5 * length[k] * abs(sin_h))
-            st = -1
-            if reach > half_w:
-                st = ln + (1 if offset > 0 else (-1 if offset < 0 else 0))
-                if not (st >= 0 and st < n_road):
-                    st = -1
-            if tl != ln:
-                sec = tl
-            elif count_straddlers:
-                sec = st
-            else:
-                sec = -1
-            second[k] = sec
-            changing[k] = tl != ln
-            ga = chain + ln
-            g1[k] = ga
-            pos1[k] = gc[ga]
-            gm[ga, gc[ga]] = k
-            gc[ga] += 1
-            if rd == APPROACH:
-                gb = nl + ln
-            elif sec >= 0:
-                gb = chain + sec
-            else:
-                gb = -1
-            g2[k] = gb
-            if gb >= 0:
-                pos2[k] = gc[gb]
-                gm[gb, gc[gb]] = k
-                gc[gb] += 1
-            else:
-                pos2[k] = -1
-        # --- leaders: own lane; on the approach, the nearer of the two chains
-        for i in range(n):
-            k = ordr[i]
-            ga = g1[k]
-            ld = gm[ga, pos1[k] + 1] if pos1[k] + 1 < gc[ga] else -1
-            if road[k] == APPROACH:
-                gb = g2[k]
-                la = gm[gb, pos2[k] + 1] if pos2[k] + 1 < gc[gb] else -1
-                d_own = s[ld] if ld >= 0 else math.inf
-                d_alt = s[la] if la >= 0 else math.inf
-                if d_alt < d_own:
-                    ld = la
-            lead[k] = ld
-        # --- abort a lane change when a vehicle ahead changes into the same lane too close
-        for i in range(n):
-            k = ordr[i]
-            abort[k] = False
-            if not changing[k]:
-                continue
-            for j in range(i + 1, n):
-                a = ordr[j]
-                if changing[a] and road[a] == road[k] and tlane[a] == tlane[k]:
-                    dist = s[a] - s[k]
-                    dstar = _gap(v[k], v[a], length[k], length[a], P, two_sqrt_ab)
-                    abort[k] = dist > 0 and dist < dstar
-                    break
-        for i in range(n):
-            k = ordr[i]
-            if abort[k]:
-                tlane[k] = lane[k]
-        # --- IDM: the own lane, and the target lane during a change
-        for i in range(n):
-            k = ordr[i]
-            a_k = _pair_idm(k, lead[k], s, v, v0c, length, P, two_sqrt_ab)
-            if tlane[k] != lane[k]:
-                gb = g2[k]
-                tld = gm[gb, pos2[k] + 1] if pos2[k] + 1 < gc[gb] else -1
-                a_k = min(a_k, _pair_idm(k, tld, s, v, v0c, length, P, two_sqrt_ab))
-            acc[k] = a_k
-        # --- MOBIL when the timer fires; every vehicle not changing resets it
-        for i in range(n):
-            k = ordr[i]
-            fires = (not changing[k]) and timer_a[r, k] > P[_DELAY]
-            if fires:
-                timer_a[r, k] = 0.0
-            if not (fires and road[k] != APPROACH and abs(v[k]) >= 1.0):
-                continue
-            self_a = acc[k]
-            new_target = tlane[k]
-            ofg = 0.0
-            if P[_POL] != 0.0:
+            kind[k] = int(kind_f[r, k])
+            length[k] = k_len[kind[k]]
+            width[k] = k_wid[kind[k]]
+        j = 0
+        for k in range(n_slots):
+            if valid[r, k]:
+                loc[k] = j
+                slot_of[j] = k
+                j += 1
+        for j in range(n):
+            k = slot_of[j]
+            m_v[j] = k_mass[int(kind_f[r, k])]
+            slot_v[j] = int(ssm_slot_a[r, k])
+        for f in range(n_frames):
+            # --- sort by (s, slot), from the last frame's order
+            _sort_by_s(ordr, s, n)
+            # --- per vehicle: road, lanes, membership
+            for g in range(n_groups):
+                gc[g] = 0
+            for i in range(n):
+                k = ordr[i]
+                rank[k] = i
+                rt = int(route_a[r, k])
+                rd = APPROACH if (s[k] < approach_length or rt == 0) else rt
+                road[k] = rd
+                ln = int(lane_a[r, k])
+                tl = int(tlane_a[r, k])
+                lane[k], tlane[k] = ln, tl
+                v0c[k] = min(max(v0_a[r, k], 0.0), limit[rd])
+                n_road = lanes[rd]
+                chain = nl if rd == ALT else 0
+                sin_h = min(max(latv_a[r, k] / _not_zero(v[k]), -1.0), 1.0)
+                offset = y[k] - ln * lane_width
+                reach = (abs(offset) + 0.5 * width[k] * np.sqrt(1.0 - sin_h * sin_h)
+                         + 0.5 * length[k] * abs(sin_h))
+                st = -1
+                if reach > half_w:
+                    st = ln + (1 if offset > 0 else (-1 if offset < 0 else 0))
+                    if not (st >= 0 and st < n_road):
+                        st = -1
+                if tl != ln:
+                    sec = tl
+                elif count_straddlers:
+                    sec = st
+                else:
+                    sec = -1
+                second[k] = sec
+                changing[k] = tl != ln
+                ga = chain + ln
+                g1[k] = ga
+                pos1[k] = gc[ga]
+                gm[ga, gc[ga]] = k
+                gc[ga] += 1
+                if rd == APPROACH:
+                    gb = nl + ln
+                elif sec >= 0:
+                    gb = chain + sec
+                else:
+                    gb = -1
+                g2[k] = gb
+                if gb >= 0:
+                    pos2[k] = gc[gb]
+                    gm[gb, gc[gb]] = k
+                    gc[gb] += 1
+                else:
+                    pos2[k] = -1
+            # --- leaders: own lane; on the approach, the nearer of the two chains
+            for i in range(n):
+                k = ordr[i]
                 ga = g1[k]
-                of = gm[ga, pos1[k] - 1] if pos1[k] > 0 else -1
-                if of >= 0:
-                    ofg = (_pair_idm(of, lead[k], s, v, v0c, length, P, two_sqrt_ab)
-                           - _pair_idm(of, k, s, v, v0c, length, P, two_sqrt_ab))
-            chain = nl if road[k] == ALT else 0
-            for step in (-1, 1):  # left, then right (the right lane wins if both pass)
-                cand = lane[k] + step
-                if not (cand >= 0 and cand < lanes[road[k]]):
+                ld = gm[ga, pos1[k] + 1] if pos1[k] + 1 < gc[ga] else -1
+                if road[k] == APPROACH:
+                    gb = g2[k]
+                    la = gm[gb, pos2[k] + 1] if pos2[k] + 1 < gc[gb] else -1
+                    d_own = s[ld] if ld >= 0 else math.inf
+                    d_alt = s[la] if la >= 0 else math.inf
+                    if d_alt < d_own:
+                        ld = la
+                lead[k] = ld
+            # --- abort a lane change when a vehicle ahead changes into the same lane too close
+            for i in range(n):
+                k = ordr[i]
+                abort[k] = False
+                if not changing[k]:
                     continue
-                g = chain + cand
-                n_lead, n_follow = -1, -1
-                sk = s[k]
-                for j in range(gc[g]):
-                    e = gm[g, j]
-                    if s[e] < sk:
-                        n_follow = e
-                    elif s[e] > sk:
-                        n_lead = e
+                for j in range(i + 1, n):
+                    a = ordr[j]
+                    if changing[a] and road[a] == road[k] and tlane[a] == tlane[k]:
+                        dist = s[a] - s[k]
+                        dstar = _gap(v[k], v[a], length[k], length[a], P, two_sqrt_ab)
+                        abort[k] = dist > 0 and dist < dstar
                         break
-                gap_lead = (s[n_lead] - sk - 0.5 * (length[k] + length[n_lead])
-                            if n_lead >= 0 else math.inf)
-                gap_follow = (sk - s[n_follow] - 0.5 * (length[k] + length[n_follow])
-                              if n_follow >= 0 else math.inf)
-                clear = gap_lead >= P[_JAM] and gap_follow >= P[_JAM]
-                follow_pred = 0.0
-                if n_follow >= 0:
-                    follow_pred = _idm(v[n_follow], v0c[n_follow], sk - s[n_follow], v[k],
-                                       length[n_follow], length[k], P, two_sqrt_ab)
-                gain = _pair_idm(k, n_lead, s, v, v0c, length, P, two_sqrt_ab) - self_a
+            for i in range(n):
+                k = ordr[i]
+                if abort[k]:
+                    tlane[k] = lane[k]
+            # --- IDM: the own lane, and the target lane during a change
+            for i in range(n):
+                k = ordr[i]
+                a_k = _pair_idm(k, lead[k], s, v, v0c, length, P, two_sqrt_ab)
+                if tlane[k] != lane[k]:
+                    gb = g2[k]
+                    tld = gm[gb, pos2[k] + 1] if pos2[k] + 1 < gc[gb] else -1
+                    a_k = min(a_k, _pair_idm(k, tld, s, v, v0c, length, P, two_sqrt_ab))
+                acc[k] = a_k
+            # --- MOBIL when the timer fires; every vehicle not changing resets it
+            for i in range(n):
+                k = ordr[i]
+                fires = (not changing[k]) and timer_a[r, k] > P[_DELAY]
+                if fires:
+                    timer_a[r, k] = 0.0
+                if not (fires and road[k] != APPROACH and abs(v[k]) >= 1.0):
+                    continue
+                self_a = acc[k]
+                new_target = tlane[k]
+                ofg = 0.0
                 if P[_POL] != 0.0:
-                    nfn = 0.0
+                    ga = g1[k]
+                    of = gm[ga, pos1[k] - 1] if pos1[k] > 0 else -1
+                    if of >= 0:
+                        ofg = (_pair_idm(of, lead[k], s, v, v0c, length, P, two_sqrt_ab)
+                               - _pair_idm(of, k, s, v, v0c, length, P, two_sqrt_ab))
+                chain = nl if road[k] == ALT else 0
+                for step in (-1, 1):  # left, then right (the right lane wins if both pass)
+                    cand = lane[k] + step
+                    if not (cand >= 0 and cand < lanes[road[k]]):
+                        continue
+                    g = chain + cand
+                    n_lead, n_follow = -1, -1
+                    sk = s[k]
+                    for j in range(gc[g]):
+                        e = gm[g, j]
+                        if s[e] < sk:
+                            n_follow = e
+                        elif s[e] > sk:
+                            n_lead = e
+                            break
+                    gap_lead = (s[n_lead] - sk - 0.5 * (length[k] + length[n_lead])
+                                if n_lead >= 0 else math.inf)
+                    gap_follow = (sk - s[n_follow] - 0.5 * (length[k] + length[n_follow])
+                                  if n_follow >= 0 else math.inf)
+                    clear = gap_lead >= P[_JAM] and gap_follow >= P[_JAM]
+                    follow_pred = 0.0
                     if n_follow >= 0:
-                        nfn = _pair_idm(n_follow, n_lead, s, v, v0c, length, P, two_sqrt_ab)
-                    gain = gain + P[_POL] * (follow_pred - nfn + ofg)
-                if clear and follow_pred >= -P[_BRAKE] and gain >= P[_GAIN]:
-                    new_target = cand
-            tlane[k] = new_target
-        # --- kinematics (highway-env's order: no reversing, the vehicle's maximum, Euler)
-        t_now = times[f]
-        for i in range(n):
-            k = ordr[i]
-            a_k = min(max(acc[k], -P[_AMAX]), P[_AMAX])
-            vk = v[k]
-            if actuation != 0:
-                ref = vref_a[r, k]
-                if not np.isnan(ref):
-                    reach_a = (ref - vk) / dt
-                    if actuation == 1:
-                        bound = max(reach_a, -b_)
+                        follow_pred = _idm(v[n_follow], v0c[n_follow], sk - s[n_follow], v[k],
+                                           length[n_follow], length[k], P, two_sqrt_ab)
+                    gain = _pair_idm(k, n_lead, s, v, v0c, length, P, two_sqrt_ab) - self_a
+                    if P[_POL] != 0.0:
+                        nfn = 0.0
+                        if n_follow >= 0:
+                            nfn = _pair_idm(n_follow, n_lead, s, v, v0c, length, P, two_sqrt_ab)
+                        gain = gain + P[_POL] * (follow_pred - nfn + ofg)
+                    if clear and follow_pred >= -P[_BRAKE] and gain >= P[_GAIN]:
+                        new_target = cand
+                tlane[k] = new_target
+            # --- kinematics (highway-env's order: no reversing, the vehicle's maximum, Euler)
+            t_now = times[f]
+            for i in range(n):
+                k = ordr[i]
+                a_k = min(max(acc[k], -P[_AMAX]), P[_AMAX])
+                vk = v[k]
+                if actuation != 0:
+                    ref = vref_a[r, k]
+                    if not np.isnan(ref):
+                        reach_a = (ref - vk) / dt
+                        if actuation == 1:
+                            bound = max(reach_a, -b_)
+                        else:
+                            bound = min(max(reach_a, -b_), P[_CAM])
+                        a_k = min(a_k, bound)
+                if vk + a_k * dt < 0.0:
+                    a_k = -vk / dt
+                vmax = k_vmax[kind[k]]
+                if vk > vmax:
+                    a_k = min(a_k, vmax - vk)
+                speed = abs(vk)
+                lat_gain = min(P[_KP], speed / length[k])
+                lat_limit = speed * k_cap_sin[kind[k]]
+                if road[k] == APPROACH:
+                    lat = 0.0
+                else:
+                    lat = min(max(-lat_gain * (y[k] - tlane[k] * lane_width), -lat_limit),
+                              lat_limit)
+                s_new = s[k] + np.sqrt(max(vk * vk - lat * lat, 0.0)) * dt
+                y_new = y[k] + lat * dt
+                v_new = vk + a_k * dt
+                rt = int(route_a[r, k])
+                nrd = APPROACH if (s_new < approach_length or rt == 0) else rt
+                nln = int(math.floor(y_new / lane_width + 0.5))
+                nln = min(max(nln, 0), lanes[nrd] - 1)
+                if nln != lane[k] and nrd == MAIN:
+                    lc_a[r, k] += 1.0
+                s[k], y[k], v[k] = s_new, y_new, v_new
+                lane_a[r, k] = nln
+                tlane_a[r, k] = tlane[k]
+                timer_a[r, k] += dt
+                latv_a[r, k] = lat
+                if nrd == MAIN and np.isnan(tenter_a[r, k]):
+                    tenter_a[r, k] = t_now
+                new_road[k] = nrd
+                if not (math.isfinite(s_new) and math.isfinite(v_new)):
+                    bad[r] = 1
+                if record:
+                    out_road[f, r, k] = nrd
+                    out_lane[f, r, k] = nln
+                    out_tlane[f, r, k] = tlane[k]
+                    out_s[f, r, k] = s_new
+                    out_v[f, r, k] = v_new
+                    out_acc[f, r, k] = a_k
+                    out_latv[f, r, k] = lat
+            # --- collisions: neighbours on a lane group (before the move) whose bodies overlap
+            for g in range(n_groups):
+                for j in range(gc[g] - 1):
+                    b, a = gm[g, j], gm[g, j + 1]
+                    gap = s[a] - s[b] - 0.5 * (length[a] + length[b])
+                    if gap < 0 and abs(y[a] - y[b]) < 0.5 * (width[a] + width[b]):
+                        for h in (b, a):
+                            if crashed_a[r, h] == 0:
+                                crashed_a[r, h] = 1.0
+                                crashes[r] += 1
+                                if new_road[h] == MAIN:
+                                    crashes_on_main[r] += 1
+            # --- the safety measures after the frame, as ``SafetyAccumulator.update_vehicles``
+            # of the frame's rows (``safety.following_pairs``, then ``ssm_kernel.step_rows``):
+            # rows in the numpy feed's order, leaders by x on each (road, lane). Written
+            # here, not called: a call with its fifty arguments cost a third of the frame.
+            # sort by the new s (the next frame starts from this order)
+            _sort_by_s(ordr, s, n)
+            rows = n
+            for j in range(n):
+                k = slot_of[j]
+                rd = new_road[k]
+                x[j] = s[k] if rd == APPROACH else s[k] - approach_length
+                zone_v[j] = 0 if rd == MAIN else 1
+                row_f[j] = j
+                row_l[j] = -1
+                row_gap[j] = np.nan
+                extra_row[k] = -1
+                tl = tlane[k]
+                if tl >= 0 and tl != int(lane_a[r, k]):
+                    extra_row[k] = rows
+                    row_f[rows] = j
+                    row_l[rows] = -1
+                    row_gap[rows] = np.nan
+                    rows += 1
+            for g in range(last_row.size):
+                last_row[g] = -1
+            for i in range(n):
+                k = ordr[i]
+                j = loc[k]
+                base = new_road[k] * nl
+                for h in range(2):
+                    if h == 0:
+                        g, row = base + int(lane_a[r, k]), j
                     else:
-                        bound = min(max(reach_a, -b_), P[_CAM])
-                    a_k = min(a_k, bound)
-            if vk + a_k * dt < 0.0:
-                a_k = -vk / dt
-            vmax = k_vmax[kind[k]]
-            if vk > vmax:
-                a_k = min(a_k, vmax - vk)
-            speed = abs(vk)
-            lat_gain = min(P[_KP], speed / length[k])
-            lat_limit = speed * k_cap_sin[kind[k]]
-            if road[k] == APPROACH:
-                lat = 0.0
-            else:
-                lat = min(max(-lat_gain * (y[k] - tlane[k] * lane_width), -lat_limit),
-                          lat_limit)
-            s_new = s[k] + np.sqrt(max(vk * vk - lat * lat, 0.0)) * dt
-            y_new = y[k] + lat * dt
-            v_new = vk + a_k * dt
-            rt = int(route_a[r, k])
-            nrd = APPROACH if (s_new < approach_length or rt == 0) else rt
-            nln = int(math.floor(y_new / lane_width + 0.5))
-            nln = min(max(nln, 0), lanes[nrd] - 1)
-            if nln != lane[k] and nrd == MAIN:
-                lc_a[r, k] += 1.0
-            s[k], y[k], v[k] = s_new, y_new, v_new
-            lane_a[r, k] = nln
-            tlane_a[r, k] = tlane[k]
-            timer_a[r, k] += dt
-            latv_a[r, k] = lat
-            if nrd == MAIN and np.isnan(tenter_a[r, k]):
-                tenter_a[r, k] = t_now
-            new_road[k] = nrd
-            if not (math.isfinite(s_new) and math.isfinite(v_new)):
-                bad[r] = 1
-            if record:
-                out_road[f, r, k] = nrd
-                out_lane[f, r, k] = nln
-                out_tlane[f, r, k] = tlane[k]
-                out_s[f, r, k] = s_new
-                out_v[f, r, k] = v_new
-                out_acc[f, r, k] = a_k
-                out_latv[f, r, k] = lat
-        # --- collisions: neighbours on a lane group (before the move) whose bodies overlap
-        for g in range(n_groups):
-            for j in range(gc[g] - 1):
-                b, a = gm[g, j], gm[g, j + 1]
-                gap = s[a] - s[b] - 0.5 * (length[a] + length[b])
-                if gap < 0 and abs(y[a] - y[b]) < 0.5 * (width[a] + width[b]):
-                    for h in (b, a):
-                        if crashed_a[r, h] == 0:
-                            crashed_a[r, h] = 1.0
-                            crashes[r] += 1
-                            if new_road[h] == MAIN:
-                                crashes_on_main[r] += 1
-        _safety_frame(r, f, n, n_slots, nl, ordr, s, v, length, tlane, new_road, lane_a,
-                      vid_a, loc, slot_of, approach_length, last_row, x, m_v, zone_v,
-                      slot_v, counts_v, row_f, row_l, row_gap, row_vf, row_vl, row_mf,
-                      row_ml, row_zone, extra_row, r_ttc, r_dr, r_cl, r_dvf, r_dvl, r_conf,
-                      work, lzone, dt, ttc_threshold, drac_threshold, frontal, rear,
-                      ssm[0], ssm[1], ssm[2], ssm[3], ssm[4], ssm[5], ssm[6], ssm[7],
-                      ssm[8], conf, n_conf)
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _safety_frame(r, f, n, n_slots, nl, ordr, s, v, length, tlane, new_road, lane_a, vid_a,
-                  loc, slot_of, approach_length, last_row, x, m_v, zone_v, slot_v, counts_v,
-                  row_f, row_l, row_gap, row_vf, row_vl, row_mf, row_ml, row_zone, extra_row,
-                  r_ttc, r_dr, r_cl, r_dvf, r_dvl, r_conf, work, lzone, dt, ttc_threshold,
-                  drac_threshold, frontal, rear, time_s, tet_s, tit_s2, inj_self_s,
-                  inj_other_s, inj_received_s, min_ttc, max_drac, last_ttc, conf, n_conf
-                  ):  # pragma: no cover - compiled
-    """The safety measures of one run after one frame, as ``SafetyAccumulator.update_vehicles``
-    of the frame's rows (``safety.following_pairs``, then ``ssm_kernel.step_rows``): rows in
-    the numpy feed's order, leaders by x on each (road, lane)."""
-    # sort by the new s (the next frame starts from this order)
-    _sort_by_s(ordr, s, n)
-    rows = n
-    for j in range(n):
-        k = slot_of[j]
-        rd = new_road[k]
-        x[j] = s[k] if rd == APPROACH else s[k] - approach_length
-        zone_v[j] = 0 if rd == MAIN else 1
-        row_f[j] = j
-        row_l[j] = -1
-        row_gap[j] = np.nan
-        extra_row[k] = -1
-        tl = tlane[k]
-        if tl >= 0 and tl != int(lane_a[r, k]):
-            extra_row[k] = rows
-            row_f[rows] = j
-            row_l[rows] = -1
-            row_gap[rows] = np.nan
-            rows += 1
-    for g in range(last_row.size):
-        last_row[g] = -1
-    for i in range(n):
-        k = ordr[i]
-        j = loc[k]
-        base = new_road[k] * nl
-        for h in range(2):
-            if h == 0:
-                g, row = base + int(lane_a[r, k]), j
-            else:
-                row = extra_row[k]
-                if row < 0:
-                    break
-                g = base + tlane[k]
-            prev = last_row[g]
-            if prev >= 0:
-                fj = row_f[prev]
-                row_l[prev] = j
-                row_gap[prev] = x[j] - x[fj] - 0.5 * (length[slot_of[fj]] + length[k])
-            last_row[g] = row
-    for q in range(rows):
-        fj, lj = row_f[q], row_l[q]
-        row_vf[q], row_mf[q], row_zone[q] = v[slot_of[fj]], m_v[fj], zone_v[fj]
-        if lj >= 0:
-            row_vl[q], row_ml[q] = v[slot_of[lj]], m_v[lj]
-        else:
-            row_vl[q], row_ml[q] = row_vf[q], 1.0
-    nc = step_rows(rows, n, row_f, row_l, row_gap, row_vf, row_vl, row_mf, row_ml, row_zone,
-                   counts_v, slot_v, zone_v, dt, ttc_threshold, drac_threshold, frontal, rear,
-                   time_s, tet_s, tit_s2, inj_self_s, inj_other_s, inj_received_s, min_ttc,
-                   max_drac, last_ttc, r_ttc, r_dr, r_cl, r_dvf, r_dvl, r_conf, work, lzone)
-    for c in range(nc):
-        q = r_conf[c]
-        i = n_conf[r]
-        n_conf[r] = i + 1
-        row = conf[r, i]
-        row[0] = f
-        row[1] = vid_a[r, slot_of[row_f[q]]]
-        row[2] = vid_a[r, slot_of[row_l[q]]]
-        row[3] = row_zone[q]
-        row[4] = r_ttc[q]
-        row[5] = r_dr[q]
-        row[6] = r_cl[q]
-        row[7] = row_mf[q]
-        row[8] = row_ml[q]
-        row[9] = r_dvf[q]
-        row[10] = r_dvl[q]
+                        row = extra_row[k]
+                        if row < 0:
+                            break
+                        g = base + tlane[k]
+                    prev = last_row[g]
+                    if prev >= 0:
+                        fj = row_f[prev]
+                        row_l[prev] = j
+                        row_gap[prev] = x[j] - x[fj] - 0.5 * (length[slot_of[fj]] + length[k])
+                    last_row[g] = row
+            for q in range(rows):
+                fj, lj = row_f[q], row_l[q]
+                row_vf[q], row_mf[q], row_zone[q] = v[slot_of[fj]], m_v[fj], zone_v[fj]
+                if lj >= 0:
+                    row_vl[q], row_ml[q] = v[slot_of[lj]], m_v[lj]
+                else:
+                    row_vl[q], row_ml[q] = row_vf[q], 1.0
+            nc = step_rows(rows, n, row_f, row_l, row_gap, row_vf, row_vl, row_mf, row_ml,
+                           row_zone, counts_v, slot_v, zone_v, dt, ttc_threshold,
+                           drac_threshold, frontal, rear, time_s, tet_s, tit_s2, inj_self_s,
+                           inj_other_s, inj_received_s, min_ttc, max_drac, last_ttc, r_ttc,
+                           r_dr, r_cl, r_dvf, r_dvl, r_conf, work, lzone)
+            for c in range(nc):
+                q = r_conf[c]
+                i = n_conf[r]
+                n_conf[r] = i + 1
+                crow = conf[r, i]
+                crow[0] = f
+                crow[1] = vid_a[r, slot_of[row_f[q]]]
+                crow[2] = vid_a[r, slot_of[row_l[q]]]
+                crow[3] = row_zone[q]
+                crow[4] = r_ttc[q]
+                crow[5] = r_dr[q]
+                crow[6] = r_cl[q]
+                crow[7] = row_mf[q]
+                crow[8] = row_ml[q]
+                crow[9] = r_dvf[q]
+                crow[10] = r_dvl[q]
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -499,14 +489,13 @@ def advance(r0, r1, n_frames, dt, P, valid, kind, s, y, v, v0, lane, tlane, rout
             drac_threshold, frontal, rear, conf, n_conf, bad):  # pragma: no cover - compiled
     """``n_frames`` frames of runs ``r0`` to ``r1 - 1`` (in place on the runs x slots state
     arrays). Without the GIL: threads may advance disjoint ranges of runs at once."""
-    for r in range(r0, r1):
-        _run_frames(r, n_frames, dt, P, valid, kind, s, y, v, v0, lane, tlane, route, timer,
-                    lat_v, vref, lane_changes, crashed, t_enter, times, lanes, limit, k_len,
-                    k_wid, k_vmax, k_cap_sin, approach_length, lane_width, actuation,
-                    count_straddlers, order, n_order, crashes, crashes_on_main, record,
-                    out_road, out_lane, out_tlane, out_s, out_v, out_acc, out_latv, vid,
-                    ssm_slot, k_mass, ssm, ttc_threshold, drac_threshold, frontal, rear, conf,
-                    n_conf, bad)
+    _run_frames(r0, r1, n_frames, dt, P, valid, kind, s, y, v, v0, lane, tlane, route, timer,
+                lat_v, vref, lane_changes, crashed, t_enter, times, lanes, limit, k_len,
+                k_wid, k_vmax, k_cap_sin, approach_length, lane_width, actuation,
+                count_straddlers, order, n_order, crashes, crashes_on_main, record,
+                out_road, out_lane, out_tlane, out_s, out_v, out_acc, out_latv, vid,
+                ssm_slot, k_mass, ssm, ttc_threshold, drac_threshold, frontal, rear, conf,
+                n_conf, bad)
 
 
 # ------------------------------------------------------------------- the control tick's counts
