@@ -52,12 +52,36 @@ highway evaluate``)."""
 class Measure:
     """One reported measure.
 
-    ``unit`` is the unit the number is stored in ('' for a pure number); figures and tables
-    show ``scale * value`` in ``display_unit`` (default: ``unit``). ``per_class``: the number
-    also exists per momentum class (``<key>_<class>``); ``pooled``: a number over all classes
-    exists under ``key`` itself (not so for the shares, which are only per class).
-    ``symbol``: the paper's symbol, if it has one; ``note``: what the number covers, where the
-    label alone would mislead.
+    Parameters
+    ----------
+    key : str
+        The name its numbers carry (see the module's introduction).
+    label : str
+        The words figures and tables show.
+    unit : str
+        The unit the number is stored in (``""`` for a pure number).
+    direction : {"lower", "higher", "neutral"}
+        Which way is better ([`DIRECTIONS`][momentum_highway.catalogue.DIRECTIONS]).
+    family : str
+        Where it comes from ([`FAMILIES`][momentum_highway.catalogue.FAMILIES]).
+    per_class : bool, default False
+        The number also exists per momentum class (``<key>_<class>``).
+    pooled : bool, default True
+        A number over all classes exists under ``key`` itself (not so for the shares, which
+        are only per class).
+    scale : float, default 1.0
+        Figures and tables show ``scale * value``.
+    display_unit : str, optional
+        The unit of the shown number; default ``unit``.
+    symbol : str, default ""
+        The paper's symbol, if it has one.
+    note : str, default ""
+        What the number covers, where the label alone would mislead.
+
+    Raises
+    ------
+    ValueError
+        For an unknown direction or family, or a measure that is neither pooled nor per class.
     """
 
     key: str
@@ -87,6 +111,7 @@ class Measure:
 
     @property
     def higher_is_worse(self) -> bool:
+        """True when lower is better (``direction == "lower"``)."""
         return self.direction == "lower"
 
 
@@ -169,8 +194,24 @@ _CLASS = re.compile(r"^(?P<stem>.+)_(?P<cls>[IVXLC]+)$")
 
 
 def split_class(key: str) -> tuple[str, str | None]:
-    """``"composition_II"`` -> ``("composition", "II")``; a key without a class suffix of a
-    per-class measure -> ``(key, None)``."""
+    """Split a key into the measure's key and its class.
+
+    Parameters
+    ----------
+    key : str
+        A measure's key, or ``<key>_<class>`` of a per-class measure.
+
+    Returns
+    -------
+    tuple
+        ``(stem, class)``: ``"composition_II"`` -> ``("composition", "II")``; any key that is
+        not a per-class measure's with a class suffix -> ``(key, None)``.
+
+    Examples
+    --------
+    >>> split_class("composition_II"), split_class("crashes")
+    (('composition', 'II'), ('crashes', None))
+    """
     m = _CLASS.match(key)
     if m and m["stem"] in MEASURES and MEASURES[m["stem"]].per_class:
         return m["stem"], m["cls"]
@@ -204,12 +245,44 @@ def lookup(key: str) -> tuple[Measure, str | None]:
 
 
 def measure(key: str) -> Measure:
-    """The row of ``key`` (a class suffix is allowed): see [`lookup`][momentum_highway.catalogue.lookup]."""
+    """The row of ``key`` (a class suffix is allowed).
+
+    See [`lookup`][momentum_highway.catalogue.lookup].
+
+    Parameters
+    ----------
+    key : str
+        A measure's key, or ``<key>_<class>`` of a per-class measure.
+
+    Returns
+    -------
+    Measure
+
+    Raises
+    ------
+    KeyError
+        As [`lookup`][momentum_highway.catalogue.lookup].
+    """
     return lookup(key)[0]
 
 
 def label_of(key: str) -> str:
-    """The words of ``key``, with its class: ``"composition, class II"``."""
+    """The words of ``key``, with its class: ``"composition, class II"``.
+
+    Parameters
+    ----------
+    key : str
+        A measure's key, or ``<key>_<class>`` of a per-class measure.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    KeyError
+        As [`lookup`][momentum_highway.catalogue.lookup].
+    """
     row, cls = lookup(key)
     return row.label + (f", class {cls}" if cls else "")
 
@@ -219,6 +292,27 @@ def axis_label(key: str, symbol: bool = True) -> str:
 
     The unit is the displayed one (``display_unit``: the value times ``scale``); a pure
     number has no brackets.
+
+    Parameters
+    ----------
+    key : str
+        A measure's key, or ``<key>_<class>`` of a per-class measure.
+    symbol : bool, default True
+        Add the paper's symbol, where the measure has one.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    KeyError
+        As [`lookup`][momentum_highway.catalogue.lookup].
+
+    Examples
+    --------
+    >>> axis_label("risk_self_II")
+    'risk to self, class II R_i [m/s·s]'
     """
     row, _ = lookup(key)
     text = legend_label(key) if symbol else label_of(key)
@@ -226,13 +320,43 @@ def axis_label(key: str, symbol: bool = True) -> str:
 
 
 def legend_label(key: str) -> str:
-    """A legend's entry, where the axis carries the unit: ``"risk to self R_i"``."""
+    """A legend's entry, where the axis carries the unit: ``"risk to self R_i"``.
+
+    Parameters
+    ----------
+    key : str
+        A measure's key, or ``<key>_<class>`` of a per-class measure.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    KeyError
+        As [`lookup`][momentum_highway.catalogue.lookup].
+    """
     row, _ = lookup(key)
     return label_of(key) + (f" {row.symbol}" if row.symbol else "")
 
 
 def family(name: str) -> tuple[Measure, ...]:
-    """The rows of one family ([`FAMILIES`][momentum_highway.catalogue.FAMILIES]), in catalogue order."""
+    """The rows of one family, in catalogue order.
+
+    Parameters
+    ----------
+    name : str
+        One of [`FAMILIES`][momentum_highway.catalogue.FAMILIES].
+
+    Returns
+    -------
+    tuple of Measure
+
+    Raises
+    ------
+    ValueError
+        For an unknown family.
+    """
     if name not in FAMILIES:
         raise ValueError(f"family must be one of {FAMILIES} (got {name!r})")
     return tuple(m for m in MEASURES.values() if m.family == name)
@@ -244,6 +368,23 @@ def entry_value(entry: Mapping[str, Any], key: str) -> float | None:
     A measure kept only per class (the shares) is stored as ``{class: value}`` under its key,
     so ``"composition_II"`` reads ``entry["composition"]["II"]``; any other key is
     ``entry[key]``.
+
+    Parameters
+    ----------
+    entry : mapping of str to object
+        A summary entry (one scenario's numbers).
+    key : str
+        A measure's key, or ``<key>_<class>`` of a per-class measure.
+
+    Returns
+    -------
+    float or None
+        The number; None where the entry has none.
+
+    Examples
+    --------
+    >>> entry_value({"composition": {"II": 0.25}, "crashes": 3}, "composition_II")
+    0.25
     """
     stem, cls = split_class(key)
     row = MEASURES.get(stem)

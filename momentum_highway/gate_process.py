@@ -70,7 +70,29 @@ class RunStreams(NamedTuple):
 
 
 def run_streams(seed: int) -> RunStreams:
-    """Split a run seed into the demand, gate and engine streams (in that order, always)."""
+    """Split a run seed into the demand, gate and engine streams (in that order, always).
+
+    Parameters
+    ----------
+    seed : int
+        The run's seed (>= 0).
+
+    Returns
+    -------
+    RunStreams
+        The demand, gate and engine streams, the children of ``SeedSequence(seed)``.
+
+    Raises
+    ------
+    ValueError
+        For a seed that is not an int >= 0 (a bool is refused).
+
+    Examples
+    --------
+    >>> streams = run_streams(7)
+    >>> streams.gate.spawn_key
+    (1,)
+    """
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be an int >= 0 (got {seed!r})")
     return RunStreams(*np.random.SeedSequence(int(seed)).spawn(3))
@@ -81,27 +103,87 @@ def child_stream(parent: np.random.SeedSequence, k: int) -> np.random.SeedSequen
 
     Children of the demand stream: 0 compliance. Of the gate stream: 0 mass misreport, 1 mass
     noise. Of the engine stream: 0 message loss (highway engine).
+
+    Parameters
+    ----------
+    parent : numpy.random.SeedSequence
+        The stream, usually one of [`run_streams`][momentum_highway.gate_process.run_streams].
+    k : int
+        Index of the child (its last spawn key).
+
+    Returns
+    -------
+    numpy.random.SeedSequence
+        The child: ``parent``'s entropy, with ``k`` appended to its spawn key.
     """
     return np.random.SeedSequence(entropy=parent.entropy,
                                   spawn_key=tuple(parent.spawn_key) + (int(k),))
 
 
 def engine_seed(seed: int) -> int:
-    """An int seed for a simulator's own generator, from the run's engine stream."""
+    """An int seed for a simulator's own generator, from the run's engine stream.
+
+    Parameters
+    ----------
+    seed : int
+        The run's seed (>= 0).
+
+    Returns
+    -------
+    int
+        The first 32-bit word of the engine stream's state, in ``[0, 2**32)``.
+
+    Raises
+    ------
+    ValueError
+        For a seed that is not an int >= 0 (as
+        [`run_streams`][momentum_highway.gate_process.run_streams]).
+    """
     return int(run_streams(seed).engine.generate_state(1, dtype=np.uint32)[0])
 
 
 def gate_process_bytes(setup: GateSetup, n_runs: int) -> float:
-    """Estimated peak bytes of ``n_runs`` runs of ``setup`` in one process (see
-    [`RUN_TICK_BYTES`][momentum_highway.gate_process.RUN_TICK_BYTES]); float, so an absurd duration cannot overflow it."""
+    """Estimated peak bytes of ``n_runs`` runs of ``setup`` in one process.
+
+    Per run: [`RUN_TICK_BYTES`][momentum_highway.gate_process.RUN_TICK_BYTES] per control
+    tick, plus the buffers of advice in transit (``setup.robustness.advice_delay_s``).
+
+    Parameters
+    ----------
+    setup : GateSetup
+        The run's [`GateSetup`][momentum_highway.scenarios.GateSetup] (its ``duration``,
+        ``period`` and ``robustness`` are read).
+    n_runs : int
+        Runs stepped together in the process.
+
+    Returns
+    -------
+    float
+        The estimate, bytes; a float, so an absurd duration cannot overflow it.
+    """
     ticks = float(setup.duration) / setup.period + 1.0
     delay = setup.robustness.advice_delay_s / setup.period
     return n_runs * (ticks * RUN_TICK_BYTES + (delay + 1.0) * ADVICE_TICK_BYTES)
 
 
 def check_gate_memory(setup: GateSetup, n_runs: int = 1) -> None:
-    """ValueError naming ``duration`` (and the runs per process) unless the per-tick arrays
-    of ``n_runs`` runs of ``setup`` fit in memory (`momentum_highway.memory.check_memory`).
+    """Refuse ``n_runs`` runs of ``setup`` whose per-tick arrays would not fit in memory.
+
+    The estimate is [`gate_process_bytes`][momentum_highway.gate_process.gate_process_bytes];
+    the limit that of [`check_memory`][momentum_highway.memory.check_memory].
+
+    Parameters
+    ----------
+    setup : GateSetup
+        The run's [`GateSetup`][momentum_highway.scenarios.GateSetup].
+    n_runs : int, default 1
+        Runs stepped together in the process.
+
+    Raises
+    ------
+    ValueError
+        When the estimate exceeds the memory available; the message names ``duration``, the
+        number of runs stepped together and about how long a run would fit.
     """
     need = gate_process_bytes(setup, n_runs)
     limit = memory_limit()
@@ -115,13 +197,46 @@ def check_gate_memory(setup: GateSetup, n_runs: int = 1) -> None:
 class GateProcess:
     """Level 1 of ``setup`` for ``len(seeds)`` runs in lockstep.
 
-    Per control tick an engine calls, in this order:
+    The whole run's demand, gate coins and robustness draws are drawn at construction, from
+    each seed's [`run_streams`][momentum_highway.gate_process.run_streams]. Per control tick
+    an engine calls, in this order:
 
     1. [`begin_tick`][momentum_highway.gate_process.GateProcess.begin_tick] - this tick's arrivals join the entry queue;
     2. [`queued`][momentum_highway.gate_process.GateProcess.queued] / [`entered`][momentum_highway.gate_process.GateProcess.entered] - which arrivals wait, and which the engine placed;
     3. [`decide`][momentum_highway.gate_process.GateProcess.decide] - exactly once, with the arrivals at the gate now (maybe none); the
        controller steps once per tick, as in the paper;
     4. [`end_tick`][momentum_highway.gate_process.GateProcess.end_tick] - writes the tick's history row, with the engine's own columns.
+
+    Parameters
+    ----------
+    setup : GateSetup
+        The run's [`GateSetup`][momentum_highway.scenarios.GateSetup]: fleet, arrival
+        probability, duration and period, access settings (used when
+        ``setup.access_control``; otherwise every vehicle is admitted) and robustness.
+    seeds : int or sequence of int
+        One seed per run (>= 0); a single int is one run.
+
+    Raises
+    ------
+    ValueError
+        For an empty ``seeds``, a seed that is not an int >= 0, or runs whose per-tick arrays
+        would not fit in memory
+        ([`check_gate_memory`][momentum_highway.gate_process.check_gate_memory]).
+
+    Examples
+    --------
+    Two runs of the access study's scenario B, the first tick, without traffic (every
+    arrival is placed and reaches the gate at once):
+
+    >>> from momentum_highway.scenarios import resolve_gate_setup
+    >>> process = GateProcess(resolve_gate_setup("access", "B"), [0, 1])
+    >>> arrived = process.begin_tick()
+    >>> process.enter_all()
+    >>> heads = process.queue_heads(1)
+    >>> admitted = process.decide(heads)
+    >>> process.end_tick()
+    >>> process.run_history(0)["t"].tolist()
+    [0.0]
     """
 
     def __init__(self, setup: GateSetup, seeds: Sequence[int] | int) -> None:
@@ -206,7 +321,19 @@ class GateProcess:
         return self.tick * self.period
 
     def begin_tick(self) -> np.ndarray:
-        """Advance to the next tick; returns the runs with an arrival at it (bool, (runs,))."""
+        """Advance to the next tick.
+
+        Returns
+        -------
+        numpy.ndarray
+            Bool, shape (runs,): the runs with an arrival at the new tick.
+
+        Raises
+        ------
+        RuntimeError
+            When [`decide`][momentum_highway.gate_process.GateProcess.decide] was not called
+            at the current tick, or the current tick is the run's last.
+        """
         if self.tick >= 0 and not self._decided_this_tick:
             raise RuntimeError("decide() must be called once per tick, before the next tick")
         if self.tick + 1 >= self.n_ticks:
@@ -220,7 +347,18 @@ class GateProcess:
         return new
 
     def queued(self, run: int) -> np.ndarray:
-        """Arrival ticks waiting at the entry of ``run``, oldest first."""
+        """Arrival ticks waiting at the entry of ``run``, oldest first.
+
+        Parameters
+        ----------
+        run : int
+            Index of the run in the batch.
+
+        Returns
+        -------
+        numpy.ndarray
+            The arrival ticks (int64), a view of the process's queue: do not modify it.
+        """
         return self._order[run, self.n_entered[run]: self.n_arrived[run]]
 
     @property
@@ -228,7 +366,27 @@ class GateProcess:
         return self.n_arrived - self.n_entered
 
     def entered(self, run: int, count: int = 1) -> np.ndarray:
-        """The engine placed the ``count`` oldest queued arrivals of ``run``; returns them."""
+        """The engine placed the ``count`` oldest queued arrivals of ``run`` on the road.
+
+        Their entry time is the current tick's time.
+
+        Parameters
+        ----------
+        run : int
+            Index of the run in the batch.
+        count : int, default 1
+            How many of the oldest queued arrivals entered.
+
+        Returns
+        -------
+        numpy.ndarray
+            Their arrival ticks, oldest first.
+
+        Raises
+        ------
+        ValueError
+            When fewer than ``count`` arrivals are queued in ``run``.
+        """
         heads = self.queued(run)[:count]
         if heads.size < count:
             raise ValueError(f"only {heads.size} arrival(s) queued in run {run}, not {count}")
@@ -237,14 +395,38 @@ class GateProcess:
         return heads
 
     def queue_heads(self, depth: int) -> np.ndarray:
-        """The ``depth`` oldest queued arrival ticks of every run (runs x depth, -1: none)."""
+        """The ``depth`` oldest queued arrival ticks of every run.
+
+        Parameters
+        ----------
+        depth : int
+            How many queue places to return per run.
+
+        Returns
+        -------
+        numpy.ndarray
+            Int64, shape (runs, depth): arrival ticks, oldest first; -1 past a run's queue.
+        """
         offsets = np.arange(int(depth))
         valid = offsets < self.queue_length[:, None]
         cols = np.minimum(self.n_entered[:, None] + offsets, self.n_ticks - 1)
         return np.where(valid, np.take_along_axis(self._order, cols, axis=1), -1)
 
     def enter_counts(self, counts: np.ndarray) -> None:
-        """The engine placed the ``counts[r]`` oldest queued arrivals of each run r."""
+        """The engine placed the ``counts[r]`` oldest queued arrivals of each run r.
+
+        Their entry time is the current tick's time.
+
+        Parameters
+        ----------
+        counts : array_like of int
+            Shape (runs,) (or anything of that size): arrivals placed per run.
+
+        Raises
+        ------
+        ValueError
+            For a count below 0 or above the run's queue length.
+        """
         counts = np.asarray(counts, np.int64).reshape(self.n_runs)
         if np.any(counts < 0) or np.any(counts > self.queue_length):
             raise ValueError("counts must be in [0, queue length] per run")
@@ -268,9 +450,32 @@ class GateProcess:
         self.n_entered += length
 
     def decide(self, arrivals: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
-        """One gate step for every run: ``arrivals`` (runs x m) are the arrival ticks at the gate.
+        """One gate step for every run, with the arrivals at the gate now.
 
-        ``valid`` masks padding (default: entries >= 0). Returns admitted (runs x m, bool).
+        Call it exactly once per tick, also with no arrival: the controller steps once per
+        tick. Each arrival is classified by the momentum the controllers see (``seen_rho``)
+        and decided with its own coin (``gate_u``); without access control every arrival is
+        admitted.
+
+        Parameters
+        ----------
+        arrivals : array_like of int
+            Shape (runs, m) (reshaped to it): the arrival ticks of the vehicles at the gate,
+            padded with anything that ``valid`` masks.
+        valid : array_like of bool, optional
+            Shape (runs, m): which entries are arrivals. Default: the entries >= 0.
+
+        Returns
+        -------
+        numpy.ndarray
+            Bool, shape (runs, m): admitted (main road); False for refused and padding.
+
+        Raises
+        ------
+        RuntimeError
+            When it was already called at this tick.
+        ValueError
+            For an arrival decided before, or a tick at which no vehicle arrived.
         """
         if self._decided_this_tick:
             raise RuntimeError("decide() was already called at this tick")
@@ -299,13 +504,58 @@ class GateProcess:
         return admitted
 
     def decide_one_run(self, run: int, arrivals: Sequence[int]) -> np.ndarray:
-        """[`decide`][momentum_highway.gate_process.GateProcess.decide] for a batch of one run (the simulator-per-run engines)."""
+        """``decide`` for a batch of one run (the simulator-per-run engines).
+
+        As [`decide`][momentum_highway.gate_process.GateProcess.decide], with the arrivals of
+        run 0 only.
+
+        Parameters
+        ----------
+        run : int
+            Must be 0.
+        arrivals : sequence of int
+            The arrival ticks of the vehicles at the gate now (maybe none).
+
+        Returns
+        -------
+        numpy.ndarray
+            Bool, one per arrival: admitted.
+
+        Raises
+        ------
+        ValueError
+            Unless the process has exactly one run and ``run`` is 0; as
+            [`decide`][momentum_highway.gate_process.GateProcess.decide] otherwise.
+        RuntimeError
+            As [`decide`][momentum_highway.gate_process.GateProcess.decide].
+        """
         if self.n_runs != 1 or run != 0:
             raise ValueError("decide_one_run needs a process of exactly one run (run 0)")
         return self.decide(np.asarray(arrivals, np.int64).reshape(1, -1))[0]
 
     def end_tick(self, **engine_columns: np.ndarray) -> None:
-        """Write this tick's history row: the process's columns, then the engine's."""
+        """Write this tick's history row: the process's columns, then the engine's.
+
+        The process's columns are
+        [`PROCESS_HISTORY_KEYS`][momentum_highway.gate_process.PROCESS_HISTORY_KEYS]; without
+        access control ``pi``, ``yhat`` and ``e`` are NaN and ``y`` is the admissions of the
+        tick.
+
+        Parameters
+        ----------
+        **engine_columns : array_like
+            The engine's own columns of the row, each broadcast to (runs, ...); the same names
+            at every tick.
+
+        Raises
+        ------
+        RuntimeError
+            When [`decide`][momentum_highway.gate_process.GateProcess.decide] was not called
+            at this tick.
+        ValueError
+            For a column named as one of the process's, or a set of columns that differs from
+            the first row's.
+        """
         if not self._decided_this_tick:
             raise RuntimeError("decide() must be called once per tick before end_tick()")
         arrivals = np.zeros((self.n_runs, self.n_classes), np.int64)
@@ -335,17 +585,59 @@ class GateProcess:
 
     # --------------------------------------------------------------------------- results
     def run_history(self, run: int) -> dict[str, np.ndarray]:
-        """The rows written so far of one run, each (ticks, ...)."""
+        """The rows written so far of one run.
+
+        Parameters
+        ----------
+        run : int
+            Index of the run in the batch.
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            Every history column, a copy of shape (ticks, ...).
+        """
         return {k: v[: self._rows, run].copy() for k, v in self.history.items()}
 
     def last(self, key: str, run: int = 0):
-        """The newest value of a history column of ``run`` (None before the first row)."""
+        """The newest value of a history column of ``run``.
+
+        Parameters
+        ----------
+        key : str
+            The column's name.
+        run : int, default 0
+            Index of the run in the batch.
+
+        Returns
+        -------
+        numpy.ndarray or scalar or None
+            The column's value at the last row written; None before the first row.
+
+        Raises
+        ------
+        KeyError
+            For a column the history does not have.
+        """
         if not self._rows:
             return None
         return self.history[key][self._rows - 1, run]
 
     def arrival_table(self, run: int) -> dict[str, np.ndarray]:
-        """Every arrival of ``run`` so far: tick, kind index, class, decision, times."""
+        """Every arrival of ``run`` so far, oldest first.
+
+        Parameters
+        ----------
+        run : int
+            Index of the run in the batch.
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``tick``, ``kind`` (index into the fleet's kinds), ``class`` (true class),
+            ``decision`` (-1 not decided yet, 0 refused, 1 admitted), and ``t_arrival``,
+            ``t_entered``, ``t_decided`` (s; NaN: not yet).
+        """
         ticks = self._order[run, : self.n_arrived[run]]
         return {
             "tick": ticks,

@@ -142,11 +142,31 @@ class InjuryCurve:
     def probability(self, dv: ArrayLike) -> float | np.ndarray:
         """Probability of an injury of this level or worse for a speed change ``dv`` (m/s).
 
-        Broadcasts over arrays and returns a float for scalar input. ``dv`` must be finite
-        and >= 0 (a speed change is a magnitude): NaN, inf or negative values raise
-        ValueError rather than silently producing a probability. Values above
+        Broadcasts over arrays and returns a float for scalar input. Values above
         ``dv_valid_max`` give NaN: the curve is not defined there, and NaN propagates so a
         caller cannot mistake it for a risk estimate.
+
+        Parameters
+        ----------
+        dv : float or array_like
+            The speed change, m/s (finite, >= 0: a speed change is a magnitude).
+
+        Returns
+        -------
+        float or numpy.ndarray
+            The probability, in (0, 1); NaN above ``dv_valid_max``.
+
+        Raises
+        ------
+        ValueError
+            For a NaN, infinite or negative ``dv`` (rather than silently producing a
+            probability).
+
+        Examples
+        --------
+        >>> from momentum_highway.units import kmh
+        >>> round(nhtsa_curve("rear", "MAIS3+").probability(kmh(30.86)), 4)
+        0.01
         """
         dv = as_nonnegative("dv", dv)
         p = _logistic(self.b0 + self.b1 * (dv / MPH))
@@ -243,7 +263,26 @@ The MAIS1+ curve is limited to dv <= 85 km/h (paper, Fig. 2 caption)."""
 
 
 def nhtsa_curve(kind: str, level: str) -> InjuryCurve:
-    """Look up a curve by kind (``"frontal"``/``"rear"``) and level, with a clear error."""
+    """Look up a curve by kind and level, with a clear error.
+
+    Parameters
+    ----------
+    kind : {"frontal", "rear"}
+        The collision: ``frontal`` for the striking vehicle, ``rear`` for the struck one.
+    level : str
+        One of [`LEVELS`][momentum_highway.injury.LEVELS], e.g. ``"MAIS3+"``.
+
+    Returns
+    -------
+    InjuryCurve
+        The curve of [`NHTSA_FRONTAL`][momentum_highway.injury.NHTSA_FRONTAL] or
+        [`NHTSA_REAR`][momentum_highway.injury.NHTSA_REAR].
+
+    Raises
+    ------
+    ValueError
+        For an unknown kind or level (the message lists the choices).
+    """
     check_choice("kind", kind, set(KINDS))
     check_choice("level", level, set(LEVELS))
     return (NHTSA_FRONTAL if kind == "frontal" else NHTSA_REAR)[level]
@@ -276,8 +315,30 @@ def derived_thresholds(p: float = 0.01, level: str = "MAIS3+") -> dict[str, floa
     the paper, and this function lets a user derive thresholds from any curve and
     probability instead.
 
-    Raises ValueError (from [`InjuryCurve.threshold`][momentum_highway.injury.InjuryCurve.threshold]) if either threshold falls outside
-    its curve's domain, e.g. MAIS1+ at 1 %.
+    Parameters
+    ----------
+    p : float, default 0.01
+        The injury probability, in (0, 1).
+    level : str, default "MAIS3+"
+        One of [`LEVELS`][momentum_highway.injury.LEVELS].
+
+    Returns
+    -------
+    dict of str to float
+        ``dv_self_max`` and ``dv_other_max``, m/s.
+
+    Raises
+    ------
+    ValueError
+        For an unknown level, or (from
+        [`InjuryCurve.threshold`][momentum_highway.injury.InjuryCurve.threshold]) a ``p``
+        outside (0, 1) or a threshold outside its curve's domain, e.g. MAIS1+ at 1 %.
+
+    Examples
+    --------
+    >>> from momentum_highway.units import to_kmh
+    >>> {k: round(to_kmh(v), 2) for k, v in derived_thresholds().items()}
+    {'dv_self_max': 23.67, 'dv_other_max': 30.86}
     """
     check_choice("level", level, set(LEVELS))
     return {
@@ -295,7 +356,20 @@ def _threshold_kmh(curve: InjuryCurve, p: float) -> float | None:
 
 
 def threshold_table_kmh(p: float = THRESHOLD_P) -> dict[str, dict[str, float | None]]:
-    """{kind: {level: threshold in km/h at risk ``p``, or None if outside validity}}."""
+    """Every curve's threshold at risk ``p``, in km/h (for tables and plots).
+
+    Parameters
+    ----------
+    p : float, default THRESHOLD_P
+        The injury probability (the paper's 1 %).
+
+    Returns
+    -------
+    dict
+        ``{kind: {level: threshold in km/h, or None}}``: None where the threshold lies
+        outside the curve's domain (below 0 or beyond ``dv_valid_max``), and for every curve
+        when ``p`` is outside (0, 1).
+    """
     return {
         "frontal": {lvl: _threshold_kmh(NHTSA_FRONTAL[lvl], p) for lvl in LEVELS},
         "rear": {lvl: _threshold_kmh(NHTSA_REAR[lvl], p) for lvl in LEVELS},

@@ -35,6 +35,26 @@ def class_names(n: int) -> list[str]:
     """Roman names of the first ``n`` momentum classes, I first (the paper's naming).
 
     Past X the classes are numbered, because the paper never uses more than a handful.
+
+    Parameters
+    ----------
+    n : int
+        The number of classes (>= 0).
+
+    Returns
+    -------
+    list of str
+        ``["I", "II", ...]``; the 11th and later are ``"11"``, ``"12"``, ...
+
+    Raises
+    ------
+    ValueError
+        For an ``n`` that is not an integer >= 0 (a bool is refused).
+
+    Examples
+    --------
+    >>> class_names(3)
+    ['I', 'II', 'III']
     """
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
         raise ValueError(f"n must be an integer >= 0 (got {n!r})")
@@ -271,7 +291,25 @@ class MomentumClasses:
         return class_names(self.n_classes)
 
     def classify(self, rho: ArrayLike):
-        """The class index (0 for class I) of momentum ``rho`` (kg m/s, >= 0); int or array."""
+        """The class index (0 for class I) of momentum ``rho``.
+
+        A momentum equal to a boundary belongs to the lower class.
+
+        Parameters
+        ----------
+        rho : float or array_like
+            Momentum, kg m/s (finite, >= 0).
+
+        Returns
+        -------
+        int or numpy.ndarray
+            An int for scalar input, else an int64 array of the shape of ``rho``.
+
+        Raises
+        ------
+        ValueError
+            For a momentum that is not finite and >= 0.
+        """
         rho = as_nonnegative("rho", rho)
         # side="left": a momentum equal to a boundary belongs to the lower class (<=).
         cls = np.searchsorted(self.boundaries, rho, side="left")

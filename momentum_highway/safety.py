@@ -105,12 +105,14 @@ from numpy.typing import ArrayLike
 from momentum_highway._validation import as_float_array, as_positive, check_choice
 from momentum_highway.injury import LEVELS, NHTSA_FRONTAL, NHTSA_REAR
 from momentum_highway.ssm_kernel import (
+    _BAD_ROWS,
     accumulate_step,
     check_vehicle_rows,
     curve_coefficients,
     lane_order,
     leaders_in_order,
     vehicle_rows,
+    vehicle_step,
 )
 
 __all__ = [
@@ -354,6 +356,8 @@ class SafetyAccumulator:
         self.level = str(check_choice("level", level, set(LEVELS)))
         self._frontal_coef = curve_coefficients(NHTSA_FRONTAL[self.level])
         self._rear_coef = curve_coefficients(NHTSA_REAR[self.level])
+        self._frontal_array = np.array(self._frontal_coef)
+        self._rear_array = np.array(self._rear_coef)
         self._n = 0
         self._sorted_keys = np.zeros(0, np.int64)
         self._sorted_slots = np.zeros(0, np.int64)
@@ -389,8 +393,9 @@ class SafetyAccumulator:
         self._max_drac = np.concatenate([self._max_drac, np.full((pad, nz), np.nan)])
         self._last_ttc = np.concatenate([self._last_ttc, np.full(pad, np.nan)])
 
-    def _slots(self, run: np.ndarray, ids: np.ndarray) -> np.ndarray:
-        keys = run * _ID_SHIFT + ids
+    def _slots(self, run: np.ndarray | None, ids: np.ndarray) -> np.ndarray:
+        """The slot of each (run, id) row (``run`` None: run 0), new vehicles registered."""
+        keys = ids.copy() if run is None else run * _ID_SHIFT + ids
         # Between entries and exits the vehicles of a step are those of the previous one:
         # reuse their slots (a slot never changes once given).
         last = self._last_lookup
@@ -410,7 +415,7 @@ class SafetyAccumulator:
         order = np.argsort(all_keys, kind="stable")
         self._sorted_keys, self._sorted_slots = all_keys[order], all_slots[order]
 
-    def _lookup(self, keys: np.ndarray, run: np.ndarray, ids: np.ndarray) -> np.ndarray:
+    def _lookup(self, keys: np.ndarray, run: np.ndarray | None, ids: np.ndarray) -> np.ndarray:
         self._merge_pending()
         pos = np.searchsorted(self._sorted_keys, keys)
         if self._sorted_keys.size:
@@ -423,7 +428,7 @@ class SafetyAccumulator:
             start = self._n
             self._grow(start + new_keys.size)
             slots = np.arange(start, start + new_keys.size)
-            self._run[slots] = run[idx]
+            self._run[slots] = 0 if run is None else run[idx]
             self._id[slots] = ids[idx]
             self._n += new_keys.size
             all_keys = np.concatenate([self._sorted_keys, new_keys])
@@ -469,6 +474,67 @@ class SafetyAccumulator:
         slot = self._slots(run_k, ids_k)
         f, ld = pairs["follower"], pairs["leader"]
         self._accumulate(t, dt, slot, f, ld, pairs["gap"], v_k, m_k, zone_k, run_k, ids_k)
+
+    def update_frame(self, t: float, dt: float, ids: np.ndarray, road: np.ndarray,
+                     lane: np.ndarray, target_lane: np.ndarray, x: np.ndarray, v: np.ndarray,
+                     mass: np.ndarray, length: np.ndarray) -> None:
+        """One step of one run, in one zone, from arrays that are already in kernel form.
+
+        The same step as [`update_vehicles`][momentum_highway.safety.SafetyAccumulator.update_vehicles]
+        with ``run`` and ``zone`` left out (run 0, zone 0), for a caller that builds its arrays
+        itself once per frame (the wrappers' layer): no conversion, no broadcasting, and the
+        pairs, sums and checks of the values in one compiled pass
+        ([`vehicle_step`][momentum_highway.ssm_kernel.vehicle_step]). The totals and events are
+        the same to the last bit.
+
+        Parameters
+        ----------
+        t : float
+            Time of the step, s (finite; not checked).
+        dt : float
+            Length of the step, s (> 0; not checked).
+        ids : numpy.ndarray
+            int64, one per vehicle, unique (not checked).
+        road : numpy.ndarray
+            int64 road codes (>= 0).
+        lane : numpy.ndarray
+            int64 lane of each vehicle.
+        target_lane : numpy.ndarray
+            int64 lane a vehicle is changing to; equal to ``lane`` (or < 0) when it is not.
+        x : numpy.ndarray
+            float64 centre position along the lane, m.
+        v : numpy.ndarray
+            float64 speed, m/s.
+        mass : numpy.ndarray
+            float64 mass, kg.
+        length : numpy.ndarray
+            float64 length, m.
+
+        Raises
+        ------
+        ValueError
+            If an x or a v is not finite, a mass not > 0 or a length not finite and > 0
+            (the step is then not counted).
+        """
+        n = ids.size
+        if n == 0:
+            self.steps += 1
+            self.t = t
+            self._close_missing(set())
+            return
+        slot = self._slots(None, ids)
+        code, follower, leader, rows = vehicle_step(
+            ids, road, lane, target_lane, x, v, mass, length, slot, dt, self.ttc_threshold,
+            self.drac_threshold, self._frontal_array, self._rear_array, self._stats,
+            self._min_ttc, self._max_drac, self._last_ttc)
+        if code:
+            raise ValueError(_BAD_ROWS[code])
+        self.steps += 1
+        self.t = t
+        if follower.size or self._open:
+            self._conflict_rows(t, dt, np.zeros(follower.size, np.int64), follower, leader,
+                                rows[7], rows[0], rows[1], rows[2], rows[3], rows[4], rows[5],
+                                rows[6])
 
     def update_pairs(self, t: float, dt: float, follower: ArrayLike, leader: ArrayLike,
                      gap: ArrayLike, v_follower: ArrayLike, v_leader: ArrayLike,
@@ -645,6 +711,32 @@ class SafetyAccumulator:
         if pos >= self._sorted_keys.size or self._sorted_keys[pos] != key:
             return float("nan")
         return float(self._last_ttc[self._sorted_slots[pos]])
+
+    def ttc_of(self, vehicle_ids: ArrayLike, run: int = 0) -> np.ndarray:
+        """[`ttc_now`][momentum_highway.safety.SafetyAccumulator.ttc_now] of many vehicles of one
+        run at once.
+
+        Parameters
+        ----------
+        vehicle_ids : array_like
+            Vehicle ids (int).
+        run : int
+            Their run.
+
+        Returns
+        -------
+        numpy.ndarray
+            Each vehicle's TTC at the last step, s (float, the shape of ``vehicle_ids``): inf
+            when it was not closing on a leader or had none, NaN when it overlapped its leader
+            or was never seen.
+        """
+        self._merge_pending()
+        keys = np.int64(run) * _ID_SHIFT + np.asarray(vehicle_ids, np.int64)
+        if self._sorted_keys.size == 0:
+            return np.full(keys.shape, np.nan)
+        pos = np.minimum(np.searchsorted(self._sorted_keys, keys), self._sorted_keys.size - 1)
+        found = self._sorted_keys[pos] == keys
+        return np.where(found, self._last_ttc[self._sorted_slots[pos]], np.nan)
 
     def totals(self, vehicle_id: int, run: int = 0) -> dict[str, float]:
         """One vehicle's totals over all zones so far (NaN if never seen)."""

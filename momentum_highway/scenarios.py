@@ -43,8 +43,31 @@ class _With:
 
 def check_logistic(delta_l: float, delta_u: float, lam: float, pi0: float
                    ) -> tuple[float, float, float, float]:
-    """The four numbers of a logistic admission function, checked: delta_l and delta_u in
-    [0, 1] with delta_l + delta_u <= 1 (p stays a probability), lam > 0, pi0 finite."""
+    """The four numbers of a logistic admission function, checked.
+
+    ``p = delta_l + delta_u / (1 + exp(-lam (pi - pi0)))`` must stay a probability.
+
+    Parameters
+    ----------
+    delta_l : float
+        The lowest admission probability, in [0, 1].
+    delta_u : float
+        The range above it, in [0, 1], with ``delta_l + delta_u <= 1``.
+    lam : float
+        The slope (> 0).
+    pi0 : float
+        The midpoint, in units of the controller's output pi (finite).
+
+    Returns
+    -------
+    tuple of float
+        ``(delta_l, delta_u, lam, pi0)`` as floats.
+
+    Raises
+    ------
+    ValueError
+        For a value out of range (the message names it).
+    """
     delta_l = check_in_range("delta_l", delta_l, 0.0, 1.0)
     delta_u = check_in_range("delta_u", delta_u, 0.0, 1.0)
     if delta_l + delta_u > 1.0 + 1e-12:
@@ -58,7 +81,24 @@ def check_logistic(delta_l: float, delta_u: float, lam: float, pi0: float
 
 @dataclass(frozen=True)
 class LogisticParams(_With):
-    """p = delta_l + delta_u / (1 + exp(-lam (pi - pi0)))."""
+    """One class's logistic admission function, p = delta_l + delta_u / (1 + exp(-lam (pi - pi0))).
+
+    Parameters
+    ----------
+    delta_l : float
+        The lowest admission probability, in [0, 1].
+    delta_u : float
+        The range above it, in [0, 1], with ``delta_l + delta_u <= 1``.
+    lam : float
+        The slope (> 0).
+    pi0 : float
+        The midpoint, in units of the controller's output pi (finite).
+
+    Raises
+    ------
+    ValueError
+        For a value out of range ([`check_logistic`][momentum_highway.scenarios.check_logistic]).
+    """
 
     delta_l: float
     delta_u: float
@@ -153,7 +193,40 @@ class SpeedControlConfig(_With):
 
 @dataclass(frozen=True)
 class GateNetwork(_With):
-    """Approach -> gate -> split -> main (protected) or alt (refused). Lengths in m."""
+    """Approach -> gate -> split -> main (protected) or alt (refused). Lengths in m.
+
+    Parameters
+    ----------
+    approach_length : float, default 169.0
+        Length of the approach road to the split, m (> 0).
+    approach_lanes : int, default 2
+        Lanes of the approach, in [1, [`MAX_LANES`][momentum_highway.scenarios.MAX_LANES]].
+    approach_speed : float, default 50 km/h
+        Speed limit of the approach, m/s (> 0).
+    gate_to_split : float, default 30.0
+        Where the gate stands, m before the split, in [0, ``approach_length``].
+    main_length : float, default 807.0
+        Length of the main (protected) road, m (> 0).
+    main_lanes : int, default 1
+        Lanes of the main road, in [1, ``MAX_LANES``].
+    main_speed : float, default 100 km/h
+        Speed limit of the main road, m/s (> 0); it also sets the classes' rho_max.
+    main_min_speed : float, default 0.0
+        Minimum speed of the main road, m/s (not checked; the speed controller's minimum of a
+        run is [`GateSetup`][momentum_highway.scenarios.GateSetup]'s ``v_min``).
+    alt_length : float, default 183.0
+        Length of the alternative road the refused vehicles take, m (> 0).
+    alt_lanes : int, default 1
+        Lanes of the alternative road, in [1, ``MAX_LANES``].
+    alt_speed : float, default 100 km/h
+        Speed limit of the alternative road, m/s (> 0).
+
+    Raises
+    ------
+    ValueError
+        For a length or speed that is not finite and > 0, a gate off the approach, or a number
+        of lanes out of range.
+    """
 
     approach_length: float = 169.0
     approach_lanes: int = 2
@@ -182,15 +255,65 @@ direction); a million lanes never finished building (highway-env's neighbour sea
 
 
 def check_run_length(duration: float, warmup: float) -> None:
-    """A preset's duration > 0 and warm-up >= 0 (finite); how they relate is checked where a
-    run is resolved ([`resolve_gate_setup`][momentum_highway.scenarios.resolve_gate_setup]), since a run may override either."""
+    """Check a preset's duration > 0 and warm-up >= 0 (finite).
+
+    How they relate is checked where a run is resolved
+    ([`resolve_gate_setup`][momentum_highway.scenarios.resolve_gate_setup]), since a run may
+    override either.
+
+    Parameters
+    ----------
+    duration : float
+        Length of a run, s.
+    warmup : float
+        Time at the start of a run that the analysis leaves out, s.
+
+    Raises
+    ------
+    ValueError
+        For a duration that is not finite and > 0, or a warm-up that is not finite and >= 0.
+    """
     check_in_range("duration", duration, 0.0, float("inf"), low_open=True, high_open=True)
     check_in_range("warmup", warmup, 0.0, float("inf"), high_open=True)
 
 
 @dataclass(frozen=True)
 class AccessScenario(_With):
-    """Paper Sec. II-D: demand level x the ergodic gate."""
+    """Paper Sec. II-D: demand level x the ergodic gate.
+
+    Parameters
+    ----------
+    name : str
+        The scenario's letter (``"A"``, ``"B"``, ``"C"``).
+    demand_per_class_per_min : float
+        Arrival demand of each class, vehicles per minute.
+    access : AccessControlConfig
+        The access controller
+        ([`AccessControlConfig`][momentum_highway.scenarios.AccessControlConfig]).
+    network : GateNetwork, default GateNetwork()
+        The road ([`GateNetwork`][momentum_highway.scenarios.GateNetwork]).
+    fleet : Fleet, default ACCESS_FLEET
+        The arriving vehicles ([`ACCESS_FLEET`][momentum_highway.vehicles.ACCESS_FLEET]).
+    access_control : bool, default True
+        Whether the gate is on.
+    speed_control : bool, default False
+        Whether the momentum speed controller runs on the main road (the access study leaves
+        speeds to the drivers).
+    speed : SpeedControlConfig, default SpeedControlConfig()
+        The speed controller's settings, when it runs.
+    duration : float, default 1000.0
+        Length of a run, s (> 0).
+    warmup : float, default 100.0
+        Time the analysis leaves out at the start, s (>= 0).
+    paper_runs : int, default 1000
+        The number of Monte Carlo runs of the paper.
+
+    Raises
+    ------
+    ValueError
+        For a duration or warm-up out of range
+        ([`check_run_length`][momentum_highway.scenarios.check_run_length]).
+    """
 
     name: str
     demand_per_class_per_min: float
@@ -216,6 +339,7 @@ class AccessScenario(_With):
 
     @property
     def demand_veh_per_min(self) -> float:
+        """Arrival demand of all classes together, vehicles per minute."""
         return self.demand_per_class_per_min * len(self.fleet.kinds)
 
 
@@ -257,7 +381,38 @@ COMBINED_NETWORK = GateNetwork(
 
 @dataclass(frozen=True)
 class CombinedScenario(_With):
-    """Paper Sec. IV: scenarios A-F (speed control and/or access control, demand level)."""
+    """Paper Sec. IV: scenarios A-F (speed control and/or access control, demand level).
+
+    Parameters
+    ----------
+    name : str
+        The scenario's letter (``"A"`` to ``"F"``).
+    speed_control : bool
+        Whether the momentum speed controller runs on the main road.
+    access_control : bool
+        Whether the gate is on.
+    arrival_probability : float, default 0.4
+        Bernoulli probability of one arrival per control period, in [0, 1].
+    access : AccessControlConfig, default COMBINED_ACCESS
+        The access controller ([`COMBINED_ACCESS`][momentum_highway.scenarios.COMBINED_ACCESS]).
+    speed : SpeedControlConfig, default SpeedControlConfig()
+        The speed controller's settings.
+    network : GateNetwork, default COMBINED_NETWORK
+        The road ([`COMBINED_NETWORK`][momentum_highway.scenarios.COMBINED_NETWORK]).
+    fleet : Fleet, default COMBINED_FLEET
+        The arriving vehicles ([`COMBINED_FLEET`][momentum_highway.vehicles.COMBINED_FLEET]).
+    duration : float, default 3600.0
+        Length of a run, s (> 0).
+    warmup : float, default 100.0
+        Time the analysis leaves out at the start, s (>= 0).
+    paper_runs : int, default 100
+        The number of Monte Carlo runs of the paper.
+
+    Raises
+    ------
+    ValueError
+        For an arrival probability out of [0, 1], or a duration or warm-up out of range.
+    """
 
     name: str
     speed_control: bool
@@ -296,7 +451,40 @@ F are A and B with the demand cut to the admitted flow r.
 
 @dataclass(frozen=True)
 class OvertakeScenario(_With):
-    """Paper Sec. III-C: a fast follower overtakes a slow (or standing) leader."""
+    """Paper Sec. III-C: a fast follower overtakes a slow (or standing) leader.
+
+    Parameters
+    ----------
+    leader : str, default "hgv"
+        The leader, a key of [`OVERTAKE_LEADERS`][momentum_highway.vehicles.OVERTAKE_LEADERS]
+        (``hgv``, ``motorcycle``, ``stranded``).
+    follower : str, default "car"
+        The follower, a key of
+        [`OVERTAKE_FOLLOWERS`][momentum_highway.vehicles.OVERTAKE_FOLLOWERS] (``motorcycle``,
+        ``car``, ``hgv``).
+    speed_control : bool, default True
+        Whether the momentum speed controller advises the follower.
+    speed : SpeedControlConfig, default SpeedControlConfig()
+        The speed controller's settings.
+    v_max : float, default 130 km/h
+        The road's speed limit, m/s (> 0).
+    v_min : float, default 60 km/h
+        The road's minimum speed, the lowest reference speed, m/s, in [0, ``v_max``].
+    lanes : int, default 2
+        Lanes of the road, in [2, [`MAX_LANES`][momentum_highway.scenarios.MAX_LANES]].
+    road_length : float, default 4000.0
+        Length of the road, m (> 0).
+    duration : float, default 80.0
+        Length of an episode, s (> 0).
+    speed_actuation : str, default DEFAULT_SPEED_ACTUATION
+        How v* acts on the follower's speed (a mode of
+        [`actuation`][momentum_highway.actuation]).
+
+    Raises
+    ------
+    ValueError
+        For a value out of range or an unknown actuation mode.
+    """
 
     leader: str = "hgv"
     follower: str = "car"
@@ -382,6 +570,27 @@ class Robustness(_With):
     * ``mass_misreport`` in [0, 1]: share of the heaviest kinds' vehicles (largest mass of the
       fleet) that declare ``mass_misreport_factor`` (in (0, 1]) times their mass.
     * ``mass_noise`` >= 0: relative Gaussian error (sigma) of the masses the controllers see.
+
+    Parameters
+    ----------
+    compliance : float, default 1.0
+        Share of the vehicles that follow the speed advice, in [0, 1].
+    advice_delay_s : float, default 0.0
+        Delay of the advice, s (>= 0; a multiple of the control period, checked by
+        [`delay_ticks`][momentum_highway.scenarios.Robustness.delay_ticks]).
+    message_loss : float, default 0.0
+        Probability that a state report is lost, in [0, 1).
+    mass_misreport : float, default 0.0
+        Share of the heaviest kinds' vehicles that misreport their mass, in [0, 1].
+    mass_misreport_factor : float, default 0.1
+        The factor they declare their mass with, in (0, 1].
+    mass_noise : float, default 0.0
+        Relative standard deviation of the seen masses (>= 0).
+
+    Raises
+    ------
+    ValueError
+        For a value out of its range (the message names it).
     """
 
     compliance: float = 1.0
@@ -406,7 +615,23 @@ class Robustness(_With):
             object.__setattr__(self, name, value)
 
     def delay_ticks(self, period: float) -> int:
-        """``advice_delay_s`` in control periods (ValueError unless a whole multiple)."""
+        """``advice_delay_s`` in control periods.
+
+        Parameters
+        ----------
+        period : float
+            The control period, s (> 0).
+
+        Returns
+        -------
+        int
+            The delay, ticks.
+
+        Raises
+        ------
+        ValueError
+            Unless ``advice_delay_s`` is a whole multiple of ``period``.
+        """
         ticks = self.advice_delay_s / period
         if abs(ticks - round(ticks)) > 1e-9:
             raise ValueError(f"advice_delay_s must be a multiple of the control period "
@@ -478,6 +703,24 @@ def fleet_with_overrides(fleet: Fleet, overrides: Mapping[str, object]) -> Fleet
     """``fleet`` with the [`FLEET_PARAMS`][momentum_highway.scenarios.FLEET_PARAMS] among ``overrides`` applied, range-checked.
 
     A ``mass_<kind>`` key that names no kind of the fleet is refused (it would do nothing).
+
+    Parameters
+    ----------
+    fleet : Fleet
+        The preset's [`Fleet`][momentum_highway.vehicles.Fleet].
+    overrides : mapping of str to object
+        A run's overrides; keys other than ``FLEET_PARAMS``' are ignored. Masses in kg,
+        ``vehicle_length`` in m.
+
+    Returns
+    -------
+    Fleet
+        ``fleet`` itself when nothing changes, else a copy with the changed kinds.
+
+    Raises
+    ------
+    ValueError
+        For a value out of its range, or a ``mass_<kind>`` the fleet has no kind for.
     """
     kinds = list(fleet.kinds)
     for key, (kind, attribute, low, high) in FLEET_PARAMS.items():
@@ -495,7 +738,25 @@ def fleet_with_overrides(fleet: Fleet, overrides: Mapping[str, object]) -> Fleet
 
 
 def sumo_vtype_overrides(overrides: Mapping[str, object]) -> dict[str, float]:
-    """The [`SUMO_VTYPE_PARAMS`][momentum_highway.scenarios.SUMO_VTYPE_PARAMS] among ``overrides`` as SUMO attributes, range-checked."""
+    """The SUMO vType overrides among ``overrides`` as SUMO attributes, range-checked.
+
+    The keys of [`SUMO_VTYPE_PARAMS`][momentum_highway.scenarios.SUMO_VTYPE_PARAMS].
+
+    Parameters
+    ----------
+    overrides : mapping of str to object
+        A run's overrides; keys other than ``SUMO_VTYPE_PARAMS``' are ignored.
+
+    Returns
+    -------
+    dict of str to float
+        SUMO vType attribute (``accel``, ``decel``, ...) -> value, SUMO's units (m/s^2, s, m).
+
+    Raises
+    ------
+    ValueError
+        For a value out of its range.
+    """
     out = {}
     for key, (attribute, low, high, low_open) in SUMO_VTYPE_PARAMS.items():
         if key in overrides:
@@ -521,10 +782,20 @@ time (measured). Explicit lane-change overrides win."""
 
 @dataclass(frozen=True)
 class LaneChangeConfig(_With):
-    """The lane-change behaviour of a run: ``model`` (``native``: each engine's own defaults;
-    ``matched``: [`MATCHED_LANE_CHANGE`][momentum_highway.scenarios.MATCHED_LANE_CHANGE]), then per model the parameters that differ
-    from its defaults (``mobil``: highway-env attribute -> value; ``lc2013``: SUMO attribute
-    -> value)."""
+    """The lane-change behaviour of a run.
+
+    Parameters
+    ----------
+    model : str, default "native"
+        ``native`` (each engine's own defaults) or ``matched``
+        ([`MATCHED_LANE_CHANGE`][momentum_highway.scenarios.MATCHED_LANE_CHANGE]); see
+        [`LANE_CHANGE_MODELS`][momentum_highway.scenarios.LANE_CHANGE_MODELS].
+    mobil : mapping of str to float, default {}
+        MOBIL parameters that differ from highway-env's defaults: ``IDMVehicle`` attribute
+        -> value.
+    lc2013 : mapping of str to float, default {}
+        LC2013 parameters that differ from SUMO's defaults: vType attribute -> value.
+    """
 
     model: str = "native"
     mobil: Mapping[str, float] = field(default_factory=dict)
@@ -532,6 +803,26 @@ class LaneChangeConfig(_With):
 
     @classmethod
     def from_overrides(cls, overrides: Mapping[str, object]) -> LaneChangeConfig:
+        """The lane-change settings of a run's overrides.
+
+        ``lane_change_model="matched"`` starts from ``MATCHED_LANE_CHANGE``; explicit
+        [`LANE_CHANGE_PARAMS`][momentum_highway.scenarios.LANE_CHANGE_PARAMS] keys win.
+
+        Parameters
+        ----------
+        overrides : mapping of str to object
+            A run's overrides; keys other than ``lane_change_model`` and
+            ``LANE_CHANGE_PARAMS``' are ignored.
+
+        Returns
+        -------
+        LaneChangeConfig
+
+        Raises
+        ------
+        ValueError
+            For an unknown model or a value out of its range.
+        """
         model = check_choice("lane_change_model", overrides.get("lane_change_model", "native"),
                              LANE_CHANGE_MODELS)
         values: dict[str, object] = dict(MATCHED_LANE_CHANGE) if model == "matched" else {}
@@ -556,8 +847,47 @@ GATE_OVERRIDES: tuple[str, ...] = (
 class GateSetup:
     """One gate-study run in preset terms, resolved: what every engine builds its model from.
 
-    ``gate_position`` is metres before the split, or None for a gate at spawn (decided when
-    the request is drawn, before the approach).
+    Build it with [`resolve_gate_setup`][momentum_highway.scenarios.resolve_gate_setup], which
+    checks every value; the constructor does not.
+
+    Parameters
+    ----------
+    study : str
+        ``"access"`` or ``"combined"``.
+    scenario : str
+        The preset's letter.
+    network : GateNetwork
+        The road.
+    fleet : Fleet
+        The arriving vehicles.
+    access : AccessControlConfig
+        The access controller.
+    speed : SpeedControlConfig
+        The speed controller.
+    arrival_probability : float
+        Bernoulli probability of one arrival per control period, in [0, 1].
+    access_control, speed_control : bool
+        Whether the gate, and the speed controller, run.
+    gate_position : float or None
+        Where the gate stands, m before the split; None for a gate at spawn (decided when the
+        request is drawn, before the approach).
+    v_min : float
+        The speed controller's minimum reference speed, m/s.
+    duration : float
+        Length of a run, s.
+    warmup : float
+        Time the analysis leaves out at the start, s.
+    robustness : Robustness, default Robustness()
+        Compliance, delays, message loss and mass errors (defaults: the paper's ideal case).
+    speed_actuation : str, default DEFAULT_SPEED_ACTUATION
+        How v* is made to act on a vehicle's speed ([`actuation`][momentum_highway.actuation]).
+    lane_change : LaneChangeConfig, default LaneChangeConfig()
+        MOBIL / LC2013 settings of the traffic engines.
+    sumo_vtype : mapping of str to float, default {}
+        SUMO vType attributes of every kind (SUMO engines;
+        [`SUMO_VTYPE_PARAMS`][momentum_highway.scenarios.SUMO_VTYPE_PARAMS]).
+    overrides : mapping of str to object, default {}
+        The overrides this setup was resolved with (engines that rebuild from preset terms).
     """
 
     study: str
@@ -586,6 +916,7 @@ class GateSetup:
 
     @property
     def period(self) -> float:
+        """The control period, s (the access controller's)."""
         return self.access.period
 
     @property
@@ -603,9 +934,43 @@ class GateSetup:
 
 def resolve_gate_setup(study: str, scenario: str, overrides: Mapping[str, object] | None = None,
                        duration: float | None = None, warmup: float | None = None) -> GateSetup:
-    """The preset ``study``/``scenario`` with ``overrides`` (keys of ``GATE_OVERRIDES``) applied.
+    """The preset ``study``/``scenario`` with ``overrides`` applied.
 
     Every bad value is refused here, before any engine starts, with the parameter's name.
+
+    Parameters
+    ----------
+    study : str
+        ``"access"`` or ``"combined"`` (a key of
+        [`GATE_STUDIES`][momentum_highway.scenarios.GATE_STUDIES]).
+    scenario : str
+        The preset's letter, e.g. ``"C"``.
+    overrides : mapping of str to object, optional
+        Keys of [`GATE_OVERRIDES`][momentum_highway.scenarios.GATE_OVERRIDES], in preset
+        terms (SI units; [`user_overrides`][momentum_highway.scenarios.user_overrides]
+        converts the units people write); a None value is ignored. ``gate_position`` may be
+        ``"spawn"``.
+    duration : float, optional
+        Length of the run, s; default the preset's. A whole number of control periods, at
+        least one period longer than the warm-up.
+    warmup : float, optional
+        Time the analysis leaves out at the start, s (>= 0); default the preset's.
+
+    Returns
+    -------
+    GateSetup
+
+    Raises
+    ------
+    ValueError
+        For an unknown study, scenario or override key, or a value out of its range (speeds
+        are refused in km/h, the unit of their ``--param KEY_kmh``).
+
+    Examples
+    --------
+    >>> setup = resolve_gate_setup("combined", "D", {"main_lanes": 2}, duration=600.0)
+    >>> setup.network.main_lanes, setup.n_ticks, setup.speed_control
+    (2, 601, True)
     """
     preset = get_scenario(study, scenario)
     overrides = dict(overrides or {})
@@ -716,8 +1081,31 @@ into preset terms; keys already in SI units map to themselves."""
 def user_overrides(values: Mapping[str, object]) -> dict[str, object]:
     """``{"dv_self_max_kmh": 15}`` -> ``{"dv_self_max": 4.1667}``: user units to preset terms.
 
-    Unknown keys raise ValueError naming them and listing ``USER_OVERRIDES``; the values'
-    ranges are checked by [`resolve_gate_setup`][momentum_highway.scenarios.resolve_gate_setup]. ``gate_position="spawn"`` passes as is.
+    The values' ranges are checked by
+    [`resolve_gate_setup`][momentum_highway.scenarios.resolve_gate_setup]; a string or a bool
+    (``gate_position="spawn"``) passes as is.
+
+    Parameters
+    ----------
+    values : mapping of str to object
+        Keys of [`USER_OVERRIDES`][momentum_highway.scenarios.USER_OVERRIDES] (``*_kmh`` in
+        km/h, the others in SI units).
+
+    Returns
+    -------
+    dict of str to object
+        Keys of [`GATE_OVERRIDES`][momentum_highway.scenarios.GATE_OVERRIDES], SI units.
+
+    Raises
+    ------
+    ValueError
+        For an unknown key (the message lists the allowed ones), or two keys that set the
+        same preset term.
+
+    Examples
+    --------
+    >>> round(user_overrides({"dv_self_max_kmh": 15})["dv_self_max"], 4)
+    4.1667
     """
     unknown = sorted(set(values) - set(USER_OVERRIDES))
     if unknown:

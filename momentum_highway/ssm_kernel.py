@@ -24,7 +24,7 @@ from momentum_highway.injury import InjuryCurve
 from momentum_highway.units import MPH
 
 __all__ = ["StepRows", "accumulate_step", "check_vehicle_rows", "curve_coefficients",
-           "lane_order", "leaders_in_order", "step_rows", "vehicle_rows"]
+           "lane_order", "leaders_in_order", "step_rows", "vehicle_rows", "vehicle_step"]
 
 
 def curve_coefficients(curve: InjuryCurve) -> tuple[float, float, float]:
@@ -307,3 +307,133 @@ def check_vehicle_rows(x: np.ndarray, v: np.ndarray, mass: np.ndarray,
     code = _first_bad(f64(x), f64(v), f64(mass), f64(length))
     if code:
         raise ValueError(_BAD_ROWS[code])
+
+
+@numba.njit(cache=True, inline="always")
+def _row_before(a, b, road, lane, x, ids):  # pragma: no cover - compiled
+    """Whether row ``a`` sorts strictly before row ``b`` by (road, lane, x, id)."""
+    if road[a] != road[b]:
+        return road[a] < road[b]
+    if lane[a] != lane[b]:
+        return lane[a] < lane[b]
+    if x[a] != x[b]:
+        return x[a] < x[b]
+    return ids[a] < ids[b]
+
+
+@numba.njit(cache=True)
+def _sorted_rows(road, lane, x, ids):  # pragma: no cover - compiled
+    """``np.lexsort((ids, x, lane, road))``: a stable bottom-up merge sort of the row indices
+    (finite x), so equal keys keep their row order as lexsort's stable sort does."""
+    n = x.size
+    order = np.arange(n)
+    spare = np.empty(n, np.int64)
+    width = 1
+    while width < n:
+        for lo in range(0, n, 2 * width):
+            mid = min(lo + width, n)
+            hi = min(lo + 2 * width, n)
+            i, j, k = lo, mid, lo
+            while i < mid and j < hi:
+                if _row_before(order[j], order[i], road, lane, x, ids):
+                    spare[k] = order[j]
+                    j += 1
+                else:
+                    spare[k] = order[i]
+                    i += 1
+                k += 1
+            while i < mid:
+                spare[k] = order[i]
+                i += 1
+                k += 1
+            while j < hi:
+                spare[k] = order[j]
+                j += 1
+                k += 1
+        order, spare = spare, order
+        width *= 2
+    return order
+
+
+@numba.njit(cache=True)
+def _vehicle_step(ids, road, lane, target_lane, x, v, mass, length, slot, dt, ttc_threshold,
+                  drac_threshold, frontal, rear, time_s, tet_s, tit_s2, inj_self_s,
+                  inj_other_s, inj_received_s, min_ttc, max_drac, last_ttc
+                  ):  # pragma: no cover - compiled
+    n = x.size
+    bad = _first_bad(x, v, mass, length)
+    if bad:
+        return bad, np.empty(0, np.int64), np.empty(0, np.int64), np.empty((8, 0))
+    # Rows: every vehicle on its lane, then each vehicle changing lanes on its target lane.
+    rows = n
+    for i in range(n):
+        if target_lane[i] >= 0 and target_lane[i] != lane[i]:
+            rows += 1
+    member = np.empty(rows, np.int64)
+    row_lane = np.empty(rows, np.int64)
+    for i in range(n):
+        member[i] = i
+        row_lane[i] = lane[i]
+    k = n
+    for i in range(n):
+        if target_lane[i] >= 0 and target_lane[i] != lane[i]:
+            member[k] = i
+            row_lane[k] = target_lane[i]
+            k += 1
+    row_run = np.zeros(rows, np.int64)
+    row_road = np.empty(rows, np.int64)
+    row_x = np.empty(rows)
+    row_id = np.empty(rows, np.int64)
+    for k in range(rows):
+        row_road[k] = road[member[k]]
+        row_x[k] = x[member[k]]
+        row_id[k] = ids[member[k]]
+    order = _sorted_rows(row_road, row_lane, row_x, row_id)
+    leader, gap = _leaders(order, member, row_run, row_road, row_lane, x, length)
+    zone = np.zeros(n, np.int64)
+    vf, vl, mf, ml, rz = _vehicle_rows(member, leader, v, mass, zone)
+    ttc, dr, closing = np.empty(rows), np.empty(rows), np.empty(rows)
+    dv_f, dv_l = np.empty(rows), np.empty(rows)
+    conflicts = np.empty(rows, np.int64)
+    n_conflicts = step_rows(rows, n, member, leader, gap, vf, vl, mf, ml, rz, np.ones(n, np.bool_),
+                            slot, zone, dt, ttc_threshold, drac_threshold, frontal, rear, time_s,
+                            tet_s, tit_s2, inj_self_s, inj_other_s, inj_received_s, min_ttc,
+                            max_drac, last_ttc, ttc, dr, closing, dv_f, dv_l, conflicts,
+                            np.empty((5, n)), np.empty(n, np.int64))
+    follower_id = np.empty(n_conflicts, np.int64)
+    leader_id = np.empty(n_conflicts, np.int64)
+    values = np.empty((8, n_conflicts))
+    for c in range(n_conflicts):
+        k = conflicts[c]
+        follower_id[c] = ids[member[k]]
+        leader_id[c] = ids[leader[k]]
+        values[0, c], values[1, c], values[2, c] = ttc[k], dr[k], closing[k]
+        values[3, c], values[4, c] = mf[k], ml[k]
+        values[5, c], values[6, c] = dv_f[k], dv_l[k]
+        values[7, c] = rz[k]
+    return 0, follower_id, leader_id, values
+
+
+def vehicle_step(ids: np.ndarray, road: np.ndarray, lane: np.ndarray, target_lane: np.ndarray,
+                 x: np.ndarray, v: np.ndarray, mass: np.ndarray, length: np.ndarray,
+                 slot: np.ndarray, dt: float, ttc_threshold: float, drac_threshold: float,
+                 frontal: np.ndarray, rear: np.ndarray, stats: dict[str, np.ndarray],
+                 min_ttc: np.ndarray, max_drac: np.ndarray, last_ttc: np.ndarray
+                 ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """One step of one run in one zone from one row per vehicle, in one compiled pass: the
+    checks of ``check_vehicle_rows``, the following pairs of
+    ``momentum_highway.safety.following_pairs`` (the same rows, the same leaders) and the
+    sums of ``accumulate_step``, added in place to the totals of ``slot``.
+
+    The arrays must already have their kernel types (C-contiguous int64 ``ids``, ``road``,
+    ``lane``, ``target_lane`` (< 0 or equal to ``lane``: not changing lanes) and ``slot``;
+    float64 ``x``, ``v``, ``mass``, ``length``, ``frontal``, ``rear``); ids unique. Returns
+    (0, or the ``_BAD_ROWS`` code of the first bad input; the conflict rows' follower ids,
+    leader ids, and an (8, conflicts) array of their ttc, drac, closing speed, follower
+    and leader masses, dv_follower, dv_leader and zone).
+    """
+    return _vehicle_step(ids, road, lane, target_lane, x, v, mass, length, slot, dt,
+                         ttc_threshold, drac_threshold, frontal, rear, stats["time_s"],
+                         stats["tet_s"], stats["tit_s2"], stats["inj_self_s"],
+                         stats["inj_other_s"], stats["inj_received_s"], min_ttc, max_drac,
+                         last_ttc)

@@ -43,7 +43,27 @@ POISSON_ZERO_UPPER_975 = 3.6888794541139363
 
 
 def finite_or_none(value: Any) -> float | None:
-    """``value`` as a float, or None when it is None, NaN or infinite."""
+    """``value`` as a float, or None when it is None, NaN or infinite.
+
+    Parameters
+    ----------
+    value : object
+        None, or anything ``float()`` accepts.
+
+    Returns
+    -------
+    float or None
+
+    Raises
+    ------
+    TypeError, ValueError
+        As ``float(value)``, for a value that is not a number.
+
+    Examples
+    --------
+    >>> finite_or_none("2.5"), finite_or_none(float("nan")), finite_or_none(None)
+    (2.5, None, None)
+    """
     if value is None:
         return None
     value = float(value)
@@ -62,6 +82,11 @@ def t_quantile_975(df: int) -> float:
     -------
     float
         From a table to df = 30, then the Cornish-Fisher expansion (error < 1e-4).
+
+    Raises
+    ------
+    ValueError
+        For ``df < 1``.
 
     Notes
     -----

@@ -10,6 +10,16 @@ MPH = 0.44704
 def kmh(speed_kmh: float) -> float:
     """Speed in m/s of ``speed_kmh`` km/h.
 
+    Parameters
+    ----------
+    speed_kmh : float or numpy.ndarray
+        A speed, km/h.
+
+    Returns
+    -------
+    float or numpy.ndarray
+        The speed, m/s.
+
     Examples
     --------
     >>> kmh(36.0)
@@ -20,6 +30,16 @@ def kmh(speed_kmh: float) -> float:
 
 def to_kmh(speed_ms):
     """Speed in km/h of ``speed_ms`` m/s (a float or a numpy array).
+
+    Parameters
+    ----------
+    speed_ms : float or numpy.ndarray
+        A speed, m/s.
+
+    Returns
+    -------
+    float or numpy.ndarray
+        The speed, km/h.
 
     Examples
     --------

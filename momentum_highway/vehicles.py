@@ -17,7 +17,32 @@ from momentum_highway.units import kmh
 
 @dataclass(frozen=True)
 class VehicleKind:
-    """One kind of vehicle. SI units: kg, m/s, m."""
+    """One kind of vehicle. SI units: kg, m/s, m.
+
+    Parameters
+    ----------
+    name : str
+        The kind's name (a key of [`KINDS`][momentum_highway.vehicles.KINDS] for the named
+        kinds).
+    mass : float
+        Mass, kg (> 0).
+    v_max : float
+        The vehicle's own maximum speed, m/s (>= 0; 0: it cannot move).
+    length, width : float
+        Footprint, m (> 0).
+    color : tuple of int
+        RGB, 0-255, in frames and figures.
+
+    Raises
+    ------
+    ValueError
+        For a mass, length or width that is not finite and > 0, or a ``v_max`` < 0.
+
+    Examples
+    --------
+    >>> HGV.with_(v_max=kmh(60)).v_max
+    16.666666666666668
+    """
 
     name: str
     mass: float
@@ -33,6 +58,18 @@ class VehicleKind:
         as_positive("width", self.width)
 
     def with_(self, **changes) -> VehicleKind:
+        """A copy with ``changes`` applied (``dataclasses.replace``, checked again).
+
+        Parameters
+        ----------
+        **changes
+            Fields of [`VehicleKind`][momentum_highway.vehicles.VehicleKind] and their new
+            values.
+
+        Returns
+        -------
+        VehicleKind
+        """
         return replace(self, **changes)
 
 
@@ -98,7 +135,23 @@ def get_kind(name: str) -> VehicleKind:
 
 @dataclass(frozen=True)
 class Fleet:
-    """A mix of vehicle kinds with the probability that an arriving vehicle is of each kind."""
+    """A mix of vehicle kinds with the probability that an arriving vehicle is of each kind.
+
+    Parameters
+    ----------
+    kinds : tuple of VehicleKind
+        The kinds of the fleet.
+    shares : tuple of float
+        The probability of each kind (>= 0, one per kind, summing to 1).
+    name : str, default "fleet"
+        The fleet's name (shown in summaries).
+
+    Raises
+    ------
+    ValueError
+        For a negative share, a number of shares that differs from the kinds (or none), or
+        shares that do not sum to 1.
+    """
 
     kinds: tuple[VehicleKind, ...]
     shares: tuple[float, ...]
@@ -114,21 +167,47 @@ class Fleet:
         object.__setattr__(self, "_cum", np.cumsum(shares / shares.sum()))
 
     def sample(self, rng: np.random.Generator, size: int | None = None):
-        """Index (or indices) into ``kinds`` drawn with ``shares``."""
+        """Index (or indices) into ``kinds`` drawn with ``shares``.
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+            The generator the uniforms are drawn from.
+        size : int, optional
+            How many to draw; None draws one.
+
+        Returns
+        -------
+        int or numpy.ndarray
+            An int for ``size=None``, else an array of ``size`` indices.
+        """
         u = rng.random(size)
         return int(self.index_of(u)) if size is None else self.index_of(u)
 
     def index_of(self, u) -> np.ndarray:
-        """Kind indices for uniforms ``u`` in [0, 1) (inverse of the cumulative shares)."""
+        """Kind indices for uniforms ``u`` in [0, 1) (inverse of the cumulative shares).
+
+        Parameters
+        ----------
+        u : float or array_like
+            Uniforms in [0, 1).
+
+        Returns
+        -------
+        numpy.ndarray
+            Indices into ``kinds``, the shape of ``u`` (clipped to the last kind).
+        """
         return np.minimum(np.searchsorted(self._cum, np.asarray(u), side="right"),
                           len(self.kinds) - 1)
 
     @property
     def masses(self) -> np.ndarray:
+        """The kinds' masses, kg, in the order of ``kinds``."""
         return np.array([k.mass for k in self.kinds])
 
     @property
     def v_max(self) -> np.ndarray:
+        """The kinds' maximum speeds, m/s, in the order of ``kinds``."""
         return np.array([k.v_max for k in self.kinds])
 
 
@@ -139,7 +218,7 @@ def equal_fleet(kinds, name: str = "fleet") -> Fleet:
     ----------
     kinds : iterable of VehicleKind
         The kinds, each drawn with probability ``1 / len(kinds)``.
-    name : str
+    name : str, default "fleet"
         The fleet's name (shown in summaries).
 
     Returns

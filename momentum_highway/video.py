@@ -38,7 +38,28 @@ class FrozenVideoWarning(UserWarning):
 
 
 class FrameWriter:
-    """Writes RGB frames (H x W x 3 uint8) to an mp4 or a GIF, chosen by the file suffix."""
+    """Writes RGB frames (H x W x 3 uint8) to an mp4 or a GIF, chosen by the file suffix.
+
+    The video goes to a hidden temporary name in the folder of ``path`` and gets its final
+    name on a successful [`close`][momentum_highway.video.FrameWriter.close]. mp4 frames are
+    padded to an even width and height (yuv420p).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The video file, ``.mp4`` or ``.gif`` (its folder is created).
+    fps : float
+        Frames per second of the frames given to
+        [`add`][momentum_highway.video.FrameWriter.add].
+    gif_fps : float, default 10.0
+        Frame rate of a GIF: every ``round(fps / gif_fps)``-th frame is kept (at least every
+        frame).
+
+    Raises
+    ------
+    ValueError
+        For a path that does not end in ``.mp4`` or ``.gif``.
+    """
 
     def __init__(self, path: str | os.PathLike, fps: float, gif_fps: float = 10.0) -> None:
         self.path = Path(path)
@@ -65,6 +86,22 @@ class FrameWriter:
         return np.pad(frame, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge")
 
     def add(self, frame: np.ndarray) -> None:
+        """Append one frame (an mp4's ffmpeg starts with the first).
+
+        Parameters
+        ----------
+        frame : numpy.ndarray
+            H x W x 3 (or 4: the alpha is dropped) RGB, cast to uint8; every frame the same
+            size.
+
+        Raises
+        ------
+        RuntimeError
+            When the writer is closed.
+        OSError
+            When ffmpeg cannot take the frame (disk full, ...): the message names the video
+            and the reason, and the video is discarded.
+        """
         if self.closed:
             raise RuntimeError(f"{self.path.name}: the video writer is closed")
         self._seen += 1
@@ -140,10 +177,24 @@ class FrameWriter:
         return OSError(code, f"{reason} (writing the video {self.path.name})", str(self.path))
 
     def close(self) -> Path:
-        """Finish the video and give it its final name; return that path.
+        """Finish the video and give it its final name.
 
         On any failure the temporary file is removed and nothing is left under the final
-        name (an OSError names the video and the reason)."""
+        name. Warns with [`FrozenVideoWarning`][momentum_highway.video.FrozenVideoWarning]
+        when every frame received was the same picture.
+
+        Returns
+        -------
+        pathlib.Path
+            The video's path.
+
+        Raises
+        ------
+        RuntimeError
+            When the writer is already closed, or no frame was captured.
+        OSError
+            When the video cannot be written (the message names the video and the reason).
+        """
         if self.closed:
             raise RuntimeError(f"{self.path.name}: the video writer is closed")
         try:
@@ -227,8 +278,37 @@ class RecordFrames(gym.Wrapper):
     """Record every simulation frame (not only policy steps) of a highway-env env to a file.
 
     Works on our envs and on stock highway-env tasks alike (the frame hook of
-    ``envs.wrappers.hooks``), under any SDL driver. ``fps`` defaults to the simulation
-    frequency, i.e. real time.
+    ``envs.wrappers.hooks``), under any SDL driver. The video is finished by
+    [`close`][momentum_highway.video.RecordFrames.close].
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        A highway-env env (ours or a stock task), made with ``render_mode="rgb_array"``.
+    path : str or os.PathLike
+        The video file, ``.mp4`` or ``.gif``.
+    fps : float, optional
+        Frames per second of the video; default the simulation frequency, i.e. real time.
+    gif_fps : float, default 10.0
+        Frame rate of a GIF (frames strided to it).
+
+    Raises
+    ------
+    ValueError
+        For an env whose render mode is not ``"rgb_array"``, or a path that does not end in
+        ``.mp4`` or ``.gif``.
+
+    Examples
+    --------
+    >>> import gymnasium as gym
+    >>> import highway_env  # doctest: +SKIP
+    >>> env = RecordFrames(gym.make("highway-fast-v0", render_mode="rgb_array"),
+    ...                    "out/highway.mp4")  # doctest: +SKIP
+    >>> obs, info = env.reset(seed=0)  # doctest: +SKIP
+    >>> for _ in range(10):  # doctest: +SKIP
+    ...     obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    >>> env.close()  # doctest: +SKIP
+    PosixPath('out/highway.mp4')
     """
 
     def __init__(self, env: gym.Env, path: str | os.PathLike, fps: float | None = None,
@@ -247,6 +327,18 @@ class RecordFrames(gym.Wrapper):
         self.writer.add(draw_frame(self.env))
 
     def reset(self, **kwargs):
+        """Reset the env and capture its first frame.
+
+        Parameters
+        ----------
+        **kwargs
+            Passed on to the env's ``reset`` (``seed``, ``options``).
+
+        Returns
+        -------
+        tuple
+            ``(observation, info)``.
+        """
         obs, info = super().reset(**kwargs)
         self._capture()
         return obs, info
@@ -257,6 +349,18 @@ class RecordFrames(gym.Wrapper):
         Closed while an exception propagates (an interrupt, SIGTERM turned into one, a failed
         run: ``env.close()`` in a ``finally``), the partial video is discarded instead: no
         truncated file is left under the final name.
+
+        Returns
+        -------
+        pathlib.Path or None
+            The video's path; None when no frame was captured, the video was discarded, or it
+            was closed before.
+
+        Raises
+        ------
+        OSError
+            When the video cannot be written (as
+            [`FrameWriter.close`][momentum_highway.video.FrameWriter.close]).
         """
         if self._capture in self._hooks.frame:
             self._hooks.frame.remove(self._capture)
@@ -282,7 +386,18 @@ def _disk_full(path: Path) -> bool:
 
 
 def read_video(path: str | os.PathLike) -> np.ndarray:
-    """Decode a video back to an array (frames, H, W, 3): for tests and thumbnails."""
+    """Decode a video back to an array: for tests and thumbnails.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        An mp4 or GIF file (read with imageio).
+
+    Returns
+    -------
+    numpy.ndarray
+        uint8, (frames, H, W, 3); an mp4's H and W are those written (padded to even).
+    """
     import imageio.v3 as iio
 
     return np.asarray(iio.imread(path, index=None))

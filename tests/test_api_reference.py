@@ -1,10 +1,12 @@
 """The API reference (docs/reference/api.md) is complete, current and renders.
 
 Fast checks, on the source: the page is what ``scripts/gen_api_reference.py`` writes; every
-public name it documents has a docstring; no docstring of a documented module holds a raw
-Sphinx role (the site renders Markdown: ``[Name][momentum_highway.module.Name]`` links);
-the documented modules are the ones docs/reference/public-api.md declares stable; the
-``Examples`` of the main entry points run (doctest).
+public name it documents has a docstring; every class and function on it that takes
+parameters (its constructor or dataclass fields, its public methods) has a NumPy
+``Parameters`` section naming exactly its parameters; no docstring of a documented module
+holds a raw Sphinx role (the site renders Markdown: ``[Name][momentum_highway.module.Name]``
+links); the documented modules are the ones docs/reference/public-api.md declares stable;
+the ``Examples`` of the main entry points run (doctest).
 
 Built page checks (one ``mkdocs build`` into a temporary folder, about 15 s): every class on
 the page shows its constructor signature, no raw role and no literal ``:class:`` text is left,
@@ -23,6 +25,7 @@ from html.parser import HTMLParser
 from pathlib import Path
 
 import pytest
+from griffe import DocstringSectionKind
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
@@ -34,11 +37,79 @@ ROLE = re.compile(r":(?:class|func|meth|data|mod|attr|exc|obj):`")
 # allowed here until then; each entry must still need its allowance, so the list only shrinks.
 PENDING_ROLES: set[str] = set()
 PENDING_DOCSTRINGS: set[str] = set()
+
+
+def _names(module: str, *names: str) -> list[str]:
+    return [f"{module}.{n}" for n in names]
+
+
+# Names (module-level, or Class.method) of files being rewritten in parallel (issue 24) whose
+# docstring has no NumPy Parameters section matching the signature. The set may only
+# shrink: each entry must still fail the check (drop it once it passes), and no name may
+# be added.
+PENDING_PARAMETERS: set[str] = {
+    *_names("momentum_highway", "check_dependency_versions"),
+    *_names("momentum_highway.actuation", "actuated_acceleration", "check_speed_actuation",
+            "desired_speed"),
+    *_names("momentum_highway.controllers.speed", "MomentumSpeedController.closing_caps",
+            "MomentumSpeedController.from_config", "MomentumSpeedController.reference_speeds",
+            "PairRows", "ahead_set", "check_vehicle_arrays", "neutralise_padding",
+            "pair_mass_shares", "pair_rows", "set_rows"),
+    *_names("momentum_highway.engines", "check_engine", "get_engine", "register_engine"),
+    *_names("momentum_highway.engines.batch", "BatchEngine.run_gate",
+            "BatchEngine.run_gate_batch", "idm_acceleration"),
+    *_names("momentum_highway.envs.wrappers.access", "SpawnGate", "SpawnGate.decided",
+            "SpawnGate.request", "SpawnGate.reseed"),
+    *_names("momentum_highway.envs.wrappers.base", "MomentumWrapper", "MomentumWrapper.reset",
+            "MomentumWrapper.step"),
+    *_names("momentum_highway.envs.wrappers.hooks", "SceneHooks", "SceneHooks.accept",
+            "scene_hooks"),
+    *_names("momentum_highway.envs.wrappers.layer", "ControlClock", "ControlClock.due",
+            "LayerPart.reseed", "MomentumLayer", "MomentumLayer.agent_index",
+            "MomentumLayer.agents_table", "MomentumLayer.begin_episode",
+            "MomentumLayer.on_spawn", "MomentumLayer.plug", "MomentumLayer.safety_step",
+            "MomentumLayer.set_speed_controller", "check_seed", "momentum_layer", "part_rng",
+            "task_name"),
+    *_names("momentum_highway.envs.wrappers.mass", "AgentKinds", "AgentKinds.check_count",
+            "AgentKinds.of", "KindAssigner", "KindAssigner.assign", "KindAssigner.reseed",
+            "MassAssignment", "resolve_ego_kind"),
+    *_names("momentum_highway.envs.wrappers.speed", "MomentumSpeedControl", "SpeedPolicy",
+            "SpeedPolicy.actuate", "SpeedPolicy.apply", "SpeedPolicy.hold",
+            "SpeedPolicy.reseed", "comfort_limits"),
+    *_names("momentum_highway.envs.wrappers.table", "VehicleTable", "VehicleTable.get",
+            "VehicleTable.row"),
+    *_names("momentum_highway.memory", "check_memory"),
+    *_names("momentum_highway.metrics", "ExposureTracker", "ExposureTracker.leave",
+            "ExposureTracker.register", "ExposureTracker.update", "at_cap", "exceedance",
+            "exceeds", "exposure", "threshold_status", "threshold_times"),
+    *_names("momentum_highway.safety", "SafetyAccumulator", "SafetyAccumulator.conflict_step",
+            "SafetyAccumulator.events", "SafetyAccumulator.register",
+            "SafetyAccumulator.totals", "SafetyAccumulator.ttc_now",
+            "SafetyAccumulator.update_pairs", "SafetyAccumulator.update_vehicles",
+            "SafetyAccumulator.vehicle_table", "closing_delta_v", "drac", "following_pairs",
+            "injury_weighted_exposure", "measures_from_trajectories", "time_exposed_ttc",
+            "time_integrated_ttc", "time_to_collision", "vehicle_keys"),
+    *_names("momentum_highway.speed_process", "SpeedProcess.for_gate",
+            "SpeedProcess.reports_lost", "SpeedProcess.step", "SpeedProcess.vehicle_draws",
+            "SpeedTick", "keyed_uniform", "loss_stream", "stream_key"),
+    *_names("momentum_highway.trajectories", "TrajectoryRecorder.record",
+            "TrajectoryRecorder.save", "load_trajectories", "recording_bytes"),
+}
 # The main entry points: their docstrings carry Examples, run here.
 DOCTEST_MODULES = ["momentum_highway.physics", "momentum_highway.controllers.speed",
                    "momentum_highway.controllers.access", "momentum_highway.injury",
                    "momentum_highway.units", "momentum_highway.scenarios",
-                   "momentum_highway.rl.envs", "momentum_highway.envs.wrappers.access"]
+                   "momentum_highway.vehicles", "momentum_highway.statistics",
+                   "momentum_highway.catalogue", "momentum_highway.gate_process",
+                   "momentum_highway.engines.gate", "momentum_highway.engines.highway",
+                   "momentum_highway.envs.observation", "momentum_highway.envs.vehicle",
+                   "momentum_highway.rl.envs", "momentum_highway.rl.shield",
+                   "momentum_highway.rl.policies", "momentum_highway.rl.evaluate",
+                   "momentum_highway.experiments.overtake", "momentum_highway.experiments.sweep",
+                   "momentum_highway.experiments.robustness",
+                   "momentum_highway.experiments.records",
+                   "momentum_highway.experiments.reproduce",
+                   "momentum_highway.envs.wrappers.access"]
 # Classes and functions whose rendered docstring must have a Parameters table.
 WITH_PARAMETERS = [
     "momentum_highway.physics.delta_v", "momentum_highway.physics.closing_speed_cap",
@@ -51,6 +122,20 @@ WITH_PARAMETERS = [
     "momentum_highway.envs.wrappers.access.MomentumAccessGate",
     "momentum_highway.rl.envs.make_env", "momentum_highway.scenarios.AccessControlConfig",
     "momentum_highway.scenarios.SpeedControlConfig", "momentum_highway.vehicles.get_kind",
+    "momentum_highway.scenarios.resolve_gate_setup", "momentum_highway.scenarios.GateSetup",
+    "momentum_highway.gate_process.GateProcess",
+    "momentum_highway.gate_process.GateProcess.decide",
+    "momentum_highway.rl.envs.EnvOptions", "momentum_highway.rl.shield.SpeedShield",
+    "momentum_highway.rl.evaluate.evaluate", "momentum_highway.rl.evaluate.paired_differences",
+    "momentum_highway.rl.train.train", "momentum_highway.video.RecordFrames",
+    "momentum_highway.experiments.access.run_access_study",
+    "momentum_highway.experiments.combined.run_combined_study",
+    "momentum_highway.experiments.overtake.run_overtake",
+    "momentum_highway.experiments.sweep.run_sweep",
+    "momentum_highway.experiments.robustness.run_robustness",
+    "momentum_highway.experiments.records.load_records",
+    "momentum_highway.experiments.reproduce.reproduce",
+    "momentum_highway.engines.base.Engine.run_gate",
 ]
 
 
@@ -91,6 +176,101 @@ def test_every_public_name_has_a_docstring(package):
                 missing.append(f"{path}.{name}")
     assert sorted(set(missing) - PENDING_DOCSTRINGS) == []
     assert PENDING_DOCSTRINGS <= set(missing), "a pending name got its docstring: drop it"
+
+
+def _constructed(obj) -> bool:
+    """A class with a constructor of its own, or a dataclass (griffe writes its __init__)."""
+    return "__init__" in obj.members or "dataclass" in obj.labels
+
+
+def _signature(obj) -> list[str] | None:
+    """The parameters to document (no self/cls), or None for what needs no section."""
+    if obj.is_class:
+        if not _constructed(obj):
+            return None
+        obj = obj.members["__init__"]
+    if not obj.is_function:
+        return None
+    names = [p.name for p in obj.parameters if p.name not in ("self", "cls")]
+    return names or None
+
+
+def _documented_parameters(*objs) -> list[str] | None:
+    """Names in the NumPy Parameters sections of ``objs`` (None: no such section)."""
+    names, found = [], False
+    for obj in objs:
+        if obj is None or not obj.docstring:
+            continue
+        for section in obj.docstring.parse("numpy"):
+            if section.kind is DocstringSectionKind.parameters:
+                found = True
+                names += [p.name.lstrip("*") for p in section.value]
+    return names if found else None
+
+
+def parameter_problem(obj) -> str | None:
+    """Why ``obj``'s Parameters section does not match its signature (None: it does)."""
+    wanted = _signature(obj)
+    if wanted is None:
+        return None
+    # merge_init_into_class: a class's table may be in its docstring or its __init__'s.
+    init = obj.members.get("__init__") if obj.is_class else None
+    documented = _documented_parameters(obj, init)
+    if documented is None:
+        return f"no Parameters section (parameters {wanted})"
+    stale = [n for n in documented if n not in wanted]
+    missing = [n for n in wanted if n not in documented]
+    if stale or missing:
+        return f"Parameters section: missing {missing}, not in the signature {stale}"
+    return None
+
+
+def parameter_problems(package) -> dict[str, str]:
+    """Every class and function on the page, and every public method of its classes, whose
+    Parameters section does not match its signature: ``{name: why}``."""
+    out = {}
+    for path in gen.MODULES:
+        module = module_of(package, path)
+        for name in gen.documented(module):
+            member = module.members[name]
+            target = member.final_target if member.is_alias else member
+            objects = [(f"{path}.{name}", target)]
+            if target.is_class:
+                objects += [(f"{path}.{name}.{m}", meth) for m, meth in target.members.items()
+                            if not m.startswith("_") and not meth.is_alias and meth.is_function]
+            for where, obj in objects:
+                problem = parameter_problem(obj)
+                if problem is not None:
+                    out[where] = problem
+    return out
+
+
+def test_parameters_are_documented(package):
+    problems = parameter_problems(package)
+    new = {k: v for k, v in problems.items() if k not in PENDING_PARAMETERS}
+    assert new == {}, "give each a NumPy Parameters section naming exactly its parameters"
+    fixed = sorted(PENDING_PARAMETERS - set(problems))
+    assert fixed == [], "a pending name's Parameters section is right now: drop it"
+
+
+def test_parameter_check_catches_mistakes():
+    """The check above sees a missing section, a missing name and a stale one."""
+    import griffe
+
+    code = (
+        "def none(a, b):\n    \"\"\"Nothing.\"\"\"\n"
+        "def stale(a):\n    \"\"\"S.\n\n    Parameters\n    ----------\n    a : int\n"
+        "        A.\n    b : int\n        Gone.\n    \"\"\"\n"
+        "def good(a, *args, **kw):\n    \"\"\"G.\n\n    Parameters\n    ----------\n"
+        "    a, *args : int\n        A.\n    **kw\n        K.\n    \"\"\"\n"
+        "class C:\n    \"\"\"C.\n\n    Parameters\n    ----------\n    x : int\n"
+        "        X.\n    \"\"\"\n    def __init__(self, x, y):\n        pass\n"
+    )
+    module = griffe.visit("m", filepath=Path("m.py"), code=code)
+    assert "no Parameters" in parameter_problem(module["none"])
+    assert "['b']" in parameter_problem(module["stale"])
+    assert parameter_problem(module["good"]) is None
+    assert "missing ['y']" in parameter_problem(module["C"])
 
 
 def docstrings(obj):

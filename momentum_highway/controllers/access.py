@@ -156,6 +156,28 @@ class LTIController(_DiscreteLTI):
     The ergodicity guarantee behind the access gate (paper Sec. II-C) needs C to be stable, so a
     controller whose denominator has a root on or outside the unit circle (a PI integrator, an
     unstable pole) is refused at construction, not discovered as drift in a long run.
+
+    Parameters
+    ----------
+    b : array_like
+        Numerator coefficients ``b0, b1, ...`` (finite, 1-D, non-empty).
+    a : array_like
+        Denominator coefficients ``a0, a1, ...`` (finite, 1-D, non-empty, ``a0 != 0``); every
+        pole strictly inside the unit circle.
+    batch_shape : int or tuple of int, default ()
+        Independent copies run in lockstep; ``()`` for one.
+
+    Raises
+    ------
+    ValueError
+        For coefficients that are not a finite 1-D sequence, ``a0 == 0``, a pole on or outside
+        the unit circle, or a bad ``batch_shape``.
+
+    Examples
+    --------
+    >>> c = LTIController([1.0], [1.0, -0.5])
+    >>> c.step(1.0), c.step(0.0)
+    (1.0, 0.5)
     """
 
     def __init__(self, b: ArrayLike, a: ArrayLike, batch_shape: Sequence[int] | int = ()):
@@ -176,7 +198,24 @@ class LTIController(_DiscreteLTI):
         self.poles = poles
 
     def step(self, e: ArrayLike):
-        """Feed the error e[k] (scalar or shape ``batch_shape``) and return pi[k]."""
+        """Feed the error e[k] and return pi[k].
+
+        Parameters
+        ----------
+        e : float or array_like
+            The error, finite; a scalar or shape ``batch_shape`` (broadcast to it).
+
+        Returns
+        -------
+        float or numpy.ndarray
+            pi[k]: a float when unbatched, else shape ``batch_shape``.
+
+        Raises
+        ------
+        ValueError
+            For a value that is not finite, or a shape that does not broadcast to
+            ``batch_shape``.
+        """
         return _out(self._advance(self._input("e", e)))
 
     def __repr__(self) -> str:
@@ -191,6 +230,28 @@ class LagController(LTIController):
     stability condition; beta = 1 is exactly the PI controller the paper warns against. Its DC
     gain kappa (1 - alpha) / (1 - beta) (10 with the paper's 0.9 / 0.99 / 1) sets how small the
     steady-state flow error is, since unlike a PI it does not drive the error to zero.
+
+    Parameters
+    ----------
+    alpha : float
+        The zero (finite).
+    beta : float
+        The pole, ``|beta| < 1``.
+    kappa : float
+        The gain (finite).
+    batch_shape : int or tuple of int, default ()
+        Independent copies run in lockstep; ``()`` for one.
+
+    Raises
+    ------
+    ValueError
+        For a value that is not a finite number, ``|beta| >= 1``, or a bad ``batch_shape``.
+
+    Examples
+    --------
+    >>> c = LagController(0.9, 0.99, 1.0)
+    >>> round(c.step(1.0), 3), round(c.step(1.0), 3)
+    (1.0, 1.09)
     """
 
     def __init__(
@@ -214,7 +275,20 @@ class LagController(LTIController):
 
 
 class FIRFilter(_DiscreteLTI):
-    """Causal FIR filter yhat[k] = sum_j taps[j] x[k-j]; always stable, so always admissible."""
+    """Causal FIR filter yhat[k] = sum_j taps[j] x[k-j]; always stable, so always admissible.
+
+    Parameters
+    ----------
+    taps : array_like
+        The coefficients ``taps[0], taps[1], ...`` (finite, 1-D, non-empty).
+    batch_shape : int or tuple of int, default ()
+        Independent copies run in lockstep; ``()`` for one.
+
+    Raises
+    ------
+    ValueError
+        For taps that are not a finite 1-D sequence, or a bad ``batch_shape``.
+    """
 
     def __init__(self, taps: ArrayLike, batch_shape: Sequence[int] | int = ()):
         taps = _coefficients("taps", taps)
@@ -222,10 +296,28 @@ class FIRFilter(_DiscreteLTI):
 
     @property
     def taps(self) -> np.ndarray:
+        """The filter's coefficients (a copy)."""
         return self._b.copy()
 
     def step(self, x: ArrayLike):
-        """Feed x[k] (scalar or shape ``batch_shape``) and return the filtered value."""
+        """Feed x[k] and return the filtered value.
+
+        Parameters
+        ----------
+        x : float or array_like
+            The input, finite; a scalar or shape ``batch_shape`` (broadcast to it).
+
+        Returns
+        -------
+        float or numpy.ndarray
+            yhat[k]: a float when unbatched, else shape ``batch_shape``.
+
+        Raises
+        ------
+        ValueError
+            For a value that is not finite, or a shape that does not broadcast to
+            ``batch_shape``.
+        """
         return _out(self._advance(self._input("x", x)))
 
     def __repr__(self) -> str:
@@ -238,6 +330,27 @@ class MovingAverageFilter(FIRFilter):
     With y the admissions per 1 s step, scale = 60 turns the window mean into veh/min, the unit of
     the reference r. The history before k = 0 counts as zero, so yhat ramps up over the first H
     samples (y = [1, 0, 1] with H = 20 gives 3, 3, 6 veh/min).
+
+    Parameters
+    ----------
+    window : int, default 20
+        The window H, samples (>= 1).
+    batch_shape : int or tuple of int, default ()
+        Independent copies run in lockstep; ``()`` for one.
+    scale : float, default 60.0
+        Factor on the window mean (> 0): 60 turns admissions per 1 s step into veh/min.
+
+    Raises
+    ------
+    ValueError
+        For a window that is not an int >= 1, a scale that is not finite and > 0, a bad
+        ``batch_shape``, or a window whose taps would not fit in memory.
+
+    Examples
+    --------
+    >>> f = MovingAverageFilter(20)
+    >>> [f.step(y) for y in (1, 0, 1)]
+    [3.0, 3.0, 6.0]
     """
 
     def __init__(
@@ -300,6 +413,22 @@ class LogisticAdmission:
 
     @classmethod
     def from_params(cls, params: LogisticParams) -> LogisticAdmission:
+        """The admission function of a preset's logistic parameters.
+
+        Parameters
+        ----------
+        params : LogisticParams
+            A [`LogisticParams`][momentum_highway.scenarios.LogisticParams].
+
+        Returns
+        -------
+        LogisticAdmission
+
+        Raises
+        ------
+        ValueError
+            When ``params`` is not a ``LogisticParams``.
+        """
         if not isinstance(params, LogisticParams):
             raise ValueError(f"params must be a scenarios.LogisticParams (got {params!r})")
         return cls(params.delta_l, params.delta_u, params.lam, params.pi0)
@@ -310,7 +439,24 @@ class LogisticAdmission:
         return self.delta_l, self.delta_l + self.delta_u
 
     def probability(self, pi: ArrayLike):
-        """p(pi), broadcasting over ``pi``; +-inf are allowed (they give the bounds), NaN is not."""
+        """p(pi), broadcasting over ``pi``.
+
+        Parameters
+        ----------
+        pi : float or array_like
+            The controller output; +-inf are allowed (they give the bounds).
+
+        Returns
+        -------
+        float or numpy.ndarray
+            The admission probability, in [``delta_l``, ``delta_l + delta_u``]; a float for
+            scalar input.
+
+        Raises
+        ------
+        ValueError
+            For a NaN ``pi``.
+        """
         pi = as_float_array("pi", pi)
         if np.any(np.isnan(pi)):
             raise ValueError(f"pi must not be NaN (got {pi!r})")
@@ -499,6 +645,22 @@ class ErgodicAccessController:
 
         The filter scale is 60 / cfg.period so that yhat stays in veh/min (the unit of r) for
         any control period, and equals the paper's 60 / H for 1 s steps.
+
+        Parameters
+        ----------
+        cfg : AccessControlConfig
+            The preset ([`AccessControlConfig`][momentum_highway.scenarios.AccessControlConfig]).
+        batch_shape : int or tuple of int, default ()
+            Independent copies run in lockstep; ``()`` for one.
+
+        Returns
+        -------
+        ErgodicAccessController
+
+        Raises
+        ------
+        ValueError
+            For a bad ``batch_shape``, or state that would not fit in memory.
         """
         return cls(
             reference=cfg.reference_veh_per_min,
@@ -511,6 +673,7 @@ class ErgodicAccessController:
 
     @property
     def n_classes(self) -> int:
+        """The number of momentum classes."""
         return self.classes.n_classes
 
     @property
@@ -519,7 +682,23 @@ class ErgodicAccessController:
         return _out(self._pi_now.copy())
 
     def probabilities(self, pi: ArrayLike) -> np.ndarray:
-        """Admission probability of every class at ``pi``: shape (*pi.shape, n_classes)."""
+        """Admission probability of every class at ``pi``.
+
+        Parameters
+        ----------
+        pi : float or array_like
+            The controller output (not NaN).
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (*pi.shape, n_classes).
+
+        Raises
+        ------
+        ValueError
+            For a NaN ``pi``.
+        """
         pi = as_float_array("pi", pi)
         return np.stack([adm.probability(pi) for adm in self.admissions], axis=-1)
 
@@ -562,10 +741,29 @@ class ErgodicAccessController:
     ) -> np.ndarray:
         """Advance every run one step with pre-drawn uniforms.
 
-        ``rho_max``, ``valid`` and ``rng_uniforms`` have shape (*batch_shape, max_arrivals);
-        vehicle j of a run is admitted iff valid[..., j] and u[..., j] < p(class, pi). Entries
-        where ``valid`` is False are ignored (their rho_max may be anything, even NaN). Pre-drawn
+        Vehicle j of a run is admitted iff valid[..., j] and u[..., j] < p(class, pi). Pre-drawn
         uniforms make a batch reproducible against unbatched runs fed the same numbers.
+
+        Parameters
+        ----------
+        rho_max : array_like
+            Shape (*batch_shape, max_arrivals): the vehicles' maximum momenta, kg m/s (finite,
+            >= 0 where ``valid``; anything, even NaN, elsewhere).
+        valid : array_like of bool
+            The same shape: which entries are vehicles (the rest is padding).
+        rng_uniforms : array_like
+            The same shape: one uniform in [0, 1) per vehicle.
+
+        Returns
+        -------
+        numpy.ndarray
+            Bool, the same shape: admitted.
+
+        Raises
+        ------
+        ValueError
+            For shapes that differ or do not start with ``batch_shape``, a ``valid`` that is
+            not boolean, or a momentum or uniform out of range where ``valid``.
         """
         rho = as_float_array("rho_max", rho_max)
         if np.asarray(valid).dtype != bool:  # 0.5 would silently count as True
@@ -603,6 +801,30 @@ class ErgodicAccessController:
           the arrivals ``rho_max`` and its own ``rng``; the other runs keep their state. This lets
           e.g. one simulator per run share a single batched controller; read per-run history
           with [`run_history`][momentum_highway.controllers.access.ErgodicAccessController.run_history] while the runs are out of step.
+
+        Parameters
+        ----------
+        rho_max : array_like or sequence of array_like
+            The maximum momenta of the vehicles at the gate, kg m/s (finite, >= 0): one 1-D
+            array, or one per run (batched, ``run_index=None``).
+        rng : numpy.random.Generator or sequence of numpy.random.Generator
+            Where the uniforms come from: one Generator, or (batched, ``run_index=None``) one
+            per run.
+        run_index : int or tuple of int, optional
+            Batched only: the one run to advance.
+
+        Returns
+        -------
+        numpy.ndarray or list of numpy.ndarray
+            Bool: admitted, one per vehicle; a list of one array per run when batched with
+            ``run_index=None``.
+
+        Raises
+        ------
+        ValueError
+            For a momentum out of range, an ``rng`` that is not a Generator, a number of
+            arrays or generators that does not match the runs, a ``run_index`` out of range, or
+            one given to an unbatched controller.
         """
         if not self.batch_shape:
             if run_index is not None:
@@ -718,6 +940,16 @@ class ErgodicAccessController:
         """e, pi, y and yhat of the newest step, each of shape batch_shape (runs in step).
 
         Constant time, unlike the history properties, which copy every step so far.
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``e`` and ``yhat`` (veh/min), ``pi``, ``y`` (vehicles admitted).
+
+        Raises
+        ------
+        ValueError
+            Before the first step, or when the runs have taken different numbers of steps.
         """
         h = self._history
         if not h.count.size or h.count.min() != h.count.max() or h.count[0] == 0:
@@ -728,7 +960,24 @@ class ErgodicAccessController:
                 for k in ("e", "pi", "y", "yhat")}
 
     def run_history(self, run_index: int | tuple[int, ...]) -> dict[str, np.ndarray]:
-        """History of one run (works when runs were advanced separately with ``run_index``)."""
+        """History of one run (works when runs were advanced separately with ``run_index``).
+
+        Parameters
+        ----------
+        run_index : int or tuple of int
+            The run: an int, or a tuple into ``batch_shape``; 0 (or ``()``) when unbatched.
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``e``, ``pi``, ``y``, ``yhat`` (steps,) and ``requested_per_class``,
+            ``admitted_per_class`` (steps, n_classes), copies.
+
+        Raises
+        ------
+        ValueError
+            For a run index out of range.
+        """
         idx = run_index if isinstance(run_index, tuple) else (run_index,)
         if not self.batch_shape:
             if idx not in ((), (0,)):

@@ -60,7 +60,7 @@ def capped_references(x, road, v, mass, valid, v_min, v_max, radius, dv_self_max
     for b in range(runs):
         for i in range(n):
             cap = np.inf
-            for j in range(n):
+            for j in range(n if has_set or valid[b, i] else 0):
                 if has_set:
                     member = in_set[b, i, j]
                 else:
@@ -89,7 +89,7 @@ def worst_exposure(x, road, v, mass, valid, radius, in_set, has_set):  # pragma:
     for b in range(runs):
         for i in range(n):
             worst_self, worst_other = 0.0, 0.0
-            for j in range(n):
+            for j in range(n if has_set or valid[b, i] else 0):
                 if has_set:
                     member = in_set[b, i, j]
                 else:

@@ -103,8 +103,8 @@ def pair_rows(position: ArrayLike, road: ArrayLike, speed: ArrayLike, mass: Arra
                     rows(mass, float), rows(ok, np.bool_))
 
 
-#: the placeholder of "no precomputed sets" for the compiled loops
 NO_SET = np.zeros((1, 1, 1), np.bool_)
+"""The compiled pair loops' placeholder for "no precomputed sets S_i" (they form them)."""
 
 
 def set_rows(in_set: np.ndarray | None, n: int) -> tuple[np.ndarray, bool]:

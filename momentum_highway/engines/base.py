@@ -73,9 +73,35 @@ def _check_keys(what: str, got: Mapping[str, Any], want: Sequence[str]) -> None:
 class GateEpisode:
     """One run of a gate study (access or combined), engine-independent.
 
-    ``history``: [`HISTORY_KEYS`][momentum_highway.engines.base.HISTORY_KEYS], one row per control tick. ``vehicles``:
-    [`VEHICLE_KEYS`][momentum_highway.engines.base.VEHICLE_KEYS], one entry per vehicle. Crash counts are every collision the engine
-    reports between simulated vehicles, and those on the protected road.
+    Crash counts are every collision the engine reports between simulated vehicles, and
+    those on the protected road.
+
+    Parameters
+    ----------
+    history : dict of str to numpy.ndarray
+        [`HISTORY_KEYS`][momentum_highway.engines.base.HISTORY_KEYS] (at least), one row per
+        control tick, every column as long as ``t``.
+    vehicles : dict of str to numpy.ndarray
+        [`VEHICLE_KEYS`][momentum_highway.engines.base.VEHICLE_KEYS] (at least; and any of
+        [`OPTIONAL_VEHICLE_KEYS`][momentum_highway.engines.base.OPTIONAL_VEHICLE_KEYS]), one
+        entry per vehicle.
+    crashes : int
+        Collisions in the whole network.
+    crashes_on_main : int
+        Those on the protected road.
+    period : float
+        The control period, s.
+    engine : str
+        The engine's name.
+    safety : dict of str to numpy.ndarray, optional
+        Surrogate safety measures of the run, or None if the engine computes none (see the
+        attribute below).
+
+    Raises
+    ------
+    ValueError
+        For a history or vehicle table that lacks a key, or history columns of different
+        lengths.
     """
 
     history: dict[str, np.ndarray]
@@ -138,8 +164,32 @@ def vehicle_columns(rows: Sequence[Mapping[str, Any]]) -> dict[str, np.ndarray]:
 class OvertakeEpisode:
     """One overtake scene: the follower's trace and the numbers its summary needs.
 
-    ``params`` holds the resolved SI numbers the scene ran with (``radius``, ``dv_self_max``,
-    ``dv_other_max``, ``v_max``, ``v_min``), so the summary never re-reads a preset.
+    Parameters
+    ----------
+    trace : dict of str to numpy.ndarray
+        [`OVERTAKE_TRACE_KEYS`][momentum_highway.engines.base.OVERTAKE_TRACE_KEYS] (at least),
+        one sample per simulation frame, SI units.
+    params : dict of str to float
+        The resolved SI numbers the scene ran with (``radius``, ``dv_self_max``,
+        ``dv_other_max``, ``v_max``, ``v_min``), so the summary never re-reads a preset.
+    risk_self, risk_other : float
+        The follower's exceedance risks, m/s * s.
+    overtaken : bool
+        The follower passed the leader.
+    crashed : bool
+        The follower crashed.
+    engine : str
+        The engine's name.
+    video : pathlib.Path, optional
+        The video rendered, if any.
+    extra : dict, default {}
+        Further numbers of the scene (the surrogate safety measures per role, where the
+        engine computes them).
+
+    Raises
+    ------
+    ValueError
+        For a trace or params that lack a key.
     """
 
     trace: dict[str, np.ndarray]
@@ -266,17 +316,62 @@ class Engine:
     @_refused_unless("records_trajectories", "trajectories")
     def run_gate(self, setup: GateSetup, seed: int, *,
                  trajectories: str | Path | None = None) -> GateEpisode:
-        """One run. With ``records_trajectories``, ``trajectories`` (a ``.npz`` path, or
-        None) is where the run's [`momentum_highway.trajectories.TrajectoryRecorder`][momentum_highway.trajectories.TrajectoryRecorder]
-        table is written."""
+        """One run of a gate study.
+
+        Parameters
+        ----------
+        setup : GateSetup
+            The run in preset terms
+            ([`resolve_gate_setup`][momentum_highway.scenarios.resolve_gate_setup]).
+        seed : int
+            The run seed (split by [`run_streams`][momentum_highway.gate_process.run_streams]).
+        trajectories : str or pathlib.Path, optional
+            With ``records_trajectories``: a ``.npz`` path where the run's
+            [`TrajectoryRecorder`][momentum_highway.trajectories.TrajectoryRecorder] table is
+            written.
+
+        Returns
+        -------
+        GateEpisode
+
+        Raises
+        ------
+        EngineUnsupported
+            When the engine does not run this study (the base class runs none), or
+            ``trajectories`` is given to an engine that records none.
+        """
         raise EngineUnsupported(f"engine {self.name!r} does not run the {setup.study} study")
 
     @_refused_unless("records_trajectories", "trajectories")
     def run_gate_batch(self, setups: Sequence[GateSetup], seeds: Sequence[int], *,
                        trajectories: Sequence[str | Path | None] | None = None
                        ) -> list[GateEpisode]:
-        """Runs, one per setup and seed, each as [`run_gate`][momentum_highway.engines.base.Engine.run_gate] would give it;
-        ``trajectories``: one path or None per run."""
+        """Runs, one per setup and seed, each as ``run_gate`` would give it.
+
+        See [`run_gate`][momentum_highway.engines.base.Engine.run_gate]. The base class
+        runs them one after the other; an engine with ``batch_size > 1`` steps them together.
+
+        Parameters
+        ----------
+        setups : sequence of GateSetup
+            One setup per run.
+        seeds : sequence of int
+            One seed per run.
+        trajectories : sequence of str or pathlib.Path or None, optional
+            With ``records_trajectories``: one ``.npz`` path (or None) per run.
+
+        Returns
+        -------
+        list of GateEpisode
+            One per run, in order.
+
+        Raises
+        ------
+        ValueError
+            For sequences of different lengths.
+        EngineUnsupported
+            As [`run_gate`][momentum_highway.engines.base.Engine.run_gate].
+        """
         setups, seeds = list(setups), list(seeds)
         paths = [None] * len(setups) if trajectories is None else list(trajectories)
         if not len(setups) == len(seeds) == len(paths):
@@ -289,8 +384,29 @@ class Engine:
     def run_overtake(self, scenario: OvertakeScenario, seed: int, *,
                      video: str | Path | None = None,
                      trajectories: str | Path | None = None) -> OvertakeEpisode:
-        """One overtake scene (with ``supports_overtake``); ``video``: a file to render it
-        into; ``trajectories`` (with ``overtake_trajectories``): a ``.npz`` path for its
-        trajectory table."""
+        """One overtake scene (with ``supports_overtake``).
+
+        Parameters
+        ----------
+        scenario : OvertakeScenario
+            The scene
+            ([`overtake_scenario`][momentum_highway.experiments.overtake.overtake_scenario]).
+        seed : int
+            The scene's seed.
+        video : str or pathlib.Path, optional
+            A file to render the scene into.
+        trajectories : str or pathlib.Path, optional
+            With ``overtake_trajectories``: a ``.npz`` path for its trajectory table.
+
+        Returns
+        -------
+        OvertakeEpisode
+
+        Raises
+        ------
+        EngineUnsupported
+            Without ``supports_overtake``, or ``trajectories`` given to an engine without
+            ``overtake_trajectories``.
+        """
         raise EngineUnsupported(f"engine {self.name!r} does not run the overtake study "
                                 f"(supports_overtake is False)")

@@ -65,8 +65,9 @@ compiled on first use and cached on disk next to the module (numba ``cache=True`
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import nullcontext
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
@@ -243,6 +244,9 @@ class _BatchRun:
         self.n_order = np.zeros(self.n_runs, np.int64)
         #: the kernel's conflict rows of a call (per run) and their number
         self._conf = np.empty((self.n_runs, 0, 11))
+        #: helper threads of the frames while ``run`` runs (None: the calling thread only)
+        self._pool: ThreadPoolExecutor | None = None
+        self._threads = 1
         self._n_conf = np.zeros(self.n_runs, np.int64)
 
     # ------------------------------------------------------------------------- slots
@@ -266,10 +270,16 @@ class _BatchRun:
     # --------------------------------------------------------------------------- run
     def run(self) -> list[GateEpisode]:
         proc = self.proc
-        self._tick()
-        for _ in range(proc.n_ticks - 1):
-            self._frames(self.frames_per_tick)
+        threads = min(numba.config.NUMBA_NUM_THREADS, self.n_runs // PARALLEL_MIN_RUNS)
+        # Helper threads for the whole run (starting one per control period cost a tenth
+        # of the period's frames); none for a small batch.
+        with ThreadPoolExecutor(max(threads - 1, 1)) if threads > 1 else nullcontext() as pool:
+            self._pool, self._threads = pool, max(threads, 1)
             self._tick()
+            for _ in range(proc.n_ticks - 1):
+                self._frames(self.frames_per_tick)
+                self._tick()
+        self._pool, self._threads = None, 1
         return self._episodes()
 
     # ------------------------------------------------------------------------ frames
@@ -319,19 +329,16 @@ class _BatchRun:
                 self.crashes_on_main, record, *out_i, *out_f, a["vid"], a["ssm_slot"],
                 self.k_mass, tuple(stats), self.safety.ttc_threshold,
                 self.safety.drac_threshold, frontal, rear, self._conf, self._n_conf, bad)
-        threads = min(numba.config.NUMBA_NUM_THREADS, runs // PARALLEL_MIN_RUNS)
-        if threads <= 1:
+        if self._pool is None:
             advance(0, runs, *args)
         else:
             # Disjoint ranges of runs, one per thread (the kernel releases the GIL).
-            bounds = np.linspace(0, runs, threads + 1).astype(int)
-            helpers = [threading.Thread(target=advance, args=(int(lo), int(hi), *args))
+            bounds = np.linspace(0, runs, self._threads + 1).astype(int)
+            helpers = [self._pool.submit(advance, int(lo), int(hi), *args)
                        for lo, hi in zip(bounds[1:-1], bounds[2:], strict=True)]
-            for h in helpers:
-                h.start()
             advance(0, int(bounds[1]), *args)
             for h in helpers:
-                h.join()
+                h.result()
         if bad.any():
             raise FloatingPointError(f"non-finite position or speed in runs "
                                      f"{np.flatnonzero(bad).tolist()}")

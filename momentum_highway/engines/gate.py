@@ -37,6 +37,30 @@ def ticks_to_gate(setup: GateSetup) -> np.ndarray:
 
     A vehicle is decided at the first tick at which its centre, starting at half its length
     and moving at its free approach speed, has reached the gate.
+
+    Parameters
+    ----------
+    setup : GateSetup
+        The run ([`GateSetup`][momentum_highway.scenarios.GateSetup]): its gate position,
+        approach speed limit, fleet and control period are read.
+
+    Returns
+    -------
+    numpy.ndarray
+        Int64, one per kind of ``setup.fleet``, ticks.
+
+    Raises
+    ------
+    ValueError
+        For a kind that cannot drive (``v_max = 0``) when the gate is not at spawn.
+
+    Examples
+    --------
+    >>> from momentum_highway.scenarios import resolve_gate_setup
+    >>> ticks_to_gate(resolve_gate_setup("access", "A")).tolist()
+    [10, 10, 10]
+    >>> ticks_to_gate(resolve_gate_setup("access", "A", {"gate_position": "spawn"})).tolist()
+    [0, 0, 0]
     """
     if setup.gate_x is None:
         return np.zeros(len(setup.fleet.kinds), np.int64)
@@ -67,10 +91,51 @@ class GateLevelEngine(Engine):
     one_run_per_process = False
 
     def run_gate(self, setup: GateSetup, seed: int) -> GateEpisode:
+        """One run: ``run_gate_batch`` of one.
+
+        See [`run_gate_batch`][momentum_highway.engines.gate.GateLevelEngine.run_gate_batch].
+
+        Parameters
+        ----------
+        setup : GateSetup
+            The run in preset terms.
+        seed : int
+            The run seed.
+
+        Returns
+        -------
+        GateEpisode
+            Traffic columns (``on_main``, ``on_alt``, risks, travel times) are NaN.
+        """
         return self.run_gate_batch([setup], [seed])[0]
 
     def run_gate_batch(self, setups: Sequence[GateSetup], seeds: Sequence[int]
                        ) -> list[GateEpisode]:
+        """Runs of one setup stepped together through one ``GateProcess``.
+
+        One [`GateProcess`][momentum_highway.gate_process.GateProcess] of all the runs; setups
+        that differ are run one group at a time (the runner batches runs of one scenario
+        only). Each run's episode is the one
+        [`run_gate`][momentum_highway.engines.gate.GateLevelEngine.run_gate] gives for its seed.
+
+        Parameters
+        ----------
+        setups : sequence of GateSetup
+            One setup per run.
+        seeds : sequence of int
+            One seed per run.
+
+        Returns
+        -------
+        list of GateEpisode
+            One per run, in order (empty for no setups).
+
+        Raises
+        ------
+        ValueError
+            For sequences of different lengths (when the setups differ), a kind that cannot
+            reach the gate, or runs that would not fit in memory.
+        """
         setups = list(setups)
         if not setups:
             return []

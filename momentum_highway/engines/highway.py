@@ -27,7 +27,27 @@ STUDY_ENV_IDS: Mapping[str, str] = {
 
 
 def overtake_env_config(scenario: OvertakeScenario) -> dict[str, Any]:
-    """The ``momentum-overtake-v0`` config of an overtake preset (SI units)."""
+    """The ``momentum-overtake-v0`` config of an overtake preset (SI units).
+
+    Parameters
+    ----------
+    scenario : OvertakeScenario
+        The scene ([`OvertakeScenario`][momentum_highway.scenarios.OvertakeScenario]).
+
+    Returns
+    -------
+    dict
+        The env's config keys: ``leader``, ``follower``, ``speed_control``, the speed
+        controller's ``dv_self_max``, ``dv_other_max`` (m/s), ``radius`` (m) and
+        ``control_period`` (s), ``v_max``, ``v_min`` (m/s), ``lanes``, ``road_length`` (m),
+        ``duration`` (s) and ``speed_actuation``.
+
+    Examples
+    --------
+    >>> from momentum_highway.scenarios import OVERTAKE_PRESET
+    >>> overtake_env_config(OVERTAKE_PRESET)["leader"]
+    'hgv'
+    """
     return {
         "leader": scenario.leader, "follower": scenario.follower,
         "speed_control": scenario.speed_control,
@@ -74,6 +94,23 @@ class HighwayEngine(Engine):
 
     def run_gate(self, setup: GateSetup, seed: int, *,
                  trajectories: str | Path | None = None) -> GateEpisode:
+        """One run: the study's env built from preset terms, stepped to its end with no agent.
+
+        Parameters
+        ----------
+        setup : GateSetup
+            The run in preset terms (its study, scenario, overrides and duration build the
+            env).
+        seed : int
+            The run seed (the env's reset seed).
+        trajectories : str or pathlib.Path, optional
+            A ``.npz`` path for the run's trajectory table.
+
+        Returns
+        -------
+        GateEpisode
+            With the run's surrogate safety measures.
+        """
         import gymnasium as gym
 
         import momentum_highway  # noqa: F401  (registers the env ids in a fresh worker)
@@ -101,6 +138,26 @@ class HighwayEngine(Engine):
     def run_overtake(self, scenario: OvertakeScenario, seed: int, *,
                      video: str | Path | None = None,
                      trajectories: str | Path | None = None) -> OvertakeEpisode:
+        """One overtake scene in ``momentum-overtake-v0``.
+
+        Parameters
+        ----------
+        scenario : OvertakeScenario
+            The scene ([`overtake_env_config`][momentum_highway.engines.highway.overtake_env_config]
+            makes its config).
+        seed : int
+            The env's reset seed.
+        video : str or pathlib.Path, optional
+            A file to render every simulation frame into
+            ([`RecordFrames`][momentum_highway.video.RecordFrames]).
+        trajectories : str or pathlib.Path, optional
+            A ``.npz`` path for the scene's trajectory table.
+
+        Returns
+        -------
+        OvertakeEpisode
+            With the surrogate safety measures per role in ``extra``.
+        """
         import gymnasium as gym
 
         import momentum_highway  # noqa: F401

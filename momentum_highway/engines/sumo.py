@@ -157,8 +157,30 @@ def sumo_session(net: Path, additional: Path, step_length: float, seed: int, *,
     """Start one SUMO simulation and yield its API module (libsumo, or traci for a socket).
 
     Any simulation still loaded in this process is closed first (libsumo holds one per
-    process), and this one is closed on exit, whatever happens inside. ``extra_args``: more
-    SUMO options (e.g. the SSM device's).
+    process), and this one is closed on exit, whatever happens inside. Vehicles are never
+    teleported, and collisions are reported with the vehicles going on.
+
+    Parameters
+    ----------
+    net : pathlib.Path
+        The ``.net.xml`` network.
+    additional : pathlib.Path
+        The additional file (the vTypes).
+    step_length : float
+        SUMO's step, s.
+    seed : int
+        SUMO's ``--seed``.
+    gui : bool, default False
+        Run ``sumo-gui`` (over TraCI), to watch the run.
+    traci : bool, default False
+        Use TraCI (a socket to a SUMO child) instead of libsumo.
+    extra_args : sequence of str, default ()
+        More SUMO options (e.g. the SSM device's).
+
+    Yields
+    ------
+    module
+        ``libsumo``, or ``traci`` with ``gui`` or ``traci``.
     """
     import libsumo
 
@@ -206,6 +228,23 @@ def read_ssm_conflicts(path: str | Path) -> dict[str, np.ndarray]:
     coordinates of the minimum TTC; NaN without one), ``max_drac`` (m/s^2; NaN for none/"NA").
     Every equipped vehicle logs its own encounters, so a pair of equipped vehicles usually
     appears twice (each as ego).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The device's XML output (``--device.ssm.file``).
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        The columns above, one entry per conflict (``ego``, ``foe`` strings, the rest floats).
+
+    Raises
+    ------
+    OSError
+        When the file cannot be read.
+    xml.etree.ElementTree.ParseError
+        When it is not XML.
     """
     def value(el, attr: str, missing: float) -> float:
         raw = None if el is None else el.get(attr)
@@ -350,12 +389,28 @@ class _GateFrames:
 class SumoEngine(Engine):
     """Eclipse SUMO (libsumo in process; TraCI for sumo-gui); see the module docstring.
 
-    ``car_following``: ``"idm"`` (highway-env's IDM parameters) or ``"krauss"`` (SUMO's
-    defaults); None: the class default, or ``MOMENTUM_SUMO_CF``. ``gui``/``traci``: None reads
-    ``MOMENTUM_SUMO_GUI`` / ``MOMENTUM_SUMO_TRACI``. ``record``: keep a per-tick log of the
-    last gate run (``last_log``). ``ssm_device``: equip every vehicle with SUMO's own SSM
-    device (a cross-check of our measures, off by default: it costs SUMO time) and keep its
-    conflicts of the last run in ``last_ssm_device``.
+    Parameters
+    ----------
+    car_following : str, optional
+        ``"idm"`` (highway-env's IDM parameters) or ``"krauss"`` (SUMO's defaults); None:
+        ``MOMENTUM_SUMO_CF`` (for ``SumoEngine`` itself only), else the class default
+        (``idm``; ``krauss`` for
+        [`SumoKraussEngine`][momentum_highway.engines.sumo.SumoKraussEngine]).
+    gui : bool, optional
+        Run ``sumo-gui`` to watch the runs; None reads ``MOMENTUM_SUMO_GUI``.
+    traci : bool, optional
+        Use TraCI instead of libsumo; None reads ``MOMENTUM_SUMO_TRACI``.
+    record : bool, default False
+        Keep a per-tick log of the last gate run (``last_log``).
+    ssm_device : bool, default False
+        Equip every vehicle with SUMO's own SSM device (a cross-check of our measures, off
+        by default: it costs SUMO time) and keep its conflicts of the last run in
+        ``last_ssm_device``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown car-following model.
     """
 
     name = "sumo"
@@ -392,10 +447,12 @@ class SumoEngine(Engine):
 
     @property
     def gui(self) -> bool:
+        """Whether runs open ``sumo-gui`` (the ``gui`` given, else ``MOMENTUM_SUMO_GUI``)."""
         return _flag("MOMENTUM_SUMO_GUI") if self._gui is None else bool(self._gui)
 
     @property
     def traci(self) -> bool:
+        """Whether runs use TraCI (the ``traci`` given, else ``MOMENTUM_SUMO_TRACI``)."""
         return _flag("MOMENTUM_SUMO_TRACI") if self._traci is None else bool(self._traci)
 
     # --------------------------------------------------------------------------- plumbing
@@ -479,9 +536,30 @@ class SumoEngine(Engine):
 
     def run_gate(self, setup: GateSetup, seed: int, *,
                  trajectories: str | Path | None = None) -> GateEpisode:
-        """One gate run; ``trajectories``: a ``.npz`` path for the run's trajectory table
-        ([`momentum_highway.trajectories`][momentum_highway.trajectories], roads ``approach``/``main``/``alt``, every SUMO
-        step), or None. The surrogate safety measures are always streamed (``safety``)."""
+        """One gate run. The surrogate safety measures are always streamed (``safety``).
+
+        Parameters
+        ----------
+        setup : GateSetup
+            The run in preset terms.
+        seed : int
+            The run seed (SUMO's own seed comes from its engine stream).
+        trajectories : str or pathlib.Path, optional
+            A ``.npz`` path for the run's trajectory table
+            ([`momentum_highway.trajectories`][momentum_highway.trajectories], roads
+            ``approach``/``main``/``alt``, every SUMO step).
+
+        Returns
+        -------
+        GateEpisode
+
+        Raises
+        ------
+        ValueError
+            For a gate too close to the split to reroute a vehicle (it must be at least one
+            control period at the approach limit plus half the longest vehicle before it, or
+            at spawn), or a control period that is not a whole number of SUMO steps.
+        """
         self._check_gate(setup)
         steps = self._steps_per_period(setup.period)
         c = _constants()
@@ -683,9 +761,32 @@ class SumoEngine(Engine):
     def run_overtake(self, scenario: OvertakeScenario, seed: int, *,
                      video: str | Path | None = None,
                      trajectories: str | Path | None = None) -> OvertakeEpisode:
-        """One overtake scene; ``trajectories``: a ``.npz`` path for its trajectory table
-        (road ``highway``, ids 0 = follower, 1 = leader, every SUMO step), or None. The
-        summary's surrogate safety measures per role are streamed every step."""
+        """One overtake scene. The summary's surrogate safety measures per role are streamed
+        every step.
+
+        Parameters
+        ----------
+        scenario : OvertakeScenario
+            The scene.
+        seed : int
+            The scene's seed.
+        video : str or pathlib.Path, optional
+            Not supported: a warning says no video is written (watch a run with
+            ``MOMENTUM_SUMO_GUI=1``).
+        trajectories : str or pathlib.Path, optional
+            A ``.npz`` path for its trajectory table (road ``highway``, ids 0 = follower,
+            1 = leader, every SUMO step).
+
+        Returns
+        -------
+        OvertakeEpisode
+
+        Raises
+        ------
+        ValueError
+            For fewer than two lanes, or a control period that is not a whole number of SUMO
+            steps.
+        """
         if video:
             warnings.warn(f"the {self.name} engine records no video (watch a run with "
                           "MOMENTUM_SUMO_GUI=1); no video written", stacklevel=2)

@@ -158,6 +158,28 @@ class GateEnv(MomentumEnv):
 
     # --- scene -----------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode of the preset (with the config's overrides).
+
+        Parameters
+        ----------
+        seed : int, optional
+            The run seed: split into the demand, gate and engine streams
+            ([`run_streams`][momentum_highway.gate_process.run_streams]), so another engine
+            given it sees the same arrivals. None: drawn from the env's generator.
+        options : dict, optional
+            gymnasium's reset options (passed on).
+
+        Returns
+        -------
+        tuple
+            ``(observation, info)``.
+
+        Raises
+        ------
+        ValueError
+            For a config value out of range (named; see
+            [`resolve_gate_setup`][momentum_highway.scenarios.resolve_gate_setup]).
+        """
         # The run seed feeds the gate process; without one, the env's generator draws it.
         self._run_seed = seed
         return super().reset(seed=seed, options=options)
@@ -287,6 +309,17 @@ class GateEnv(MomentumEnv):
         self.road.vehicles = keep
 
     def controlled_road_code(self, vehicle) -> int | None:
+        """0 for an admitted vehicle on main (the protected road), else None.
+
+        Parameters
+        ----------
+        vehicle : MomentumVehicle
+            A vehicle of the scene.
+
+        Returns
+        -------
+        int or None
+        """
         # Main and alt fork from the same point: geometry alone cannot tell, for the first
         # metres, which road a vehicle is on; its route can.
         if getattr(vehicle, "admitted", False) and vehicle.lane_index[:2] == MAIN:
@@ -369,6 +402,13 @@ class GateEnv(MomentumEnv):
         return np.array([x, np.float64(40.0) / self.config["scaling"]])  # road 40 px above centre
 
     def draw_overlay(self, surface) -> None:
+        """Draw the gate line (green: last admitted, red: refused) and the controller's state.
+
+        Parameters
+        ----------
+        surface : highway_env.envs.common.graphics.WorldSurface
+            The viewer's surface.
+        """
         import pygame
 
         if self.gate_x is not None:

@@ -41,9 +41,22 @@ SAFETY_ZONES: tuple[str, ...] = ("main", "other")
 
 
 def lane_positions(vehicles) -> np.ndarray:
-    """Each vehicle's longitudinal coordinate on its lane (m): highway-env's
-    ``vehicle.lane.local_coordinates(vehicle.position)[0]``, in one numpy pass for the straight
-    lanes (a per-vehicle call costs more than the rest of a frame's bookkeeping)."""
+    """Each vehicle's longitudinal coordinate on its lane (m).
+
+    highway-env's ``vehicle.lane.local_coordinates(vehicle.position)[0]``, in one numpy pass
+    for the straight lanes (a per-vehicle call costs more than the rest of a frame's
+    bookkeeping).
+
+    Parameters
+    ----------
+    vehicles : sequence of highway_env.vehicle.kinematics.Vehicle
+        Vehicles on a lane (``vehicle.lane`` is not None).
+
+    Returns
+    -------
+    numpy.ndarray
+        One coordinate per vehicle, m.
+    """
     x = np.empty(len(vehicles))
     straight, start, direction, position = [], [], [], []
     for i, veh in enumerate(vehicles):
@@ -65,9 +78,21 @@ def lane_positions(vehicles) -> np.ndarray:
 def vehicle_arrays(vehicles, road_code):
     """The vehicles with a road code, and their (x, road, speed, mass, v_max) arrays.
 
-    ``road_code(vehicle)`` is an int per road (S_i is formed within one road) or None to leave
-    the vehicle out; x is the longitudinal coordinate on its lane; v_max is the vehicle's
-    maximum capped by the lane's speed limit.
+    Parameters
+    ----------
+    vehicles : iterable of MomentumVehicle
+        Vehicles with ``speed``, ``mass``, ``v_max`` and a lane.
+    road_code : callable
+        ``road_code(vehicle)``: an int per road (S_i is formed within one road), or None to
+        leave the vehicle out.
+
+    Returns
+    -------
+    tuple
+        ``(kept, x, road, v, m, v_max)``: the vehicles kept, their longitudinal coordinate on
+        the lane (m, [`lane_positions`][momentum_highway.envs.momentum_env.lane_positions]),
+        road code, speed (m/s), mass (kg) and maximum speed capped by the lane's speed limit
+        (m/s).
     """
     kept, road, v, m, vmax = [], [], [], [], []
     for veh in vehicles:
@@ -90,6 +115,18 @@ class MomentumEnv(AbstractEnv):
     Subclasses build the road and vehicles (``_reset``) and name the controlled roads
     (``controlled_roads``); this class runs the control clock, writes the reference speeds
     into the IDM target speeds and accumulates dv exposure and risk on the controlled roads.
+
+    Parameters
+    ----------
+    config : dict, optional
+        Config overrides: highway-env's keys and those of ``default_config()``
+        (``speed_control``, ``speed_actuation``, ``dv_self_max``, ``dv_other_max`` (m/s),
+        ``radius`` (m), ``control_period`` (s), ``v_min`` (m/s), ``duration`` (s),
+        ``agent``, ``safety_measures``, ``trajectories``, ...). An unknown key warns
+        ([`UnknownConfigKeyWarning`][momentum_highway.UnknownConfigKeyWarning]); values are
+        checked at reset, with their names.
+    render_mode : str, optional
+        gymnasium's render mode (``"rgb_array"``, ``"human"``).
     """
 
     def __init__(self, config: dict | None = None, render_mode: str | None = None) -> None:
@@ -128,6 +165,13 @@ class MomentumEnv(AbstractEnv):
         return config
 
     def configure(self, config: dict | None) -> None:
+        """Merge ``config`` into the env's config, warning for keys it does not know.
+
+        Parameters
+        ----------
+        config : dict or None
+            Config overrides.
+        """
         # highway-env accepts any key; a misspelt one of ours would be silently ignored.
         warn_unknown_keys(f"{type(self).__name__} config", config or {}, self.default_config())
         super().configure(config)
@@ -235,6 +279,23 @@ class MomentumEnv(AbstractEnv):
                              if check_bool("trajectories", self.config["trajectories"]) else None)
 
     def register_vehicle(self, vehicle, route_name: str = "", momentum_class: int = -1) -> int:
+        """Give ``vehicle`` the next id and start its exposure record.
+
+        Parameters
+        ----------
+        vehicle : MomentumVehicle
+            A vehicle carrying a kind and a mass
+            ([`attach_kind`][momentum_highway.envs.vehicle.attach_kind]).
+        route_name : str, default ""
+            Its route in the exposure tracker (``"main"``, ``"alt"``, ...).
+        momentum_class : int, default -1
+            Its class index (-1: none).
+
+        Returns
+        -------
+        int
+            The vehicle's id (``vehicle.vid``).
+        """
         vid = self._next_vid
         self._next_vid += 1
         vehicle.vid = vid
@@ -245,7 +306,18 @@ class MomentumEnv(AbstractEnv):
         return vid
 
     def controlled_road_code(self, vehicle) -> int | None:
-        """Index of the controlled road ``vehicle`` drives on, or None."""
+        """Index of the controlled road ``vehicle`` drives on, or None.
+
+        Parameters
+        ----------
+        vehicle : highway_env.vehicle.kinematics.Vehicle
+            A vehicle on the road network.
+
+        Returns
+        -------
+        int or None
+            Its road's index in ``controlled_roads``; None off them.
+        """
         try:
             return self.controlled_roads.index(vehicle.lane_index[:2])
         except ValueError:
@@ -256,6 +328,27 @@ class MomentumEnv(AbstractEnv):
 
     # --- stepping -------------------------------------------------------------------------------
     def step(self, action):
+        """One agent step: ``simulation_frequency / policy_frequency`` simulation frames.
+
+        The controllers run on their own clock within them (every ``control_period``).
+
+        Parameters
+        ----------
+        action : object
+            The agent's action (acted on only with config ``agent``).
+
+        Returns
+        -------
+        tuple
+            ``(observation, reward, terminated, truncated, info)``; the reward is the tracked
+            vehicle's speed over ``v_max`` minus the risk accrued in the step, ``info`` has
+            ``time`` (s), ``crashes``, ``crashes_controlled`` and ``step_risk`` (m/s * s).
+
+        Raises
+        ------
+        RuntimeError
+            Before ``reset``.
+        """
         if self.road is None:
             raise RuntimeError("reset() must be called before step()")
         self._step_risk = 0.0
@@ -324,6 +417,18 @@ class MomentumEnv(AbstractEnv):
     road_names: dict[tuple[str, str], str] = {}
 
     def road_name(self, road_id: tuple[str, str]) -> str:
+        """The name of a road in trajectory tables and safety zones.
+
+        Parameters
+        ----------
+        road_id : tuple of str
+            highway-env's ``(from, to)`` node pair.
+
+        Returns
+        -------
+        str
+            Its name in ``road_names``, else ``"from-to"``.
+        """
         return self.road_names.get(tuple(road_id), "-".join(map(str, road_id)))
 
     def safety_zone_of_road(self) -> dict[str, str]:
@@ -362,7 +467,13 @@ class MomentumEnv(AbstractEnv):
         return {k: out[k] for k in rows}
 
     def observe_frame(self, dt: float) -> None:
-        """After each simulation frame: feed the safety measures, record the trajectories."""
+        """After each simulation frame: feed the safety measures, record the trajectories.
+
+        Parameters
+        ----------
+        dt : float
+            The frame's length, s.
+        """
         if self.safety is None and self.trajectories is None:
             return
         f = self.frame_arrays()

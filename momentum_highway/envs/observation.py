@@ -38,6 +38,17 @@ class GateObservation(ObservationType):
 
     Features, in order: controller output pi, filtered admitted flow yhat (veh/min), error e
     (veh/min), entry-queue length, then the vehicles on the protected road per momentum class.
+    Read from the env's ``gate_state()`` (zeros for an env without one), clipped to
+    ``[-BOUND, BOUND]`` (counts at 0 and above).
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        The env observed (a gate env of ours).
+    n_classes : int, default 3
+        The number of momentum classes.
+    **kwargs
+        The rest of the observation config (``type``), ignored.
     """
 
     def __init__(self, env, n_classes: int = 3, **kwargs) -> None:
@@ -46,6 +57,7 @@ class GateObservation(ObservationType):
 
     @property
     def size(self) -> int:
+        """The number of features: 4 + ``n_classes``."""
         return 4 + self.n_classes
 
     BOUND = 1e4  # generous: |pi| stays below ~10 r for the lag controller's DC gain of 10
@@ -64,9 +76,25 @@ class GateObservation(ObservationType):
 
 
 def observation_config(config: Any) -> Any:
-    """``config`` (an observation config) with the JSON lists highway-env needs as tuples
-    made tuples, also inside ``MultiAgentObservation`` / ``TupleObservation`` configs; any
-    other value is returned as it is."""
+    """An observation config with the JSON lists highway-env needs as tuples made tuples.
+
+    Also inside ``MultiAgentObservation`` / ``TupleObservation`` configs.
+
+    Parameters
+    ----------
+    config : object
+        An observation config (a mapping); any other value is returned as it is.
+
+    Returns
+    -------
+    object
+        A new dict for a mapping (``observation_shape`` a tuple), else ``config``.
+
+    Examples
+    --------
+    >>> observation_config({"type": "GrayscaleObservation", "observation_shape": [128, 64]})
+    {'type': 'GrayscaleObservation', 'observation_shape': (128, 64)}
+    """
     if not isinstance(config, Mapping):
         return config
     out = dict(config)
@@ -81,7 +109,18 @@ def observation_config(config: Any) -> Any:
 
 
 def env_name(env) -> str:
-    """The gymnasium id an env of ours is registered under (else its class name)."""
+    """The gymnasium id an env of ours is registered under (else its class name).
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        An unwrapped env.
+
+    Returns
+    -------
+    str
+        ``momentum-*-v0`` for our envs, else the class's name.
+    """
     from momentum_highway.envs import ENTRY_POINTS
 
     cls = type(env).__name__
@@ -90,8 +129,34 @@ def env_name(env) -> str:
 
 def check_observation_config(config: Any, allowed: Iterable[str], env_name: str,
                              why: str = "") -> str:
-    """The type of the observation config ``config``, or a one-line ValueError naming the
-    config key ``observation`` and the ``allowed`` types (``why``: what the others lack)."""
+    """The type of the observation config ``config``, checked.
+
+    ``GrayscaleObservation``'s ``observation_shape``, ``stack_size`` and ``weights`` are
+    checked too.
+
+    Parameters
+    ----------
+    config : object
+        The env's ``observation`` config.
+    allowed : iterable of str
+        The types the env can serve.
+    env_name : str
+        The env's name in the message ([`env_name`][momentum_highway.envs.observation.env_name]).
+    why : str, default ""
+        What the known types that are not allowed lack (added to the message).
+
+    Returns
+    -------
+    str
+        The type.
+
+    Raises
+    ------
+    ValueError
+        One line naming the config key ``observation`` and the ``allowed`` types, for a
+        config that is not a dict with a ``type``, a type not allowed, or a bad
+        ``GrayscaleObservation`` option.
+    """
     allowed = tuple(allowed)
     names = ", ".join(allowed)
     if not isinstance(config, Mapping) or not isinstance(config.get("type"), str):
@@ -130,7 +195,7 @@ def make_observation(env, config: dict) -> ObservationType:
     env : gymnasium.Env
         The highway-env environment the observation reads.
     config : dict
-        An observation config (``type`` and its options), checked by
+        An observation config (``type`` and its options); its JSON lists are made tuples by
         [`observation_config`][momentum_highway.envs.observation.observation_config].
 
     Returns

@@ -45,7 +45,22 @@ arrays at the end (8 B), rounded up."""
 
 
 def check_trace_memory(duration: float, simulation_frequency: float) -> None:
-    """Refuse a scene whose trace (one row per frame) would not fit, before running it."""
+    """Refuse a scene whose trace (one row per frame) would not fit, before running it.
+
+    Parameters
+    ----------
+    duration : float
+        The scene's length, s.
+    simulation_frequency : float
+        Frames per second, Hz.
+
+    Raises
+    ------
+    ValueError
+        When the trace would not fit in memory
+        ([`TRACE_BYTES_PER_FRAME`][momentum_highway.envs.overtake.TRACE_BYTES_PER_FRAME] per
+        frame); the message names ``duration``.
+    """
     frames = duration * simulation_frequency + 1
     limit = memory_limit()
     most = "" if limit is None else (
@@ -278,6 +293,13 @@ class OvertakeEnv(MomentumEnv):
         return np.array([x, 0.5 * (f[1] + lead[1])])
 
     def draw_overlay(self, surface) -> None:
+        """Draw the time, the speed control's state, the follower's speeds and dv, the gap.
+
+        Parameters
+        ----------
+        surface : highway_env.envs.common.graphics.WorldSurface
+            The viewer's surface.
+        """
         lines = speed_lines(self.follower, self.dv_self_max, self.dv_other_max)
         mode = "speed control ON" if self.speed_enabled else "speed control OFF"
         lines.insert(0, (f"t = {self.time:5.1f} s   {mode}", (20, 20, 20)))

@@ -54,6 +54,19 @@ class OffscreenViewer(EnvViewer):
     ``pygame.Surface`` needs no display under any driver, only showing a window does; so an
     off-screen viewer (highway-env's ``offscreen_rendering``, the default for ``rgb_array``)
     stays enabled whatever the driver, and a ``human`` viewer keeps highway-env's rule.
+
+    Parameters
+    ----------
+    env : highway_env.envs.common.abstract.AbstractEnv
+        The env drawn.
+    config : dict, optional
+        The viewer's config (``offscreen_rendering``, screen size, ...); default the env's.
+
+    Raises
+    ------
+    DisplayUnavailable
+        For a window (not off-screen) when SDL cannot open a display
+        ([`open_display`][momentum_highway.envs.rendering.open_display]).
     """
 
     def __init__(self, env, config: dict | None = None) -> None:
@@ -81,6 +94,22 @@ def open_display(offscreen: bool = True) -> str:
     ``offscreen`` (else ``dummy``) driver with one warning line; the user's variable is
     left as it was. A window (``render_mode="human"``) needs the driver: refused with
     [`DisplayUnavailable`][momentum_highway.envs.rendering.DisplayUnavailable] in one line.
+
+    Parameters
+    ----------
+    offscreen : bool, default True
+        Only surfaces are drawn (fall back to another driver if need be); False: a window is
+        wanted.
+
+    Returns
+    -------
+    str
+        The SDL driver in use.
+
+    Raises
+    ------
+    DisplayUnavailable
+        When the driver asked for cannot open and a window is wanted, or no driver opens.
     """
     if pygame.display.get_init():
         return pygame.display.get_driver()
@@ -123,9 +152,19 @@ class OverlayEnv(Protocol):
     imports it.
     """
 
-    def view_center(self): ...
+    def view_center(self):
+        """Where the picture is centred, m (world coordinates)."""
+        ...
 
-    def draw_overlay(self, surface) -> None: ...
+    def draw_overlay(self, surface) -> None:
+        """Draw the env's overlay on the viewer's surface.
+
+        Parameters
+        ----------
+        surface : highway_env.envs.common.graphics.WorldSurface
+            The viewer's surface.
+        """
+        ...
 
 
 def ensure_drawing_viewer(env) -> None:
@@ -135,6 +174,11 @@ def ensure_drawing_viewer(env) -> None:
     (``AbstractEnv.render`` then uses it instead of making a plain ``EnvViewer``); an open
     off-screen viewer that highway-env disabled under the dummy driver is enabled again.
     Does nothing for other render modes.
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        A highway-env env or a wrapper of one.
     """
     base = env.unwrapped
     if getattr(base, "render_mode", None) != "rgb_array":
@@ -154,6 +198,16 @@ def draw_frame(env) -> np.ndarray:
     ``render()`` sets ``enable_auto_render``, after which a stock env's ``_simulate`` draws
     every intermediate frame again and throws it away, doubling the cost of a recorder that
     captures each frame itself.
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        A highway-env env (or a wrapper of one) made with ``render_mode="rgb_array"``.
+
+    Returns
+    -------
+    numpy.ndarray
+        H x W x 3 uint8.
     """
     ensure_drawing_viewer(env)
     viewer = env.unwrapped.viewer
@@ -162,8 +216,18 @@ def draw_frame(env) -> np.ndarray:
 
 
 class MomentumViewer(OffscreenViewer):
-    """The off-screen viewer, centred where the env says, with the env's overlay drawn on top
-    (``env`` is an [`OverlayEnv`][momentum_highway.envs.rendering.OverlayEnv])."""
+    """The off-screen viewer, centred where the env says, with the env's overlay drawn on top.
+
+    The overlay is drawn unless the env's config says ``"overlay": False``.
+
+    Parameters
+    ----------
+    env : OverlayEnv
+        An env with ``view_center()`` and ``draw_overlay(surface)``
+        ([`OverlayEnv`][momentum_highway.envs.rendering.OverlayEnv]).
+    config : dict, optional
+        The viewer's config; default the env's.
+    """
 
     def __init__(self, env, config: dict | None = None) -> None:
         super().__init__(env, config)
@@ -171,9 +235,11 @@ class MomentumViewer(OffscreenViewer):
         _FONT_CACHE.clear()
 
     def window_position(self) -> np.ndarray:
+        """Where the picture is centred: the env's ``view_center()``, m (world coordinates)."""
         return np.asarray(self.env.view_center(), dtype=float)
 
     def display(self) -> None:
+        """Draw the scene, then the env's overlay (and show it, with a window)."""
         super().display()
         if not self.enabled:
             return
@@ -191,6 +257,15 @@ def font(size: int) -> pygame.font.Font:
     # Closing a viewer calls pygame.quit(), which invalidates every font made before it.
     """pygame's default font at ``size`` pixels, cached (the cache is renewed after
     ``pygame.quit()``, which invalidates every font made before it).
+
+    Parameters
+    ----------
+    size : int
+        The font's size, pixels.
+
+    Returns
+    -------
+    pygame.font.Font
     """
     if not pygame.font.get_init():
         pygame.font.init()
@@ -202,7 +277,22 @@ def font(size: int) -> pygame.font.Font:
 
 def draw_text_box(surface, lines: list[tuple[str, tuple[int, int, int]]], topleft=(6, 6),
                   size: int = 18, anchor_bottom: bool = False) -> None:
-    """Opaque white panel with coloured lines of text (legible in any video codec)."""
+    """Opaque white panel with coloured lines of text (legible in any video codec).
+
+    Parameters
+    ----------
+    surface : pygame.Surface
+        Where the panel is drawn.
+    lines : list of tuple
+        ``(text, (r, g, b))`` per line, top first; nothing is drawn without lines.
+    topleft : tuple of int, default (6, 6)
+        The panel's corner, pixels from the top left (from the bottom left with
+        ``anchor_bottom``).
+    size : int, default 18
+        The font's size, pixels.
+    anchor_bottom : bool, default False
+        Measure ``topleft[1]`` from the bottom of the surface.
+    """
     f = font(size)
     rendered = [f.render(text, True, color) for text, color in lines]
     if not rendered:
@@ -221,8 +311,25 @@ def draw_text_box(surface, lines: list[tuple[str, tuple[int, int, int]]], toplef
 
 
 def speed_lines(vehicle, dv_self_max: float, dv_other_max: float) -> list:
-    """Speed, reference speed and dv exposure of one vehicle; a dv line is red only when
-    over its threshold (``metrics.exceeds``) and says "at cap" when held at it."""
+    """Speed, reference speed and dv exposure of one vehicle, as overlay lines.
+
+    A dv line is red only when over its threshold (``metrics.threshold_status``) and says
+    "at cap" when held at it.
+
+    Parameters
+    ----------
+    vehicle : MomentumVehicle
+        The vehicle (its ``kind``, ``mass``, ``speed``, and ``reference_speed``,
+        ``dv_self``, ``dv_other`` where it has them).
+    dv_self_max, dv_other_max : float
+        The thresholds, m/s.
+
+    Returns
+    -------
+    list of tuple
+        Four ``(text, (r, g, b))`` lines, speeds in km/h, for
+        [`draw_text_box`][momentum_highway.envs.rendering.draw_text_box].
+    """
     ok, bad, ink = (20, 120, 20), (200, 20, 20), (20, 20, 20)
     ds, do = getattr(vehicle, "dv_self", 0.0), getattr(vehicle, "dv_other", 0.0)
 

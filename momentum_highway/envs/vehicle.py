@@ -80,6 +80,23 @@ def max_lane_change_heading(length: float, width: float, half_lane_width: float)
     width 2 ``half_lane_width`` for h <= arcsin(half_lane_width / R) - phi. Equivalently, a
     body centred on its lane keeps its outer rear corner inside the lane line. Capped at
     highway-env's own pi/4; 0 if the body is wider than the lane.
+
+    Parameters
+    ----------
+    length, width : float
+        The body, m.
+    half_lane_width : float
+        Half the lane's width, m.
+
+    Returns
+    -------
+    float
+        The heading, rad, in [0, pi/4].
+
+    Examples
+    --------
+    >>> round(max_lane_change_heading(16.5, 2.55, 2.0), 4)
+    0.0886
     """
     half_l, half_w = 0.5 * float(length), 0.5 * float(width)
     radius = float(np.hypot(half_l, half_w))
@@ -96,6 +113,20 @@ def attach_kind(vehicle: Vehicle, kind: VehicleKind) -> Vehicle:
 
     Used for our IDM vehicles and for an RL agent's vehicle alike, so that every vehicle in
     our envs exposes ``.mass``, ``.kind`` and ``.v_max``.
+
+    Parameters
+    ----------
+    vehicle : highway_env.vehicle.kinematics.Vehicle
+        Any highway-env vehicle; changed in place.
+    kind : VehicleKind
+        The kind ([`VehicleKind`][momentum_highway.vehicles.VehicleKind]): ``kind`` (its
+        name), ``mass`` (kg), ``v_max`` (m/s, also the kinematic ``MAX_SPEED``), colour,
+        ``LENGTH`` and ``WIDTH`` (m) are set.
+
+    Returns
+    -------
+    highway_env.vehicle.kinematics.Vehicle
+        ``vehicle`` itself.
     """
     vehicle.kind = kind.name
     vehicle.mass = float(kind.mass)
@@ -124,6 +155,30 @@ class MomentumVehicle(IDMVehicle):
     Lane changes are geometry-aware (see the module docstring): a length-dependent heading
     cap, a lateral gain that keeps long, slow vehicles stable, a MOBIL safety check that sees
     bodies rather than centres, and a lane lookup along the route.
+
+    Parameters
+    ----------
+    road : highway_env.road.road.Road
+        The road it drives on.
+    position : array_like
+        Its centre, m (world coordinates).
+    heading : float, default 0
+        rad.
+    speed : float, default 0
+        m/s.
+    kind : VehicleKind
+        Its kind: mass, maximum speed, footprint, colour
+        ([`attach_kind`][momentum_highway.envs.vehicle.attach_kind]).
+    target_speed : float, optional
+        The IDM desired speed, m/s; default the kind's ``v_max``.
+    route : list, optional
+        highway-env's route (lane indices).
+    target_lane_index : tuple, optional
+        highway-env's target lane.
+    enable_lane_change : bool, default True
+        MOBIL lane changes on.
+    timer : float, optional
+        highway-env's lane-change timer, s.
     """
 
     def __init__(self, road, position, heading: float = 0, speed: float = 0, *,
@@ -142,6 +197,13 @@ class MomentumVehicle(IDMVehicle):
         self.reference_speed = self.target_speed
 
     def act(self, action=None) -> None:
+        """highway-env's IDM/MOBIL decision; a kind with ``v_max = 0`` brakes to a standstill.
+
+        Parameters
+        ----------
+        action : dict or str, optional
+            Passed to highway-env's ``IDMVehicle.act`` (which ignores it).
+        """
         if self.momentum_kind.v_max <= 0.0:
             # A stranded vehicle stands still; the IDM would creep towards a zero target.
             Vehicle.act(self, {"steering": 0.0, "acceleration": -self.speed})
@@ -155,6 +217,17 @@ class MomentumVehicle(IDMVehicle):
     actuated_reference: float = float("nan")
 
     def step(self, dt: float) -> None:
+        """One kinematic step; the acceleration is bounded by the actuation, and never reverses.
+
+        Under ``cap`` or ``hold`` the command is bounded by ``actuated_reference``
+        ([`actuated_acceleration`][momentum_highway.actuation.actuated_acceleration]); a
+        command that would take the speed below 0 stops the vehicle instead.
+
+        Parameters
+        ----------
+        dt : float
+            The frame's length, s.
+        """
         if self.action and self.speed_actuation != "target":
             self.action["acceleration"] = float(actuated_acceleration(
                 self.speed_actuation, self.action["acceleration"], self.speed,
@@ -167,6 +240,18 @@ class MomentumVehicle(IDMVehicle):
 
     @classmethod
     def create_from(cls, vehicle: MomentumVehicle) -> MomentumVehicle:
+        """A copy of ``vehicle`` (highway-env's history and prediction use it).
+
+        Parameters
+        ----------
+        vehicle : MomentumVehicle
+            The vehicle to copy: position, heading, speed, kind, target speed, route, target
+            lane and timer.
+
+        Returns
+        -------
+        MomentumVehicle
+        """
         v = cls(vehicle.road, vehicle.position, heading=vehicle.heading, speed=vehicle.speed,
                 kind=vehicle.momentum_kind, target_speed=vehicle.target_speed,
                 route=vehicle.route, target_lane_index=vehicle.target_lane_index,
@@ -184,12 +269,42 @@ class MomentumVehicle(IDMVehicle):
         return int(x0 is not None and self.position[0] + self.LENGTH / 2 >= x0)
 
     def handle_collisions(self, other, dt: float = 0) -> None:
+        """highway-env's collision check, only with a vehicle on the same level.
+
+        See [`level`][momentum_highway.envs.vehicle.MomentumVehicle.level].
+
+        Parameters
+        ----------
+        other : highway_env.vehicle.kinematics.Vehicle
+            The other vehicle.
+        dt : float, default 0
+            The frame's length, s.
+        """
         if self.level != getattr(other, "level", 0):
             return
         super().handle_collisions(other, dt)
 
     def desired_gap(self, ego_vehicle: Vehicle, front_vehicle: Vehicle = None,
                     projected: bool = True) -> float:
+        """The IDM's desired centre gap, with a bumper-to-bumper jam distance.
+
+        highway-env's fixed centre gap ``DISTANCE_WANTED`` is replaced by ``JAM_DISTANCE``
+        plus both half lengths.
+
+        Parameters
+        ----------
+        ego_vehicle : highway_env.vehicle.kinematics.Vehicle
+            The follower.
+        front_vehicle : highway_env.vehicle.kinematics.Vehicle, optional
+            The leader (default length highway-env's, 5 m, when it has none).
+        projected : bool, default True
+            As highway-env's: the closing speed projected on the follower's direction.
+
+        Returns
+        -------
+        float
+            The desired gap, m, centre to centre.
+        """
         gap = super().desired_gap(ego_vehicle, front_vehicle, projected)
         # Replace the fixed centre-gap jam term by the bumper gap plus both half lengths.
         front_length = getattr(front_vehicle, "LENGTH", Vehicle.LENGTH)
@@ -197,7 +312,21 @@ class MomentumVehicle(IDMVehicle):
 
     # --- lateral control -----------------------------------------------------------------
     def max_heading(self, lane=None) -> float:
-        """Cap of the lane-change heading (rad): `max_lane_change_heading` on ``lane``."""
+        """Cap of the lane-change heading (rad) on ``lane``.
+
+        [`max_lane_change_heading`][momentum_highway.envs.vehicle.max_lane_change_heading] of
+        the body and the lane's width where the vehicle is.
+
+        Parameters
+        ----------
+        lane : highway_env.road.lane.AbstractLane, optional
+            The lane (its width where the vehicle is); default the vehicle's own.
+
+        Returns
+        -------
+        float
+            rad.
+        """
         lane = lane or self.lane
         half = 0.5 * lane.width_at(lane.local_coordinates(self.position)[0])
         return max_lane_change_heading(self.LENGTH, self.WIDTH, half)
@@ -226,6 +355,16 @@ class MomentumVehicle(IDMVehicle):
         The lateral speed of a lane change is therefore at most about speed x sin(cap): an HGV
         changes lanes at 1.0 m/s at 40 km/h and 3.2 m/s at 130 km/h (highway-env commands
         6.7 m/s for a 4 m offset at any speed).
+
+        Parameters
+        ----------
+        target_lane_index : tuple
+            highway-env's lane index ``(from, to, k)`` to steer to.
+
+        Returns
+        -------
+        float
+            The steering angle, rad, within ``MAX_STEERING_ANGLE``.
         """
         target_lane = self.road.network.get_lane(target_lane_index)
         lane_coords = target_lane.local_coordinates(self.position)
@@ -244,7 +383,20 @@ class MomentumVehicle(IDMVehicle):
 
     # --- lane-change decision -------------------------------------------------------------
     def mobil(self, lane_index) -> bool:
-        """highway-env's MOBIL, after a geometric check of the target lane's gaps."""
+        """highway-env's MOBIL, after a geometric check of the target lane's gaps.
+
+        Parameters
+        ----------
+        lane_index : tuple
+            The candidate lane ``(from, to, k)``.
+
+        Returns
+        -------
+        bool
+            Change to it: there is room
+            ([`lane_change_clear`][momentum_highway.envs.vehicle.MomentumVehicle.lane_change_clear])
+            and MOBIL's own criteria hold.
+        """
         if not self.lane_change_clear(lane_index):
             return False
         return super().mobil(lane_index)
@@ -263,6 +415,16 @@ class MomentumVehicle(IDMVehicle):
         standstill), or if such a vehicle beside the lane, ahead, would make this vehicle brake,
         or, behind, would have to brake, harder than MOBIL's ``LANE_CHANGE_MAX_BRAKING_IMPOSED``
         (MOBIL's own test for the new follower).
+
+        Parameters
+        ----------
+        lane_index : tuple
+            The candidate lane ``(from, to, k)``.
+
+        Returns
+        -------
+        bool
+            True when there is room.
         """
         network, road = self.road.network, self.road
         lane = network.get_lane(lane_index)

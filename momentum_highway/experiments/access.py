@@ -42,6 +42,31 @@ def summarise_access(out: Path | None, records: Sequence[Mapping[str, Any]],
     Shares pool the counts of all runs (sum admitted / sum requested), which stays defined
     when a short low-demand run has no request of some class; flows and errors are means of
     the per-run values; crashes are totals over the runs, never hidden.
+
+    Parameters
+    ----------
+    out : pathlib.Path or None
+        Not read (the numbers come from the records' scalars alone).
+    records : sequence of mapping
+        The run records of the study (any status; failed runs are counted as such).
+    scenarios : sequence of str
+        The scenarios to summarise, keys of
+        [`ACCESS_SCENARIOS`][momentum_highway.scenarios.ACCESS_SCENARIOS].
+
+    Returns
+    -------
+    dict of str to dict
+        Per scenario: ``runs``, ``runs_failed``, the nominal demand and the reference
+        (veh/min); with runs also the measured demand and flows (veh/min), the control error,
+        per class ``admitted_share``, ``composition``, ``requested``, ``admitted`` and
+        ``model_admitted_share``, pi's mean and spread, the entry queue's maximum, the
+        crashes, ``risk_self``, ``risk_other`` (m/s * s) and ``travel_time_s`` (s). The
+        meaning of each is in [`ACCESS_NOTES`][momentum_highway.experiments.access.ACCESS_NOTES].
+
+    Raises
+    ------
+    KeyError
+        For a scenario that is not a preset of the access study.
     """
     out: dict[str, dict[str, Any]] = {}
     for name in scenarios:
@@ -88,7 +113,23 @@ def summarise_access(out: Path | None, records: Sequence[Mapping[str, Any]],
 
 def model_shares(runs: Sequence[Mapping[str, Any]], names: Sequence[str],
                   req: np.ndarray) -> dict[str, float | None] | None:
-    """Pooled admissions the logistic functions predict at the realised pi, per request."""
+    """Pooled admissions the logistic functions predict at the realised pi, per request.
+
+    Parameters
+    ----------
+    runs : sequence of mapping
+        Successful run records of one scenario.
+    names : sequence of str
+        The classes' names (``"I"``, ``"II"``, ...).
+    req : numpy.ndarray
+        Requests per class, pooled over the runs.
+
+    Returns
+    -------
+    dict of str to float or None, or None
+        Per class: the predicted admissions over the requests (None without requests); None
+        when some run lacks its ``model_admitted_<class>`` scalars.
+    """
     if not all(f"model_admitted_{n}" in r["scalars"] for r in runs for n in names):
         return None
     return {n: ratio(sum(float(r["scalars"][f"model_admitted_{n}"]) for r in runs), req[c])
@@ -98,7 +139,24 @@ def model_shares(runs: Sequence[Mapping[str, Any]], names: Sequence[str],
 def access_pools(out: Path, records: Sequence[Mapping[str, Any]], names: Sequence[str]
                  ) -> dict[str, dict[str, np.ndarray]]:
     """Per-tick means over the runs of each scenario that ran (the series the figures need),
-    read once per command."""
+    read once per command.
+
+    Parameters
+    ----------
+    out : pathlib.Path
+        The study's folder (the runs' series are read from ``runs/``).
+    records : sequence of mapping
+        The run records of the command.
+    names : sequence of str
+        The scenarios.
+
+    Returns
+    -------
+    dict of str to dict of str to numpy.ndarray
+        Per scenario with at least one successful run: the means of
+        ``experiments.summaries.aggregate_series`` (``t``, ``requests``, ``admitted``,
+        ``on_main`` and the error's mean and spread, per tick).
+    """
     agg = {n: aggregate_series(out, records, n) for n in names}
     return {n: a for n, a in agg.items() if a is not None}
 
@@ -108,7 +166,25 @@ def access_figures(out: Path, records: Sequence[Mapping[str, Any]], names: Seque
                    pooled: Mapping[str, Mapping[str, np.ndarray]] | None = None) -> list[Path]:
     """Arrival rates, control error, access shares per scenario, the logistic functions.
 
-    ``pooled``: [`access_pools`][momentum_highway.experiments.access.access_pools] of the runs, if already read.
+    Parameters
+    ----------
+    out : pathlib.Path
+        The study's folder; the PNGs are written into it.
+    records : sequence of mapping
+        The run records of the command.
+    names : sequence of str
+        The scenarios (the first gives the reference and the logistic functions).
+    per_scenario : mapping
+        The per-scenario summary (not read by these figures).
+    pooled : mapping, optional
+        [`access_pools`][momentum_highway.experiments.access.access_pools] of the runs, if
+        already read; else they are read here.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The figures written: ``arrival_rates.png``, ``control_error.png``,
+        ``access_share_<scenario>.png`` (with series), ``probability_functions.png``.
     """
     from momentum_highway.plots import studies as ps
 
@@ -155,7 +231,56 @@ def run_access_study(out: str | Path, scenarios: Sequence[str] | str | None = No
                      runs: int = 10, duration: float | None = None, jobs: int | None = None,
                      seed: int = 0, engine: str = "highway", progress: bool = True,
                      render_frame: bool | str = True, **kwargs: Any) -> dict[str, Any]:
-    """Run (or resume) the access study into ``out``; see `run_gate_study`."""
+    """Run (or resume) the access study (paper Sec. II-D) into ``out``.
+
+    Writes ``runs/`` (per-run JSON and npz), ``runs.csv``, ``manifest.json``,
+    ``summary.json`` and the PNG figures. Every number of the summary comes from the runs of
+    this call (resumed or fresh); a folder holding runs of other settings is refused.
+
+    Parameters
+    ----------
+    out : str or pathlib.Path
+        The result folder.
+    scenarios : sequence of str or str, optional
+        Scenarios of [`ACCESS_SCENARIOS`][momentum_highway.scenarios.ACCESS_SCENARIOS]
+        (``"A,C"`` or a list, any case); None: all three.
+    runs : int, default 10
+        Monte Carlo runs per scenario (>= 1); the paper's is 1000.
+    duration : float, optional
+        Length of a run, s; default the preset's (1000 s).
+    jobs : int, optional
+        Local worker processes (None: the cores available). Results do not depend on it.
+    seed : int, default 0
+        The root seed; each run's seed derives from it, the scenario and the run index.
+    engine : str, default "highway"
+        A registered engine ([`get_engine`][momentum_highway.engines.get_engine]): ``highway``,
+        ``gate``, ``batch``, ``sumo``, ...
+    progress : bool, default True
+        Show a progress bar.
+    render_frame : bool or "always", default True
+        Draw ``gate_frame.png``, a highway-env frame of the network: with the ``highway``
+        engine (True), with any engine (``"always"``), or not (False).
+    **kwargs
+        The gate-study driver's other options: ``warmup`` (s), ``overrides`` (keys of
+        [`GATE_OVERRIDES`][momentum_highway.scenarios.GATE_OVERRIDES], SI units),
+        ``executor`` (``"process"`` or ``"dask"``), ``scheduler`` (a Dask scheduler's
+        address) and ``trajectories`` (bool: each run also writes its trajectory table under
+        ``out/trajectories/``; not with ``scheduler``).
+
+    Returns
+    -------
+    dict
+        The summary written to ``summary.json``: ``study``, ``engine``, the run counts,
+        ``scenarios`` (per scenario, the entry of
+        [`summarise_access`][momentum_highway.experiments.access.summarise_access]),
+        ``figures`` (the PNG names), ``notes`` and ``wall_time_s``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown scenario, engine or override, a value out of range, runs that would
+        not fit in memory, or a folder holding runs of other settings (``SettingsMismatch``).
+    """
     return run_gate_study(ACCESS_STUDY, out, scenarios, runs=runs, duration=duration,
                           jobs=jobs, seed=seed, engine=engine, progress=progress,
                           render_frame=render_frame, **kwargs)

@@ -64,9 +64,26 @@ SAFETY_COMPARISONS: tuple[tuple[str, str, str], ...] = (
 
 def safety_summary(runs: Sequence[Mapping[str, Any]], names: Sequence[str]
                    ) -> dict[str, Any] | None:
-    """Mean and 95 % t interval over runs of every [`SAFETY_MEASURES`][momentum_highway.experiments.combined.SAFETY_MEASURES] entry, for all
-    vehicles on the protected road and per class (the follower's class); ``net``: the whole
-    network. None when the runs carry no safety measures (e.g. the gate-level engine)."""
+    """Mean and 95 % t interval over runs of every safety measure.
+
+    Every [`SAFETY_MEASURES`][momentum_highway.experiments.combined.SAFETY_MEASURES] entry, for
+    all vehicles on the protected road and per class (the follower's class); ``net``:
+    the whole network.
+
+    Parameters
+    ----------
+    runs : sequence of mapping
+        Successful run records of one scenario.
+    names : sequence of str
+        The classes' names (``"I"``, ``"II"``, ...).
+
+    Returns
+    -------
+    dict or None
+        ``vehicle_hours_per_run``, one ``{mean, ci95, runs}`` per measure (lower bound
+        clipped at 0), ``per_class`` and ``net``; None when the runs carry no safety
+        measures (e.g. the gate-level engine).
+    """
     if not runs or "ssm_vehicle_hours" not in runs[0]["scalars"]:
         return None
 
@@ -99,8 +116,19 @@ def safety_finding(records: Sequence[Mapping[str, Any]], scenarios: Sequence[str
     of each measure (all vehicles and per class) with its Welch 95 % interval over runs (the
     scenarios have their own seeds, so runs are not paired). "worse" means the interval lies
     wholly on the worse side (above 0, below 0 for the minimum TTC), "better" the reverse.
-    Returns ``{"comparisons": {...}, "text": one paragraph}``; None without two scenarios
-    carrying safety measures.
+
+    Parameters
+    ----------
+    records : sequence of mapping
+        The run records of the study (only successful ones count).
+    scenarios : sequence of str
+        The scenarios that ran.
+
+    Returns
+    -------
+    dict or None
+        ``{"comparisons": {"B-A": {what, measures, worse, better}, ...}, "text": one
+        paragraph}``; None without a compared pair of scenarios carrying safety measures.
     """
     by = {n: ok_records(records, n) for n in scenarios}
     if not any(by.get(t) and by.get(b) and "ssm_vehicle_hours" in by[t][0]["scalars"]
@@ -155,7 +183,24 @@ def safety_finding(records: Sequence[Mapping[str, Any]], scenarios: Sequence[str
 
 def travel_times_by_class(out_dir: str | Path, records: Sequence[Mapping[str, Any]],
                           scenario: str) -> dict[str, np.ndarray]:
-    """Travel times (s) of vehicles that completed the restricted road, pooled over runs."""
+    """Travel times (s) of vehicles that completed the restricted road, pooled over runs.
+
+    Vehicles still on the road at the end and vehicles that crashed are left out.
+
+    Parameters
+    ----------
+    out_dir : str or pathlib.Path
+        The study's folder (the runs' series are read from ``runs/``).
+    records : sequence of mapping
+        The run records of the study.
+    scenario : str
+        The scenario.
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        Class name -> the travel times, s (empty without series).
+    """
     chunks: dict[int, list[np.ndarray]] = {}
     n_classes = 0
     for r in ok_records(records, scenario):
@@ -177,7 +222,22 @@ def travel_times_by_class(out_dir: str | Path, records: Sequence[Mapping[str, An
 def travel_times_of(out_dir: str | Path, records: Sequence[Mapping[str, Any]],
                     scenarios: Sequence[str]) -> dict[str, dict[str, np.ndarray]]:
     """[`travel_times_by_class`][momentum_highway.experiments.combined.travel_times_by_class] of every scenario: what the study pools from the runs'
-    series (read once per command, for the summary and the figure)."""
+    series (read once per command, for the summary and the figure).
+
+    Parameters
+    ----------
+    out_dir : str or pathlib.Path
+        The study's folder.
+    records : sequence of mapping
+        The run records of the study.
+    scenarios : sequence of str
+        The scenarios.
+
+    Returns
+    -------
+    dict of str to dict of str to numpy.ndarray
+        Scenario -> class name -> travel times, s.
+    """
     return {n: travel_times_by_class(out_dir, records, n) for n in scenarios}
 
 
@@ -190,6 +250,33 @@ def summarise_combined(out_dir: Path | None, records: Sequence[Mapping[str, Any]
     Travel times per class are pooled from the runs' series too: ``travel_times`` when
     given ([`travel_times_of`][momentum_highway.experiments.combined.travel_times_of]), else read from ``out_dir`` (the result folder) when
     that is given.
+
+    Parameters
+    ----------
+    out_dir : pathlib.Path or None
+        The study's folder, read for the travel times when ``travel_times`` is None.
+    records : sequence of mapping
+        The run records of the study (any status; failed runs are counted as such).
+    scenarios : sequence of str
+        Scenarios of [`COMBINED_SCENARIOS`][momentum_highway.scenarios.COMBINED_SCENARIOS].
+    travel_times : mapping, optional
+        ``travel_times_of`` of the runs, if already read.
+
+    Returns
+    -------
+    dict of str to dict
+        Per scenario: its preset's settings and, with runs, flows (veh/min), class mix and
+        shares, ``risk_self`` / ``risk_other`` (m/s * s) with 95 % intervals and per class,
+        ``travel_time_s`` (s) with its interval (and per class, median, with travel times),
+        vehicles on the road, crashes, the entry queue's maximum and ``safety``
+        ([`safety_summary`][momentum_highway.experiments.combined.safety_summary]). The
+        meaning of each is in
+        [`COMBINED_NOTES`][momentum_highway.experiments.combined.COMBINED_NOTES].
+
+    Raises
+    ------
+    KeyError
+        For a scenario that is not a preset of the combined study.
     """
     if travel_times is None and out_dir is not None:
         travel_times = travel_times_of(out_dir, records, scenarios)
@@ -258,7 +345,27 @@ def combined_figures(out: Path, records: Sequence[Mapping[str, Any]], names: Seq
                      ) -> list[Path]:
     """Class mix, risk exceedance with CIs, travel times per class, the logistic functions.
 
-    ``travel_times``: [`travel_times_of`][momentum_highway.experiments.combined.travel_times_of] of the runs, if already read.
+    Parameters
+    ----------
+    out : pathlib.Path
+        The study's folder; the PNGs are written into it.
+    records : sequence of mapping
+        The run records of the command.
+    names : sequence of str
+        The scenarios (the first gives the reference).
+    per_scenario : mapping
+        The per-scenario summary
+        ([`summarise_combined`][momentum_highway.experiments.combined.summarise_combined]).
+    travel_times : mapping, optional
+        [`travel_times_of`][momentum_highway.experiments.combined.travel_times_of] of the
+        runs, if already read; else they are read here.
+
+    Returns
+    -------
+    list of pathlib.Path
+        ``class_mix.png``, ``risk_exceedance.png``, ``travel_times.png``,
+        ``probability_functions.png`` and, where the summary has safety measures,
+        ``safety_measures.png``.
     """
     from momentum_highway.plots import studies as ps
 
@@ -327,11 +434,50 @@ def run_combined_study(out: str | Path, scenarios: Sequence[str] | str | None = 
                        runs: int = 5, duration: float | None = None, jobs: int | None = None,
                        seed: int = 0, engine: str = "highway", progress: bool = True,
                        render_frame: bool | str = True, **kwargs: Any) -> dict[str, Any]:
-    """Run (or resume) the combined study into ``out``; see `run_gate_study`.
+    """Run (or resume) the combined study (paper Sec. IV) into ``out``.
 
-    Besides the gate-study summary, ``summary.json`` carries ``safety_finding``
+    Writes what [`run_access_study`][momentum_highway.experiments.access.run_access_study]
+    writes. Besides the gate-study summary, ``summary.json`` carries ``safety_finding``
     ([`safety_finding`][momentum_highway.experiments.combined.safety_finding]: does a control make a conflict measure worse, for which class),
     computed from the same runs as every other number of the summary.
+
+    Parameters
+    ----------
+    out : str or pathlib.Path
+        The result folder.
+    scenarios : sequence of str or str, optional
+        Scenarios of [`COMBINED_SCENARIOS`][momentum_highway.scenarios.COMBINED_SCENARIOS]
+        (``"A,D"`` or a list, any case); None: all six.
+    runs : int, default 5
+        Monte Carlo runs per scenario (>= 1); the paper's is 100.
+    duration : float, optional
+        Length of a run, s; default the preset's (3600 s).
+    jobs : int, optional
+        Local worker processes (None: the cores available). Results do not depend on it.
+    seed : int, default 0
+        The root seed.
+    engine : str, default "highway"
+        A registered engine ([`get_engine`][momentum_highway.engines.get_engine]).
+    progress : bool, default True
+        Show a progress bar.
+    render_frame : bool or "always", default True
+        Draw ``gate_frame.png`` with the ``highway`` engine (True), any engine
+        (``"always"``), or not (False).
+    **kwargs
+        ``warmup``, ``overrides``, ``executor``, ``scheduler``, ``trajectories``: as
+        [`run_access_study`][momentum_highway.experiments.access.run_access_study]'s.
+
+    Returns
+    -------
+    dict
+        The summary written to ``summary.json`` (``scenarios``: per scenario,
+        [`summarise_combined`][momentum_highway.experiments.combined.summarise_combined]'s
+        entry; ``safety_finding``; ``figures``; ...).
+
+    Raises
+    ------
+    ValueError
+        As [`run_access_study`][momentum_highway.experiments.access.run_access_study]'s.
     """
     return run_gate_study(COMBINED_STUDY, out, scenarios, runs=runs, duration=duration,
                           jobs=jobs, seed=seed, engine=engine, progress=progress,

@@ -31,6 +31,26 @@ def compare_runs(records_a: Sequence[Mapping[str, Any]], records_b: Sequence[Map
 
     Runs are paired by index, and only where both records carry the same seed (same root seed,
     same scenario), so a folder of another root seed is never paired by mistake.
+
+    Parameters
+    ----------
+    records_a : sequence of mapping
+        The baseline's run records (e.g.
+        [`load_records`][momentum_highway.experiments.records.load_records] of the reference
+        engine's folder).
+    records_b : sequence of mapping
+        The compared folder's run records.
+    scenarios : sequence of str
+        The scenarios to compare.
+    keys : sequence of str
+        The per-run scalars to compare.
+
+    Returns
+    -------
+    dict
+        ``{scenario: {key: paired_difference(...)}}``: each entry as
+        [`paired_difference`][momentum_highway.statistics.paired_difference]'s, in the
+        scalar's unit.
     """
     out: dict[str, dict[str, dict[str, Any]]] = {}
     for name in scenarios:

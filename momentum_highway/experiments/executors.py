@@ -189,6 +189,26 @@ def connect_scheduler(address: str, timeout: float | None = None,
     run functions by name, and a different version would give different numbers). With
     ``one_run_per_process`` (engines such as SUMO that hold one simulation per process),
     every worker must have a single thread. The caller closes the client.
+
+    Parameters
+    ----------
+    address : str
+        The scheduler's address, e.g. ``tcp://host:8786``.
+    timeout : float, optional
+        Seconds to wait for the scheduler and for a worker; None: ``SCHEDULER_TIMEOUT_S``.
+    one_run_per_process : bool, default False
+        Require single-threaded workers.
+
+    Returns
+    -------
+    distributed.Client
+
+    Raises
+    ------
+    ValueError
+        For an empty or malformed address.
+    ExecutorUnavailable
+        When dask is missing, or a check above fails.
     """
     if not isinstance(address, str) or not address.strip():
         raise ValueError(f"--scheduler must be a scheduler address such as "

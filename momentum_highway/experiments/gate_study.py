@@ -325,6 +325,50 @@ def run_gate_study(study: GateStudy, out: str | Path,
     and the PNG figures; returns the summary (with ``"figures"``, the PNG names). Every
     number of the summary comes from the runs of this call (resumed or fresh); a folder
     holding runs of other settings is refused (`SettingsMismatch`).
+
+    Parameters
+    ----------
+    study : GateStudy
+        The study (``ACCESS_STUDY`` or ``COMBINED_STUDY``).
+    out : str or pathlib.Path
+        The result folder.
+    scenarios : sequence of str or str, optional
+        The study's scenarios (a comma list or a list, any case); None: all.
+    runs : int, default 10
+        Runs per scenario (>= 1).
+    duration : float, optional
+        Length of a run, s; default the preset's.
+    jobs : int, optional
+        Local worker processes (None: the cores available).
+    seed : int, default 0
+        The root seed.
+    engine : str, default "highway"
+        A registered engine.
+    progress : bool, default True
+        Show a progress bar.
+    render_frame : bool or "always", default True
+        See above.
+    warmup : float, optional
+        Warm-up, s; default the preset's.
+    overrides : mapping, optional
+        Keys of ``scenarios.GATE_OVERRIDES``, SI units.
+    executor : str, default "process"
+        ``"process"`` or ``"dask"``.
+    scheduler : str, optional
+        See above.
+    trajectories : bool, default False
+        See above.
+
+    Returns
+    -------
+    dict
+        The summary.
+
+    Raises
+    ------
+    ValueError
+        For a bad scenario, engine, override or value, runs that would not fit in memory,
+        ``trajectories`` with ``scheduler``, or a folder of other settings.
     """
     out = Path(out)
     names = parse_scenarios(scenarios, GATE_STUDIES[study.name])

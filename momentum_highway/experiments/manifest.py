@@ -70,7 +70,38 @@ def write_manifest(
     Holds the full config, the root seed and every task's seed, Python and platform, versions
     of momentum_highway and its main dependencies (null when not installed), the engine, the
     wall time, the command line, the git commit of the package (when it is a checkout) and a
-    UTC timestamp. ``extra`` adds top-level keys (it may not overwrite the standard ones).
+    UTC timestamp.
+
+    Parameters
+    ----------
+    out_dir : str or os.PathLike
+        The result folder.
+    study : str
+        The study's name.
+    engine : str
+        The engine's name.
+    config : object
+        The study's config (JSON-able).
+    root_seed : int
+        The root seed.
+    tasks : sequence of RunTask
+        The tasks of the command (their seeds are listed per scenario and run).
+    wall_time : float
+        The command's wall time, s.
+    extra : mapping, optional
+        More top-level keys (they may not overwrite the standard ones).
+
+    Returns
+    -------
+    pathlib.Path
+        ``out_dir/manifest.json``.
+
+    Raises
+    ------
+    ValueError
+        For an ``extra`` key that is a standard one.
+    ResultWriteError
+        When the file cannot be written.
     """
     import momentum_highway
 

@@ -49,8 +49,38 @@ _SCENE_KEYS = ("duration", "v_max", "v_min", "road_length")
 
 def overtake_scenario(leader: str = "hgv", follower: str = "car", speed_control: bool = True,
                       overrides: Mapping[str, Any] | None = None) -> OvertakeScenario:
-    """The overtake preset for one pair; ``overrides`` in SI units (``duration``, ``v_max``,
-    ``v_min``, ``road_length``, ``dv_self_max``, ``dv_other_max``, ``radius``)."""
+    """The overtake preset for one pair, with overrides.
+
+    Parameters
+    ----------
+    leader : str, default "hgv"
+        A key of [`OVERTAKE_LEADERS`][momentum_highway.vehicles.OVERTAKE_LEADERS].
+    follower : str, default "car"
+        A key of [`OVERTAKE_FOLLOWERS`][momentum_highway.vehicles.OVERTAKE_FOLLOWERS].
+    speed_control : bool, default True
+        Whether the momentum speed controller advises the follower.
+    overrides : mapping of str to float, optional
+        SI units: ``duration`` (s), ``v_max``, ``v_min`` (m/s), ``road_length`` (m),
+        ``dv_self_max``, ``dv_other_max`` (m/s), ``radius`` (m); a None value is ignored.
+
+    Returns
+    -------
+    OvertakeScenario
+        [`OVERTAKE_PRESET`][momentum_highway.scenarios.OVERTAKE_PRESET] with the pair and
+        the overrides.
+
+    Raises
+    ------
+    ValueError
+        For an unknown leader, follower or override, a value that is not > 0 (``v_min``:
+        checked by the scenario and the env), a duration shorter than one control period, or
+        a trace that would not fit in memory.
+
+    Examples
+    --------
+    >>> overtake_scenario("stranded", "motorcycle", overrides={"duration": 40.0}).duration
+    40.0
+    """
     check_choice("leader", leader, OVERTAKE_LEADERS)
     check_choice("follower", follower, OVERTAKE_FOLLOWERS)
     overrides = {k: v for k, v in dict(overrides or {}).items() if v is not None}
@@ -76,7 +106,38 @@ def overtake_scenario(leader: str = "hgv", follower: str = "car", speed_control:
 
 
 def expected_reference_speed(leader: str, follower: str, params: Mapping[str, float]) -> float:
-    """``v*`` of the paper's formula for this pair (m/s): the plateau the follower should hold."""
+    """``v*`` of the paper's formula for this pair (m/s): the plateau the follower should hold.
+
+    Parameters
+    ----------
+    leader : str
+        A key of [`OVERTAKE_LEADERS`][momentum_highway.vehicles.OVERTAKE_LEADERS] (its kind
+        and speed).
+    follower : str
+        A key of [`OVERTAKE_FOLLOWERS`][momentum_highway.vehicles.OVERTAKE_FOLLOWERS].
+    params : mapping of str to float
+        ``dv_self_max``, ``dv_other_max``, ``v_max`` and ``v_min``, m/s.
+
+    Returns
+    -------
+    float
+        ``max(v_min, min(v_max_follower, leader speed + r_ij))``, m/s
+        ([`reference_speed`][momentum_highway.physics.reference_speed]).
+
+    Raises
+    ------
+    KeyError
+        For an unknown leader or follower, or a missing parameter.
+
+    Examples
+    --------
+    >>> from momentum_highway.scenarios import OVERTAKE_PRESET as p
+    >>> from momentum_highway.units import to_kmh
+    >>> v = expected_reference_speed("hgv", "car", {"dv_self_max": p.speed.dv_self_max,
+    ...     "dv_other_max": p.speed.dv_other_max, "v_max": p.v_max, "v_min": p.v_min})
+    >>> round(to_kmh(v), 1)
+    86.1
+    """
     lead_kind, lead_speed = OVERTAKE_LEADERS[leader]
     f_kind = OVERTAKE_FOLLOWERS[follower]
     cap = closing_speed_cap(f_kind.mass, lead_kind.mass, params["dv_self_max"],
@@ -119,7 +180,26 @@ def summarise_trace(trace: Mapping[str, np.ndarray], params: Mapping[str, float]
 
 
 def summarise_episode(episode: OvertakeEpisode, scenario: OvertakeScenario) -> dict[str, Any]:
-    """The scene's summary (keys in the README), from the episode alone."""
+    """The scene's summary (keys in the README), from the episode alone.
+
+    Parameters
+    ----------
+    episode : OvertakeEpisode
+        What the engine returned
+        ([`OvertakeEpisode`][momentum_highway.engines.base.OvertakeEpisode]).
+    scenario : OvertakeScenario
+        The scene it ran.
+
+    Returns
+    -------
+    dict
+        Speeds in km/h (at notice, alongside, minimum, the expected ``v*``), the largest
+        speed changes (km/h) and the time above and at each threshold (s), when the leader
+        was noticed and passed (s), ``overtaken``, ``crashed``, ``risk_self`` /
+        ``risk_other`` (m/s * s), ``video``, ``engine`` and the surrogate safety measures
+        of [`SAFETY_KEYS`][momentum_highway.experiments.overtake.SAFETY_KEYS] (None where the
+        engine computes none).
+    """
     summary = summarise_trace(episode.trace, episode.params, scenario.leader, scenario.follower)
     summary.update({
         "speed_control": bool(scenario.speed_control),
@@ -140,11 +220,39 @@ def run_overtake(leader: str = "hgv", follower: str = "car", speed_control: bool
                  video: str | Path | None = None, seed: int = 0,
                  config: Mapping[str, Any] | None = None, engine: str = "highway",
                  trajectories: str | Path | None = None) -> dict:
-    """Run one overtake scene; returns ``{"trace": arrays, "summary": numbers}``.
+    """Run one overtake scene (paper Sec. III-C).
 
-    ``config`` overrides the preset (SI units, see [`overtake_scenario`][momentum_highway.experiments.overtake.overtake_scenario]). With ``video``
-    set, every simulation frame is rendered off-screen into that file; with ``trajectories``
-    (a ``.npz`` path) the scene's trajectory table is written there.
+    Parameters
+    ----------
+    leader : str, default "hgv"
+        A key of [`OVERTAKE_LEADERS`][momentum_highway.vehicles.OVERTAKE_LEADERS].
+    follower : str, default "car"
+        A key of [`OVERTAKE_FOLLOWERS`][momentum_highway.vehicles.OVERTAKE_FOLLOWERS].
+    speed_control : bool, default True
+        Whether the momentum speed controller advises the follower.
+    video : str or pathlib.Path, optional
+        Render every simulation frame off-screen into this file.
+    seed : int, default 0
+        The scene's seed (>= 0).
+    config : mapping of str to float, optional
+        Overrides of the preset, SI units (see
+        [`overtake_scenario`][momentum_highway.experiments.overtake.overtake_scenario]).
+    engine : str, default "highway"
+        A registered engine that runs the overtake scene.
+    trajectories : str or pathlib.Path, optional
+        A ``.npz`` path: the scene's trajectory table is written there.
+
+    Returns
+    -------
+    dict
+        ``{"trace": arrays per simulation frame, "summary":
+        [`summarise_episode`][momentum_highway.experiments.overtake.summarise_episode]'s}``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown pair, engine or override, a bad seed, or ``trajectories`` with an
+        engine that records none for this scene.
     """
     scenario = overtake_scenario(leader, follower, speed_control, config)
     eng = get_engine(check_engine(engine))
@@ -158,7 +266,19 @@ def run_overtake(leader: str = "hgv", follower: str = "car", speed_control: bool
 
 
 def run_overtake_task(task: RunTask) -> RunResult:
-    """Run function of the overtake grid: one scene; the trace is the run's series."""
+    """Run function of the overtake grid: one scene; the trace is the run's series.
+
+    Parameters
+    ----------
+    task : RunTask
+        Its config holds ``leader``, ``follower``, ``speed_control`` and, where given,
+        ``overrides``, ``video``, ``trajectories``.
+
+    Returns
+    -------
+    RunResult
+        The scene's summary as scalars, its trace as series.
+    """
     cfg = task.config
     video = cfg.get("video")
     result = run_overtake(cfg["leader"], cfg["follower"], cfg["speed_control"], video=video,
@@ -172,12 +292,47 @@ def run_grid(speed_control: bool = True, *, video_dir: str | Path | None = None,
              out: str | Path | None = None, jobs: int | None = 1,
              progress: bool = True, scheduler: str | None = None,
              trajectories_dir: str | Path | None = None) -> dict[tuple[str, str], dict]:
-    """All 3 leaders x 3 followers through the runner; keys are (leader, follower).
+    """All 3 leaders x 3 followers through the runner.
 
-    ``out`` keeps the per-scene files (``runs/<leader>_<follower>/``) so a rerun resumes;
-    None runs in a temporary folder. ``scheduler``: a Dask scheduler address to run the scenes
-    on (None: local processes); videos are then refused, since a worker would write them to
-    its own disk, which the client may not see.
+    Parameters
+    ----------
+    speed_control : bool, default True
+        Whether the speed controller advises the followers.
+    video_dir : str or pathlib.Path, optional
+        A folder: each scene is rendered into ``overtake_<leader>_<follower>.mp4`` there.
+    seed : int, default 0
+        The root seed.
+    config : mapping of str to float, optional
+        Overrides of the preset for every scene, SI units (see
+        [`overtake_scenario`][momentum_highway.experiments.overtake.overtake_scenario]).
+    engine : str, default "highway"
+        A registered engine.
+    out : str or pathlib.Path, optional
+        Keeps the per-scene files (``runs/<leader>_<follower>/``) so a rerun resumes; None
+        runs in a temporary folder.
+    jobs : int or None, default 1
+        Local worker processes (None: the cores available).
+    progress : bool, default True
+        Show a progress bar.
+    scheduler : str, optional
+        A Dask scheduler address to run the scenes on (None: local processes); videos and
+        trajectories are then refused, since a worker would write them to its own disk.
+    trajectories_dir : str or pathlib.Path, optional
+        A folder: each scene writes its trajectory table to
+        ``overtake_<leader>_<follower>.npz`` there.
+
+    Returns
+    -------
+    dict
+        ``(leader, follower)`` -> ``{"trace": ..., "summary": ...}`` (as
+        [`run_overtake`][momentum_highway.experiments.overtake.run_overtake]'s).
+
+    Raises
+    ------
+    ValueError
+        For a bad engine or override, or videos or trajectories with ``scheduler``.
+    RuntimeError
+        When a scene failed.
     """
     check_engine(engine)
     if scheduler is not None and trajectories_dir is not None:

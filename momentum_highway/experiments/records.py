@@ -164,7 +164,27 @@ def _store(task: RunTask, result: Any, root: Path, wall: float, durable: bool = 
 
 
 def flatten_record(record: Mapping[str, Any]) -> dict[str, Any]:
-    """One tidy row of a run record: the base columns, then its scalars, then ``error``."""
+    """One tidy row of a run record: the base columns, then its scalars, then ``error``.
+
+    Parameters
+    ----------
+    record : mapping
+        A run record (as in its JSON file), or a row already flat.
+
+    Returns
+    -------
+    dict
+        [`CSV_BASE_COLUMNS`][momentum_highway.experiments.records.CSV_BASE_COLUMNS] (None
+        where missing), the scalars, and ``error`` as ``"Type: message"`` (None when the run
+        succeeded).
+
+    Examples
+    --------
+    >>> row = flatten_record({"study": "access", "scenario": "A", "run": 0, "seed": 1,
+    ...                       "status": "ok", "scalars": {"risk_self": 0.5}, "error": None})
+    >>> row["risk_self"], row["error"], row["wall_time_s"]
+    (0.5, None, None)
+    """
     row: dict[str, Any] = {col: record.get(col) for col in CSV_BASE_COLUMNS}
     scalars = record.get("scalars")
     if isinstance(scalars, Mapping):
@@ -185,6 +205,24 @@ def write_runs_csv(records: Iterable[Mapping[str, Any]], path: str | os.PathLike
     records (sorted), then ``error`` (empty when the run succeeded). Missing values and None
     are empty cells, which pandas reads as NaN. Uses the csv module so that writing results
     needs no pandas.
+
+    Parameters
+    ----------
+    records : iterable of mapping
+        Run records ([`load_records`][momentum_highway.experiments.records.load_records], or
+        an [`ExperimentResult`][momentum_highway.experiments.records.ExperimentResult]'s).
+    path : str or os.PathLike
+        The CSV file to write (replaced atomically).
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Raises
+    ------
+    ResultWriteError
+        An OSError, when the file cannot be written.
     """
     rows = [flatten_record(r) for r in records]
     fixed = set(CSV_BASE_COLUMNS) | set(_CSV_TAIL_COLUMNS)
@@ -208,6 +246,17 @@ def load_records(out_dir: str | os.PathLike[str]) -> list[dict[str, Any]]:
     file that is not a readable run record, or whose numbers cannot be trusted (non-finite,
     out of range, negative times or counts: ``runfiles.record_damage``), is left out with one
     warning line naming it (rerunning the command that wrote the folder redoes that run).
+
+    Parameters
+    ----------
+    out_dir : str or os.PathLike
+        A result folder (the ``--out`` of a study, sweep or evaluation).
+
+    Returns
+    -------
+    list of dict
+        The records as in their JSON files, failed runs included (``status`` says which);
+        empty when the folder has no ``runs/``.
     """
     runs_dir = Path(out_dir) / "runs"
     records = []
@@ -228,11 +277,28 @@ def load_records(out_dir: str | os.PathLike[str]) -> list[dict[str, Any]]:
 
 @dataclass
 class ExperimentResult:
-    """Outcome of `run_experiment`.
+    """Outcome of ``experiments.runner.run_experiment``.
 
     ``records`` holds one dict per task, in task order, exactly as in its run's JSON file
     (read once on resume for a skipped run, kept as written for a fresh one), so skipped and
     freshly run tasks look the same.
+
+    Parameters
+    ----------
+    out_dir : pathlib.Path
+        The result folder.
+    records : list of dict
+        One record per task, in task order.
+    n_ok : int
+        Tasks whose run succeeded (run now or skipped as done).
+    n_failed : int
+        Tasks whose run failed.
+    n_skipped : int
+        Tasks skipped as already done.
+    wall_time : float
+        The call's wall time, s.
+    damaged : list of tuple, default []
+        Runs found damaged on resume and done again: (the bad file, what was wrong with it).
     """
 
     out_dir: Path
@@ -260,8 +326,23 @@ class ExperimentResult:
     def load_series(self, scenario: str, run: int) -> dict[str, np.ndarray]:
         """Time series of one run (empty dict if the run stored none).
 
-        Raises KeyError if the run has no successful record in this folder, and
-        `DamagedRunError` if its ``.npz`` is damaged.
+        Parameters
+        ----------
+        scenario : str
+            The run's scenario (its folder under ``runs/``).
+        run : int
+            The run's index.
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+
+        Raises
+        ------
+        KeyError
+            When the run has no successful record in this folder.
+        DamagedRunError
+            A ValueError, when its record or ``.npz`` is damaged.
         """
         path = run_files(self.out_dir, scenario, run)[0]
         record = read_record(path)
@@ -274,6 +355,19 @@ class ExperimentResult:
         return read_series(self.out_dir, record)
 
     def write_csv(self, path: str | os.PathLike[str] | None = None) -> Path:
-        """Write ``runs.csv`` (default: ``out_dir/runs.csv``)."""
+        """Write ``runs.csv``.
+
+        See [`write_runs_csv`][momentum_highway.experiments.records.write_runs_csv].
+
+        Parameters
+        ----------
+        path : str or os.PathLike, optional
+            The file; default ``out_dir/runs.csv``.
+
+        Returns
+        -------
+        pathlib.Path
+            The file written.
+        """
         return write_runs_csv(self.records, path or self.out_dir / "runs.csv")
 

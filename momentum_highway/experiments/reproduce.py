@@ -119,6 +119,30 @@ def estimate_wall_time(sizes: Mapping[str, Any], jobs: int | None,
     to access A, B and C to C; combined A and B (full demand on the road) to A, the others
     (about r on the road) to D. The first 200 s of a run include filling the road, so the
     estimate leans low for long runs; it is a planning figure, not a promise.
+
+    Parameters
+    ----------
+    sizes : mapping
+        A size's plan (as in [`SIZES`][momentum_highway.experiments.reproduce.SIZES]); its
+        ``access`` and ``combined`` entries (``scenarios``, ``runs``, ``duration`` in s) are
+        estimated, the other studies are not.
+    jobs : int or None
+        Worker processes asked for (None: the cores available); at most the cores count.
+    rates : mapping of str to float
+        Calibrated wall seconds per simulated run-second, keys ``access/A``, ``access/C``,
+        ``combined/A``, ``combined/D``.
+
+    Returns
+    -------
+    dict of str to float
+        Wall seconds of ``access`` and ``combined`` (those planned) and their ``total``.
+
+    Examples
+    --------
+    >>> plan = {"access": {"scenarios": ["A", "C"], "runs": 10, "duration": 100.0}}
+    >>> rates = {"access/A": 0.001, "access/C": 0.002}
+    >>> estimate_wall_time(plan, 1, rates)
+    {'access': 3.0, 'total': 3.0}
     """
     workers = max(1, min(jobs or _cores(), _cores()))
     out = {}
@@ -161,12 +185,48 @@ def reproduce(out: str | os.PathLike, size: str = "quick", jobs: int | None = No
               calibrate: bool | None = None, scheduler: str | None = None) -> dict[str, Any]:
     """Run the overtake grid, injury curves, access and combined studies, then the report.
 
-    ``sizes`` overrides parts of the chosen size (e.g. in tests: ``{"access": {"runs": 2,
-    "duration": 200, "scenarios": ["A", "C"]}, "overtake": False}``); ``calibrate`` (default:
-    only for ``paper``) measures a short run and prints the expected wall time first.
-    ``scheduler``: a Dask scheduler address; every study's runs go to that cluster (the
-    calibration, curves and report stay local).
-    Returns what it also writes to ``out/reproduce.json``.
+    Also, as the size plans them, the access study on the gate-level engine, the robustness
+    sweep and the combined study on the other installed engines and speed actuations. Each
+    study goes into its own folder under ``out`` and resumes; ``report.md`` comes last.
+
+    Parameters
+    ----------
+    out : str or os.PathLike
+        The folder of the whole reproduction (created).
+    size : str, default "quick"
+        A key of [`SIZES`][momentum_highway.experiments.reproduce.SIZES]: ``quick`` or
+        ``paper``.
+    jobs : int, optional
+        Local worker processes (None: the cores available).
+    seed : int, default 0
+        The root seed of every study.
+    engine : str, optional
+        The engine of every study; default the size's
+        ([`DEFAULT_ENGINE`][momentum_highway.experiments.reproduce.DEFAULT_ENGINE]; the
+        robustness sweep then keeps its own).
+    sizes : mapping, optional
+        Overrides parts of the chosen size (e.g. in tests: ``{"access": {"runs": 2,
+        "duration": 200, "scenarios": ["A", "C"]}, "overtake": False}``).
+    progress : bool, default True
+        Show progress bars.
+    calibrate : bool, optional
+        Measure short runs and print the expected wall time first; default only for
+        ``paper``.
+    scheduler : str, optional
+        A Dask scheduler address; every study's runs go to that cluster (the calibration,
+        curves and report stay local).
+
+    Returns
+    -------
+    dict
+        What it also writes to ``out/reproduce.json``: the size, seed, jobs, engine, the plan,
+        each stage's wall time, the calibration (if any), ``wall_time_s``, ``report`` and
+        ``figures``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown size or engine, or anything a study refuses.
     """
     from momentum_highway.experiments.access import run_access_study
     from momentum_highway.experiments.combined import run_combined_study

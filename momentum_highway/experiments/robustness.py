@@ -59,8 +59,34 @@ once and shared by every option's curve, not once per option."""
 
 
 def point_scenario(option: str, value: float) -> str:
-    """The scenario (folder) a sweep point runs as: [`IDEAL_POINT`][momentum_highway.experiments.robustness.IDEAL_POINT] where ``value`` is the
-    option's ideal value, else `point_name`."""
+    """The scenario (folder) a sweep point runs as.
+
+    Parameters
+    ----------
+    option : str
+        A field of [`Robustness`][momentum_highway.scenarios.Robustness] (a key of
+        [`SWEEPS`][momentum_highway.experiments.robustness.SWEEPS]).
+    value : float
+        Its value, SI units.
+
+    Returns
+    -------
+    str
+        [`IDEAL_POINT`][momentum_highway.experiments.robustness.IDEAL_POINT] where ``value``
+        is the option's ideal value, else ``"<option>=<value>"`` (``%g``).
+
+    Raises
+    ------
+    TypeError
+        For an option that is not a field of ``Robustness``.
+    ValueError
+        For a value out of the option's range.
+
+    Examples
+    --------
+    >>> point_scenario("compliance", 1.0), point_scenario("compliance", 0.5)
+    ('ideal', 'compliance=0.5')
+    """
     ideal = Robustness(**{option: float(value)}) == Robustness()
     return IDEAL_POINT if ideal else point_name(option, value)
 
@@ -93,9 +119,21 @@ def sweep_tasks(study: str, base: str, sweeps: Mapping[str, Sequence[float]], ru
 
 
 def robustness_settings(record: Mapping[str, Any]) -> dict[str, Any]:
-    """The settings a robustness run was made with (one set per folder,
-    `pipeline`): the gate-study settings and the base
-    scenario, but not the point's option value, which its folder names."""
+    """The settings a robustness run was made with (one set per folder).
+
+    The gate-study settings and the base scenario, but not the point's option value, which
+    its folder names.
+
+    Parameters
+    ----------
+    record : mapping
+        A run's record (or a task in record form).
+
+    Returns
+    -------
+    dict
+        ``study``, ``engine``, ``duration``, ``warmup`` and ``base scenario``.
+    """
     settings = {k: v for k, v in gate_settings(record).items() if k != "overrides"}
     settings["base scenario"] = (record.get("config") or {}).get("scenario")
     return settings
@@ -104,7 +142,22 @@ def robustness_settings(record: Mapping[str, Any]) -> dict[str, Any]:
 def summarise_sweeps(records: Sequence[Mapping[str, Any]],
                      sweeps: Mapping[str, Sequence[float]]) -> dict[str, list[dict[str, Any]]]:
     """Per option, one entry per value: risks and travel time with 95 % CIs over runs, and the
-    composition of the admitted flow (counts pooled over runs)."""
+    composition of the admitted flow (counts pooled over runs).
+
+    Parameters
+    ----------
+    records : sequence of mapping
+        The run records of the command (only successful ones count).
+    sweeps : mapping of str to sequence of float
+        Option -> the values swept.
+
+    Returns
+    -------
+    dict of str to list of dict
+        Per option, per value: ``value``, ``runs``, ``risk_self``, ``risk_other`` (m/s * s)
+        and ``travel_time_s`` (s), each with its ``_ci95`` (lower bound clipped at 0), and
+        ``composition`` (class -> share of the admitted flow).
+    """
     out: dict[str, list[dict[str, Any]]] = {}
     for option, values in sweeps.items():
         rows = []
@@ -125,7 +178,32 @@ def summarise_sweeps(records: Sequence[Mapping[str, Any]],
 
 def find_crossing(xs: Sequence[float], ys: Sequence[float | None], level: float
                   ) -> float | None:
-    """The first x (linear interpolation) at which ys reaches ``level``; None if it never does."""
+    """The first x (linear interpolation) at which ys reaches ``level``; None if it never does.
+
+    Parameters
+    ----------
+    xs : sequence of float
+        The x values, in sweep order.
+    ys : sequence of float or None
+        One y per x; points where y is None are left out.
+    level : float
+        The level to reach.
+
+    Returns
+    -------
+    float or None
+        The x of the first segment that reaches ``level``.
+
+    Raises
+    ------
+    ValueError
+        When ``xs`` and ``ys`` differ in length.
+
+    Examples
+    --------
+    >>> find_crossing([0.0, 1.0, 2.0], [0.0, None, 4.0], 1.0)
+    0.5
+    """
     pts = [(float(x), float(y)) for x, y in zip(xs, ys, strict=True) if y is not None]
     for (x0, y0), (x1, y1) in zip(pts, pts[1:], strict=False):
         if (y0 - level) * (y1 - level) <= 0 and y0 != y1:
@@ -143,7 +221,26 @@ def _total(entry: Mapping[str, Any]) -> float | None:
 
 def robustness_findings(summary: Mapping[str, Sequence[Mapping[str, Any]]],
                         uncontrolled_risk: float | None = None) -> dict[str, str]:
-    """One sentence per option, from the sweep's numbers (None-safe)."""
+    """One sentence per option, from the sweep's numbers (None-safe).
+
+    The total risk is ``risk_self + risk_other``. For ``mass_misreport`` the sentence gives
+    class III's share of the admitted flow and where it doubles; for ``compliance``, with
+    ``uncontrolled_risk``, the compliance down to which speed control keeps 80 % of its
+    benefit; for the others the worst total risk along the sweep.
+
+    Parameters
+    ----------
+    summary : mapping of str to sequence of mapping
+        [`summarise_sweeps`][momentum_highway.experiments.robustness.summarise_sweeps]'s
+        result; each option's first value is taken as its ideal case.
+    uncontrolled_risk : float, optional
+        Total risk without speed advice (the point ``compliance=0``), m/s * s.
+
+    Returns
+    -------
+    dict of str to str
+        Option -> its sentence.
+    """
     def fmt(x: float | None, f: str = ".3f") -> str:
         return "n/a" if x is None else format(x, f)
 
@@ -195,10 +292,51 @@ def run_robustness(out: str | Path, study: str = "combined", base: str = "D",
                    scheduler: str | None = None) -> dict[str, Any]:
     """Sweep every option (or those in ``sweeps``) on ``base``; write summary, figure, findings.
 
-    ``scheduler``: a Dask scheduler address to run on (None: local processes).
+    Every point runs with the seeds of ``base`` (paired). The uncontrolled reference for
+    compliance (speed control off, same access control) is the point ``compliance=0``; when
+    it is not swept, the finding says so. Writes ``runs/``, ``runs.csv``, ``summary.json``,
+    ``robustness.png`` and ``manifest.json``.
 
-    The uncontrolled reference for compliance (speed control off, same access control) is the
-    point ``compliance=0``; when it is not swept, the finding says so.
+    Parameters
+    ----------
+    out : str or pathlib.Path
+        The result folder.
+    study : str, default "combined"
+        The gate study.
+    base : str, default "D"
+        The scenario every point varies.
+    sweeps : mapping of str to sequence of float, optional
+        Option -> values (SI units), options of
+        [`SWEEPS`][momentum_highway.experiments.robustness.SWEEPS]; default ``SWEEPS``.
+    runs : int, default 3
+        Runs per point (>= 1).
+    duration : float or None, default 600.0
+        Length of a run, s; None: the preset's.
+    jobs : int, optional
+        Local worker processes (None: the cores available).
+    seed : int, default 0
+        The root seed.
+    engine : str, default "highway"
+        A registered engine.
+    progress : bool, default True
+        Show a progress bar.
+    scheduler : str, optional
+        A Dask scheduler address to run on (None: local processes).
+
+    Returns
+    -------
+    dict
+        The summary written to ``summary.json``: ``sweeps``
+        ([`summarise_sweeps`][momentum_highway.experiments.robustness.summarise_sweeps]),
+        ``findings``
+        ([`robustness_findings`][momentum_highway.experiments.robustness.robustness_findings]),
+        ``figures``, the settings and run counts, ``notes``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown option, engine or scenario, values not given once each, a value out of
+        range, runs that would not fit in memory, or a folder holding runs of other settings.
     """
     from momentum_highway.plots import plot_robustness
 

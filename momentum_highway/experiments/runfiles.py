@@ -60,7 +60,32 @@ class DamagedRunError(ValueError):
 
 
 def run_files(out_dir: str | os.PathLike[str], scenario: str, run: int) -> tuple[Path, Path]:
-    """Paths ``(json, npz)`` of one run's result files under ``out_dir``."""
+    """Paths ``(json, npz)`` of one run's result files under ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : str or os.PathLike
+        The result folder.
+    scenario : str
+        The run's scenario (a folder name: ``check_scenario_name``).
+    run : int
+        The run's index.
+
+    Returns
+    -------
+    tuple of pathlib.Path
+        ``out_dir/runs/<scenario>/run_<run:05d>.json`` and ``.npz``.
+
+    Raises
+    ------
+    ValueError
+        For a scenario name that cannot be a folder.
+
+    Examples
+    --------
+    >>> [p.as_posix() for p in run_files("out", "A", 3)]
+    ['out/runs/A/run_00003.json', 'out/runs/A/run_00003.npz']
+    """
     base = Path(out_dir) / "runs" / check_scenario_name(scenario) / f"run_{int(run):05d}"
     return base.with_suffix(".json"), base.with_suffix(".npz")
 

@@ -146,29 +146,6 @@ def run_experiment(
 ) -> ExperimentResult:
     """Run every task not already done, writing each run's files as soon as it finishes.
 
-    Parameters
-    ----------
-    tasks: from `make_tasks`; (scenario, run) pairs must be unique.
-    run_fn: module-level function ``run_fn(task) -> RunResult`` (picklable: workers import it).
-    out_dir: result folder; per-run files go to ``out_dir/runs/<scenario>/``.
-    jobs: local worker processes (None: the cores available). ``jobs=1`` with the process
-        executor runs in this process, without a pool: tracebacks and debuggers work as usual.
-        Ignored with ``scheduler`` (the cluster has its own workers).
-    progress: show a tqdm bar over runs (skipped runs count as done from the start).
-    executor: ``"process"`` (concurrent.futures) or ``"dask"`` (a dask.distributed
-        LocalCluster of ``jobs`` single-threaded worker processes; needs the ``dist`` extra).
-    desc: progress bar label (default: the study name).
-    mp_context: multiprocessing start method for the process pool ("fork", "spawn",
-        "forkserver"; None: the platform default).
-    batch_fn, batch_size: with ``batch_size > 1`` and a module-level ``batch_fn(tasks)``,
-        pending runs of one scenario go to workers ``batch_size`` at a time (an engine that
-        steps many runs together); each run's files are still written on their own, and a
-        run's result must not depend on the batch it ran in.
-    scheduler: address of a running Dask scheduler (``tcp://host:8786``): the units go to
-        that cluster instead (see `connect_scheduler` for the checks made first).
-    one_run_per_process: the engine holds one simulation per process (SUMO): refuse cluster
-        workers with more than one thread.
-
     Whatever the executor, workers only compute: each returns its runs' results to this
     process, which writes them (npz first, JSON last, atomically) as they arrive, so workers
     need no shared file system and an interrupted experiment keeps every run that landed.
@@ -178,6 +155,59 @@ def run_experiment(
     file (listed in ``ExperimentResult.damaged``). A file that cannot be written raises
     `ResultWriteError` at once (the runs written before stay). Results do not depend on
     ``jobs``, ``executor`` or ``scheduler``, since each run uses only its own seed.
+
+    Parameters
+    ----------
+    tasks : sequence of RunTask
+        From `make_tasks`; (scenario, run) pairs must be unique.
+    run_fn : callable
+        Module-level function ``run_fn(task) -> RunResult`` (picklable: workers import it).
+    out_dir : str or os.PathLike
+        The result folder (created); per-run files go to ``out_dir/runs/<scenario>/``.
+    jobs : int, optional
+        Local worker processes (None: the cores available). ``jobs=1`` with the process
+        executor runs in this process, without a pool: tracebacks and debuggers work as
+        usual. Ignored with ``scheduler`` (the cluster has its own workers).
+    progress : bool, default True
+        Show a tqdm bar over runs (skipped runs count as done from the start).
+    executor : str, default "process"
+        ``"process"`` (concurrent.futures) or ``"dask"`` (a dask.distributed LocalCluster of
+        ``jobs`` single-threaded worker processes; needs the ``dist`` extra).
+    desc : str, optional
+        Progress bar label (default: the study name).
+    mp_context : str, optional
+        Multiprocessing start method for the process pool (``"fork"``, ``"spawn"``,
+        ``"forkserver"``; None: the platform default).
+    batch_fn : callable, optional
+        A module-level ``batch_fn(tasks) -> list of RunResult``: with ``batch_size > 1``,
+        pending runs of one scenario go to workers ``batch_size`` at a time (an engine that
+        steps many runs together); each run's files are still written on their own, and a
+        run's result must not depend on the batch it ran in.
+    batch_size : int, default 1
+        Runs per batch (>= 1).
+    scheduler : str, optional
+        Address of a running Dask scheduler (``tcp://host:8786``): the units go to that
+        cluster instead (see `connect_scheduler` for the checks made first).
+    one_run_per_process : bool, default False
+        The engine holds one simulation per process (SUMO): refuse cluster workers with more
+        than one thread.
+
+    Returns
+    -------
+    ExperimentResult
+        One record per task, in task order, and the counts.
+
+    Raises
+    ------
+    ValueError
+        For an unknown executor, a bad ``jobs``, ``batch_size`` or ``scheduler``, a duplicate
+        task, or a bad scenario name.
+    TypeError
+        For a task that is not a ``RunTask``.
+    ResultWriteError
+        When a result file cannot be written.
+    ExecutorUnavailable
+        When the Dask executor or scheduler cannot be used.
     """
     if executor not in EXECUTORS:
         raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")

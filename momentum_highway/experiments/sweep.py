@@ -116,8 +116,30 @@ def _parse_value(key: str, text: str) -> float | int | bool | str:
 def parse_param(text: str) -> tuple[str, list[Any]]:
     """``"dv_self_max_kmh=15,23.19,30"`` -> ``("dv_self_max_kmh", [15.0, 23.19, 30.0])``.
 
-    ValueError (naming the parameter, and the allowed keys for an unknown one) for a missing
-    ``=``, an unknown key, no value, a value of the wrong kind, or a value listed twice.
+    Values are parsed by the key's kind: a flag (``true``/``false``, ``yes``/``no``, ...), a
+    word (``speed_actuation``, ``lane_change_model``, ``gate_position=spawn``), a whole
+    number (the lane counts) or a finite float; ranges are checked later.
+
+    Parameters
+    ----------
+    text : str
+        ``KEY=v1,v2,...``, KEY one of [`USER_OVERRIDES`][momentum_highway.scenarios.USER_OVERRIDES].
+
+    Returns
+    -------
+    tuple
+        ``(key, values)``.
+
+    Raises
+    ------
+    ValueError
+        Naming the parameter (and the allowed keys for an unknown one), for a missing ``=``,
+        an unknown key, no value, a value of the wrong kind, or a value listed twice.
+
+    Examples
+    --------
+    >>> parse_param("dv_self_max_kmh=15,23.19,30")
+    ('dv_self_max_kmh', [15.0, 23.19, 30.0])
     """
     allowed = ", ".join(USER_OVERRIDES)
     if not isinstance(text, str) or "=" not in text:
@@ -136,8 +158,30 @@ def parse_param(text: str) -> tuple[str, list[Any]]:
 
 
 def parse_overrides(items: Sequence[str] | None) -> dict[str, Any]:
-    """``["speed_actuation=cap", "v_min_kmh=60"]`` (``--param KEY=VALUE`` of the study
-    commands) -> preset terms in SI units: one value per key, each key once."""
+    """``--param KEY=VALUE`` items of the study commands as preset terms in SI units.
+
+    Parameters
+    ----------
+    items : sequence of str or None
+        ``["speed_actuation=cap", "v_min_kmh=60"]``: one value per key, each key once.
+
+    Returns
+    -------
+    dict of str to object
+        Keys of [`GATE_OVERRIDES`][momentum_highway.scenarios.GATE_OVERRIDES], SI units
+        ([`user_overrides`][momentum_highway.scenarios.user_overrides]).
+
+    Raises
+    ------
+    ValueError
+        As [`parse_param`][momentum_highway.experiments.sweep.parse_param], and for more than
+        one value or a key given twice.
+
+    Examples
+    --------
+    >>> parse_overrides(["speed_actuation=cap", "v_min_kmh=36"])
+    {'speed_actuation': 'cap', 'v_min': 10.0}
+    """
     values: dict[str, Any] = {}
     for text in items or []:
         key, parsed = parse_param(text)
@@ -161,19 +205,46 @@ def _fmt(value: Any) -> str:
 
 
 def point_label(params: Mapping[str, Any]) -> str:
-    """Folder-safe name of a grid point, e.g. ``dv_self_max_kmh=15,reference_veh_per_min=6``."""
+    """Folder-safe name of a grid point, e.g. ``dv_self_max_kmh=15,reference_veh_per_min=6``.
+
+    Parameters
+    ----------
+    params : mapping of str to object
+        The point's values, user keys, in the grid's order.
+
+    Returns
+    -------
+    str
+        ``key=value`` pairs joined by commas; a float as ``%g`` where that is exact, else its
+        ``repr``; flags as ``true``/``false``.
+
+    Examples
+    --------
+    >>> point_label({"dv_self_max_kmh": 15.0, "speed_control": False})
+    'dv_self_max_kmh=15,speed_control=false'
+    """
     return ",".join(f"{k}={_fmt(v)}" for k, v in params.items())
 
 
 @dataclass(frozen=True)
 class SweepPoint:
-    """One grid point: the user's values, their preset terms (SI), and its folder name."""
+    """One grid point: the user's values, their preset terms (SI), and its folder name.
+
+    Parameters
+    ----------
+    params : dict of str to object
+        The user's values (keys of [`USER_OVERRIDES`][momentum_highway.scenarios.USER_OVERRIDES]).
+    overrides : dict of str to object
+        The same as preset terms, SI units.
+    """
 
     params: dict[str, Any]
     overrides: dict[str, Any]
 
     @property
     def label(self) -> str:
+        """The point's folder name (see
+        [`point_label`][momentum_highway.experiments.sweep.point_label])."""
         return point_label(self.params)
 
 
@@ -184,6 +255,30 @@ def sweep_points(study: str, params: Mapping[str, Sequence[Any]], scenarios: Seq
 
     Each value is first checked on its own, so an out-of-range one is reported with its
     parameter's name; then every combination, on every scenario.
+
+    Parameters
+    ----------
+    study : str
+        ``"access"`` or ``"combined"``.
+    params : mapping of str to sequence
+        User key -> its values.
+    scenarios : sequence of str
+        The scenarios each point runs.
+    duration : float, optional
+        Length of a run, s; default the presets'.
+    warmup : float, optional
+        Warm-up, s; default the presets'.
+
+    Returns
+    -------
+    list of SweepPoint
+        One per combination, the first parameter varying slowest.
+
+    Raises
+    ------
+    ValueError
+        Without parameters, for a parameter without values or with one listed twice, or for
+        a value or combination that a scenario refuses (the message names it).
     """
     if not params:
         raise ValueError(f"give at least one --param KEY=v1,v2,...; keys: "
@@ -217,9 +312,21 @@ def sweep_points(study: str, params: Mapping[str, Sequence[Any]], scenarios: Seq
 
 
 def sweep_settings(record: Mapping[str, Any]) -> dict[str, Any]:
-    """The settings a sweep run was made with; a folder holds one sweep's settings
-    (`pipeline`). The point's overrides are not among
-    them: they are named by the run's folder, so another grid only adds points."""
+    """The settings a sweep run was made with; a folder holds one sweep's settings.
+
+    The point's overrides are not among them: they are named by the run's folder, so another
+    grid only adds points.
+
+    Parameters
+    ----------
+    record : mapping
+        A run's record (or a task in record form).
+
+    Returns
+    -------
+    dict
+        ``study``, ``engine``, ``duration`` and ``warmup``.
+    """
     return {k: v for k, v in gate_settings(record).items() if k != "overrides"}
 
 
@@ -266,8 +373,20 @@ def _point_summary(gs: GateStudy, records: Sequence[Mapping[str, Any]], point: S
 
 
 def metric_value(entry: Mapping[str, Any], metric: str) -> float | None:
-    """A headline number of a scenario entry: ``risk_self`` or a class's ``composition_II``
-    ([`momentum_highway.catalogue.entry_value`][momentum_highway.catalogue.entry_value])."""
+    """A headline number of a scenario entry: ``risk_self`` or a class's ``composition_II``.
+
+    Parameters
+    ----------
+    entry : mapping
+        One scenario's entry of a point's summary.
+    metric : str
+        A measure's key, with a class suffix for a per-class one.
+
+    Returns
+    -------
+    float or None
+        [`entry_value`][momentum_highway.catalogue.entry_value] of the entry.
+    """
     return entry_value(entry, metric)
 
 
@@ -294,9 +413,51 @@ def run_sweep(out: str | Path, study: str, params: Mapping[str, Sequence[Any]],
     """Run (or resume) the grid ``params`` (user keys -> values) of ``study`` into ``out``.
 
     Writes ``runs/<scenario>@<point>/`` (per-run JSON + npz), ``points/<point>/summary.json``,
-    ``runs.csv``, ``manifest.json``, ``summary.json`` (every point) and ``sweep.png``;
-    returns the grid summary. ``scheduler``: a Dask scheduler address (None: local
-    processes).
+    ``runs.csv``, ``manifest.json``, ``summary.json`` (every point) and ``sweep.png``.
+    Run r of scenario S has the same seed at every point (common random numbers).
+
+    Parameters
+    ----------
+    out : str or pathlib.Path
+        The result folder.
+    study : str
+        ``"access"`` or ``"combined"``.
+    params : mapping of str to sequence
+        User key (of [`USER_OVERRIDES`][momentum_highway.scenarios.USER_OVERRIDES]: km/h,
+        veh/min, m, shares) -> its values; every combination is a point.
+    scenarios : sequence of str or str, optional
+        The study's scenarios to run at every point; None: all.
+    runs : int, default 3
+        Runs per scenario and point (>= 1).
+    duration : float, optional
+        Length of a run, s; default the presets'.
+    warmup : float, optional
+        Warm-up, s; default the presets'.
+    jobs : int, optional
+        Local worker processes (None: the cores available).
+    seed : int, default 0
+        The root seed.
+    engine : str, default "highway"
+        A registered engine.
+    progress : bool, default True
+        Show a progress bar.
+    scheduler : str, optional
+        A Dask scheduler address (None: local processes).
+
+    Returns
+    -------
+    dict
+        The grid summary written to ``summary.json``: the settings, the run counts,
+        ``metrics`` (plotted) and ``metrics_without_data``, ``points`` (per point its
+        ``label``, ``params``, ``overrides`` and the study's per-scenario summary) and
+        ``notes``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown study, engine, scenario or parameter, a value out of range, a grid
+        whose tasks or runs would not fit in memory, or a folder holding runs of other
+        settings.
     """
     from momentum_highway.plots.sweep import plot_sweep
 

@@ -22,7 +22,23 @@ Scalar = float | int | str | bool | None
 
 
 def check_scenario_name(name: str) -> str:
-    """``name`` if it can be a folder under ``runs/`` (nothing that could escape it)."""
+    """``name`` if it can be a folder under ``runs/`` (nothing that could escape it).
+
+    Parameters
+    ----------
+    name : str
+        A scenario name.
+
+    Returns
+    -------
+    str
+        ``name``.
+
+    Raises
+    ------
+    ValueError
+        For an empty name, ``.`` or ``..``, or one with ``/``, ``\\`` or a NUL.
+    """
     if (
         not isinstance(name, str)
         or not name
@@ -39,8 +55,21 @@ def check_scenario_name(name: str) -> str:
 class RunTask:
     """One Monte Carlo run: everything a worker needs, and nothing else.
 
-    ``config`` is the full, JSON-normalised scenario config of the run (tuples are lists,
-    NaN is None), so what the run function sees is exactly what is stored beside its result.
+    Parameters
+    ----------
+    study : str
+        The study's name.
+    scenario : str
+        The scenario (its folder under ``runs/``).
+    run : int
+        The run's index within the scenario.
+    seed : int
+        The run's seed ([`derive_seed`][momentum_highway.experiments.tasks.derive_seed]).
+    config : dict
+        The full, JSON-normalised scenario config of the run (tuples are lists, NaN is
+        None), so what the run function sees is exactly what is stored beside its result.
+    engine : str
+        The engine's name.
     """
 
     study: str
@@ -55,9 +84,14 @@ class RunTask:
 class RunResult:
     """What a run function returns.
 
-    ``scalars`` become one row of ``runs.csv`` (values: float, int, str, bool or None; numpy
-    scalars are accepted and converted). ``series`` are per-run time series saved in the run's
-    ``.npz``; leave it empty to write no ``.npz`` at all.
+    Parameters
+    ----------
+    scalars : dict, default {}
+        One row of ``runs.csv`` (values: float, int, str, bool or None; numpy scalars are
+        accepted and converted).
+    series : dict of str to numpy.ndarray, default {}
+        Per-run time series saved in the run's ``.npz``; leave it empty to write no ``.npz``
+        at all.
     """
 
     scalars: dict[str, Scalar] = field(default_factory=dict)
@@ -76,6 +110,27 @@ def derive_seed(root_seed: int, scenario: str, run: int) -> int:
     (not Python's ``hash``, which is salted per process) keeps it stable across processes,
     machines and Python versions; using the run index as spawn key keeps it independent of
     how many runs or scenarios an experiment asks for.
+
+    Parameters
+    ----------
+    root_seed : int
+        The experiment's seed (>= 0).
+    scenario : str
+        The scenario's name ([`check_scenario_name`][momentum_highway.experiments.tasks.check_scenario_name]).
+    run : int
+        The run's index (>= 0).
+
+    Returns
+    -------
+    int
+        The seed, in ``[0, 2**32)``.
+
+    Raises
+    ------
+    TypeError
+        For a root seed that is not an int.
+    ValueError
+        For a negative root seed, a bad run index or scenario name.
     """
     if isinstance(root_seed, bool) or not isinstance(root_seed, (int, np.integer)):
         raise TypeError(f"root_seed must be an int, got {type(root_seed).__name__}")
@@ -100,6 +155,36 @@ def make_tasks(
     ``runs`` is a count (runs 0 .. runs-1) or an explicit iterable of run indices (to add runs
     100-199 to an experiment later, say). Each task gets its own JSON-normalised deep copy of
     its scenario's config, so a run function that mutates its config cannot affect other runs.
+
+    Parameters
+    ----------
+    study : str
+        The study's name.
+    scenarios : mapping of str to mapping
+        Scenario name -> its config.
+    runs : int or iterable of int
+        A count, or the run indices (unique).
+    root_seed : int
+        The experiment's seed (>= 0).
+    engine : str
+        The engine's name.
+
+    Returns
+    -------
+    list of RunTask
+
+    Raises
+    ------
+    ValueError
+        For a negative count, repeated run indices, or a bad scenario name or seed.
+    TypeError
+        For a config that is not a mapping.
+
+    Examples
+    --------
+    >>> tasks = make_tasks("access", {"A": {"duration": 100.0}}, 2, 0, "gate")
+    >>> [(t.scenario, t.run) for t in tasks], tasks[0].seed == derive_seed(0, "A", 0)
+    ([('A', 0), ('A', 1)], True)
     """
     if isinstance(runs, (int, np.integer)) and not isinstance(runs, bool):
         if runs < 0:

@@ -87,7 +87,24 @@ _TRAFFIC_KEYS = {k for k, _, _ in _TRAFFIC}
 
 
 def parse_engines(value: str | Sequence[str], minimum: int = 2) -> list[str]:
-    """``"highway,batch"`` -> checked engine names (at least ``minimum``, none twice)."""
+    """``"highway,batch"`` -> checked engine names (at least ``minimum``, none twice).
+
+    Parameters
+    ----------
+    value : str or sequence of str
+        A comma list or a list of engine names.
+    minimum : int, default 2
+        The fewest engines accepted.
+
+    Returns
+    -------
+    list of str
+
+    Raises
+    ------
+    ValueError
+        For an unknown engine, an empty item or one listed twice, or fewer than ``minimum``.
+    """
     text = value if isinstance(value, str) else ",".join(map(str, value))
     names = split_list("--engines", text)
     for n in names:
@@ -99,7 +116,23 @@ def parse_engines(value: str | Sequence[str], minimum: int = 2) -> list[str]:
 
 
 def parse_actuations(value: str | Sequence[str] | None) -> list[str] | None:
-    """``"target,cap,hold"`` -> checked speed actuations (None: the study's own setting)."""
+    """``"target,cap,hold"`` -> checked speed actuations (None: the study's own setting).
+
+    Parameters
+    ----------
+    value : str or sequence of str or None
+        A comma list or a list of modes of
+        [`SPEED_ACTUATIONS`][momentum_highway.actuation.SPEED_ACTUATIONS].
+
+    Returns
+    -------
+    list of str or None
+
+    Raises
+    ------
+    ValueError
+        For an unknown actuation, an empty item or one listed twice.
+    """
     if value is None:
         return None
     text = value if isinstance(value, str) else ",".join(map(str, value))
@@ -112,7 +145,19 @@ def parse_actuations(value: str | Sequence[str] | None) -> list[str] | None:
 
 
 def variant_label(engine: str, actuation: str | None) -> str:
-    """``batch`` (the study's own actuation) or ``batch:cap``."""
+    """``batch`` (the study's own actuation) or ``batch:cap``.
+
+    Parameters
+    ----------
+    engine : str
+        The engine's name.
+    actuation : str or None
+        The speed actuation; None: the study's own.
+
+    Returns
+    -------
+    str
+    """
     return engine if actuation is None else f"{engine}:{actuation}"
 
 
@@ -153,10 +198,35 @@ def validation_table(study: str, engines: Sequence[str],
     """Per scenario and metric: each variant's mean and 95 % CI, and its paired difference
     to its reference (``vs_reference``: difference, interval, ratio, noise verdict).
 
-    ``engines``: the variants' labels (engine names, or ``engine:actuation``); ``engine_of``:
-    label -> engine (default: the label itself); ``reference_of``: label -> the label it is
-    compared with (default: every other label with the first); ``baseline_of``: label ->
-    a second label to compare with (``vs_baseline``: its engine under the first actuation).
+    Runs are paired where both carry the same seed.
+
+    Parameters
+    ----------
+    study : str
+        ``"access"`` or ``"combined"`` (its metrics).
+    engines : sequence of str
+        The variants' labels (engine names, or ``engine:actuation``).
+    records : mapping of str to sequence of mapping
+        Label -> the run records of that variant.
+    scenarios : sequence of str
+        The scenarios compared.
+    engine_of : mapping of str to str, optional
+        Label -> engine (default: the label itself); traffic metrics of an engine without
+        traffic are left empty.
+    reference_of : mapping of str to str, optional
+        Label -> the label it is compared with (default: every other label with the first).
+    baseline_of : mapping of str to str, optional
+        Label -> a second label to compare with (``vs_baseline``: its engine under the first
+        actuation).
+
+    Returns
+    -------
+    dict
+        ``{scenario: {metric: {label, unit, engines: {label: {mean, ci95, runs}},
+        vs_reference, vs_baseline}}}``; a comparison holds ``mean_a`` (the variant),
+        ``mean_b`` (its partner), the runs, ``pairs``, ``difference`` (variant - partner)
+        with its ``difference_ci95``, ``within_noise`` and ``ratio`` (None without traffic
+        on both sides).
     """
     engine_of = dict(engine_of or {e: e for e in engines})
     reference_of = dict(reference_of or {e: engines[0] for e in engines[1:]})
@@ -277,7 +347,24 @@ def _compare(lo: Mapping[str, Any], hi: Mapping[str, Any]) -> str:
 
 def combined_claims(engines: Sequence[str], table: Mapping[str, Any],
                     engine_of: Mapping[str, str] | None = None) -> dict[str, Any]:
-    """Per variant with traffic and per risk, the verdict on each qualitative claim."""
+    """Per variant with traffic and per risk, the verdict on each qualitative claim.
+
+    Parameters
+    ----------
+    engines : sequence of str
+        The variants' labels.
+    table : mapping
+        [`validation_table`][momentum_highway.experiments.validate.validation_table]'s result.
+    engine_of : mapping of str to str, optional
+        Label -> engine (default: the label itself).
+
+    Returns
+    -------
+    dict
+        ``{label: {"risk_self" | "risk_other": {claim: verdict}}}``, the claims of
+        ``COMBINED_CLAIMS`` and "D is lowest"; a verdict is ``holds``, ``tie``,
+        ``tie (reversed)``, ``fails`` or ``n/a``.
+    """
     out: dict[str, Any] = {}
     engine_of = dict(engine_of or {e: e for e in engines})
     for e in engines:
@@ -347,9 +434,39 @@ def render_markdown(study: str, engines: Sequence[str], table: Mapping[str, Any]
                     reference_of: Mapping[str, str] | None = None,
                     baseline_of: Mapping[str, str] | None = None,
                     overrides: Mapping[str, Any] | None = None) -> str:
-    """``validation.md`` of a validation: the claims are judged here (they need the
-    engines' capabilities), the text is laid out by
-    `momentum_highway.report.validation.render_validation_markdown`."""
+    """``validation.md`` of a validation.
+
+    The claims are judged here (they need the engines' capabilities), the text is laid out
+    by ``report.validation.render_validation_markdown``.
+
+    Parameters
+    ----------
+    study : str
+        ``"access"`` or ``"combined"``.
+    engines : sequence of str
+        The variants' labels.
+    table : mapping
+        [`validation_table`][momentum_highway.experiments.validate.validation_table]'s result.
+    criteria : mapping
+        The agreement criteria per variant.
+    runs : int
+        Runs per scenario.
+    duration : float or None
+        Length of a run, s (None: the presets').
+    engine_of : mapping of str to str, optional
+        Label -> engine (default: the label itself).
+    reference_of : mapping of str to str, optional
+        Label -> the label it is compared with.
+    baseline_of : mapping of str to str, optional
+        Label -> its second comparison.
+    overrides : mapping, optional
+        The preset terms every run had.
+
+    Returns
+    -------
+    str
+        Markdown.
+    """
     engine_of = dict(engine_of or {e: e for e in engines})
     claims = combined_claims(engines, table, engine_of) if study == "combined" else {}
     return render_validation_markdown(
@@ -381,8 +498,56 @@ def run_validate_engines(out: str | Path, engines: Sequence[str] | str = ("highw
 
     ``reuse``: variant label (the engine, or ``engine:actuation``) -> a finished study folder
     of it with the same root seed and duration (``reproduce`` passes its own study folder);
-    it is not run again, all its runs count in its means, and the runs with a partner in the
-    other variants are paired.
+    it is not run again, and its runs ``0 .. runs - 1`` of the scenarios count, paired with
+    their partners in the other variants.
+
+    Parameters
+    ----------
+    out : str or pathlib.Path
+        The validation's folder.
+    engines : sequence of str or str, default ("highway", "batch")
+        Engine names (a comma list or a list); at least two, or one with several
+        ``actuations``. The first is the reference.
+    study : str, default "combined"
+        ``"access"`` or ``"combined"``.
+    scenarios : sequence of str or str, optional
+        The study's scenarios; None: all.
+    runs : int, default 10
+        Runs per scenario and variant.
+    duration : float, optional
+        Length of a run, s; default the presets'.
+    jobs : int, optional
+        Local worker processes (None: the cores available).
+    seed : int, default 0
+        The root seed of every variant (runs are paired by seed).
+    progress : bool, default True
+        Show progress bars.
+    scheduler : str, optional
+        A Dask scheduler address.
+    reuse : mapping of str to str or pathlib.Path, optional
+        Variant label -> a finished study folder of it (see above).
+    actuations : sequence of str or str, optional
+        The speed actuations of the matrix (see above).
+    overrides : mapping, optional
+        Preset terms applied to every run.
+    actuations_of : mapping of str to sequence of str, optional
+        Engine -> the actuations it runs (see above).
+
+    Returns
+    -------
+    dict
+        What ``validation.json`` holds: the settings, the variants and their references,
+        ``scenarios`` ([`validation_table`][momentum_highway.experiments.validate.validation_table]),
+        ``criteria``, ``claims``, ``travel_time_claims``, the folders, figures and wall
+        times.
+
+    Raises
+    ------
+    ValueError
+        For an unknown study, engine, actuation or scenario, too few engines, actuations
+        given twice (``actuations`` and ``overrides``), ``actuations_of`` that is not a
+        subset of the matrix, ``reuse`` of an unknown variant, a bad override, or anything a
+        study refuses.
     """
     from momentum_highway.experiments.access import run_access_study
     from momentum_highway.experiments.combined import run_combined_study

@@ -36,6 +36,31 @@ def plot_injury_curves(
 
     ``paper_kmh`` (the paper's stated threshold) gets its own line only where it differs from
     ``threshold_kmh`` by more than 0.05 km/h, so an agreeing threshold is not drawn twice.
+
+    Parameters
+    ----------
+    curves : mapping of str to InjuryCurve
+        Level -> curve, every level of ``injury.LEVELS`` (``NHTSA_FRONTAL`` or
+        ``NHTSA_REAR``).
+    path : str or os.PathLike
+        The PNG file.
+    title : str
+        The figure's title.
+    threshold_kmh : float
+        The threshold the curves give at ``p``, km/h.
+    paper_kmh : float
+        The paper's stated threshold, km/h.
+    p : float, default THRESHOLD_P
+        The risk of the threshold.
+    level : str, default THRESHOLD_LEVEL
+        Its injury level (in the legend).
+    dpi : int, default 150
+        Resolution, dots per inch.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
     """
     fig = new_figure((9.0, 4.5))
     ax = fig.add_subplot()

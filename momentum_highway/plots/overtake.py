@@ -28,6 +28,20 @@ def threshold_label(dv: np.ndarray, threshold: float, dt: float) -> tuple[str, b
     "over 17.2 s, at cap 21.5 s", "at cap 21.5 s" or "below": over and at cap as
     [`momentum_highway.metrics.exceeds`][momentum_highway.metrics.exceeds] and ``at_cap`` have it, so a vehicle held at
     its cap is labelled so, not drawn as over it.
+
+    Parameters
+    ----------
+    dv : numpy.ndarray
+        The dv trace, m/s, one sample per ``dt``.
+    threshold : float
+        Its threshold, m/s.
+    dt : float
+        The sample interval, s.
+
+    Returns
+    -------
+    tuple
+        ``(text, over)``.
     """
     over, cap = threshold_times(dv, threshold, dt)
     parts = ([f"over {over:.1f} s"] if over > 0 else []) + (
@@ -72,7 +86,20 @@ def _decorate(axes, summary: Mapping, first_col: bool = True) -> None:
 
 
 def overtake_figure(trace: Mapping[str, np.ndarray], summary: Mapping):
-    """The figure of `plot_overtake`, unsaved."""
+    """The figure of ``plot_overtake``, unsaved.
+
+    Parameters
+    ----------
+    trace : mapping of str to numpy.ndarray
+        The follower's trace (``t``, ``speed``, ``reference_speed``, ``dv_self``,
+        ``dv_other``; SI units).
+    summary : mapping
+        The scene's summary (``experiments.overtake.summarise_episode``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     fig = new_figure((7.5, 7.0))
     axes = fig.subplots(3, 1, sharex=True)
     color = KIND_COLORS.get(summary["follower"], "C0")
@@ -93,14 +120,47 @@ def overtake_figure(trace: Mapping[str, np.ndarray], summary: Mapping):
 def plot_overtake(trace: Mapping[str, np.ndarray], summary: Mapping,
                   path: str | os.PathLike) -> Path:
     """One scene: speed (and ``v*``, dotted), dv_self and dv_other against time, with thresholds
-    and, per dv panel, the time over the threshold and at the cap (red only when over)."""
+    and, per dv panel, the time over the threshold and at the cap (red only when over).
+
+    Parameters
+    ----------
+    trace : mapping of str to numpy.ndarray
+        The follower's trace (SI units; shown in km/h).
+    summary : mapping
+        The scene's summary.
+    path : str or os.PathLike
+        The PNG file.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
     return save_figure(overtake_figure(trace, summary), path)
 
 
 def plot_overtake_grid(results: Mapping[tuple[str, str], Mapping], path: str | os.PathLike,
                        leaders=("hgv", "motorcycle", "stranded"),
                        followers=("motorcycle", "car", "hgv")) -> Path:
-    """The paper's Fig. 11: rows speed / dv_self / dv_other, columns leaders A-C."""
+    """The paper's Fig. 11: rows speed / dv_self / dv_other, columns leaders A-C.
+
+    Parameters
+    ----------
+    results : mapping
+        ``(leader, follower)`` -> ``{"trace": ..., "summary": ...}``
+        (``experiments.overtake.run_grid``), every pair of ``leaders`` x ``followers``.
+    path : str or os.PathLike
+        The PNG file.
+    leaders : sequence of str, default ("hgv", "motorcycle", "stranded")
+        The columns.
+    followers : sequence of str, default ("motorcycle", "car", "hgv")
+        The lines of each panel.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
     fig = new_figure((13.0, 8.5))
     axes = fig.subplots(3, len(leaders), sharex="col", sharey="row", squeeze=False)
     for c, lead in enumerate(leaders):

@@ -32,7 +32,22 @@ def _band(ax, xs, rows, key, color, label) -> None:
 def plot_robustness(summary: Mapping[str, Sequence[Mapping[str, Any]]],
                     path: str | os.PathLike, title: str = "") -> Path:
     """Rows: risk to self and others (95 % CI bands), travel time, class III share; a column
-    per option."""
+    per option.
+
+    Parameters
+    ----------
+    summary : mapping of str to sequence of mapping
+        ``experiments.robustness.summarise_sweeps``'s result.
+    path : str or os.PathLike
+        The PNG file.
+    title : str, default ""
+        The figure's title.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
     options = list(summary)
     fig = new_figure((3.2 * len(options) + 1.0, 8.0))
     axes = fig.subplots(3, len(options), squeeze=False, sharey="row")

@@ -34,9 +34,24 @@ def _bar(ax, x: float, width: float, stat: Mapping[str, Any] | None, color: str,
 
 
 def plot_safety(summary: Mapping[str, Mapping[str, Any]], path: str | os.PathLike) -> Path:
-    """One panel per measure of `SAFETY_PANELS`: scenarios on x, all vehicles (grey)
+    """One panel per measure of ``SAFETY_PANELS``: scenarios on x, all vehicles (grey)
     and each class (its colour) side by side; error bars: 95 % t interval over runs; x: the
-    measure is undefined (no vehicle-hours of that class, no vehicle ahead)."""
+    measure is undefined (no vehicle-hours of that class, no vehicle ahead).
+
+    Parameters
+    ----------
+    summary : mapping of str to mapping
+        Scenario -> its summary entry; its ``safety``
+        ([`safety_summary`][momentum_highway.experiments.combined.safety_summary]) is drawn,
+        scenarios without one are left out.
+    path : str or os.PathLike
+        The PNG file.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
     names = [n for n in summary if summary[n].get("safety")]
     classes = list(next(iter(summary[n]["safety"]["per_class"] for n in names), {})) if names \
         else []

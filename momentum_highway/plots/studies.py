@@ -43,6 +43,25 @@ def moving_average(x: np.ndarray, window: int, axis: int = 0) -> np.ndarray:
 
     Trailing (causal), like the controller's own filter, so a curve never shows a change
     before it happened; at the start the window holds the samples there are.
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        The samples; NaN and inf are left out of the means.
+    window : int
+        Samples per mean (at least 1).
+    axis : int, default 0
+        The time axis.
+
+    Returns
+    -------
+    numpy.ndarray
+        The shape of ``x``; NaN where a window holds no finite sample.
+
+    Examples
+    --------
+    >>> moving_average(np.array([1.0, 3.0, np.nan, 5.0]), 2).tolist()
+    [1.0, 2.0, 3.0, 5.0]
     """
     x = np.moveaxis(np.asarray(x, dtype=float), axis, 0)
     window = max(1, int(window))
@@ -74,7 +93,23 @@ def _per_min(agg: Mapping[str, np.ndarray]) -> float:
 
 def plot_arrival_rates(aggs: Mapping[str, Mapping[str, np.ndarray]], path: str | os.PathLike,
                        window: int = 60) -> Path:
-    """Mean request rate at the gate per class and scenario (veh/min, 60 s trailing mean)."""
+    """Mean request rate at the gate per class and scenario (veh/min, trailing mean).
+
+    Parameters
+    ----------
+    aggs : mapping of str to mapping of str to numpy.ndarray
+        Scenario -> its per-tick means over runs (``access_pools``): ``t``, ``requests``
+        (ticks x classes), ``period``.
+    path : str or os.PathLike
+        The PNG file.
+    window : int, default 60
+        Ticks of the trailing mean (60 s at the 1 s period).
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
     names = list(aggs)
     fig = new_figure((4.0 * len(names) + 1.0, 3.6))
     axes = fig.subplots(1, len(names), sharey=True, squeeze=False)[0]
@@ -94,7 +129,22 @@ def plot_arrival_rates(aggs: Mapping[str, Mapping[str, np.ndarray]], path: str |
 
 def plot_control_error(aggs: Mapping[str, Mapping[str, np.ndarray]], path: str | os.PathLike,
                        reference: float | None = None) -> Path:
-    """Mean error e(k) = r - yhat(k) over runs, shaded +- sigma/2 (the paper's Fig. 7)."""
+    """Mean error e(k) = r - yhat(k) over runs, shaded +- sigma/2 (the paper's Fig. 7).
+
+    Parameters
+    ----------
+    aggs : mapping of str to mapping of str to numpy.ndarray
+        Scenario -> its per-tick means over runs (``t``, ``e_mean``, ``e_std``, veh/min).
+    path : str or os.PathLike
+        The PNG file.
+    reference : float, optional
+        The reference r, veh/min, named in the title.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
     fig = new_figure((7.5, 4.0))
     ax = fig.add_subplot()
     for i, (name, a) in enumerate(aggs.items()):
@@ -122,6 +172,22 @@ def plot_access_share(agg: Mapping[str, np.ndarray], scenario: str, path: str | 
     admission rate (admitted of class c / requests of class c), the reading behind the paper's
     "60 % of the lightest vs 10 % of the heavy vehicles". Both are ratios of 60 s trailing sums
     of the run-averaged counts (equivalently, pooled over runs).
+
+    Parameters
+    ----------
+    agg : mapping of str to numpy.ndarray
+        One scenario's per-tick means over runs (``t``, ``requests``, ``admitted``).
+    scenario : str
+        Its name (in the title).
+    path : str or os.PathLike
+        The PNG file.
+    window : int, default 60
+        Ticks of the trailing sums.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
     """
     adm = moving_average(agg["admitted"], window)
     req = moving_average(agg["requests"], window)
@@ -150,7 +216,24 @@ def plot_access_share(agg: Mapping[str, np.ndarray], scenario: str, path: str | 
 def plot_probability_functions(logistics: Sequence[Any], path: str | os.PathLike,
                                pi_range: tuple[float, float] = (-10.0, 10.0),
                                title: str = "Admission probability per class") -> Path:
-    """p_yes(pi) of every class's LogisticAdmission (the paper's Fig. 5)."""
+    """p_yes(pi) of every class's LogisticAdmission (the paper's Fig. 5).
+
+    Parameters
+    ----------
+    logistics : sequence of LogisticAdmission
+        One per class, class I first.
+    path : str or os.PathLike
+        The PNG file.
+    pi_range : tuple of float, default (-10.0, 10.0)
+        The pi axis.
+    title : str, default "Admission probability per class"
+        The figure's title.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
     pi = np.linspace(*pi_range, 401)
     fig = new_figure((6.5, 3.8))
     ax = fig.add_subplot()
@@ -177,6 +260,21 @@ def plot_class_mix(summary: Mapping[str, Mapping[str, Any]], path: str | os.Path
     """Admitted flow per class, stacked, per scenario (the paper's Figs. 12 and 15).
 
     The bar height is the admitted flow (veh/min); the labels give each class's share of it.
+
+    Parameters
+    ----------
+    summary : mapping of str to mapping
+        Scenario -> its summary entry (``admitted_per_class``, ``composition``; scenarios
+        without ``admitted_per_class`` are left out).
+    path : str or os.PathLike
+        The PNG file.
+    reference : float, optional
+        The reference r, veh/min, drawn as a line.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
     """
     names = [n for n in summary if summary[n].get("admitted_per_class")]
     fig = new_figure((1.3 * len(names) + 3.0, 4.2))
@@ -224,7 +322,21 @@ def _yerr(mean: float | None, ci: Sequence[float] | None) -> tuple[float, float]
 
 
 def plot_risk(summary: Mapping[str, Mapping[str, Any]], path: str | os.PathLike) -> Path:
-    """Mean risk threshold exceedance (self, other) per scenario with 95 % CI over runs."""
+    """Mean risk threshold exceedance (self, other) per scenario with 95 % CI over runs.
+
+    Parameters
+    ----------
+    summary : mapping of str to mapping
+        Scenario -> its summary entry (``risk_self``, ``risk_other`` in m/s * s, with their
+        ``_ci95``).
+    path : str or os.PathLike
+        The PNG file.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
     names = list(summary)
     fig = new_figure((1.3 * len(names) + 3.0, 4.2))
     ax = fig.add_subplot()
@@ -250,8 +362,20 @@ def plot_travel_times(times: Mapping[str, Mapping[str, np.ndarray]],
                       path: str | os.PathLike) -> Path:
     """Box plots of travel time on the restricted road, per class, per scenario.
 
-    ``times[scenario][class]`` holds the travel times (s) of vehicles that completed the road.
     Boxes: quartiles, whiskers 1.5 IQR, white dot: mean.
+
+    Parameters
+    ----------
+    times : mapping of str to mapping of str to numpy.ndarray
+        ``times[scenario][class]``: the travel times (s) of vehicles that completed the road
+        (``experiments.combined.travel_times_of``).
+    path : str or os.PathLike
+        The PNG file.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
     """
     names = list(times)
     classes: list[str] = []

@@ -147,8 +147,23 @@ def plot_sweep(doc: Mapping[str, Any], path: str | os.PathLike,
                metrics: Sequence[str] | None = None) -> Path:
     """Draw the sweep summary ``doc`` (as written by ``run_sweep``) to ``path`` (PNG).
 
-    ``metrics`` default to ``doc["metrics"]``, those with a number somewhere in the grid;
-    with none (every run failed) the figure says so instead of drawing empty panels.
+    Lines for one parameter, heatmaps for two, small multiples of heatmaps for more.
+
+    Parameters
+    ----------
+    doc : mapping
+        The sweep summary (``params``, ``points``, ``metrics``, ...).
+    path : str or os.PathLike
+        The PNG file.
+    metrics : sequence of str, optional
+        The metrics drawn, one panel each; default ``doc["metrics"]``, those with a number
+        somewhere in the grid. With none (every run failed) the figure says so instead of
+        drawing empty panels.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
     """
     path = Path(path)
     metrics = list(doc.get("metrics", []) if metrics is None else metrics)

@@ -51,7 +51,23 @@ RISK_NOTE = (f" (risk: a step counts only where dv exceeds its threshold by more
 
 @dataclass
 class Claim:
-    """One claim of the paper, our numbers for it, the test applied and the verdict."""
+    """One claim of the paper, our numbers for it, the test applied and the verdict.
+
+    Parameters
+    ----------
+    key : str
+        The claim's short name.
+    section : str
+        Where the paper makes it.
+    paper : str
+        The claim, in the paper's words.
+    ours : str
+        Our numbers for it.
+    test : str
+        The test applied.
+    verdict : str
+        ``agrees``, ``partly agrees``, ``disagrees`` or ``not tested``.
+    """
 
     key: str
     section: str
@@ -67,7 +83,22 @@ def predicted_admission_shares(logistics: Sequence[Any], demand_per_class: Seque
 
     Why: it is the number the controller is designed to converge to, independent of the
     simulator; comparing it with the measured shares separates controller behaviour from
-    traffic effects. None when r is unreachable (demand too low or too high at any pi).
+    traffic effects.
+
+    Parameters
+    ----------
+    logistics : sequence of LogisticAdmission
+        One admission function per class.
+    demand_per_class : sequence of float
+        Demand of each class, veh/min.
+    reference : float
+        The reference admitted flow r, veh/min.
+
+    Returns
+    -------
+    tuple or None
+        ``(pi, [p_c])`` by bisection over pi in [-50, 50]; None when r is unreachable there
+        (demand too low or too high at any pi).
     """
     d = np.asarray(demand_per_class, float)
 
@@ -371,5 +402,18 @@ def _combined_claims(comb: Mapping[str, Any] | None) -> list[Claim]:
 
 def evaluate_claims(access: Mapping[str, Any] | None,
                     combined: Mapping[str, Any] | None) -> list[Claim]:
-    """Every claim of the paper's access and combined studies, tested on our summaries."""
+    """Every claim of the paper's access and combined studies, tested on our summaries.
+
+    Parameters
+    ----------
+    access : mapping or None
+        The access study's ``summary.json`` (None: its claims are not tested).
+    combined : mapping or None
+        The combined study's ``summary.json`` (None: its claims are not tested).
+
+    Returns
+    -------
+    list of Claim
+        The access claims, then the combined ones.
+    """
     return _access_claims(access) + _combined_claims(combined)

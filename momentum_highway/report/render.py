@@ -258,6 +258,16 @@ def build_report(out_dir: str | os.PathLike) -> Path:
     Reads ``access/``, ``combined/``, ``overtake/`` and ``curves/`` ``summary.json`` (any may be
     missing: its claims are then "not tested") and ``reproduce.json`` (sizes and wall times).
     Figures are embedded by relative path, so the folder can be moved or published as is.
+
+    Parameters
+    ----------
+    out_dir : str or os.PathLike
+        The folder of a reproduction (``momentum-highway reproduce --out``).
+
+    Returns
+    -------
+    pathlib.Path
+        ``out_dir/report.md``.
     """
     base = Path(out_dir)
     acc = _load(base / "access" / "summary.json")

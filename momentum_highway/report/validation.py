@@ -222,7 +222,21 @@ PAPER_SETTING = "sumo-krauss:hold"
 
 def claims_overview(result: Mapping[str, Any], key: str = "risk_self") -> list[str]:
     """Per claim, in words: holds in every variant; or where it holds (by actuation and by
-    engine) and where not; and the verdict in the paper's own setting, if it was run."""
+    engine) and where not; and the verdict in the paper's own setting, if it was run.
+
+    Parameters
+    ----------
+    result : mapping
+        A validation's result (``validation.json``,
+        [`run_validate_engines`][momentum_highway.experiments.validate.run_validate_engines]).
+    key : str, default "risk_self"
+        The risk whose claims are told (``risk_self`` or ``risk_other``).
+
+    Returns
+    -------
+    list of str
+        Markdown lines; empty without claims.
+    """
     claims = result.get("claims") or {}
     if not claims:
         return []
@@ -259,7 +273,20 @@ def claims_overview(result: Mapping[str, Any], key: str = "risk_self") -> list[s
 
 def report_section(result: Mapping[str, Any], link: str) -> list[str]:
     """The lines ``report.md`` shows of a validation: the matrix's headline numbers (with
-    actuations), the claims per variant, the travel-time claim, the agreement checks."""
+    actuations), the claims per variant, the travel-time claim, the agreement checks.
+
+    Parameters
+    ----------
+    result : mapping
+        A validation's result (``validation.json``).
+    link : str
+        Relative path of its ``validation.md``, linked from the text.
+
+    Returns
+    -------
+    list of str
+        Markdown lines.
+    """
     engines = result["engines"]
     lines = [f"Variants {', '.join(engines)} on the {result['study']} study, "
              f"{result['runs']} runs per scenario"

@@ -42,15 +42,55 @@ FLEETS: dict[str, Fleet] = {"combined": COMBINED_FLEET, "access": ACCESS_FLEET}
 class EnvOptions:
     """A task and the momentum wrappers on it; every field JSON-plain, so it is stored as is.
 
-    ``env_id``: a registered gymnasium id (highway-env's, or ours). ``config``: the task's
-    config overrides (highway-env keys). ``fleet``: a name of [`FLEETS`][momentum_highway.rl.envs.FLEETS]. ``ego_kind``:
-    the agent's vehicle kind (``"car"``, ``"hgv"``, ... or ``"fleet"``). ``ego_mode``:
-    ``MomentumSpeedControl``'s ``ego`` (``advice``: ``v*`` reported, ``cap``: the ego's speed
-    capped at ``v*``, ``none``). ``compliance`` (in [0, 1]): the share of the other vehicles that
-    follow ``v*``, under ``speed_actuation``. ``gate``: the access gate where the task spawns.
-    ``risk_weight`` (>= 0): the wrappers' reward term, minus W x the ego's risk of the step
-    (m/s * s). ``shield``: [`SpeedShield`][momentum_highway.rl.shield.SpeedShield] on the actions
-    (needs ``ego_mode="cap"``); ``shield_tolerance`` its margin above ``v*`` (m/s).
+    The messages of a refused option name the command line's flag (``--ego-mode``, ...).
+    On our own envs (``momentum-*-v0``) every field but ``env_id`` and ``config`` must keep
+    its default: they run their own momentum control.
+
+    Parameters
+    ----------
+    env_id : str, default "highway-fast-v0"
+        A registered gymnasium id (highway-env's, or ours).
+    config : dict, default {}
+        The task's config overrides (highway-env keys).
+    fleet : str, default "combined"
+        A name of [`FLEETS`][momentum_highway.rl.envs.FLEETS]: the kinds of the other
+        vehicles.
+    ego_kind : str, default "car"
+        The agent's vehicle kind (a key of [`KINDS`][momentum_highway.vehicles.KINDS], or
+        ``"fleet"``: drawn from the fleet).
+    ego_mode : str, default "advice"
+        [`MomentumSpeedControl`][momentum_highway.envs.wrappers.speed.MomentumSpeedControl]'s
+        ``ego``: ``advice`` (``v*`` reported), ``cap`` (the ego's speed capped at ``v*``) or
+        ``none``.
+    compliance : float, default 0.0
+        The share of the other vehicles that follow ``v*``, in [0, 1].
+    speed_actuation : str, default "target"
+        How ``v*`` acts on the complying vehicles (a mode of
+        [`actuation`][momentum_highway.actuation]).
+    gate : bool, default False
+        Put the access gate
+        ([`MomentumAccessGate`][momentum_highway.envs.wrappers.access.MomentumAccessGate])
+        where the task spawns.
+    risk_weight : float, default 0.0
+        W >= 0 of the wrappers' reward term, minus W x the ego's risk of the step (m/s * s).
+    shield : bool, default False
+        Put [`SpeedShield`][momentum_highway.rl.shield.SpeedShield] on the actions (needs
+        ``ego_mode="cap"``).
+    shield_tolerance : float, default 0.5
+        The shield's margin above ``v*``, m/s (>= 0).
+
+    Raises
+    ------
+    ValueError
+        For an unregistered ``env_id`` (the message lists close ids), a ``config`` that is not
+        a dict, a choice or number out of range, a shield without ``ego_mode="cap"``, or a
+        wrapper option on one of our own envs.
+
+    Examples
+    --------
+    >>> options = EnvOptions("highway-fast-v0", ego_mode="cap", shield=True)
+    >>> EnvOptions.from_json(options.to_json()) == options
+    True
     """
 
     env_id: str = "highway-fast-v0"
@@ -103,15 +143,52 @@ class EnvOptions:
                     "highway-env tasks")
 
     def to_json(self) -> dict[str, Any]:
+        """The fields as a JSON-plain dict (``dataclasses.asdict``)."""
         return dataclasses.asdict(self)
 
     @classmethod
     def from_json(cls, obj: dict[str, Any]) -> EnvOptions:
+        """The options of a dict that ``to_json`` wrote.
+
+        See [`to_json`][momentum_highway.rl.envs.EnvOptions.to_json].
+
+        Parameters
+        ----------
+        obj : dict
+            Field name -> value; missing fields keep their defaults.
+
+        Returns
+        -------
+        EnvOptions
+
+        Raises
+        ------
+        TypeError
+            For a key that is not a field.
+        ValueError
+            For a value the constructor refuses.
+        """
         return cls(**obj)
 
 
 def is_momentum_env(env_id: str) -> bool:
-    """True for our registered envs (``momentum-*-v0``), which carry their own control."""
+    """True for our registered envs (``momentum-*-v0``), which carry their own control.
+
+    Parameters
+    ----------
+    env_id : str
+        A registered gymnasium id.
+
+    Returns
+    -------
+    bool
+        Whether its entry point is in ``momentum_highway``.
+
+    Raises
+    ------
+    KeyError
+        For an id gymnasium has not registered.
+    """
     entry = gym.registry[env_id].entry_point
     return isinstance(entry, str) and entry.startswith("momentum_highway")
 
@@ -127,6 +204,11 @@ class IDMEgo(gym.Wrapper):
     the lane's limit. ``IDMVehicle.act`` ignores any action, so the actions passed to
     ``step`` change nothing; observation, reward and termination are the task's own, on the
     IDM vehicle.
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        A highway-env task (or a wrapper of one), before the momentum wrappers.
     """
 
     def __init__(self, env: gym.Env) -> None:

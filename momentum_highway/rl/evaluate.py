@@ -175,7 +175,21 @@ def _ego_safety(safety, ego_id: int) -> dict[str, Any]:
 
 
 def run_episode(task: RunTask) -> RunResult:
-    """One seeded episode of ``task.config`` (``env``: EnvOptions, ``policy``: PolicySpec)."""
+    """One seeded episode of ``task.config``: the task function of an evaluation.
+
+    Parameters
+    ----------
+    task : RunTask
+        The episode's task: ``task.config`` holds ``env`` (an
+        [`EnvOptions`][momentum_highway.rl.envs.EnvOptions] as JSON) and ``policy`` (a
+        [`PolicySpec`][momentum_highway.rl.policies.PolicySpec] as JSON); ``task.seed``
+        seeds the env's reset and its action space.
+
+    Returns
+    -------
+    RunResult
+        The episode's scalars (the columns of ``runs.csv`` above), SI units.
+    """
     options = EnvOptions.from_json(task.config["env"])
     spec = PolicySpec.from_json(task.config["policy"])
     env = make_env(options, idm_ego=spec.kind == "idm")
@@ -252,7 +266,21 @@ def _largest(runs: Sequence[Mapping[str, Any]], key: str, entry: str) -> dict[st
 
 
 def summarise_episodes(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """The pooled measures of successful episode records, each ``{value, ci95, unit}``."""
+    """The pooled measures of successful episode records, each ``{value, ci95, unit}``.
+
+    Parameters
+    ----------
+    runs : sequence of mapping
+        Episode records with status ``ok`` (each with its ``scalars``).
+
+    Returns
+    -------
+    dict
+        ``episodes``, ``hours_driven``, ``km_driven``, then one entry per measure of the
+        ``episode`` family of [`catalogue`][momentum_highway.catalogue] (``{value, ci95,
+        unit}``; ``{min, median, unit}`` for the TTC minima, ``{max, unit}`` for the speeds
+        above ``v*``); just ``{"episodes": 0}`` without episodes.
+    """
     if not runs:
         return {"episodes": 0}
     dist = _values(runs, "distance_m")
@@ -309,8 +337,28 @@ def summarise_episodes(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
 
 def load_baseline(folder: str | Path, env_id: str, seed: int
                   ) -> tuple[str, list[dict[str, Any]]]:
-    """The policy label and successful episodes of the evaluation in ``folder``, checked to
-    pair with an evaluation of ``env_id`` under root seed ``seed`` (ValueError otherwise)."""
+    """The policy label and successful episodes of the evaluation in ``folder``.
+
+    Parameters
+    ----------
+    folder : str or pathlib.Path
+        The ``--out`` folder of an earlier [`evaluate`][momentum_highway.rl.evaluate.evaluate].
+    env_id : str
+        The env of the evaluation to pair with it.
+    seed : int
+        Its root seed.
+
+    Returns
+    -------
+    tuple
+        ``(policy label, episode records with status ok)``.
+
+    Raises
+    ------
+    ValueError
+        When ``folder`` holds no readable ``summary.json``, or its evaluation ran on another
+        env or root seed (the episodes would not pair).
+    """
     import json
 
     path = Path(folder) / "summary.json"
@@ -331,9 +379,36 @@ def paired_differences(runs_a: Sequence[Mapping[str, Any]], runs_b: Sequence[Map
                        keys: Sequence[str] = ("ego_crashed", "ego_inj_self_s",
                                               "ego_inj_other_s", "mean_speed_mps", "return")
                        ) -> dict[str, Any]:
-    """Mean and 95 % t interval of b - a (the change from evaluation a to evaluation b) over
-    the episodes both evaluated with the same seed: per key of the episodes' scalars,
-    [`momentum_highway.statistics.paired_difference`][momentum_highway.statistics.paired_difference]'s ``difference`` and its interval."""
+    """Mean and 95 % t interval of b - a (the change from evaluation a to evaluation b).
+
+    Over the episodes both evaluated with the same seed, per key of the episodes' scalars:
+    [`paired_difference`][momentum_highway.statistics.paired_difference]'s ``difference`` and
+    its interval (episodes where either side has no number do not count).
+
+    Parameters
+    ----------
+    runs_a : sequence of mapping
+        The baseline's episode records (each with ``seed`` and ``scalars``).
+    runs_b : sequence of mapping
+        The compared evaluation's episode records.
+    keys : sequence of str, optional
+        Scalars to compare; default ``ego_crashed``, ``ego_inj_self_s`` (s),
+        ``ego_inj_other_s`` (s), ``mean_speed_mps`` (m/s) and ``return``.
+
+    Returns
+    -------
+    dict
+        ``pairs`` (the number of seeds both have), then per key ``{"mean_difference": float
+        or None, "ci95": [low, high] or None}``, in the key's unit.
+
+    Examples
+    --------
+    >>> a = [{"seed": s, "scalars": {"return": r}} for s, r in ((1, 10.0), (2, 12.0), (3, 11.0))]
+    >>> b = [{"seed": s, "scalars": {"return": r}} for s, r in ((1, 11.0), (2, 13.5), (3, 11.5))]
+    >>> d = paired_differences(a, b, keys=("return",))
+    >>> d["pairs"], d["return"]["mean_difference"]
+    (3, 1.0)
+    """
     a_by_seed = {r["seed"]: r for r in runs_a}
     b_by_seed = {r["seed"]: r for r in runs_b}
     seeds = [s for s in b_by_seed if s in a_by_seed]
@@ -356,9 +431,28 @@ catalogue's label, displayed unit and scale)."""
 
 def plot_arms(summaries: Mapping[str, Mapping[str, Any]], path: str | Path,
               per_model: Mapping[str, Sequence[Mapping[str, Any]]] | None = None):
-    """One panel per measure of [`FIGURE_PANELS`][momentum_highway.rl.evaluate.FIGURE_PANELS], one point with its 95 % interval per
-    arm (policy), and beside it, hollow, the value of each model of the arm in ``per_model``
-    (its training seeds: the spread the pooled interval does not show); returns the path."""
+    """Plot the arms of a comparison, one panel per measure.
+
+    The panels are [`FIGURE_PANELS`][momentum_highway.rl.evaluate.FIGURE_PANELS]: one
+    point with its 95 % interval per arm (policy), and beside it, hollow, the value of each
+    model of the arm in ``per_model`` (its training seeds: the spread the pooled interval
+    does not show).
+
+    Parameters
+    ----------
+    summaries : mapping of str to mapping
+        Arm name -> its summary ([`evaluate`][momentum_highway.rl.evaluate.evaluate]'s, or
+        pooled over models), in the order of the x axis.
+    path : str or pathlib.Path
+        Where the figure is written (its suffix picks the format).
+    per_model : mapping of str to sequence of mapping, optional
+        Arm name -> the summaries of its models; shown where an arm has more than one.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -408,10 +502,39 @@ def _failure_line(record: Mapping[str, Any], label: str, out: Path) -> str:
 
 def check_evaluation(options: EnvOptions, policy: PolicySpec, *, episodes: int, seed: int,
                      jobs: int | None = 1, paired_with: str | Path | None = None):
-    """Everything [`evaluate`][momentum_highway.rl.evaluate.evaluate] can check before its first episode (one-line ValueErrors
-    naming the flag or key): the numbers, the memory of the episodes, the task and its
-    config, the baseline, the model, and one real start of episode 0 with the policy's first
-    action (`momentum_highway.rl.checks`). Returns the baseline (or None)."""
+    """Everything ``evaluate`` can check before its first episode.
+
+    What [`evaluate`][momentum_highway.rl.evaluate.evaluate] checks first: the numbers,
+    the memory of the episodes, the task and its config, the baseline, the model, and one
+    real start of episode 0 with the policy's first action (``rl.checks``,
+    ``rl.preflight``).
+
+    Parameters
+    ----------
+    options : EnvOptions
+        The task and its wrappers.
+    policy : PolicySpec
+        Who drives the ego.
+    episodes : int
+        Number of episodes (>= 1).
+    seed : int
+        The root seed (>= 0).
+    jobs : int or None, default 1
+        Worker processes (>= 1); None is not checked.
+    paired_with : str or pathlib.Path, optional
+        The folder of a baseline evaluation
+        ([`load_baseline`][momentum_highway.rl.evaluate.load_baseline]).
+
+    Returns
+    -------
+    tuple or None
+        The baseline's ``(policy label, episode records)``, or None without ``paired_with``.
+
+    Raises
+    ------
+    ValueError
+        One line naming the flag or key and its range, for anything that would fail.
+    """
     from momentum_highway.rl import checks, preflight
 
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
@@ -439,9 +562,45 @@ def evaluate(out: str | Path, options: EnvOptions, policy: PolicySpec, *, episod
     episode, the policy, the reason; the episodes finished stay for a rerun) and nothing is
     summarised; with ``keep_going`` the other episodes run and the summary counts the failed
     ones (``n_failed``, ``failed_episodes``, ``failures``: reason -> count).
-    ``paired_with``: the folder of another evaluation on the same env with the same seed;
-    ``summary["paired_with"]`` then holds the per-episode differences this - that
-    ([`paired_differences`][momentum_highway.rl.evaluate.paired_differences]).
+
+    Parameters
+    ----------
+    out : str or pathlib.Path
+        The result folder (created; episodes already there are resumed).
+    options : EnvOptions
+        The task and its wrappers ([`EnvOptions`][momentum_highway.rl.envs.EnvOptions]).
+    policy : PolicySpec
+        Who drives the ego ([`parse_policy`][momentum_highway.rl.policies.parse_policy]).
+    episodes : int, default 20
+        Number of episodes (>= 1).
+    seed : int, default 0
+        The root seed (>= 0): episode k's seed is ``derive_seed(seed, "episodes", k)``.
+    jobs : int or None, default 1
+        Worker processes (>= 1; None: one). The numbers do not depend on it.
+    progress : bool, default True
+        Show a progress bar.
+    paired_with : str or pathlib.Path, optional
+        The folder of another evaluation on the same env with the same seed;
+        ``summary["paired_with"]`` then holds the per-episode differences this - that
+        ([`paired_differences`][momentum_highway.rl.evaluate.paired_differences]).
+    keep_going : bool, default False
+        Run and summarise the other episodes when one fails.
+
+    Returns
+    -------
+    dict
+        The summary written to ``summary.json``: ``env``, ``policy``, ``options``,
+        ``root_seed``, the failures, the pooled measures of
+        [`summarise_episodes`][momentum_highway.rl.evaluate.summarise_episodes], ``figures``
+        and ``wall_time_s``.
+
+    Raises
+    ------
+    ValueError
+        For anything [`check_evaluation`][momentum_highway.rl.evaluate.check_evaluation]
+        refuses.
+    EpisodeFailed
+        When an episode fails and ``keep_going`` is False.
     """
     baseline = check_evaluation(options, policy, episodes=episodes, seed=seed, jobs=jobs,
                                 paired_with=paired_with)

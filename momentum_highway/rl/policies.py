@@ -38,7 +38,22 @@ POLICY_FORMS = "idm, random, sb3:ALGO:PATH (ALGO one of " + "|".join(SB3_ALGOS) 
 
 @dataclass(frozen=True)
 class PolicySpec:
-    """A parsed policy spec: ``kind`` (idm, random, sb3, callable) and its parts."""
+    """A parsed policy spec.
+
+    Make one with [`parse_policy`][momentum_highway.rl.policies.parse_policy].
+
+    Parameters
+    ----------
+    kind : str
+        ``"idm"``, ``"random"``, ``"sb3"`` or ``"callable"``.
+    algo : str, optional
+        The Stable-Baselines3 algorithm (``sb3``), lower case, one of
+        [`SB3_ALGOS`][momentum_highway.rl.policies.SB3_ALGOS].
+    path : str, optional
+        The model's ``.zip``, an absolute path (``sb3``).
+    target : str, optional
+        The ``module:callable`` spec (``callable``).
+    """
 
     kind: str
     algo: str | None = None
@@ -47,6 +62,8 @@ class PolicySpec:
 
     @property
     def label(self) -> str:
+        """The policy's short name in tables: ``sb3:ALGO:FILE``, the callable's spec, or the
+        kind."""
         if self.kind == "sb3":
             return f"sb3:{self.algo}:{Path(self.path).name}"
         if self.kind == "callable":
@@ -64,11 +81,57 @@ class PolicySpec:
 
     @classmethod
     def from_json(cls, obj: dict[str, Any]) -> PolicySpec:
+        """The spec of a dict that ``to_json`` wrote.
+
+        See [`to_json`][momentum_highway.rl.policies.PolicySpec.to_json].
+
+        Parameters
+        ----------
+        obj : dict
+            ``kind`` and, where given, ``algo``, ``path``, ``target`` (other keys are
+            ignored).
+
+        Returns
+        -------
+        PolicySpec
+
+        Raises
+        ------
+        KeyError
+            Without ``kind``.
+        """
         return cls(obj["kind"], obj.get("algo"), obj.get("path"), obj.get("target"))
 
 
 def parse_policy(text: str) -> PolicySpec:
-    """The spec ``text`` as a [`PolicySpec`][momentum_highway.rl.policies.PolicySpec], or a one-line ValueError."""
+    """The spec ``text`` as a ``PolicySpec``, or a one-line ValueError.
+
+    A ``module:callable`` spec is imported (to check it), a ``sb3:`` model file is only
+    checked to exist.
+
+    Parameters
+    ----------
+    text : str
+        One of [`POLICY_FORMS`][momentum_highway.rl.policies.POLICY_FORMS].
+
+    Returns
+    -------
+    PolicySpec
+        The parsed spec ([`PolicySpec`][momentum_highway.rl.policies.PolicySpec]).
+
+    Raises
+    ------
+    ValueError
+        For an empty or malformed spec, an unknown algorithm, a missing model file, a module
+        that does not import or lacks the name, or a target that cannot be a policy (not
+        callable, a class, a standard-library or built-in function, or a function that cannot
+        take one observation).
+
+    Examples
+    --------
+    >>> parse_policy("idm")
+    PolicySpec(kind='idm', algo=None, path=None, target=None)
+    """
     if not isinstance(text, str) or not text.strip():
         raise ValueError(f"--policy must be one of {POLICY_FORMS} (got {text!r})")
     text = text.strip()
@@ -132,7 +195,25 @@ def attr_name(target: Any) -> str:
 
 
 def sb3_class(algo: str):
-    """The Stable-Baselines3 class of ``algo`` (``ppo`` -> ``PPO``)."""
+    """The Stable-Baselines3 class of ``algo`` (``ppo`` -> ``PPO``).
+
+    Parameters
+    ----------
+    algo : str
+        One of [`SB3_ALGOS`][momentum_highway.rl.policies.SB3_ALGOS], any case.
+
+    Returns
+    -------
+    type
+        The algorithm's class.
+
+    Raises
+    ------
+    ValueError
+        When Stable-Baselines3 is not installed (the ``rl`` extra).
+    AttributeError
+        For a name Stable-Baselines3 does not have.
+    """
     try:
         import stable_baselines3
     except ImportError:
@@ -146,16 +227,54 @@ def load_policy(spec: PolicySpec, env) -> Callable[[Any], Any]:
 
     ``random`` samples ``env.action_space`` (seed it at each reset); ``idm`` returns the
     space's sample too, which the IDM ego ignores. The actions of a model or a function are
-    checked against the action space at every step
-    (`momentum_highway.rl.checks.checked_policy`): an action that is not one is an
-    error naming the policy and the step, never turned into another action.
+    checked against the action space at every step (``rl.checks.checked_policy``): an
+    action that is not one is an error naming the policy and the step, never turned into
+    another action.
+
+    Parameters
+    ----------
+    spec : PolicySpec
+        The policy ([`parse_policy`][momentum_highway.rl.policies.parse_policy]).
+    env : gymnasium.Env
+        The env the episodes run in ([`make_env`][momentum_highway.rl.envs.make_env]).
+
+    Returns
+    -------
+    callable
+        ``policy(observation) -> action``.
+
+    Raises
+    ------
+    ValueError
+        For a ``sb3`` spec without Stable-Baselines3 installed.
     """
     policy = raw_policy(spec, env)
     return policy if spec.kind in ("idm", "random") else checked_policy(policy, env, spec.label)
 
 
 def raw_policy(spec: PolicySpec, env) -> Callable[[Any], Any]:
-    """The policy of ``spec`` as it acts, its actions not yet checked."""
+    """The policy of ``spec`` as it acts, its actions not yet checked.
+
+    A ``sb3`` model is loaded on the CPU (torch limited to one thread) and acts
+    deterministically.
+
+    Parameters
+    ----------
+    spec : PolicySpec
+        The policy ([`parse_policy`][momentum_highway.rl.policies.parse_policy]).
+    env : gymnasium.Env
+        The env the episodes run in; ``idm`` and ``random`` sample its action space.
+
+    Returns
+    -------
+    callable
+        ``policy(observation) -> action``.
+
+    Raises
+    ------
+    ValueError
+        For a ``sb3`` spec without Stable-Baselines3 installed.
+    """
     if spec.kind in ("idm", "random"):
         return lambda _obs: env.action_space.sample()
     if spec.kind == "sb3":

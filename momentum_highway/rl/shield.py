@@ -40,7 +40,32 @@ __all__ = ["SpeedShield", "ego_cap", "shield_acceleration", "shield_meta_action"
 
 
 def shield_meta_action(action: str, speed: float, v_star: float, tolerance: float) -> str:
-    """The meta-action (``"FASTER"``, ``"IDLE"``, ...) the shield lets through."""
+    """The meta-action (``"FASTER"``, ``"IDLE"``, ...) the shield lets through.
+
+    Parameters
+    ----------
+    action : str
+        The agent's meta-action, a name of ``DiscreteMetaAction.actions``.
+    speed : float
+        The ego's speed, m/s.
+    v_star : float
+        The ego's cap, m/s ([`ego_cap`][momentum_highway.rl.shield.ego_cap]).
+    tolerance : float
+        The margin above ``v_star`` before every action becomes SLOWER, m/s.
+
+    Returns
+    -------
+    str
+        ``"SLOWER"`` above ``v_star + tolerance``; ``"IDLE"`` for FASTER at or above
+        ``v_star``; else ``action``.
+
+    Examples
+    --------
+    >>> shield_meta_action("FASTER", 25.0, 25.0, 0.5)
+    'IDLE'
+    >>> shield_meta_action("LANE_LEFT", 26.0, 25.0, 0.5)
+    'SLOWER'
+    """
     if speed > v_star + tolerance:
         return "SLOWER"
     if action == "FASTER" and speed >= v_star:
@@ -50,14 +75,52 @@ def shield_meta_action(action: str, speed: float, v_star: float, tolerance: floa
 
 def shield_acceleration(acceleration: float, speed: float, v_star: float, period: float,
                         accel_range: tuple[float, float]) -> float:
-    """``acceleration`` (m/s^2) clipped so that ``speed + a * period`` <= ``v_star``, kept
-    within ``accel_range`` (its lower end is the hardest brake the action can command)."""
+    """``acceleration`` clipped so that ``speed + a * period`` <= ``v_star``.
+
+    The bound is never below ``accel_range[0]``, the hardest brake the action can command, so
+    above ``v_star`` the result brakes at most that hard.
+
+    Parameters
+    ----------
+    acceleration : float
+        The agent's acceleration, m/s^2.
+    speed : float
+        The ego's speed, m/s.
+    v_star : float
+        The ego's cap, m/s ([`ego_cap`][momentum_highway.rl.shield.ego_cap]).
+    period : float
+        The policy period T, s (> 0).
+    accel_range : tuple of float
+        ``(low, high)``, the action's acceleration range, m/s^2.
+
+    Returns
+    -------
+    float
+        ``min(acceleration, max((v_star - speed) / period, accel_range[0]))``, m/s^2.
+
+    Examples
+    --------
+    >>> shield_acceleration(5.0, 20.0, 21.0, 1.0, (-5.0, 5.0))
+    1.0
+    """
     bound = max((v_star - speed) / period, accel_range[0])
     return float(min(acceleration, bound))
 
 
 def ego_cap(vehicle) -> float:
-    """The ego's cap (m/s): min(``v*``, v_max); inf before its first control tick."""
+    """The ego's cap (m/s): min(``v*``, v_max); inf before its first control tick.
+
+    Parameters
+    ----------
+    vehicle : highway_env.vehicle.kinematics.Vehicle
+        The ego; its ``reference_speed`` (``v*``, m/s; None or NaN: none yet) and ``v_max``
+        (default inf) are read.
+
+    Returns
+    -------
+    float
+        The cap, m/s.
+    """
     ref = getattr(vehicle, "reference_speed", None)
     if ref is None or np.isnan(ref):
         return float("inf")
@@ -71,6 +134,20 @@ class SpeedShield(gym.ActionWrapper):
     single-agent task with a ``DiscreteMetaAction`` or a ``ContinuousAction`` with throttle.
     ``info["shield"]`` (bool): whether the step's action was changed; ``interventions``
     counts them since reset.
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        A stock highway-env task wrapped in ``MomentumSpeedControl(..., ego="cap")``.
+    tolerance : float, default 0.5
+        The margin above ``v*`` before every meta-action becomes SLOWER, m/s (>= 0).
+
+    Raises
+    ------
+    ValueError
+        For a negative or non-finite tolerance, an env without the speed control in cap mode
+        (or one of our own ``momentum-*-v0`` envs), or an action type the shield does not
+        handle (a ``ContinuousAction`` without throttle, ``DiscreteAction``, multi-agent).
     """
 
     def __init__(self, env: gym.Env, tolerance: float = 0.5) -> None:
@@ -92,15 +169,52 @@ class SpeedShield(gym.ActionWrapper):
         self._changed = False
 
     def reset(self, **kwargs):
+        """Reset the env and the intervention count; ``info["shield"]`` is False.
+
+        Parameters
+        ----------
+        **kwargs
+            Passed on to the env's ``reset`` (``seed``, ``options``).
+
+        Returns
+        -------
+        tuple
+            ``(observation, info)``.
+        """
         self.interventions = 0
         obs, info = self.env.reset(**kwargs)
         return obs, dict(info, shield=False)
 
     def step(self, action):
+        """Step the env with the shielded action; ``info["shield"]``: whether it changed.
+
+        Parameters
+        ----------
+        action : int or array_like
+            The agent's action (see [`action`][momentum_highway.rl.shield.SpeedShield.action]).
+
+        Returns
+        -------
+        tuple
+            ``(observation, reward, terminated, truncated, info)``.
+        """
         obs, reward, terminated, truncated, info = super().step(action)
         return obs, reward, terminated, truncated, dict(info, shield=self._changed)
 
     def action(self, action: Any) -> Any:
+        """The agent's action as the shield lets it through.
+
+        Parameters
+        ----------
+        action : int or array_like
+            A ``DiscreteMetaAction`` index, or a ``ContinuousAction`` array (throttle first,
+            in [-1, 1]).
+
+        Returns
+        -------
+        int or numpy.ndarray
+            The same kind of action, changed where the rules above say so.
+        """
         base = self.env.unwrapped
         ego = base.vehicle
         v_star = ego_cap(ego)

@@ -57,9 +57,46 @@ def _study_task(out: Path, arm: str, seed: int, timesteps: int, episodes: int,
 def run_study(out: str | Path, *, seeds: int = 1, timesteps: int = 2000, episodes: int = 30,
               eval_seed: int = 0, env_id: str = "highway-fast-v0",
               config: dict[str, Any] | None = None, jobs: int = 1) -> dict[str, Any]:
-    """Run (or resume) the study in ``out``; ``jobs`` trainings at a time, each in its own
-    process (every training and evaluation is seeded on its own, so the numbers do not depend
-    on ``jobs``). ``config``: the task's config overrides, for every arm."""
+    """Run (or resume) the study in ``out``.
+
+    The IDM ego is evaluated once; every trained arm of [`ARMS`][momentum_highway.rl.study.ARMS]
+    is trained (DQN) with seeds ``0 .. seeds - 1`` and each model evaluated on the IDM ego's
+    episode seeds. Seed 0 of every arm runs first, so a study stopped early has every arm.
+
+    Parameters
+    ----------
+    out : str or pathlib.Path
+        The study's folder: ``idm/``, ``<arm>/seed_<k>/`` and ``study.json``, ``study.png``.
+    seeds : int, default 1
+        Training seeds per trained arm (>= 1).
+    timesteps : int, default 2000
+        Training steps per model (>= 1).
+    episodes : int, default 30
+        Evaluation episodes per model (>= 1).
+    eval_seed : int, default 0
+        The root seed of every evaluation.
+    env_id : str, default "highway-fast-v0"
+        The task.
+    config : dict, optional
+        The task's config overrides, for every arm.
+    jobs : int, default 1
+        Trainings at a time (>= 1), each in its own process; every training and evaluation is
+        seeded on its own, so the numbers do not depend on it.
+
+    Returns
+    -------
+    dict
+        What ``study.json`` holds: ``size``, ``env``, ``config``, ``arms``, ``summaries``
+        (per arm, episodes pooled over its models), ``per_seed``, ``paired_vs_idm``
+        ([`paired_differences`][momentum_highway.rl.evaluate.paired_differences] against the
+        IDM ego), ``figures``, ``wall_time_s`` and ``jobs``.
+
+    Raises
+    ------
+    ValueError
+        For a count that is not an integer >= 1, or anything the trainings and evaluations
+        refuse.
+    """
     for name, value in (("--seeds", seeds), ("--timesteps", timesteps),
                         ("--episodes", episodes), ("--jobs", jobs)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:

@@ -55,8 +55,26 @@ ALGOS = ("dqn", "ppo")
 
 
 def default_hyperparameters(algo: str, timesteps: int, n_envs: int) -> dict[str, Any]:
-    """highway-env's quickstart settings for DQN (``net_arch`` 256x256, lr 5e-4, buffer 15000,
-    gamma 0.8, target update 50); PPO with rollouts no longer than the training."""
+    """The hyperparameters [`train`][momentum_highway.rl.train.train] uses unless given others.
+
+    highway-env's quickstart settings for DQN (``net_arch`` 256x256, lr 5e-4, buffer 15000,
+    gamma 0.8, target update 50); PPO with rollouts no longer than the training.
+
+    Parameters
+    ----------
+    algo : str
+        ``"dqn"``; any other value gets PPO's settings.
+    timesteps : int
+        The training's length, steps (DQN's ``learning_starts`` and PPO's ``n_steps``
+        follow it).
+    n_envs : int
+        Vectorised envs (PPO's ``n_steps`` is per env).
+
+    Returns
+    -------
+    dict
+        Keyword arguments of the Stable-Baselines3 class.
+    """
     if algo == "dqn":
         return {"policy_kwargs": {"net_arch": [256, 256]}, "learning_rate": 5e-4,
                 "buffer_size": 15000, "learning_starts": min(200, max(1, timesteps // 4)),
@@ -237,8 +255,36 @@ def _check_spaces(algo: str, options: EnvOptions) -> None:
 def check_training(options: EnvOptions, *, algo: str, timesteps: int, seed: int, n_envs: int,
                    jobs: int, checkpoint_every: int | None, eval_episodes: int,
                    eval_seed: int) -> int:
-    """Everything [`train`][momentum_highway.rl.train.train] can check before it builds its envs (one-line ValueErrors
-    naming the flag or key and the range); returns the checkpoint interval."""
+    """Everything [`train`][momentum_highway.rl.train.train] can check before it builds its envs.
+
+    Parameters
+    ----------
+    options : EnvOptions
+        The task and its wrappers.
+    algo : str
+        One of [`ALGOS`][momentum_highway.rl.train.ALGOS].
+    timesteps, jobs, eval_episodes : int
+        As [`train`][momentum_highway.rl.train.train]'s (>= 1).
+    seed : int
+        The training seed, in [0, 2**32 - 1].
+    n_envs : int
+        Vectorised envs, in [1, ``rl.checks.MAX_N_ENVS``], within memory.
+    checkpoint_every : int or None
+        Steps between checkpoints; None: a tenth of ``timesteps``, at least 100.
+    eval_seed : int
+        The evaluation's root seed (>= 0).
+
+    Returns
+    -------
+    int
+        The checkpoint interval, steps.
+
+    Raises
+    ------
+    ValueError
+        One line naming the flag or key and its range, for anything that would fail (also
+        one real start of the task and the algorithm against its spaces).
+    """
     from momentum_highway.rl import checks, preflight
     from momentum_highway.rl.policies import PolicySpec
 
@@ -313,10 +359,59 @@ def train(out: str | Path, options: EnvOptions, *, algo: str = "dqn", timesteps:
           eval_episodes: int = 20, eval_seed: int = 0, progress: bool = True,
           hyperparameters: dict[str, Any] | None = None,
           keep_going: bool = False) -> dict[str, Any]:
-    """Train (or resume) ``algo`` on ``options``, save ``model.zip``, evaluate it; returns a
-    summary (also in ``OUT/train_summary.json``). Everything is checked first
-    (`check_training`); ``keep_going``: as [`evaluate`][momentum_highway.rl.evaluate.evaluate]'s,
-    for the evaluation of the model."""
+    """Train (or resume) ``algo`` on ``options``, save ``model.zip``, evaluate it.
+
+    Everything is checked first (``check_training``).
+    A folder that holds a finished ``model.zip`` is not trained again, only evaluated. The
+    model is evaluated on the task's own reward (``risk_weight`` 0; the shield stays).
+
+    Parameters
+    ----------
+    out : str or pathlib.Path
+        The training folder ``OUT`` (see the module's introduction).
+    options : EnvOptions
+        The task and its wrappers ([`EnvOptions`][momentum_highway.rl.envs.EnvOptions]).
+    algo : str, default "dqn"
+        One of [`ALGOS`][momentum_highway.rl.train.ALGOS].
+    timesteps : int, default 20000
+        Training steps in all (>= 1), over all envs.
+    seed : int, default 0
+        The training seed, in [0, 2**32 - 1]; env k is seeded ``seed + k``.
+    n_envs : int, default 1
+        Vectorised envs.
+    jobs : int, default 1
+        1: the envs in this process (``DummyVecEnv``); more: one process per env
+        (``SubprocVecEnv``).
+    checkpoint_every : int, optional
+        Steps between checkpoints; default a tenth of ``timesteps``, at least 100.
+    eval_episodes : int, default 20
+        Episodes of the evaluation of the model (>= 1).
+    eval_seed : int, default 0
+        The evaluation's root seed (the same traffic for every model evaluated with it).
+    progress : bool, default True
+        Show progress bars.
+    hyperparameters : dict, optional
+        Keyword arguments of the Stable-Baselines3 class; default (also for an empty dict)
+        [`default_hyperparameters`][momentum_highway.rl.train.default_hyperparameters].
+    keep_going : bool, default False
+        As [`evaluate`][momentum_highway.rl.evaluate.evaluate]'s, for the evaluation of the
+        model.
+
+    Returns
+    -------
+    dict
+        The summary, also in ``OUT/train_summary.json``: ``algo``, ``env``, ``timesteps``,
+        ``trained_steps``, ``seed``, ``resumed_from`` (steps, or None), ``train_wall_time_s``,
+        ``model``, ``evaluation`` (its summary's path) and ``evaluation_headline``.
+
+    Raises
+    ------
+    ValueError
+        For anything ``check_training`` refuses, without Stable-Baselines3 and torch, or when
+        ``OUT`` holds a training with other settings.
+    EpisodeFailed
+        From the evaluation, as [`evaluate`][momentum_highway.rl.evaluate.evaluate]'s.
+    """
     every = check_training(options, algo=algo, timesteps=timesteps, seed=seed, n_envs=n_envs,
                            jobs=jobs, checkpoint_every=checkpoint_every,
                            eval_episodes=eval_episodes, eval_seed=eval_seed)
