@@ -161,6 +161,9 @@ def test_reproduce_report_mentions_every_claim(access_summary, combined_cli, bas
              "robustness": {"runs": 1, "duration": 150.0, "options": ["mass_misreport"]},
              # The matrix without SUMO's IDM (0.2 s steps): Krauss (1 s steps) stands in.
              "engines": {"engines": ["highway", "batch", "sumo-krauss"]},
+             # Every actuation at the combined study's own size (the paper size's plan), on
+             # the batch engine: the highway runs are not its own, so it runs target too.
+             "actuations": {"engine": "batch", "actuations": ["target", "cap"]},
              "overtake": False}
     meta = reproduce(base, sizes=sizes, jobs=2, progress=False)
     acc = json.loads((base / "access" / "summary.json").read_text())
@@ -188,6 +191,11 @@ def test_reproduce_report_mentions_every_claim(access_summary, combined_cli, bas
     # Krauss's target is its cap by construction: run once, as cap.
     assert "sumo-krauss:target" not in engines["engines"]
     assert "## The combined study in every engine and speed actuation" in report
+    acts = json.loads((base / "actuations" / "validation.json").read_text())
+    assert acts["engines"] == ["batch:target", "batch:cap"]
+    assert acts["runs"] == COMBINED_ARGS["runs"]
+    assert acts["duration"] == COMBINED_ARGS["duration"]
+    assert "## The combined study under every speed actuation, at its full size" in report
     assert "](access/control_error.png)" in report
     assert "](combined/risk_exceedance.png)" in report
     assert "](curves/injury_frontal.png)" in report
@@ -283,3 +291,33 @@ def test_wilson_interval_hand_values():
     lo, hi = wilson_interval(26, 30)
     assert lo < 26 / 30 < hi and hi > 0.9  # 26 of 30 is not evidence against "90 %"
     assert wilson_interval(None, 0) == (None, None)
+
+
+def test_fpct_reads_missing_values_as_fnum_does():
+    """NaN (and inf) are "n/a" in a percentage as in a number, never "nan %"."""
+    from momentum_highway.report.format import fnum, fpct
+
+    for missing in (None, math.nan, np.float64("nan"), math.inf, -math.inf):
+        assert fpct(missing) == fnum(missing) == "n/a", missing
+    assert fpct(0.125) == "12.5 %" and fpct(np.float64(0.5)) == "50.0 %"
+
+
+def test_summarise_access_does_not_read_out(tmp_path):
+    """``out`` is kept for the signature only: the summary is the records' alone."""
+    from momentum_highway.experiments.access import summarise_access
+
+    record = {"scenario": "A", "status": "failed"}
+    summary = summarise_access(None, [record], ["A"])
+    assert summary == summarise_access(tmp_path / "absent", [record], ["A"])
+    assert summary["A"]["runs"] == 0 and summary["A"]["runs_failed"] == 1
+
+
+def test_paper_size_sweeps_at_the_combined_study_size():
+    # The robustness sweep and the actuation matrix of the paper size run 100 x 3600 s per
+    # point, as the combined study does (issue 23: the compiled batch frame pays for it).
+    paper = SIZES["paper"]
+    comb = paper["combined"]
+    assert (paper["robustness"]["runs"], paper["robustness"]["duration"]) == (
+        comb["runs"], comb["duration"]) == (100, 3600.0)
+    assert paper["robustness"]["engine"] == paper["actuations"]["engine"] == "batch"
+    assert paper["actuations"]["actuations"] == ["target", "cap", "hold"]

@@ -80,8 +80,9 @@ from momentum_highway.actuation import SPEED_ACTUATIONS
 from momentum_highway.engines.base import Engine, GateEpisode
 from momentum_highway.engines.batch_kernel import (
     P_NAMES,
+    SLOT_KEYS,
     advance,
-    approach_clearance,
+    place_entries,
     road_counts,
 )
 from momentum_highway.envs.vehicle import (
@@ -185,13 +186,7 @@ class _BatchRun:
     #: False gives highway-env's membership (current and target lane only).
     count_straddlers = True
 
-    SLOT_KEYS = ("kind", "s", "y", "v", "v0", "lane", "tlane", "route", "timer", "vid",
-                 "arrival", "t_enter", "risk_self", "risk_other", "lane_changes", "crashed",
-                 "compliant", "seen_mass", "lat_v",
-                 # v* followed (NaN: no advice) and how it acts (momentum_highway.actuation)
-                 "vref",
-                 # the vehicle's row in the safety accumulator (-1: not registered yet)
-                 "ssm_slot")
+    SLOT_KEYS = SLOT_KEYS
 
     def __init__(self, setup: GateSetup, seeds: Sequence[int], slots: int = 32,
                  trajectories: Sequence[bool] | None = None) -> None:
@@ -235,7 +230,10 @@ class _BatchRun:
         self.next_vid = np.zeros(self.n_runs, np.int64)
         self.done: list[dict[str, np.ndarray]] = []  # rows of vehicles that left
         self.valid = np.zeros((self.n_runs, slots), bool)
-        self.a = {k: np.zeros((self.n_runs, slots)) for k in self.SLOT_KEYS}
+        #: every slot array in one (keys, runs, slots) block, so compiled code takes them as
+        #: one argument; ``a[key]`` is the (runs, slots) view of one
+        self.state = np.zeros((len(self.SLOT_KEYS), self.n_runs, slots))
+        self.a = {k: self.state[i] for i, k in enumerate(self.SLOT_KEYS)}
         #: the compiled frame's: IDM/MOBIL constants, actuation code, each run's vehicles
         #: in the order of the last frame (by s), and their number
         self._P = np.array([getattr(self.p, name) for name in P_NAMES], float)
@@ -251,10 +249,9 @@ class _BatchRun:
 
     # ------------------------------------------------------------------------- slots
     def _grow(self) -> None:
-        n = self.valid.shape[1]
         self.valid = np.concatenate([self.valid, np.zeros_like(self.valid)], axis=1)
-        for k, arr in self.a.items():
-            self.a[k] = np.concatenate([arr, np.zeros((self.n_runs, n))], axis=1)
+        self.state = np.concatenate([self.state, np.zeros_like(self.state)], axis=2)
+        self.a = {k: self.state[i] for i, k in enumerate(self.SLOT_KEYS)}
 
     def _width(self) -> int:
         used = np.flatnonzero(self.valid.any(axis=0))
@@ -439,65 +436,21 @@ class _BatchRun:
                 "crashed": a["crashed"][r, k] > 0}
 
     def _insert(self) -> None:
+        """The queue's heads onto the approach, as the env's spawn (``place_entries``)."""
         proc, net = self.proc, self.setup.network
         n_lanes = net.approach_lanes
         heads = proc.queue_heads(n_lanes)
         if not (heads >= 0).any():
             return
-        a = self.a
-        clear = approach_clearance(self.valid, a["s"], a["route"], a["lane"], a["kind"],
-                                   self.k_len, float(self.approach_length), n_lanes)
-        placed = np.zeros(self.n_runs, np.int64)
-        going = np.ones(self.n_runs, bool)
-        runs = np.arange(self.n_runs)
-        for j in range(n_lanes):
-            tick = heads[:, j]
-            active = going & (tick >= 0)
-            if not active.any():
-                break
-            kind = proc.kind[runs, np.maximum(tick, 0)]
-            v0 = np.minimum(net.approach_speed, self.k_vmax[kind])
-            need = self.k_len[kind] + JAM_DISTANCE + v0 * ENTRY_HEADWAY_S
-            # The lane with the most clearance (the lowest index on a tie) must fit.
-            best = np.argmax(clear, axis=1)
-            fits = active & (clear[runs, best] >= need)
-            going &= fits
-            if not fits.any():
-                break
-            free = ~self.valid
-            if not free[fits].any(axis=1).all():
-                self._grow()
-                free = ~self.valid
-            slot = np.argmax(free, axis=1)
-            r, k = runs[fits], slot[fits]
-            kd, ln = kind[fits], best[fits]
-            self.valid[r, k] = True
-            a = self.a
-            length = self.k_len[kd]
-            a["kind"][r, k] = kd
-            a["s"][r, k] = 0.5 * length
-            a["y"][r, k] = ln * LANE_WIDTH
-            a["v"][r, k] = v0[fits]
-            a["v0"][r, k] = self.k_vmax[kd]
-            a["lane"][r, k] = ln
-            a["tlane"][r, k] = ln
-            decision = proc.decision[r, tick[fits]]
-            a["route"][r, k] = np.where(decision == 1, MAIN, np.where(decision == 0, ALT, 0))
-            # highway-env's IDMVehicle timer: (x + y of the entry position) * pi mod delay
-            a["timer"][r, k] = np.mod((0.5 * length + ln * LANE_WIDTH) * np.pi,
-                                      self.p.lane_change_delay)
-            a["vid"][r, k] = self.next_vid[r]
-            self.next_vid[r] += 1
-            a["arrival"][r, k] = tick[fits]
-            a["t_enter"][r, k] = np.nan
-            for key in ("risk_self", "risk_other", "lane_changes", "crashed", "lat_v"):
-                a[key][r, k] = 0.0
-            a["vref"][r, k] = np.nan
-            a["ssm_slot"][r, k] = -1.0
-            a["compliant"][r, k] = proc.compliant[r, tick[fits]]
-            a["seen_mass"][r, k] = proc.seen_mass[r, tick[fits]]
-            clear[r, ln] = -np.inf  # one vehicle per lane and tick
-            placed[r] += 1
+        # Room for a full tick of entries in every run (a run's slot choice does not depend
+        # on the batch's width: the first free slot).
+        if (self.valid.shape[1] - self.valid.sum(axis=1)).min() < n_lanes:
+            self._grow()
+        placed = place_entries(
+            heads, proc.kind, proc.decision, proc.compliant, proc.seen_mass, self.valid,
+            self.state, self.next_vid, self.k_len, self.k_vmax, float(net.approach_speed),
+            float(self.approach_length), float(JAM_DISTANCE), float(ENTRY_HEADWAY_S),
+            float(LANE_WIDTH), float(self.p.lane_change_delay))
         proc.enter_counts(placed)
 
     def _gate(self, gate_x: float) -> None:

@@ -35,7 +35,8 @@ import numpy as np
 
 from momentum_highway.ssm_kernel import step_rows
 
-__all__ = ["P_NAMES", "advance", "approach_clearance", "road_counts"]
+__all__ = ["P_NAMES", "SLOT_KEYS", "advance", "approach_clearance", "place_entries",
+           "road_counts"]
 
 APPROACH, MAIN, ALT = 0, 1, 2
 #: the order of the IDM/MOBIL constants in the parameter vector ``P``
@@ -43,6 +44,17 @@ P_NAMES = ("comfort_acc_max", "comfort_acc_min", "acc_max", "time_wanted", "delt
            "jam_distance", "politeness", "min_acc_gain", "max_braking_imposed",
            "lane_change_delay", "kp_lateral")
 _CAM, _CMIN, _AMAX, _TW, _DELTA, _JAM, _POL, _GAIN, _BRAKE, _DELAY, _KP = range(11)
+#: the per-vehicle arrays of ``_BatchRun.state``, in its first axis' order
+SLOT_KEYS = ("kind", "s", "y", "v", "v0", "lane", "tlane", "route", "timer", "vid",
+             "arrival", "t_enter", "risk_self", "risk_other", "lane_changes", "crashed",
+             "compliant", "seen_mass", "lat_v",
+             # v* followed (NaN: no advice) and how it acts (momentum_highway.actuation)
+             "vref",
+             # the vehicle's row in the safety accumulator (-1: not registered yet)
+             "ssm_slot")
+(_KIND, _S, _Y, _V, _V0, _LANE, _TLANE, _ROUTE, _TIMER, _VID, _ARRIVAL, _T_ENTER, _RISK_SELF,
+ _RISK_OTHER, _LANE_CHANGES, _CRASHED, _COMPLIANT, _SEEN_MASS, _LAT_V, _VREF,
+ _SSM_SLOT) = range(len(SLOT_KEYS))
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -541,3 +553,71 @@ def approach_clearance(valid, s, route, lane, kind, k_len, approach_length, n_la
                 if rear < clear[r, ln]:
                     clear[r, ln] = rear
     return clear
+
+
+@numba.njit(cache=True, error_model="numpy")
+def place_entries(heads, tick_kind, tick_decision, tick_compliant, tick_seen_mass, valid,
+                  state, next_vid, k_len, k_vmax, approach_speed, approach_length, jam,
+                  headway, lane_width, lane_change_delay):  # pragma: no cover - compiled
+    """The queue's heads of every run onto the approach (the env's spawn), in place.
+
+    Per run, head j (``heads[r, j]``, its arrival tick; -1: none) enters the approach lane
+    with the most clearance (the lowest index on a tie) if that is at least its length + the
+    jam distance + ``headway`` s at its entry speed, into the first free slot; one vehicle
+    per lane and tick, and the first head that does not fit stops the run's entries.
+    ``tick_*`` are the gate process's per-arrival arrays (kind, decision, compliance, seen
+    mass); there must be a free slot for each head. Returns the number placed per run."""
+    runs, n_lanes = heads.shape
+    clear = approach_clearance(valid, state[_S], state[_ROUTE], state[_LANE], state[_KIND],
+                               k_len, approach_length, n_lanes)
+    placed = np.zeros(runs, np.int64)
+    slots = valid.shape[1]
+    for r in range(runs):
+        for j in range(n_lanes):
+            tick = heads[r, j]
+            if tick < 0:
+                break
+            kd = tick_kind[r, tick]
+            v0 = min(approach_speed, k_vmax[kd])
+            length = k_len[kd]
+            need = length + jam + v0 * headway
+            best = 0
+            for ln in range(1, n_lanes):
+                if clear[r, ln] > clear[r, best]:
+                    best = ln
+            if not clear[r, best] >= need:
+                break
+            k = 0
+            while valid[r, k]:
+                k += 1
+            if k >= slots:  # pragma: no cover - the caller makes room
+                break
+            valid[r, k] = True
+            state[_KIND, r, k] = kd
+            state[_S, r, k] = 0.5 * length
+            state[_Y, r, k] = best * lane_width
+            state[_V, r, k] = v0
+            state[_V0, r, k] = k_vmax[kd]
+            state[_LANE, r, k] = best
+            state[_TLANE, r, k] = best
+            decision = tick_decision[r, tick]
+            state[_ROUTE, r, k] = MAIN if decision == 1 else (ALT if decision == 0 else 0)
+            # highway-env's IDMVehicle timer: (x + y of the entry position) * pi mod delay
+            state[_TIMER, r, k] = np.mod((0.5 * length + best * lane_width) * np.pi,
+                                         lane_change_delay)
+            state[_VID, r, k] = next_vid[r]
+            next_vid[r] += 1
+            state[_ARRIVAL, r, k] = tick
+            state[_T_ENTER, r, k] = np.nan
+            state[_RISK_SELF, r, k] = 0.0
+            state[_RISK_OTHER, r, k] = 0.0
+            state[_LANE_CHANGES, r, k] = 0.0
+            state[_CRASHED, r, k] = 0.0
+            state[_LAT_V, r, k] = 0.0
+            state[_VREF, r, k] = np.nan
+            state[_SSM_SLOT, r, k] = -1.0
+            state[_COMPLIANT, r, k] = tick_compliant[r, tick]
+            state[_SEEN_MASS, r, k] = tick_seen_mass[r, tick]
+            clear[r, best] = -np.inf  # one vehicle per lane and tick
+            placed[r] += 1
+    return placed

@@ -59,10 +59,15 @@ SIZES: Mapping[str, Mapping[str, Any]] = {
                      "duration": COMBINED_SCENARIOS["A"].duration},
         "access_gate": {"scenarios": ["A", "B", "C"], "runs": ACCESS_SCENARIOS["A"].paper_runs,
                         "duration": ACCESS_SCENARIOS["A"].duration},
-        # Beyond the paper, sized so the whole reproduction stays within 30 minutes on 2
-        # cores. The batch engine's cost is per distinct setup and frame, nearly flat in the
-        # number of runs stepped together: shorter runs, not fewer, are what saves time.
-        "robustness": {"runs": 10, "duration": 600.0, "engine": "batch"},
+        # Beyond the paper, at the combined study's own size (100 runs x 3600 s per point,
+        # paired with its seeds): with the compiled batch frame the whole sweep takes about
+        # as long as the combined study did before it.
+        "robustness": {"runs": COMBINED_SCENARIOS["A"].paper_runs,
+                       "duration": COMBINED_SCENARIOS["A"].duration, "engine": "batch"},
+        # The combined study under every speed actuation at its full size on the batch
+        # engine (its ``target`` runs are the study's own): which conclusions depend on how
+        # v* acts, with the study's intervals.
+        "actuations": {"engine": "batch", "actuations": ["target", "cap", "hold"]},
         # The engine matrix at 6 runs x 600 s per variant, for the same budget (SUMO's IDM at
         # 0.2 s steps costs about 15 s per simulated hour; six short runs give tighter
         # intervals than three long ones at that cost). ``validate-engines`` gives the 6 x
@@ -306,6 +311,10 @@ def reproduce(out: str | os.PathLike, size: str = "quick", jobs: int | None = No
             base / "robustness", sweeps=sweeps, runs=int(rob["runs"]),
             duration=float(rob["duration"]), jobs=jobs, seed=seed, engine=rob_engine,
             scheduler=scheduler, progress=progress))
+    acts = plan.get("actuations")
+    if acts and comb:
+        stage("actuations", lambda: _actuation_matrix(base, engine, acts, comb, jobs, seed,
+                                                      progress, scheduler))
     cross = plan.get("engines")
     if cross and comb:
         stage("engines", lambda: _engine_matrix(base, engine, cross, comb, jobs, seed,
@@ -373,6 +382,31 @@ def _engine_matrix(base: Path, engine: str, cross: Mapping[str, Any], comb: Mapp
         duration=duration,
         jobs=jobs, seed=seed, progress=progress, scheduler=scheduler, reuse=reuse,
         actuations=actuations, actuations_of=only)
+
+
+def _actuation_matrix(base: Path, engine: str, acts: Mapping[str, Any],
+                      comb: Mapping[str, Any], jobs: int | None, seed: int, progress: bool,
+                      scheduler: str | None) -> dict[str, Any]:
+    """The combined study at its own size under every speed actuation (``actuations/``).
+
+    One engine (``acts["engine"]``, default the size's), every actuation of
+    ``acts["actuations"]`` (the first must be the studies' own, ``target``), the combined
+    study's scenarios, runs and duration, paired by seed; when the engine is the size's,
+    its first actuation is the size's own combined runs (reused, not run again).
+    """
+    from momentum_highway.actuation import DEFAULT_SPEED_ACTUATION
+    from momentum_highway.experiments.validate import run_validate_engines, variant_label
+
+    eng = check_engine(acts.get("engine", engine))
+    actuations = list(acts["actuations"])
+    if actuations[0] != DEFAULT_SPEED_ACTUATION:
+        raise ValueError(f"actuations must start with the studies' own "
+                         f"({DEFAULT_SPEED_ACTUATION!r}), got {actuations[0]!r}")
+    reuse = {variant_label(eng, actuations[0]): base / "combined"} if eng == engine else {}
+    return run_validate_engines(
+        base / "actuations", [eng], "combined", comb["scenarios"], runs=int(comb["runs"]),
+        duration=float(comb["duration"]), jobs=jobs, seed=seed, progress=progress,
+        scheduler=scheduler, reuse=reuse, actuations=actuations)
 
 
 def _overtake(out: Path, seed: int, jobs: int | None, progress: bool,

@@ -378,6 +378,10 @@ def build_report(out_dir: str | os.PathLike) -> Path:
         lines += ["## The combined study in every engine and speed actuation"
                   if engines.get("actuations") else "## The combined study in every engine", ""]
         lines += report_section(engines, "engines/validation.md")
+    actuations = _load(base / "actuations" / "validation.json")
+    if actuations:
+        lines += ["## The combined study under every speed actuation, at its full size", ""]
+        lines += report_section(actuations, "actuations/validation.md")
     rob = _load(base / "robustness" / "summary.json")
     if rob:
         rob_engine = str(rob.get("engine", "highway"))
