@@ -42,7 +42,29 @@ def _within(version: str, low: str, high: str) -> bool:
 
 def check_dependency_versions(stacklevel: int = 2) -> list[str]:
     """Warn (one line each) about an installed highway-env or gymnasium outside
-    [`TESTED_VERSIONS`][momentum_highway.TESTED_VERSIONS]; return those lines."""
+    [`TESTED_VERSIONS`][momentum_highway.TESTED_VERSIONS]; return those lines.
+
+    A distribution that is not installed is skipped (importing it fails with Python's own
+    message). Importing the package runs this once.
+
+    Parameters
+    ----------
+    stacklevel : int
+        Passed to ``warnings.warn``: the frame the warning is attributed to
+        (2: the caller of this function).
+
+    Returns
+    -------
+    list of str
+        The warning lines, one per distribution outside its tested range (empty: all within).
+
+    Warns
+    -----
+    UntestedVersionWarning
+        One per such distribution
+        ([`UntestedVersionWarning`][momentum_highway.UntestedVersionWarning]), naming the
+        installed version, the tested range and the pip command that installs one within it.
+    """
     lines = []
     for dist, (low, high) in TESTED_VERSIONS.items():
         try:

@@ -41,13 +41,58 @@ DEFAULT_SPEED_ACTUATION = "target"
 
 
 def check_speed_actuation(value: object) -> str:
-    """``value`` if it names an actuation, else a ValueError naming ``speed_actuation``."""
+    """Check that ``value`` names a speed actuation.
+
+    Parameters
+    ----------
+    value : object
+        The actuation asked for: one of
+        [`SPEED_ACTUATIONS`][momentum_highway.actuation.SPEED_ACTUATIONS] (``"target"``,
+        ``"cap"``, ``"hold"``).
+
+    Returns
+    -------
+    str
+        ``value``, as a string.
+
+    Raises
+    ------
+    ValueError
+        If ``value`` is not one of the actuations (the message names ``speed_actuation`` and
+        lists them).
+    """
     return str(check_choice("speed_actuation", value, SPEED_ACTUATIONS))
 
 
 def desired_speed(mode: str, own: ArrayLike, reference: ArrayLike) -> np.ndarray:
-    """The car-following model's desired speed: min(own, ``v*``) under target and cap, own under
-    hold (where ``v*`` acts on the acceleration instead). NaN ``v*`` (no advice): own."""
+    """The car-following model's desired speed under the actuation ``mode``.
+
+    min(own, ``v*``) under ``target`` and ``cap``; ``own`` under ``hold`` (where ``v*`` acts on
+    the acceleration instead, see
+    [`actuated_acceleration`][momentum_highway.actuation.actuated_acceleration]). Where ``v*``
+    is NaN (no advice), ``own`` in every mode.
+
+    Parameters
+    ----------
+    mode : str
+        The speed actuation, one of
+        [`SPEED_ACTUATIONS`][momentum_highway.actuation.SPEED_ACTUATIONS].
+    own : float or array_like
+        The vehicle's own desired speed (the model's v0 without advice), m/s.
+    reference : float or array_like
+        The reference speed ``v*``, m/s (NaN: no advice); broadcasts with ``own``.
+
+    Returns
+    -------
+    numpy.ndarray
+        The desired speed, m/s, of the broadcast shape of ``own`` and ``reference`` (a new
+        array).
+
+    Raises
+    ------
+    ValueError
+        If ``mode`` is not one of the actuations.
+    """
     own = np.asarray(own, dtype=float)
     ref = np.asarray(reference, dtype=float)
     if check_speed_actuation(mode) == "hold":
@@ -60,10 +105,41 @@ def actuated_acceleration(mode: str, acceleration: ArrayLike, speed: ArrayLike,
                           accel_limit: float) -> np.ndarray:
     """The acceleration (m/s^2) a vehicle applies over the next frame of ``dt`` s.
 
-    ``acceleration``: what the car-following model commands, with the desired speed of
-    [`desired_speed`][momentum_highway.actuation.desired_speed]; ``reference``: ``v*`` (m/s, NaN: no advice); ``decel_limit`` b > 0
-    and ``accel_limit`` a_max > 0: the model's comfortable limits (m/s^2). Under ``target``
-    the model's command is returned unchanged.
+    Under ``target`` the model's command is returned unchanged. Otherwise, with ``reach`` =
+    (``v*`` - v) / dt, the acceleration that reaches ``v*`` at the end of the frame: under
+    ``cap`` min(a_model, max(reach, -b)), under ``hold`` min(a_model, clip(reach, -b, a_max)).
+    Where ``v*`` is NaN (no advice) the model's command is kept in every mode.
+
+    Parameters
+    ----------
+    mode : str
+        The speed actuation, one of
+        [`SPEED_ACTUATIONS`][momentum_highway.actuation.SPEED_ACTUATIONS].
+    acceleration : float or array_like
+        What the car-following model commands (a_model), m/s^2, with the desired speed of
+        [`desired_speed`][momentum_highway.actuation.desired_speed].
+    speed : float or array_like
+        The vehicle's speed v now, m/s (not used under ``target``).
+    reference : float or array_like
+        The reference speed ``v*``, m/s (NaN: no advice); the arrays broadcast together.
+    dt : float
+        The frame length, s (> 0).
+    decel_limit : float
+        The model's comfortable deceleration b, m/s^2 (> 0).
+    accel_limit : float
+        The model's maximum acceleration a_max, m/s^2 (> 0; used under ``hold`` only).
+
+    Returns
+    -------
+    numpy.ndarray
+        The acceleration to apply, m/s^2, of the broadcast shape of ``acceleration`` and
+        ``reference`` (and ``speed``, under ``cap`` and ``hold``); a new array.
+
+    Raises
+    ------
+    ValueError
+        If ``mode`` is not one of the actuations, or ``dt``, ``decel_limit`` or
+        ``accel_limit`` is not finite and > 0.
     """
     mode = check_speed_actuation(mode)
     dt = float(as_positive("dt", dt))

@@ -361,15 +361,21 @@ def threshold_table_kmh(p: float = THRESHOLD_P) -> dict[str, dict[str, float | N
     Parameters
     ----------
     p : float, default THRESHOLD_P
-        The injury probability (the paper's 1 %).
+        The injury probability, in (0, 1) (the paper's 1 %).
 
     Returns
     -------
     dict
         ``{kind: {level: threshold in km/h, or None}}``: None where the threshold lies
-        outside the curve's domain (below 0 or beyond ``dv_valid_max``), and for every curve
-        when ``p`` is outside (0, 1).
+        outside the curve's domain (below 0 or beyond ``dv_valid_max``).
+
+    Raises
+    ------
+    ValueError
+        For ``p`` outside (0, 1) (checked first, so it is not taken for a threshold outside
+        every curve's domain).
     """
+    p = check_in_range("p", p, 0.0, 1.0, low_open=True, high_open=True)
     return {
         "frontal": {lvl: _threshold_kmh(NHTSA_FRONTAL[lvl], p) for lvl in LEVELS},
         "rear": {lvl: _threshold_kmh(NHTSA_REAR[lvl], p) for lvl in LEVELS},

@@ -42,10 +42,30 @@ def memory_limit() -> float | None:
 
 
 def check_memory(nbytes: float, what: str, advice: str) -> None:
-    """ValueError unless ``nbytes`` fit in `memory_limit`.
+    """Refuse an allocation of ``nbytes`` that does not fit in
+    [`memory_limit`][momentum_highway.memory.memory_limit].
 
-    ``what`` names the parameter and what it sizes ("duration = 1e+12 s: 1 run x 1e12
-    ticks of the gate process"), ``advice`` what to change ("at most about 5e7 s fits").
+    Nothing is refused when the memory available is unknown.
+
+    Parameters
+    ----------
+    nbytes : float
+        The estimated peak size of the arrays about to be allocated, bytes.
+    what : str
+        The parameter and what it sizes, the start of the message ("duration = 1e+12 s: 1 run
+        x 1e12 ticks of the gate process").
+    advice : str
+        What to change, the end of the message ("at most about 5e7 s fits").
+
+    Returns
+    -------
+    None
+
+    Raises
+    ------
+    ValueError
+        If ``nbytes`` exceeds the limit: one line with ``what``, the estimate and the limit in
+        GiB, and ``advice``.
     """
     limit = memory_limit()
     if limit is None or nbytes <= limit:

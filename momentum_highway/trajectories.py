@@ -66,7 +66,24 @@ _DTYPES = {"t": float, "id": np.int64, "kind": str, "mass": float, "length": flo
 
 
 def recording_bytes(steps: float, vehicles: float) -> float:
-    """Estimated peak bytes of recording ``steps`` steps of ``vehicles`` vehicles each."""
+    """Estimated peak bytes of recording ``steps`` steps of ``vehicles`` vehicles each.
+
+    ``steps * (FRAME_BYTES + ROW_BYTES * vehicles)``
+    ([`FRAME_BYTES`][momentum_highway.trajectories.FRAME_BYTES],
+    [`ROW_BYTES`][momentum_highway.trajectories.ROW_BYTES]).
+
+    Parameters
+    ----------
+    steps : float
+        Recorded simulation steps.
+    vehicles : float
+        Vehicles (rows) per step.
+
+    Returns
+    -------
+    float
+        The estimate, bytes.
+    """
     return steps * (FRAME_BYTES + ROW_BYTES * vehicles)
 
 
@@ -81,7 +98,45 @@ class TrajectoryRecorder:
                road: ArrayLike, lane: ArrayLike, x: ArrayLike, v: ArrayLike, a: ArrayLike,
                heading: ArrayLike, *, length: ArrayLike = np.nan,
                target_lane: ArrayLike | None = None) -> None:
-        """Add one step: one entry per vehicle (scalars broadcast)."""
+        """Add one step: one entry per vehicle (scalars broadcast).
+
+        Parameters
+        ----------
+        t : float
+            The simulation time of the step, s (finite).
+        ids : array_like of int
+            The vehicles' ids (unique within the run); their number sets the rows of the step.
+        kinds : str or array_like of str
+            The vehicles' kinds.
+        masses : float or array_like
+            Their masses, kg (finite).
+        road : str or array_like of str
+            The engine's road or edge name of each.
+        lane : int or array_like of int
+            Their lane indices (0 = leftmost in highway-env).
+        x : float or array_like
+            Their positions along the lane (centre), m (finite).
+        v : float or array_like
+            Their speeds, m/s (finite).
+        a : float or array_like
+            Their longitudinal acceleration commands, m/s^2 (NaN where the engine has none).
+        heading : float or array_like
+            Their headings in the world frame, rad.
+        length : float or array_like
+            Their lengths, m (needed for bumper-to-bumper gaps; NaN if not given).
+        target_lane : int or array_like of int or None
+            The lane each is changing to; None: equal to ``lane`` (nobody is changing lanes).
+
+        Returns
+        -------
+        None
+
+        Raises
+        ------
+        ValueError
+            If ``ids`` are not integers, ``t`` is not a finite number, a column has neither
+            one entry nor one per vehicle, or ``masses``, ``x`` or ``v`` are not finite.
+        """
         try:
             ids = np.asarray(ids, dtype=np.int64).ravel()
         except (TypeError, ValueError):
@@ -115,7 +170,21 @@ class TrajectoryRecorder:
                 for k, c in self._chunks.items()}
 
     def save(self, path: str | Path) -> Path:
-        """Write the table as a compressed ``.npz`` of columns (atomically); returns the path."""
+        """Write the table as a compressed ``.npz`` of columns (atomically); returns the path.
+
+        Missing parent folders are created. Read it back with
+        [`load_trajectories`][momentum_highway.trajectories.load_trajectories].
+
+        Parameters
+        ----------
+        path : str or pathlib.Path
+            The file to write.
+
+        Returns
+        -------
+        pathlib.Path
+            ``path``.
+        """
         from momentum_highway.resultio import write_npz_atomic
 
         path = Path(path)
@@ -129,6 +198,25 @@ def load_trajectories(path: str | Path, as_frame: bool | None = None):
 
     A pandas DataFrame when pandas is installed (``as_frame=None``) or asked for
     (``as_frame=True``), else a dict of numpy columns.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The ``.npz`` file.
+    as_frame : bool or None
+        True: a DataFrame (pandas required); False: the dict of columns; None: a DataFrame if
+        pandas is installed, else the dict.
+
+    Returns
+    -------
+    pandas.DataFrame or dict of str to numpy.ndarray
+        One row per vehicle and step, columns
+        [`TRAJECTORY_KEYS`][momentum_highway.trajectories.TRAJECTORY_KEYS].
+
+    Raises
+    ------
+    ImportError
+        If ``as_frame`` is True and pandas is not installed.
     """
     with np.load(Path(path), allow_pickle=False) as data:
         cols = {k: data[k] for k in data.files}

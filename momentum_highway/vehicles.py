@@ -224,8 +224,16 @@ def equal_fleet(kinds, name: str = "fleet") -> Fleet:
     Returns
     -------
     Fleet
+
+    Raises
+    ------
+    ValueError
+        If ``kinds`` is empty (a fleet needs at least one kind).
     """
+    given = kinds
     kinds = tuple(kinds)
+    if not kinds:
+        raise ValueError(f"kinds must hold at least 1 vehicle kind (got {given!r})")
     return Fleet(kinds, tuple([1.0 / len(kinds)] * len(kinds)), name)
 
 

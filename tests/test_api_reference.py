@@ -48,14 +48,10 @@ def _names(module: str, *names: str) -> list[str]:
 # shrink: each entry must still fail the check (drop it once it passes), and no name may
 # be added.
 PENDING_PARAMETERS: set[str] = {
-    *_names("momentum_highway", "check_dependency_versions"),
-    *_names("momentum_highway.actuation", "actuated_acceleration", "check_speed_actuation",
-            "desired_speed"),
     *_names("momentum_highway.controllers.speed", "MomentumSpeedController.closing_caps",
             "MomentumSpeedController.from_config", "MomentumSpeedController.reference_speeds",
             "PairRows", "ahead_set", "check_vehicle_arrays", "neutralise_padding",
             "pair_mass_shares", "pair_rows", "set_rows"),
-    *_names("momentum_highway.engines", "check_engine", "get_engine", "register_engine"),
     *_names("momentum_highway.engines.batch", "BatchEngine.run_gate",
             "BatchEngine.run_gate_batch", "idm_acceleration"),
     *_names("momentum_highway.envs.wrappers.access", "SpawnGate", "SpawnGate.decided",
@@ -78,7 +74,6 @@ PENDING_PARAMETERS: set[str] = {
             "SpeedPolicy.reseed", "comfort_limits"),
     *_names("momentum_highway.envs.wrappers.table", "VehicleTable", "VehicleTable.get",
             "VehicleTable.row"),
-    *_names("momentum_highway.memory", "check_memory"),
     *_names("momentum_highway.metrics", "ExposureTracker", "ExposureTracker.leave",
             "ExposureTracker.register", "ExposureTracker.update", "at_cap", "exceedance",
             "exceeds", "exposure", "threshold_status", "threshold_times"),
@@ -92,8 +87,6 @@ PENDING_PARAMETERS: set[str] = {
     *_names("momentum_highway.speed_process", "SpeedProcess.for_gate",
             "SpeedProcess.reports_lost", "SpeedProcess.step", "SpeedProcess.vehicle_draws",
             "SpeedTick", "keyed_uniform", "loss_stream", "stream_key"),
-    *_names("momentum_highway.trajectories", "TrajectoryRecorder.record",
-            "TrajectoryRecorder.save", "load_trajectories", "recording_bytes"),
 }
 # The main entry points: their docstrings carry Examples, run here.
 DOCTEST_MODULES = ["momentum_highway.physics", "momentum_highway.controllers.speed",

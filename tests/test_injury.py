@@ -21,6 +21,7 @@ from momentum_highway.injury import (
     derived_thresholds,
     nhtsa_curve,
     paper_thresholds,
+    threshold_table_kmh,
 )
 from momentum_highway.units import KMH, MPH, kmh, to_kmh
 
@@ -168,6 +169,19 @@ def test_bad_dv_raises_naming_dv(bad: float):
 def test_bad_p_raises_naming_p(bad: float):
     with pytest.raises(ValueError, match=r"\bp\b"):
         NHTSA_REAR["MAIS3+"].threshold(bad)
+
+
+@pytest.mark.parametrize("bad", [0.0, 1.0, -0.1, 1.5, math.nan])
+def test_threshold_table_refuses_p_outside_0_1(bad: float):
+    """Not a table of None for every curve: one line naming p and its range."""
+    with pytest.raises(ValueError, match=r"^p must be in \(0\.0, 1\.0\)"):
+        threshold_table_kmh(bad)
+
+
+def test_threshold_table_keeps_none_outside_a_curves_domain():
+    table = threshold_table_kmh(0.01)
+    assert table["frontal"]["MAIS1+"] is None and table["rear"]["MAIS1+"] is None
+    assert table["rear"]["MAIS3+"] == pytest.approx(30.86, abs=0.01)
 
 
 def test_threshold_below_rest_risk_raises():

@@ -306,3 +306,10 @@ def test_equal_fleet():
     f = equal_fleet((MOTORCYCLE, CAR, HGV, STRANDED_CAR), name="four")
     assert f.shares == pytest.approx((0.25,) * 4) and f.name == "four"
     assert f.masses.tolist() == [300.0, 2500.0, 20000.0, 2500.0]
+
+
+@pytest.mark.parametrize("kinds", [[], (), iter(())])
+def test_equal_fleet_refuses_no_kinds(kinds):
+    """An empty fleet is a one-line ValueError naming kinds, not a ZeroDivisionError."""
+    with pytest.raises(ValueError, match=r"^kinds must hold at least 1 vehicle kind"):
+        equal_fleet(kinds)

@@ -61,7 +61,35 @@ _INSTANCES: dict[str, Engine] = {}
 
 def register_engine(name: str, entry_point: str, *, extra: str | None = None,
                     requires: tuple[str, ...] = (), description: str = "") -> None:
-    """Make ``name`` resolvable; ``entry_point`` is imported on first use only."""
+    """Make ``name`` resolvable by [`get_engine`][momentum_highway.engines.get_engine];
+    ``entry_point`` is imported on first use only.
+
+    Registering a name again replaces its entry (and drops the instance made from the old one).
+
+    Parameters
+    ----------
+    name : str
+        The engine's name, as ``get_engine`` and the ``engine`` options take it.
+    entry_point : str
+        ``"module:Class"``: the class, an [`Engine`][momentum_highway.engines.base.Engine]
+        made with no arguments.
+    extra : str or None
+        The pip extra of momentum-highway that installs what the engine needs (named in the
+        message when a module of ``requires`` is missing); None: none.
+    requires : tuple of str
+        Modules the engine imports, checked by ``get_engine`` before the entry point.
+    description : str
+        One line on the engine, shown where the registered engines are listed.
+
+    Returns
+    -------
+    None
+
+    Raises
+    ------
+    ValueError
+        If ``entry_point`` has no ``:``.
+    """
     if ":" not in entry_point:
         raise ValueError(f"entry_point must be 'module:Class' (got {entry_point!r})")
     registry[name] = EngineSpec(name, entry_point, extra, tuple(requires), description)
@@ -74,7 +102,24 @@ def engine_names() -> list[str]:
 
 
 def check_engine(name: str) -> str:
-    """``name`` if it is registered, else ValueError listing the registered engines."""
+    """Check that ``name`` is a registered engine.
+
+    Parameters
+    ----------
+    name : str
+        The engine asked for.
+
+    Returns
+    -------
+    str
+        ``name``.
+
+    Raises
+    ------
+    ValueError
+        If ``name`` is not registered (the message lists the registered engines with their
+        descriptions).
+    """
     if name not in registry:
         known = ", ".join(f"{n} ({s.description})" if s.description else n
                           for n, s in sorted(registry.items()))
@@ -83,7 +128,30 @@ def check_engine(name: str) -> str:
 
 
 def get_engine(name: str) -> Engine:
-    """The engine registered as ``name`` (one instance per process)."""
+    """The engine registered as ``name`` (one instance per process).
+
+    The first call checks the engine's required modules, imports its entry point and makes
+    the instance; later calls return the same one.
+
+    Parameters
+    ----------
+    name : str
+        A registered engine (see [`engine_names`][momentum_highway.engines.engine_names]).
+
+    Returns
+    -------
+    Engine
+        The engine ([`Engine`][momentum_highway.engines.base.Engine]).
+
+    Raises
+    ------
+    ValueError
+        If ``name`` is not registered.
+    EngineUnavailable
+        If a module the engine requires is not installed
+        ([`EngineUnavailable`][momentum_highway.engines.EngineUnavailable]; the message
+        names the pip extra that installs it).
+    """
     check_engine(name)
     if name in _INSTANCES:
         return _INSTANCES[name]

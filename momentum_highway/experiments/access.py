@@ -46,7 +46,11 @@ def summarise_access(out: Path | None, records: Sequence[Mapping[str, Any]],
     Parameters
     ----------
     out : pathlib.Path or None
-        Not read (the numbers come from the records' scalars alone).
+        The study's result folder. Not read: the numbers come from the records' scalars
+        alone; the parameter is kept so the signature matches
+        [`summarise_combined`][momentum_highway.experiments.combined.summarise_combined]'s
+        (which reads its ``out_dir`` for travel times when none are given); the study passes
+        None.
     records : sequence of mapping
         The run records of the study (any status; failed runs are counted as such).
     scenarios : sequence of str
@@ -68,7 +72,7 @@ def summarise_access(out: Path | None, records: Sequence[Mapping[str, Any]],
     KeyError
         For a scenario that is not a preset of the access study.
     """
-    out: dict[str, dict[str, Any]] = {}
+    summary: dict[str, dict[str, Any]] = {}
     for name in scenarios:
         runs = ok_records(records, name)
         preset = ACCESS_SCENARIOS[name]
@@ -80,7 +84,7 @@ def summarise_access(out: Path | None, records: Sequence[Mapping[str, Any]],
             "reference_veh_per_min": preset.access.reference_veh_per_min,
         }
         if not runs:
-            out[name] = entry
+            summary[name] = entry
             continue
         names, req, adm = pooled_classes(runs)
         minutes = sum(float(r["scalars"]["minutes_analysed"]) for r in runs)
@@ -107,8 +111,8 @@ def summarise_access(out: Path | None, records: Sequence[Mapping[str, Any]],
             "risk_other": mean_of(runs, "risk_other"),
             "travel_time_s": mean_of(runs, "travel_time_s"),
         })
-        out[name] = entry
-    return out
+        summary[name] = entry
+    return summary
 
 
 def model_shares(runs: Sequence[Mapping[str, Any]], names: Sequence[str],

@@ -43,7 +43,8 @@ def fpct(x: Any) -> str:
     Parameters
     ----------
     x : float or None
-        The fraction; ``n/a`` for None only (NaN gives ``nan %``).
+        The fraction; ``n/a`` for None, NaN and inf, as
+        [`fnum`][momentum_highway.report.format.fnum].
 
     Returns
     -------
@@ -51,10 +52,12 @@ def fpct(x: Any) -> str:
 
     Examples
     --------
-    >>> fpct(0.125), fpct(None)
-    ('12.5 %', 'n/a')
+    >>> fpct(0.125), fpct(None), fpct(float("nan"))
+    ('12.5 %', 'n/a', 'n/a')
     """
-    return "n/a" if x is None else f"{100 * float(x):.1f} %"
+    if x is None or not math.isfinite(float(x)):
+        return "n/a"
+    return f"{100 * float(x):.1f} %"
 
 
 def fci(ci: Sequence[float] | None, fmt: str = ".3f") -> str:
