@@ -83,12 +83,41 @@ def _mix(x: np.ndarray) -> np.ndarray:
 
 
 def stream_key(stream: np.random.SeedSequence) -> np.uint64:
-    """A 64-bit key of ``stream`` for [`keyed_uniform`][momentum_highway.speed_process.keyed_uniform]."""
+    """A 64-bit key of ``stream`` for [`keyed_uniform`][momentum_highway.speed_process.keyed_uniform].
+
+    Parameters
+    ----------
+    stream : numpy.random.SeedSequence
+        The run's stream (e.g. its [`loss_stream`][momentum_highway.speed_process.loss_stream]).
+
+    Returns
+    -------
+    numpy.uint64
+        The first 64-bit word of the stream's state (the same on every call).
+    """
     return np.uint64(stream.generate_state(1, dtype=np.uint64)[0])
 
 
 def loss_stream(seed: int) -> np.random.SeedSequence:
-    """The stream of a gate run's report coins: child 0 of its engine stream."""
+    """The stream of a gate run's report coins: child 0 of its engine stream.
+
+    Parameters
+    ----------
+    seed : int
+        The run's seed (>= 0), split by
+        [`run_streams`][momentum_highway.gate_process.run_streams].
+
+    Returns
+    -------
+    numpy.random.SeedSequence
+        [`child_stream`][momentum_highway.gate_process.child_stream] 0 of the run's engine
+        stream.
+
+    Raises
+    ------
+    ValueError
+        For a seed that is not an int >= 0.
+    """
     return child_stream(run_streams(seed).engine, 0)
 
 
@@ -99,6 +128,25 @@ def keyed_uniform(key: ArrayLike, vehicle: ArrayLike, tick: ArrayLike, salt: int
     A counter-based draw: each value depends on its three integers (and ``salt``) only, never
     on how many other values were drawn before it or in what order, so engines that list their
     vehicles differently draw the same coin for the same vehicle at the same tick.
+
+    Parameters
+    ----------
+    key : int or array_like of int
+        The run's key, as unsigned 64-bit integers
+        ([`stream_key`][momentum_highway.speed_process.stream_key]).
+    vehicle : int or array_like of int
+        The vehicles' keys (64-bit integers).
+    tick : int or array_like of int
+        The control ticks (64-bit integers).
+    salt : int, default 0
+        Which draw of a vehicle this is (loss, compliance, mass, ...), so that different
+        draws of one vehicle and tick are independent.
+
+    Returns
+    -------
+    numpy.ndarray
+        Uniforms in [0, 1) (53-bit float64), of the broadcast shape of ``key``, ``vehicle``
+        and ``tick``.
     """
     with np.errstate(over="ignore"):
         k = np.asarray(key, dtype=np.uint64)
@@ -115,7 +163,25 @@ class SpeedTick:
     """One control tick of the speed process, aligned with the slots it was given.
 
     Every array has the input's shape; entries of invalid slots are NaN (float), False (bool)
-    or 0 (risks).
+    or 0 (risks). Returned by [`SpeedProcess.step`][momentum_highway.speed_process.SpeedProcess.step].
+
+    Parameters
+    ----------
+    reference : numpy.ndarray
+        ``v*`` in force, m/s: the delivered advice, or the vehicle's own ``v_max`` before its
+        first; ``v_max`` when speed control is off.
+    follows : numpy.ndarray of bool
+        The vehicle follows ``v*`` (speed control on, compliant, advice in force).
+    actuated : numpy.ndarray
+        What the actuator is given, m/s: ``v*`` where the vehicle follows it, NaN elsewhere.
+    desired : numpy.ndarray
+        The car-following model's desired speed under the speed actuation, m/s.
+    dv_self, dv_other : numpy.ndarray
+        The worst speed change to self and to the other over S_i now, m/s (true masses).
+    risk_self, risk_other : numpy.ndarray
+        This period's contribution to the risk integrals, m/s * s.
+    lost : numpy.ndarray of bool
+        The vehicle's report of this tick was lost.
     """
 
     #: v* in force (m/s): the delivered advice, or the vehicle's own v_max before its first;
@@ -138,7 +204,14 @@ class SpeedTick:
 
     def run_risk(self) -> np.ndarray:
         """(runs, 2): this tick's risk (self, other) summed over each run's vehicles, in slot
-        order (a sequential sum: the same whatever else the batch holds)."""
+        order (a sequential sum: the same whatever else the batch holds).
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (runs, 2), m/s * s: column 0 the risk to self, column 1 to the other (one
+            row for a tick of one run).
+        """
         rs = np.atleast_2d(self.risk_self)
         ro = np.atleast_2d(self.risk_other)
         if rs.shape[-1] == 0:
@@ -211,7 +284,31 @@ class SpeedProcess:
     def for_gate(cls, setup: GateSetup, seeds: Sequence[int] | int, *,
                  log: bool = False) -> SpeedProcess:
         """The speed process of gate runs of ``setup`` (one per seed), as every engine runs
-        them: the report coins from the run's [`loss_stream`][momentum_highway.speed_process.loss_stream]."""
+        them: the report coins from the run's [`loss_stream`][momentum_highway.speed_process.loss_stream].
+
+        Parameters
+        ----------
+        setup : GateSetup
+            The runs' setup ([`GateSetup`][momentum_highway.scenarios.GateSetup]): its speed
+            control thresholds, robustness, ``speed_control`` switch, ``v_min`` and speed
+            actuation.
+        seeds : int or sequence of int
+            One run seed (an int >= 0) per run; an int: one run.
+        log : bool, default False
+            Keep the last tick's inputs and outputs per run in
+            [`log`][momentum_highway.speed_process.SpeedProcess.log].
+
+        Returns
+        -------
+        SpeedProcess
+            The process of ``len(seeds)`` runs.
+
+        Raises
+        ------
+        ValueError
+            For a setup or seed the controller, the process or
+            [`run_streams`][momentum_highway.gate_process.run_streams] refuses.
+        """
         seeds = [seeds] if isinstance(seeds, (int, np.integer)) else list(seeds)
         return cls(MomentumSpeedController.from_config(setup.speed), len(seeds),
                    robustness=setup.robustness, enabled=setup.speed_control,
@@ -227,6 +324,29 @@ class SpeedProcess:
         decides who follows ``v*``; a ``heaviest`` vehicle declares ``mass_misreport_factor``
         times its ``mass`` with probability ``mass_misreport``; ``mass_noise`` is a relative
         Gaussian error on the declared mass, floored at 1e-3.
+
+        Each coin is a [`keyed_uniform`][momentum_highway.speed_process.keyed_uniform] of the
+        run's key, the vehicle's key and tick 0, so a vehicle gets the same draws on every
+        call. With the ideal robustness (compliance 1, no misreport, no noise) nothing is
+        drawn.
+
+        Parameters
+        ----------
+        keys : array_like of int
+            The vehicles' keys.
+        mass : array_like
+            Their true masses, kg (the shape of ``keys``).
+        heaviest : array_like of bool
+            Which of them belong to the heaviest kind (those ``mass_misreport`` concerns).
+        run : int, default 0
+            The run (0 <= run < ``n_runs``).
+
+        Returns
+        -------
+        compliant : numpy.ndarray of bool
+            Who follows ``v*``.
+        seen_mass : numpy.ndarray
+            The masses the controllers see, kg.
         """
         rob = self.robustness
         keys = np.asarray(keys, dtype=np.int64)
@@ -263,7 +383,20 @@ class SpeedProcess:
 
     def reports_lost(self, vids: ArrayLike, run: ArrayLike = 0) -> np.ndarray:
         """How many reports of the vehicles ``vids`` (of runs ``run``, broadcast with them)
-        were lost so far."""
+        were lost so far.
+
+        Parameters
+        ----------
+        vids : array_like of int
+            Vehicle ids; an id the process never held has 0.
+        run : int or array_like of int, default 0
+            The run of each, broadcast with ``vids``.
+
+        Returns
+        -------
+        numpy.ndarray of int64
+            The number of lost reports, of the broadcast shape.
+        """
         vids, run = np.broadcast_arrays(np.asarray(vids, dtype=np.int64),
                                         np.asarray(run, dtype=np.int64))
         out = np.zeros(vids.shape, np.int64)
@@ -285,6 +418,46 @@ class SpeedProcess:
         vehicle's own desired speed: its maximum capped by the lane). ``seen_mass``: the
         masses the controllers see (default: the true ones); ``compliant``: who follows ``v*``
         (default: all); ``key``: the coins' vehicle keys (default: ``vid``).
+
+        Each array other than ``valid`` has the shape of ``valid`` (or broadcasts to it);
+        entries of invalid slots are ignored.
+
+        Parameters
+        ----------
+        valid : array_like of bool
+            The vehicles on the controlled roads, ``(runs, slots)`` with ``runs == n_runs``,
+            or ``(slots,)`` for one run.
+        vid : array_like of int
+            The vehicles' ids (>= 0, unique within a run).
+        position : array_like
+            Longitudinal positions along the road, m (finite).
+        road : array_like of int
+            Road codes: S_i never spans two roads.
+        speed : array_like
+            Speeds, m/s (finite).
+        mass : array_like
+            True masses, kg (finite, > 0).
+        v_max : array_like
+            Each vehicle's own desired speed, m/s (finite, >= 0).
+        seen_mass : array_like, optional
+            The masses the controllers see, kg (finite, > 0); None: ``mass``.
+        compliant : array_like of bool, optional
+            Who follows ``v*``; None: every valid vehicle.
+        key : array_like of int, optional
+            The vehicles' keys for the report coins
+            ([`keyed_uniform`][momentum_highway.speed_process.keyed_uniform]); None: ``vid``.
+
+        Returns
+        -------
+        SpeedTick
+            What each slot's vehicle is to do, and its exposure and risks; arrays of the
+            shape of ``valid`` (``(slots,)`` arrays for a one-dimensional ``valid``).
+
+        Raises
+        ------
+        ValueError
+            For a ``valid`` without one row per run, a negative ``vid``, or a position, speed,
+            mass, ``seen_mass`` or ``v_max`` out of range on a valid slot.
         """
         one_run = np.ndim(valid) == 1
         valid = np.atleast_2d(np.asarray(valid, dtype=bool))

@@ -36,7 +36,30 @@ def _ahead(x_i, x_j, road_i, road_j, v_i, v_j, radius):  # pragma: no cover - co
 
 @numba.njit(cache=True, error_model="numpy")
 def ahead_matrix(x, road, v, valid, radius):  # pragma: no cover - compiled
-    """``S[b, i, j]`` (bool): j is in S_i, for (runs, n) arrays."""
+    """``S[b, i, j]`` (bool): j is in S_i, for (runs, n) arrays.
+
+    j is in S_i when both are valid, on one road, 0 < x_j - x_i <= radius and v_j <= v_i
+    (the compiled loop of
+    [`ahead_set`][momentum_highway.controllers.speed.ahead_set]).
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        Longitudinal positions, m, (runs, n) float.
+    road : numpy.ndarray
+        Road codes, (runs, n) int.
+    v : numpy.ndarray
+        Speeds, m/s, (runs, n) float.
+    valid : numpy.ndarray
+        The real vehicles, (runs, n) bool.
+    radius : float
+        How far ahead S_i reaches, m.
+
+    Returns
+    -------
+    numpy.ndarray of bool
+        ``S``, shape (runs, n, n).
+    """
     runs, n = x.shape
     out = np.zeros((runs, n, n), np.bool_)
     for b in range(runs):
@@ -54,7 +77,39 @@ def capped_references(x, road, v, mass, valid, v_min, v_max, radius, dv_self_max
     r_ij = min(dv_self_max / (m_j / (m_i + m_j)), dv_other_max / (m_i / (m_i + m_j))).
 
     ``in_set`` (runs, n, n) is used where ``has_set``, else S_i is formed from the arrays
-    (``valid`` marks the vehicles)."""
+    (``valid`` marks the vehicles). The compiled loop of
+    [`MomentumSpeedController.reference_speeds`][momentum_highway.controllers.speed.MomentumSpeedController.reference_speeds];
+    nothing is checked here.
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        Longitudinal positions, m, (runs, n) float.
+    road : numpy.ndarray
+        Road codes, (runs, n) int.
+    v : numpy.ndarray
+        Speeds, m/s, (runs, n) float.
+    mass : numpy.ndarray
+        Masses, kg, (runs, n) float (> 0).
+    valid : numpy.ndarray
+        The real vehicles, (runs, n) bool.
+    v_min, v_max : numpy.ndarray
+        The bounds of ``v*``, m/s, (runs, n) float.
+    radius : float
+        How far ahead S_i reaches, m (used only without ``has_set``).
+    dv_self_max, dv_other_max : float
+        The thresholds on the speed change to self and to the other, m/s.
+    in_set : numpy.ndarray
+        The sets S_i, (runs, n, n) bool, or a placeholder
+        ([`NO_SET`][momentum_highway.controllers.speed.NO_SET]) without ``has_set``.
+    has_set : bool
+        Whether ``in_set`` holds the sets.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``v*``, m/s, (runs, n) float.
+    """
     runs, n = x.shape
     out = np.empty((runs, n))
     for b in range(runs):
@@ -82,7 +137,35 @@ def capped_references(x, road, v, mass, valid, v_min, v_max, radius, dv_self_max
 @numba.njit(cache=True, error_model="numpy")
 def worst_exposure(x, road, v, mass, valid, radius, in_set, has_set):  # pragma: no cover
     """(dv_self, dv_other) of every vehicle: the largest m_j / (m_i + m_j) max(0, v_i - v_j)
-    and m_i / (m_i + m_j) max(0, v_i - v_j) over S_i (0 when S_i is empty)."""
+    and m_i / (m_i + m_j) max(0, v_i - v_j) over S_i (0 when S_i is empty).
+
+    The compiled loop of [`exposure`][momentum_highway.metrics.exposure]; nothing is
+    checked here.
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        Longitudinal positions, m, (runs, n) float.
+    road : numpy.ndarray
+        Road codes, (runs, n) int.
+    v : numpy.ndarray
+        Speeds, m/s, (runs, n) float.
+    mass : numpy.ndarray
+        Masses, kg, (runs, n) float (> 0).
+    valid : numpy.ndarray
+        The real vehicles, (runs, n) bool.
+    radius : float
+        How far ahead S_i reaches, m (used only without ``has_set``).
+    in_set : numpy.ndarray
+        The sets S_i, (runs, n, n) bool, or a placeholder without ``has_set``.
+    has_set : bool
+        Whether ``in_set`` holds the sets.
+
+    Returns
+    -------
+    dv_self, dv_other : numpy.ndarray
+        The worst speed change to self and to the other, m/s, each (runs, n) float.
+    """
     runs, n = x.shape
     dv_self = np.zeros((runs, n))
     dv_other = np.zeros((runs, n))
@@ -114,7 +197,30 @@ def worst_exposure(x, road, v, mass, valid, radius, in_set, has_set):  # pragma:
 @numba.njit(cache=True, error_model="numpy")
 def first_bad_input(position, speed, mass, seen_mass, v_max):  # pragma: no cover - compiled
     """0 if every entry is usable, else the code of the first bad array (in ``BAD_INPUT``):
-    positions and speeds finite, masses finite and > 0, ``v_max`` finite and >= 0."""
+    positions and speeds finite, masses finite and > 0, ``v_max`` finite and >= 0.
+
+    The arrays are scanned entry by entry (all five of one shape, padding already filled
+    with usable values); the first bad entry decides the code.
+
+    Parameters
+    ----------
+    position : numpy.ndarray
+        Longitudinal positions, m.
+    speed : numpy.ndarray
+        Speeds, m/s.
+    mass : numpy.ndarray
+        True masses, kg.
+    seen_mass : numpy.ndarray
+        The masses the controllers see, kg.
+    v_max : numpy.ndarray
+        Maximum speeds, m/s.
+
+    Returns
+    -------
+    int
+        0, or the key in ``BAD_INPUT`` of the message to raise (1 position, 2 speed,
+        3 mass, 4 seen_mass, 5 v_max).
+    """
     flat = (position.ravel(), speed.ravel(), mass.ravel(), seen_mass.ravel(), v_max.ravel())
     for k in range(flat[0].size):
         if not np.isfinite(flat[0][k]):

@@ -34,7 +34,36 @@ def check_vehicle_arrays(position: ArrayLike, road: ArrayLike, speed: ArrayLike,
 
     ``position``, ``road``, ``speed``, ``mass`` (and ``valid``) must have one shape with a
     vehicle axis last; ``in_set`` (the sets S_i), that shape plus n; a road code must be a
-    number or a name, never NaN (a NaN road would silently pair with nobody).
+    number or a name, never NaN (a NaN road would silently pair with nobody). Only shapes and
+    road codes are checked here: the values are checked by the callers
+    ([`reference_speeds`][momentum_highway.controllers.speed.MomentumSpeedController.reference_speeds],
+    [`exposure`][momentum_highway.metrics.exposure]).
+
+    Parameters
+    ----------
+    position : array_like
+        Longitudinal positions along the road, m, shape (..., n).
+    road : array_like
+        Road codes (numbers or names), the same shape; not NaN.
+    speed : array_like
+        Speeds, m/s, the same shape.
+    mass : array_like
+        Masses, kg, the same shape.
+    valid : array_like of bool, optional
+        The real vehicles (False: padding), the same shape.
+    in_set : array_like of bool, optional
+        The sets S_i, shape (..., n, n).
+
+    Returns
+    -------
+    tuple of int
+        The common shape (..., n).
+
+    Raises
+    ------
+    ValueError
+        For arrays of different shapes, a shape without a vehicle axis (a scalar), a NaN road
+        code, or an ``in_set`` that is not of shape (..., n, n).
     """
     arrays = {"position": position, "road": road, "speed": speed, "mass": mass}
     if valid is not None:
@@ -64,6 +93,33 @@ def ahead_set(
     j is in S_i when it is on the same road as i, ahead of i by longitudinal position
     (0 < x_j - x_i <= radius) and not faster than i. The authors' code uses "not faster"
     (v_j <= v_i); a vehicle at equal speed closes at zero, so it only caps i at v_j + r_ij.
+    Pairs are formed within one batch entry only; a vehicle with ``valid`` False is in no set
+    and has an empty one.
+
+    Parameters
+    ----------
+    position : array_like
+        Longitudinal positions along the road, m, shape (..., n); finite everywhere,
+        padding included.
+    road : array_like
+        Road codes (numbers or names), the same shape: S_i never spans two roads.
+    speed : array_like
+        Speeds, m/s, the same shape; finite everywhere, padding included.
+    radius : float
+        How far ahead S_i reaches, m (> 0).
+    valid : array_like of bool, optional
+        The real vehicles (False: padding), the same shape; None: all.
+
+    Returns
+    -------
+    numpy.ndarray of bool
+        ``S``, shape (..., n, n): ``S[..., i, j]`` is True when j is in S_i.
+
+    Raises
+    ------
+    ValueError
+        For a ``radius`` that is not one finite number > 0, or a position or speed that is
+        not finite.
     """
     radius = as_scalar("radius", radius, as_positive)
     x = as_finite("position", position)
@@ -75,7 +131,24 @@ def ahead_set(
 
 class PairRows:
     """Vehicle arrays as the compiled pair loops take them: (runs, n) contiguous, roads as
-    integer codes (equal where the roads are equal), ``valid`` as bool."""
+    integer codes (equal where the roads are equal), ``valid`` as bool.
+
+    Made by [`pair_rows`][momentum_highway.controllers.speed.pair_rows]; the constructor
+    stores its arguments as they are, unchecked.
+
+    Parameters
+    ----------
+    position : numpy.ndarray
+        Longitudinal positions, m, (runs, n) float.
+    road : numpy.ndarray
+        Road codes, (runs, n) int64.
+    speed : numpy.ndarray
+        Speeds, m/s, (runs, n) float.
+    mass : numpy.ndarray
+        Masses, kg, (runs, n) float.
+    valid : numpy.ndarray
+        The real vehicles, (runs, n) bool.
+    """
 
     __slots__ = ("mass", "position", "road", "speed", "valid")
 
@@ -86,7 +159,30 @@ class PairRows:
 
 def pair_rows(position: ArrayLike, road: ArrayLike, speed: ArrayLike, mass: ArrayLike,
               valid: ArrayLike | None = None) -> PairRows:
-    """The arrays (shape (..., n), already checked) as [`PairRows`][momentum_highway.controllers.speed.PairRows]."""
+    """The arrays (shape (..., n), already checked) as [`PairRows`][momentum_highway.controllers.speed.PairRows].
+
+    The leading axes are flattened into one batch axis of ``runs`` entries. Road names (or
+    float codes) become their order among the distinct values of ``road``, so equal roads get
+    equal integer codes; integer and bool codes are kept.
+
+    Parameters
+    ----------
+    position : array_like
+        Longitudinal positions, m, shape (..., n).
+    road : array_like
+        Road codes (numbers or names), broadcastable to that shape.
+    speed : array_like
+        Speeds, m/s, broadcastable to that shape.
+    mass : array_like
+        Masses, kg, broadcastable to that shape.
+    valid : array_like of bool, optional
+        The real vehicles, broadcastable to that shape; None: all.
+
+    Returns
+    -------
+    PairRows
+        Each array as a contiguous (runs, n) array.
+    """
     x = np.atleast_1d(np.asarray(position, dtype=float))
     n, runs = x.shape[-1], int(np.prod(x.shape[:-1]))
     road = np.asarray(road)
@@ -109,7 +205,22 @@ NO_SET = np.zeros((1, 1, 1), np.bool_)
 
 def set_rows(in_set: np.ndarray | None, n: int) -> tuple[np.ndarray, bool]:
     """``in_set`` (..., n, n) as the compiled loops take it: (runs, n, n) bool and True, or a
-    placeholder and False for None (the loops then form S_i themselves)."""
+    placeholder and False for None (the loops then form S_i themselves).
+
+    Parameters
+    ----------
+    in_set : numpy.ndarray of bool or None
+        The sets S_i, shape (..., n, n) (already checked), or None.
+    n : int
+        The number of vehicle slots.
+
+    Returns
+    -------
+    sets : numpy.ndarray of bool
+        ``in_set`` as (runs, n, n), or [`NO_SET`][momentum_highway.controllers.speed.NO_SET].
+    has_set : bool
+        Whether ``sets`` holds the sets (False for None).
+    """
     if in_set is None:
         return NO_SET, False
     in_set = np.asarray(in_set, np.bool_)
@@ -120,6 +231,22 @@ def pair_mass_shares(mass: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """``(m_j / (m_i + m_j), m_i / (m_i + m_j))`` for every pair [..., i, j].
 
     The shares of the closing speed that i (self) and j (other) take in a collision.
+
+    Parameters
+    ----------
+    mass : array_like
+        Masses, kg (finite, > 0), shape (..., n).
+
+    Returns
+    -------
+    self_share, other_share : numpy.ndarray
+        ``m_j / (m_i + m_j)`` and ``m_i / (m_i + m_j)``, each of shape (..., n, n)
+        (dimensionless).
+
+    Raises
+    ------
+    ValueError
+        For a mass that is not finite and > 0.
     """
     m = as_positive("mass", mass)
     m_i = m[..., :, None]
@@ -130,7 +257,26 @@ def pair_mass_shares(mass: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
 
 def neutralise_padding(valid, position, speed, mass):
     """Replace padded entries (``valid`` False, any placeholder, NaN included) by harmless
-    values, so validation and pair formation see only real vehicles."""
+    values, so validation and pair formation see only real vehicles.
+
+    Where ``valid`` is False the position and the speed become 0 and the mass 1.
+
+    Parameters
+    ----------
+    valid : array_like of bool or None
+        The real vehicles; None: all (the arrays are returned as given).
+    position : array_like
+        Longitudinal positions, m.
+    speed : array_like
+        Speeds, m/s.
+    mass : array_like
+        Masses, kg.
+
+    Returns
+    -------
+    position, speed, mass : numpy.ndarray or array_like
+        The arrays with padding replaced (unchanged inputs when ``valid`` is None).
+    """
     if valid is None:
         return position, speed, mass
     valid = np.asarray(valid, dtype=bool)
@@ -191,7 +337,25 @@ class MomentumSpeedController:
     @classmethod
     def from_config(cls, cfg) -> MomentumSpeedController:
         """From a [`SpeedControlConfig`][momentum_highway.scenarios.SpeedControlConfig] (or anything with
-        its four fields)."""
+        its four fields).
+
+        Parameters
+        ----------
+        cfg : SpeedControlConfig
+            Anything with the attributes ``dv_self_max``, ``dv_other_max`` (m/s), ``radius``
+            (m) and ``period`` (s).
+
+        Returns
+        -------
+        MomentumSpeedController
+            The controller of those four values.
+
+        Raises
+        ------
+        ValueError
+            When ``cfg`` lacks one of the four attributes, or for a value the constructor
+            refuses.
+        """
         missing = [k for k in ("dv_self_max", "dv_other_max", "radius", "period")
                    if not hasattr(cfg, k)]
         if missing:
@@ -200,7 +364,28 @@ class MomentumSpeedController:
         return cls(cfg.dv_self_max, cfg.dv_other_max, cfg.radius, cfg.period)
 
     def closing_caps(self, mass: ArrayLike) -> np.ndarray:
-        """``r[..., i, j]``: largest closing speed of i on j under both thresholds."""
+        """``r[..., i, j]``: largest closing speed of i on j under both thresholds.
+
+        ``r_ij = min(dv_self_max / (m_j / (m_i + m_j)), dv_other_max / (m_i / (m_i + m_j)))``,
+        for every pair (the diagonal i == j included), as
+        [`closing_speed_cap`][momentum_highway.physics.closing_speed_cap] with this
+        controller's thresholds.
+
+        Parameters
+        ----------
+        mass : array_like
+            Masses, kg (finite, > 0), shape (..., n).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``r``, m/s, shape (..., n, n).
+
+        Raises
+        ------
+        ValueError
+            For a mass that is not finite and > 0.
+        """
         self_share, other_share = pair_mass_shares(mass)
         return np.minimum(self.dv_self_max / self_share, self.dv_other_max / other_share)
 
@@ -221,7 +406,43 @@ class MomentumSpeedController:
         Checked as [`reference_speed`][momentum_highway.physics.reference_speed] checks its numbers, with
         the same messages (``_validation.as_speed`` and ``speed_limits``), on valid entries
         only: speeds finite (negative: reversing), ``v_min`` and ``v_max`` finite and >= 0,
-        and where a vehicle's ``v_max`` is below ``v_min`` the maximum wins."""
+        and where a vehicle's ``v_max`` is below ``v_min`` the maximum wins.
+
+        Parameters
+        ----------
+        position : array_like
+            Longitudinal positions along the road, m, shape (..., n).
+        road : array_like
+            Road codes (numbers or names, not NaN), the same shape: S_i never spans two roads.
+        speed : array_like
+            Speeds, m/s, the same shape.
+        mass : array_like
+            Masses, kg (> 0), the same shape.
+        v_max : float or array_like
+            Each vehicle's maximum speed, m/s (>= 0), broadcastable to ``speed``.
+        v_min : float or array_like, default 0.0
+            The minimum of ``v*``, m/s (>= 0), broadcastable to ``speed``.
+        valid : array_like of bool, optional
+            The real vehicles (False: padding, whatever it holds), the same shape as
+            ``speed``; None: all.
+        in_set : numpy.ndarray of bool, optional
+            The sets S_i, shape (..., n, n); None: formed here from the arrays and
+            ``radius``.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``v*``, m/s, the shape of ``speed``: max(v_min, min(v_max, min over S_i of
+            v_j + r_ij)), ``v_max`` for an empty S_i; 0 in padded entries.
+
+        Raises
+        ------
+        ValueError
+            For arrays of mismatched shapes (see
+            [`check_vehicle_arrays`][momentum_highway.controllers.speed.check_vehicle_arrays]),
+            or, on a valid entry, a position or speed that is not finite, a mass that is not
+            finite and > 0, or a ``v_min``/``v_max`` that is not finite and >= 0.
+        """
         check_vehicle_arrays(position, road, speed, mass, valid, in_set)
         position, speed, mass = neutralise_padding(valid, position, speed, mass)
         position = as_finite("position", position)

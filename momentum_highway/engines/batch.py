@@ -166,6 +166,37 @@ def idm_acceleration(v_ego, v0_ego, distance, v_front, len_ego, len_front,
     centre-to-centre distance to the front vehicle along the lane, inf where there is none
     (``v_front``/``len_front`` are then ignored). Like highway-env the interaction term
     squares d*, whatever its sign.
+
+    The free-road term is ``comfort_acc_max * (1 - (max(v_ego, 0) / |v0_ego|) ** delta)``;
+    with a front vehicle, ``comfort_acc_max * (d* / distance) ** 2`` is subtracted, d* the
+    desired gap (centre to centre: the jam distance bumper to bumper, plus half of both
+    lengths, plus the time headway and the approach term). ``v0_ego`` and ``distance`` are
+    kept away from zero as highway-env's ``utils.not_zero`` does (|x| >= 0.01). The
+    arrays broadcast together.
+
+    Parameters
+    ----------
+    v_ego : float or array_like
+        The vehicles' speeds, m/s.
+    v0_ego : float or array_like
+        Their desired speeds (already clipped by the lane's limit), m/s.
+    distance : float or array_like
+        Centre-to-centre distance to the front vehicle along the lane, m; inf where there is
+        none.
+    v_front : float or array_like
+        The front vehicle's speed, m/s (ignored where ``distance`` is inf).
+    len_ego : float or array_like
+        The vehicles' lengths, m.
+    len_front : float or array_like
+        The front vehicle's length, m (ignored where ``distance`` is inf).
+    p : IDMParams, default IDM_PARAMS
+        The IDM constants ([`IDM_PARAMS`][momentum_highway.engines.batch.IDM_PARAMS]:
+        highway-env's).
+
+    Returns
+    -------
+    numpy.ndarray
+        The IDM acceleration, m/s**2, not clipped.
     """
     v_ego = np.asarray(v_ego, float)
     ratio = np.maximum(v_ego, 0.0) / np.abs(_not_zero(np.asarray(v0_ego, float)))
@@ -558,13 +589,67 @@ class BatchEngine(Engine):
 
     def run_gate(self, setup: GateSetup, seed: int, *,
                  trajectories: str | Path | None = None) -> GateEpisode:
+        """One run of a gate study: a batch of one
+        ([`run_gate_batch`][momentum_highway.engines.batch.BatchEngine.run_gate_batch]).
+
+        Parameters
+        ----------
+        setup : GateSetup
+            The run in preset terms
+            ([`resolve_gate_setup`][momentum_highway.scenarios.resolve_gate_setup]).
+        seed : int
+            The run seed (split by [`run_streams`][momentum_highway.gate_process.run_streams]).
+        trajectories : str or pathlib.Path, optional
+            A ``.npz`` path where the run's
+            [`TrajectoryRecorder`][momentum_highway.trajectories.TrajectoryRecorder] table is
+            written; None: none is recorded.
+
+        Returns
+        -------
+        GateEpisode
+            The run's [`GateEpisode`][momentum_highway.engines.base.GateEpisode].
+
+        Raises
+        ------
+        ValueError
+            For a control period that is not a whole number of the 5 Hz frames, or a seed
+            the gate process refuses.
+        FloatingPointError
+            When a vehicle's position or speed becomes non-finite.
+        """
         return self.run_gate_batch([setup], [seed], trajectories=[trajectories])[0]
 
     def run_gate_batch(self, setups: Sequence[GateSetup], seeds: Sequence[int], *,
                        trajectories: Sequence[str | Path | None] | None = None
                        ) -> list[GateEpisode]:
         """Runs of equal setups are stepped together; ``trajectories``: per run, a path for
-        its trajectory table (``.npz``), or None."""
+        its trajectory table (``.npz``), or None.
+
+        The runs are grouped by equal setups (``==``); each group is one batch of runs
+        stepped in lockstep, and a run's result does not depend on the batch it is in.
+
+        Parameters
+        ----------
+        setups : sequence of GateSetup
+            One setup per run.
+        seeds : sequence of int
+            One run seed per run.
+        trajectories : sequence of str or pathlib.Path or None, optional
+            One ``.npz`` path (or None: not recorded) per run; None: none recorded.
+
+        Returns
+        -------
+        list of GateEpisode
+            One per run, in the order of ``setups`` (empty for no runs).
+
+        Raises
+        ------
+        ValueError
+            For sequences of different lengths, a control period that is not a whole number
+            of the 5 Hz frames, or a seed the gate process refuses.
+        FloatingPointError
+            When a vehicle's position or speed becomes non-finite.
+        """
         setups, seeds = list(setups), list(seeds)
         paths = list(trajectories) if trajectories is not None else [None] * len(setups)
         if not len(setups) == len(seeds) == len(paths):
