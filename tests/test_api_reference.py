@@ -78,7 +78,7 @@ DOCTEST_MODULES = ["momentum_highway.physics", "momentum_highway.controllers.spe
                    "momentum_highway.vehicles", "momentum_highway.statistics",
                    "momentum_highway.catalogue", "momentum_highway.gate_process",
                    "momentum_highway.engines.gate", "momentum_highway.engines.highway",
-                   "momentum_highway.envs.observation", "momentum_highway.envs.vehicle",
+                   "momentum_highway.envs.observation", "momentum_highway.highway_params",
                    "momentum_highway.rl.envs", "momentum_highway.rl.shield",
                    "momentum_highway.rl.policies", "momentum_highway.rl.evaluate",
                    "momentum_highway.experiments.overtake", "momentum_highway.experiments.sweep",

@@ -73,9 +73,8 @@ from pathlib import Path
 
 import numba
 import numpy as np
-from highway_env.road.lane import AbstractLane
-from highway_env.vehicle.controller import ControlledVehicle
 
+from momentum_highway import highway_params
 from momentum_highway.actuation import SPEED_ACTUATIONS
 from momentum_highway.engines.base import Engine, GateEpisode
 from momentum_highway.engines.batch_kernel import (
@@ -85,12 +84,13 @@ from momentum_highway.engines.batch_kernel import (
     place_entries,
     road_counts,
 )
-from momentum_highway.envs.vehicle import (
+from momentum_highway.gate_process import GateProcess
+from momentum_highway.highway_params import (
     IDM_CONSTANTS,
     JAM_DISTANCE,
+    KP_LATERAL,
     max_lane_change_heading,
 )
-from momentum_highway.gate_process import GateProcess
 from momentum_highway.safety import SafetyAccumulator
 from momentum_highway.scenarios import GateSetup
 from momentum_highway.speed_process import SpeedProcess
@@ -98,7 +98,7 @@ from momentum_highway.trajectories import TrajectoryRecorder
 
 __all__ = ["BatchEngine", "IDM_PARAMS", "idm_acceleration"]
 
-LANE_WIDTH = AbstractLane.DEFAULT_WIDTH
+LANE_WIDTH = highway_params.LANE_WIDTH
 SIMULATION_FREQUENCY = 5  # Hz, the gate envs' (envs/gate.py)
 ENTRY_HEADWAY_S = 1.0  # s of entry speed the env keeps free ahead of a new vehicle
 EXIT_MARGIN = 1.0  # m before the end of main or alt at which a vehicle leaves (envs/gate.py)
@@ -114,7 +114,8 @@ PARALLEL_MIN_RUNS = 32
 
 @dataclass(frozen=True)
 class IDMParams:
-    """highway-env's IDM/MOBIL constants (read from its classes, so they cannot drift)."""
+    """highway-env's IDM/MOBIL constants (``momentum_highway.highway_params``, checked against
+    its classes by the tests, so they cannot drift)."""
 
     comfort_acc_max: float = IDM_CONSTANTS["COMFORT_ACC_MAX"]
     comfort_acc_min: float = IDM_CONSTANTS["COMFORT_ACC_MIN"]
@@ -126,7 +127,7 @@ class IDMParams:
     min_acc_gain: float = IDM_CONSTANTS["LANE_CHANGE_MIN_ACC_GAIN"]
     max_braking_imposed: float = IDM_CONSTANTS["LANE_CHANGE_MAX_BRAKING_IMPOSED"]
     lane_change_delay: float = IDM_CONSTANTS["LANE_CHANGE_DELAY"]
-    kp_lateral: float = ControlledVehicle.KP_LATERAL
+    kp_lateral: float = KP_LATERAL
 
 
 IDM_PARAMS = IDMParams()

@@ -116,9 +116,9 @@ def idm_parameters() -> dict[str, float]:
 
     highway-env: a = COMFORT_ACC_MAX, b = -COMFORT_ACC_MIN (in sqrt(a b) of the desired gap),
     T = TIME_WANTED, delta = DELTA, and our bumper-to-bumper jam distance
-    (`momentum_highway.envs.vehicle.JAM_DISTANCE`) as SUMO's ``minGap``.
+    (`momentum_highway.highway_params.JAM_DISTANCE`) as SUMO's ``minGap``.
     """
-    from momentum_highway.envs.vehicle import IDM_CONSTANTS, JAM_DISTANCE
+    from momentum_highway.highway_params import IDM_CONSTANTS, JAM_DISTANCE
 
     return {
         "accel": IDM_CONSTANTS["COMFORT_ACC_MAX"],

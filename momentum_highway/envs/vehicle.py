@@ -53,59 +53,19 @@ from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
 from momentum_highway.actuation import actuated_acceleration
+from momentum_highway.highway_params import (
+    IDM_CONSTANTS,
+    JAM_DISTANCE,
+    STOCK_MAX_HEADING,
+    max_lane_change_heading,
+)
 from momentum_highway.vehicles import VehicleKind
 
-JAM_DISTANCE = 5.0
-"""Bumper-to-bumper jam distance of the IDM (m); highway-env's 10 m centre gap for 5 m cars."""
-
-STOCK_MAX_HEADING = np.pi / 4
-"""highway-env's clip of the lane-change heading command (rad, relative to the lane)."""
-
-IDM_CONSTANTS: dict[str, float] = {
-    name: float(getattr(IDMVehicle, name)) for name in (
-        "ACC_MAX", "COMFORT_ACC_MAX", "COMFORT_ACC_MIN", "DISTANCE_WANTED", "TIME_WANTED",
-        "DELTA", "POLITENESS", "LANE_CHANGE_MIN_ACC_GAIN", "LANE_CHANGE_MAX_BRAKING_IMPOSED",
-        "LANE_CHANGE_DELAY")}
-"""highway-env's IDM and MOBIL constants, as its classes define them at import, pinned on
-`MomentumVehicle` (below): highway-env's ``IntersectionEnv`` writes its own values
-(COMFORT_ACC_MAX 6, COMFORT_ACC_MIN -3, DISTANCE_WANTED 7) onto ``IDMVehicle`` itself, for the
-whole process, whenever it builds a scene, and a subclass would inherit them."""
-
-
-def max_lane_change_heading(length: float, width: float, half_lane_width: float) -> float:
-    """Largest heading (rad, relative to the lane) at which a body covers one lane width.
-
-    A body of ``length`` x ``width`` turned by h covers L sin h + W cos h = 2 R sin(h + phi)
-    of lateral road, with R the half diagonal and phi = atan(W / L); that is at most the lane
-    width 2 ``half_lane_width`` for h <= arcsin(half_lane_width / R) - phi. Equivalently, a
-    body centred on its lane keeps its outer rear corner inside the lane line. Capped at
-    highway-env's own pi/4; 0 if the body is wider than the lane.
-
-    Parameters
-    ----------
-    length, width : float
-        The body, m.
-    half_lane_width : float
-        Half the lane's width, m.
-
-    Returns
-    -------
-    float
-        The heading, rad, in [0, pi/4].
-
-    Examples
-    --------
-    >>> round(max_lane_change_heading(16.5, 2.55, 2.0), 4)
-    0.0886
-    """
-    half_l, half_w = 0.5 * float(length), 0.5 * float(width)
-    radius = float(np.hypot(half_l, half_w))
-    if half_lane_width <= half_w:
-        return 0.0
-    if half_lane_width >= radius:
-        return STOCK_MAX_HEADING
-    return float(min(np.arcsin(half_lane_width / radius) - np.arctan2(half_w, half_l),
-                     STOCK_MAX_HEADING))
+# The IDM/MOBIL constants, the jam distance and the heading cap are highway-env's numbers
+# (momentum_highway.highway_params, checked against its classes by the tests), imported here
+# where the highway engine's vehicles use them.
+__all__ = ["IDM_CONSTANTS", "JAM_DISTANCE", "STOCK_MAX_HEADING", "MomentumVehicle",
+           "attach_kind", "max_lane_change_heading"]
 
 
 def attach_kind(vehicle: Vehicle, kind: VehicleKind) -> Vehicle:

@@ -1,0 +1,49 @@
+"""highway-env's constants written as numbers (``momentum_highway.highway_params``) are the
+installed highway-env's, read in a fresh process before any scene can change them."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from momentum_highway import highway_params
+
+_READ = """
+import json
+from highway_env.road.lane import AbstractLane
+from highway_env.vehicle.behavior import IDMVehicle
+from highway_env.vehicle.controller import ControlledVehicle
+names = %r
+print(json.dumps({"idm": {n: float(getattr(IDMVehicle, n)) for n in names},
+                  "lane_width": float(AbstractLane.DEFAULT_WIDTH),
+                  "kp_lateral": float(ControlledVehicle.KP_LATERAL)}))
+"""
+
+
+def test_constants_are_highway_envs():
+    names = sorted(highway_params.IDM_CONSTANTS)
+    out = subprocess.run([sys.executable, "-c", _READ % names], capture_output=True, text=True,
+                         check=True).stdout
+    theirs = json.loads(out.strip().splitlines()[-1])
+    assert theirs["idm"] == highway_params.IDM_CONSTANTS
+    assert theirs["lane_width"] == highway_params.LANE_WIDTH
+    assert theirs["kp_lateral"] == highway_params.KP_LATERAL
+
+
+def test_highway_vehicles_pin_the_same_constants():
+    from momentum_highway.envs.vehicle import MomentumVehicle
+
+    for name, value in highway_params.IDM_CONSTANTS.items():
+        assert getattr(MomentumVehicle, name) == value, name
+
+
+def test_the_batch_engine_does_not_import_highway_env():
+    # What a Monte Carlo worker imports to run the batch engine: no highway-env (its import
+    # brings every environment, pygame and matplotlib's pyplot).
+    code = ("import sys; from momentum_highway.engines.batch import BatchEngine; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in "
+            "('highway_env', 'pygame')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip().splitlines()[-1] == "[]"
