@@ -369,6 +369,21 @@ class MovingAverageFilter(FIRFilter):
                 f"scale={self.scale})")
 
 
+def _check_pi(pi: ArrayLike) -> np.ndarray:
+    pi = as_float_array("pi", pi)
+    if np.any(np.isnan(pi)):
+        raise ValueError(f"pi must not be NaN (got {pi!r})")
+    return pi
+
+
+def _logistic(pi: np.ndarray, delta_l, delta_u, lam, pi0) -> np.ndarray:
+    """delta_l + delta_u / (1 + exp(-lam (pi - pi0))), broadcasting the parameters with ``pi``
+    (one class's numbers, or one array per parameter for every class at once)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        z = lam * (pi - pi0)
+    return delta_l + delta_u * _sigmoid(z)
+
+
 def _sigmoid(z: np.ndarray) -> np.ndarray:
     """1 / (1 + exp(-z)) without overflow: exp only ever sees -|z| <= 0."""
     with np.errstate(under="ignore"):  # exp(-800) -> 0 is the right answer, not an error
@@ -457,12 +472,7 @@ class LogisticAdmission:
         ValueError
             For a NaN ``pi``.
         """
-        pi = as_float_array("pi", pi)
-        if np.any(np.isnan(pi)):
-            raise ValueError(f"pi must not be NaN (got {pi!r})")
-        with np.errstate(over="ignore", invalid="ignore"):
-            z = self.lam * (pi - self.pi0)
-        return _out(self.delta_l + self.delta_u * _sigmoid(z))
+        return _out(_logistic(_check_pi(pi), self.delta_l, self.delta_u, self.lam, self.pi0))
 
     def __repr__(self) -> str:
         return (f"LogisticAdmission(delta_l={self.delta_l}, delta_u={self.delta_u}, "
@@ -699,8 +709,12 @@ class ErgodicAccessController:
         ValueError
             For a NaN ``pi``.
         """
-        pi = as_float_array("pi", pi)
-        return np.stack([adm.probability(pi) for adm in self.admissions], axis=-1)
+        # Every class at once: the logistic of each class's parameters, elementwise as each
+        # LogisticAdmission.probability evaluates it.
+        adm = self.admissions
+        params = [np.array([getattr(a, k) for a in adm], dtype=float)
+                  for k in ("delta_l", "delta_u", "lam", "pi0")]
+        return _logistic(_check_pi(pi)[..., None], *params)
 
     def reset(self) -> None:
         """Zero the controller, filter, pi and the history (the paper's initial condition)."""
