@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from momentum_highway._validation import as_finite, as_nonnegative, as_positive, as_scalar
-from momentum_highway.controllers.pairs import worst_exposure
+from momentum_highway.controllers.pairs import pair_pass
 from momentum_highway.controllers.speed import (
     check_vehicle_arrays,
     neutralise_padding,
@@ -81,8 +81,10 @@ def exposure(
     radius = as_scalar("radius", radius, as_positive)
     rows = pair_rows(position, road, speed, mass, valid)
     sets, has_set = set_rows(in_set, speed.shape[-1])
-    dv_self, dv_other = worst_exposure(rows.position, rows.road, rows.speed, rows.mass,
-                                       rows.valid, float(radius), sets, has_set)
+    # (v* is not asked for: its bounds and thresholds are placeholders)
+    _, dv_self, dv_other = pair_pass(rows.position, rows.road, rows.speed, rows.mass,
+                                     rows.mass, rows.valid, rows.speed, rows.speed,
+                                     float(radius), 1.0, 1.0, sets, has_set, False, True)
     return dv_self.reshape(speed.shape), dv_other.reshape(speed.shape)
 
 

@@ -49,12 +49,7 @@ from momentum_highway.actuation import (
     check_speed_actuation,
     desired_speed,
 )
-from momentum_highway.controllers.pairs import (
-    BAD_INPUT,
-    capped_references,
-    first_bad_input,
-    worst_exposure,
-)
+from momentum_highway.controllers.pairs import pair_pass
 from momentum_highway.controllers.speed import NO_SET, MomentumSpeedController
 from momentum_highway.gate_process import child_stream, run_streams
 from momentum_highway.metrics import exceedance
@@ -156,6 +151,21 @@ def keyed_uniform(key: ArrayLike, vehicle: ArrayLike, tick: ArrayLike, salt: int
         x = _mix(x ^ (vid * _GOLDEN))
         x = _mix(x ^ ((t + np.uint64(1)) * _TICK))
     return (x >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
+
+
+def _check_tick_inputs(x, v, mass, seen_mass, v_max) -> None:
+    """A one-line ValueError naming the first unusable array of a tick (padding filled)."""
+    for name, arr, ok in (
+            ("position", x, "finite (m)"), ("speed", v, "finite (m/s)"),
+            ("mass", mass, "finite and > 0 (kg)"), ("seen_mass", seen_mass, "finite and > 0 (kg)"),
+            ("v_max", v_max, "a speed >= 0 in m/s (finite)")):
+        good = np.isfinite(arr).all()
+        if good and name in ("mass", "seen_mass"):
+            good = (arr > 0).all()
+        elif good and name == "v_max":
+            good = (arr >= 0).all()
+        if not good:
+            raise ValueError(f"{name} must be {ok} for every valid vehicle")
 
 
 @dataclass(frozen=True)
@@ -484,28 +494,27 @@ class SpeedProcess:
         if valid.any() and vid[valid].min() < 0:
             raise ValueError("vid must be >= 0 for every valid vehicle")
         # One check of the whole tick's inputs (padding is filled with usable values above);
-        # the compiled pair loops below then take the arrays as they are.
-        bad = first_bad_input(x, v, m, seen, top)
-        if bad:
-            raise ValueError(BAD_INPUT[bad])
+        # the compiled pair pass below then takes the arrays as they are.
+        _check_tick_inputs(x, v, m, seen, top)
         self.tick += 1
         ctrl = self.controller
         lost = np.zeros(shape, bool)
-        if not self.enabled:
-            reference = np.where(valid, top, np.nan)
-            follows = np.zeros(shape, bool)
-        elif not self.robust:
-            reference = np.where(valid, self._references(x, road, v, seen, top, valid), np.nan)
+        if self.enabled and not self.robust:
+            # v* (seen masses) and the exposure (true masses) in one pass over S_i
+            v_star, dv_self, dv_other = self._pairs(x, road, v, seen, m, top, valid, True, True)
+            reference = np.where(valid, v_star, np.nan)
             follows = valid.copy()
         else:
-            reference, follows, lost = self._robust(valid, vid, x, road, v, seen, top, comply,
-                                                    coin_key)
+            if not self.enabled:
+                reference = np.where(valid, top, np.nan)
+                follows = np.zeros(shape, bool)
+            else:
+                reference, follows, lost = self._robust(valid, vid, x, road, v, seen, top,
+                                                        comply, coin_key)
+            _, dv_self, dv_other = self._pairs(x, road, v, m, m, top, valid, False, True)
         actuated = np.where(follows, reference, np.nan)
         desired = np.where(valid, desired_speed(self.actuation, top, actuated), np.nan)
-        # metrics.exposure's loops on the checked arrays (an invalid slot has an empty S_i:
-        # exposure 0, risk 0)
-        dv_self, dv_other = worst_exposure(x, road, v, m, valid, float(ctrl.radius), NO_SET,
-                                           False)
+        # (an invalid slot has an empty S_i: exposure 0, risk 0)
         risk_self = exceedance(dv_self, ctrl.dv_self_max, ctrl.period)
         risk_other = exceedance(dv_other, ctrl.dv_other_max, ctrl.period)
         dv_self = np.where(valid, dv_self, np.nan)
@@ -516,13 +525,14 @@ class SpeedProcess:
             out = SpeedTick(*(getattr(out, f)[0] for f in SpeedTick.__dataclass_fields__))
         return out
 
-    def _references(self, x, road, v, seen, top, valid) -> np.ndarray:
-        """``MomentumSpeedController.reference_speeds`` of checked (runs, slots) arrays: its
-        loops, with ``v_min`` lowered to a vehicle's ``v_max`` where that is below."""
+    def _pairs(self, x, road, v, seen, mass, top, valid, want_references, want_exposure):
+        """The compiled pass of ``reference_speeds`` (with ``seen`` masses, ``v_min`` lowered
+        to a vehicle's ``v_max`` where that is below) and of ``exposure`` (with ``mass``) on
+        checked (runs, slots) arrays."""
         ctrl = self.controller
-        return capped_references(x, road, v, seen, valid, np.minimum(self.v_min, top), top,
-                                 float(ctrl.radius), float(ctrl.dv_self_max),
-                                 float(ctrl.dv_other_max), NO_SET, False)
+        return pair_pass(x, road, v, seen, mass, valid, np.minimum(self.v_min, top), top,
+                         float(ctrl.radius), float(ctrl.dv_self_max), float(ctrl.dv_other_max),
+                         NO_SET, False, want_references, want_exposure)
 
     def _robust(self, valid, vid, x, road, v, seen, top, comply, coin_key):
         rob = self.robustness
@@ -560,8 +570,8 @@ class SpeedProcess:
             for name, col in (("x", "rep_x"), ("v", "rep_v"), ("top", "rep_top"),
                               ("road", "rep_road")):
                 inputs[name][r, c] = st[col][r, ids]
-        computed = self._references(inputs["x"], inputs["road"], inputs["v"], seen,
-                                    inputs["top"], known)
+        computed = self._pairs(inputs["x"], inputs["road"], inputs["v"], seen, seen,
+                               inputs["top"], known, True, False)[0]
         kr, kc = np.nonzero(known)
         self._transit.append((kr, vid[kr, kc], computed[kr, kc]))
         delivered = (self._transit.popleft() if len(self._transit) > self.delay

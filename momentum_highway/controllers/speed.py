@@ -24,7 +24,7 @@ from momentum_highway._validation import (
     check_shapes,
     speed_limits,
 )
-from momentum_highway.controllers.pairs import ahead_matrix, capped_references
+from momentum_highway.controllers.pairs import ahead_matrix, pair_pass
 
 
 def check_vehicle_arrays(position: ArrayLike, road: ArrayLike, speed: ArrayLike,
@@ -454,9 +454,9 @@ class MomentumSpeedController:
         rows = pair_rows(position, road, speed, mass, valid)
         n = speed.shape[-1]
         sets, has_set = set_rows(in_set, n)
-        v_star = capped_references(
-            rows.position, rows.road, rows.speed, rows.mass, rows.valid,
+        v_star = pair_pass(
+            rows.position, rows.road, rows.speed, rows.mass, rows.mass, rows.valid,
             np.ascontiguousarray(v_min, float).reshape(rows.speed.shape),
             np.ascontiguousarray(v_max, float).reshape(rows.speed.shape), float(self.radius),
-            float(self.dv_self_max), float(self.dv_other_max), sets, has_set)
+            float(self.dv_self_max), float(self.dv_other_max), sets, has_set, True, False)[0]
         return v_star.reshape(speed.shape)
