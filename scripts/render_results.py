@@ -112,9 +112,12 @@ def claims_block(out: Path, meta: dict) -> str:
 def figures_block(out: Path, figdir: Path, meta: dict) -> tuple[str, list[Path]]:
     from momentum_highway.plots.results import compact_png
 
-    # The access figures at the paper's size where the run has them (the gate-level engine,
-    # `access_gate/`: 1000 runs x 1000 s per scenario), else the access study's own.
-    folders = {"access": next((out / f for f in ("access_gate", "access")
+    # The access figures at the paper's size: the access study's own in a paper-size run (the
+    # traffic engine, 1000 runs x 1000 s per scenario), else the gate-level engine's
+    # (`access_gate/`, which every size runs at the paper's size), else the study's own.
+    order = ("access", "access_gate") if meta.get("size") == "paper" else ("access_gate",
+                                                                          "access")
+    folders = {"access": next((out / f for f in order
                                if (out / f / "access_share_C.png").is_file()), out / "access"),
                "combined": out / "combined"}
     written, lines = [], []

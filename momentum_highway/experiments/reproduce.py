@@ -1,11 +1,12 @@
 """``momentum-highway reproduce``: every study of the paper, then ``report.md``.
 
 Why two sizes: ``paper`` is what the paper ran (1000 runs x 1000 s per access scenario,
-100 runs x 3600 s per combined scenario) on the batch engine, 24 minutes on 2 cores; ``quick``
+100 runs x 3600 s per combined scenario) on the batch engine, and beyond it the robustness
+sweep and every speed actuation at the combined study's size, and the engine matrix; ``quick``
 is a few short runs of the paper's studies on the highway-env engine itself that still show
-every effect the paper claims (with wide intervals), and the paper size's robustness sweep on
-the batch engine (on the highway engine two runs per point took 629 s of quick's 1523 s; on
-the batch engine ten take about a minute; quick took 507 s in all, measured). Before a ``paper`` run the expected wall time is printed
+every effect the paper claims (with wide intervals), and the robustness sweep at 10 runs x
+600 s per point on the batch engine. Each stage's wall time is written to ``reproduce.json``
+(``stages.<name>.wall_time_s``). Before a ``paper`` run the expected wall time is printed
 from a short calibration run, so nobody starts a day-long job by accident. Every study resumes
 through the runner: rerunning the same command after an interruption only runs what is missing.
 """
@@ -37,9 +38,9 @@ SIZES: Mapping[str, Mapping[str, Any]] = {
         # baseline of how much of each access number is the controller and how much traffic.
         "access_gate": {"scenarios": ["A", "B", "C"], "runs": ACCESS_SCENARIOS["A"].paper_runs,
                         "duration": ACCESS_SCENARIOS["A"].duration},
-        # Every robustness option swept on combined D (paired seeds), beyond the paper: the
-        # paper size's sweep, on the batch engine (unless --engine is given), where it takes
-        # a minute and a half; on the highway engine 2 runs per point took 629 s.
+        # Every robustness option swept on combined D (paired seeds), beyond the paper, on the
+        # batch engine (unless --engine is given), where it takes a minute or two; on the
+        # highway engine 2 runs per point took 629 s.
         "robustness": {"runs": 10, "duration": 600.0, "engine": "batch"},
         # The combined study again on the other engines (those installed) and under every
         # speed actuation (the matrix), paired with the size's own combined runs: do the
