@@ -152,7 +152,19 @@ _VEHICLE_STATS: tuple[str, ...] = (
 
 
 def vehicle_keys(zones: Sequence[str]) -> tuple[str, ...]:
-    """Columns of ``SafetyAccumulator.vehicle_table`` for these zones."""
+    """Columns of [`SafetyAccumulator.vehicle_table`][momentum_highway.safety.SafetyAccumulator.vehicle_table]
+    for these zones.
+
+    Parameters
+    ----------
+    zones : Sequence[str]
+        The accumulator's zones.
+
+    Returns
+    -------
+    tuple of str
+        ``run``, ``id``, then ``<stat>_<zone>`` for every zone and statistic.
+    """
     return ("run", "id", *(f"{s}_{z}" for z in zones for s in _VEHICLE_STATS))
 
 
@@ -172,10 +184,27 @@ def _out(x: np.ndarray):
 
 
 def time_to_collision(gap: ArrayLike, v_follower: ArrayLike, v_leader: ArrayLike):
-    """TTC (s) at constant speeds: gap / (v_f - v_l); inf if not closing, NaN if gap <= 0.
+    """Time to collision at constant speeds: gap / (v_f - v_l).
 
-    ``gap`` is bumper to bumper (m). NaN ``gap`` (no leader) gives inf: not on a collision
-    course. Broadcasts; floats for scalar input.
+    Parameters
+    ----------
+    gap : array_like
+        Bumper-to-bumper gap, m; NaN: no leader.
+    v_follower : array_like
+        The follower's speed, m/s.
+    v_leader : array_like
+        The leader's speed, m/s.
+
+    Returns
+    -------
+    float or numpy.ndarray
+        TTC, s (broadcast shape; a float for scalar input): inf when not closing or without a
+        leader (no collision course), NaN when gap <= 0 (alongside).
+
+    Raises
+    ------
+    ValueError
+        If the inputs do not broadcast or are not numbers.
     """
     gap, vf, vl = _arrays(gap=gap, v_follower=v_follower, v_leader=v_leader)
     closing = vf - vl
@@ -186,7 +215,27 @@ def time_to_collision(gap: ArrayLike, v_follower: ArrayLike, v_leader: ArrayLike
 
 
 def drac(gap: ArrayLike, v_follower: ArrayLike, v_leader: ArrayLike):
-    """DRAC (m/s^2) = (v_f - v_l)^2 / (2 gap) if closing, 0 if not, NaN if gap <= 0 or NaN."""
+    """Deceleration rate to avoid the crash: (v_f - v_l)^2 / (2 gap).
+
+    Parameters
+    ----------
+    gap : array_like
+        Bumper-to-bumper gap, m; NaN: no leader.
+    v_follower : array_like
+        The follower's speed, m/s.
+    v_leader : array_like
+        The leader's speed, m/s.
+
+    Returns
+    -------
+    float or numpy.ndarray
+        DRAC, m/s^2 (broadcast shape): 0 when not closing, NaN when gap <= 0 or NaN.
+
+    Raises
+    ------
+    ValueError
+        If the inputs do not broadcast or are not numbers.
+    """
     gap, vf, vl = _arrays(gap=gap, v_follower=v_follower, v_leader=v_leader)
     closing = np.maximum(vf - vl, 0.0)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -196,9 +245,32 @@ def drac(gap: ArrayLike, v_follower: ArrayLike, v_leader: ArrayLike):
 
 def closing_delta_v(m_follower: ArrayLike, m_leader: ArrayLike, v_follower: ArrayLike,
                     v_leader: ArrayLike):
-    """(dv_f, dv_l) m/s of a perfectly inelastic collision at the closing speed, 0 if opening.
+    """The speed changes of a perfectly inelastic collision at the closing speed.
 
-    ``momentum_highway.physics.delta_v`` of max(0, v_f - v_l): SSAM's MaxDeltaV with masses.
+    [`delta_v`][momentum_highway.physics.delta_v] of max(0, v_f - v_l): SSAM's MaxDeltaV with
+    the vehicles' masses.
+
+    Parameters
+    ----------
+    m_follower : array_like
+        The follower's mass, kg (> 0).
+    m_leader : array_like
+        The leader's mass, kg (> 0).
+    v_follower : array_like
+        The follower's speed, m/s.
+    v_leader : array_like
+        The leader's speed, m/s.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        (dv_f, dv_l), m/s: m_l / (m_f + m_l) and m_f / (m_f + m_l) times the closing speed; 0
+        when the pair is opening.
+
+    Raises
+    ------
+    ValueError
+        If the inputs do not broadcast or are not numbers.
     """
     from momentum_highway.physics import delta_v
 
@@ -220,9 +292,29 @@ def _window(ttc: ArrayLike, threshold: float) -> tuple[np.ndarray, np.ndarray]:
 
 def time_exposed_ttc(ttc: ArrayLike, dt: float, threshold: float = TTC_THRESHOLD,
                      axis: int = -1):
-    """TET (s) = sum dt over steps with 0 < TTC < threshold, along ``axis`` (time).
+    """Time exposed TTC (Minderhoud & Bovy 2001): sum of dt over the steps with
+    0 < TTC < threshold.
 
-    Minderhoud & Bovy (2001). inf and NaN steps (not closing, undefined) do not count.
+    Parameters
+    ----------
+    ttc : array_like
+        TTC per step, s (>= 0, inf or NaN; those two do not count).
+    dt : float
+        Length of a step, s (> 0).
+    threshold : float
+        ``TTC*``, s (> 0).
+    axis : int
+        The time axis of ``ttc``.
+
+    Returns
+    -------
+    float or numpy.ndarray
+        TET, s, summed along ``axis``.
+
+    Raises
+    ------
+    ValueError
+        For a negative TTC, or ``dt`` or ``threshold`` not finite and > 0.
     """
     dt = float(as_positive("dt", dt))
     _, under = _window(ttc, threshold)
@@ -231,7 +323,30 @@ def time_exposed_ttc(ttc: ArrayLike, dt: float, threshold: float = TTC_THRESHOLD
 
 def time_integrated_ttc(ttc: ArrayLike, dt: float, threshold: float = TTC_THRESHOLD,
                         axis: int = -1):
-    """TIT (s^2) = sum dt (threshold - TTC) over steps with 0 < TTC < threshold (M&B 2001)."""
+    """Time integrated TTC (Minderhoud & Bovy 2001): sum of dt (threshold - TTC) over the
+    steps with 0 < TTC < threshold.
+
+    Parameters
+    ----------
+    ttc : array_like
+        TTC per step, s (>= 0, inf or NaN; those two do not count).
+    dt : float
+        Length of a step, s (> 0).
+    threshold : float
+        ``TTC*``, s (> 0).
+    axis : int
+        The time axis of ``ttc``.
+
+    Returns
+    -------
+    float or numpy.ndarray
+        TIT, s^2, summed along ``axis``.
+
+    Raises
+    ------
+    ValueError
+        For a negative TTC, or ``dt`` or ``threshold`` not finite and > 0.
+    """
     dt = float(as_positive("dt", dt))
     ttc, under = _window(ttc, threshold)
     return _out(np.sum(np.where(under, float(threshold) - np.where(under, ttc, 0.0), 0.0),
@@ -245,11 +360,34 @@ def _curve(kind: str, level: str):
 
 def injury_weighted_exposure(dv: ArrayLike, dt: float, kind: str = "frontal",
                              level: str = "MAIS3+", axis: int = -1):
-    """Time integral (s) of P(``level`` | dv(t)) on the NHTSA ``kind`` curve, closing steps only.
+    """Time integral of P(``level`` | dv(t)) on an NHTSA injury curve, closing steps only.
 
-    ``dv`` (m/s, along ``axis`` = time) is a collision speed change; steps with dv = 0 or NaN
-    (not closing, no leader) contribute 0 (see the module docstring). ``kind``: "frontal"
-    (striking vehicle, the paper's dv_self) or "rear" (struck vehicle, dv_other).
+    Steps with dv = 0 or NaN (not closing, no leader) contribute 0 (see the module
+    docstring).
+
+    Parameters
+    ----------
+    dv : array_like
+        A collision speed change per step, m/s (>= 0 or NaN).
+    dt : float
+        Length of a step, s (> 0).
+    kind : str
+        ``"frontal"`` (the striking vehicle, the paper's dv_self) or ``"rear"`` (the struck
+        one, dv_other).
+    level : str
+        The injury level (``momentum_highway.injury.LEVELS``), ``"MAIS3+"`` by default.
+    axis : int
+        The time axis of ``dv``.
+
+    Returns
+    -------
+    float or numpy.ndarray
+        The expected time-weighted probability, s, summed along ``axis``.
+
+    Raises
+    ------
+    ValueError
+        For a negative dv, an unknown ``kind`` or ``level``, or ``dt`` not finite and > 0.
     """
     dt = float(as_positive("dt", dt))
     check_choice("kind", kind, {"frontal", "rear"})
@@ -271,14 +409,36 @@ def following_pairs(road: ArrayLike, lane: ArrayLike, x: ArrayLike, length: Arra
                     ids: ArrayLike | None = None) -> dict[str, np.ndarray]:
     """Follower/leader rows of one step from one row per vehicle.
 
-    ``road`` (any hashable codes: ints or str), ``lane`` (int), ``x`` (centre along the lane, m),
-    ``length`` (m); ``target_lane`` (int; equal to ``lane`` or < 0 when not changing lanes);
-    ``run`` (int per row, for many runs at once); ``ids`` only break ties in ``x``.
+    Every vehicle has one row for its current lane; a vehicle changing lanes has a second row
+    for its target lane, and counts on both lanes as a leader.
 
-    Returns ``follower`` and ``leader`` (row indices into the inputs, ``leader = -1``: none)
-    and ``gap`` (bumper to bumper, NaN without a leader). Every vehicle has one row for its
-    current lane; a vehicle changing lanes has a second row for its target lane, and counts
-    on both lanes as a leader.
+    Parameters
+    ----------
+    road : array_like
+        Road of each vehicle (any codes: ints or str); leaders are found within one road.
+    lane : array_like
+        Lane of each vehicle (int).
+    x : array_like
+        Centre position along the lane, m (finite).
+    length : array_like
+        Vehicle length, m (> 0; broadcasts).
+    target_lane : array_like or None
+        The lane each vehicle is changing to (int; equal to ``lane`` or < 0 when it is not).
+    run : array_like or None
+        Run of each row (int), for many runs at once.
+    ids : array_like or None
+        Vehicle ids; they only break ties in ``x``.
+
+    Returns
+    -------
+    dict of numpy.ndarray
+        ``follower`` and ``leader`` (row indices into the inputs, ``leader = -1``: none) and
+        ``gap`` (bumper to bumper, m; NaN without a leader).
+
+    Raises
+    ------
+    ValueError
+        If the arrays differ in length, an x is not finite or a length not > 0.
     """
     x = as_float_array("x", x).ravel()
     n = x.size
@@ -325,6 +485,7 @@ def _pairs(road: np.ndarray, lane: np.ndarray, x: np.ndarray, length: np.ndarray
 # --------------------------------------------------------------------------------------------
 
 _ID_SHIFT = np.int64(1) << np.int64(40)
+_KEY_SHIFT = 1 << 40  # the same, for keys as Python ints
 
 
 def _flat_rows(ids: ArrayLike, run: ArrayLike | None
@@ -339,11 +500,37 @@ def _flat_rows(ids: ArrayLike, run: ArrayLike | None
 
 
 class SafetyAccumulator:
-    """Streaming SSMs and injury-weighted exposure, per vehicle and per zone (module docstring).
+    """Streaming SSMs and injury-weighted exposure, per vehicle and per zone (see the module
+    docstring).
 
-    ``zones``: names of the places a follower can be (index ``zone`` in the updates);
-    ``ttc_threshold`` (s, > 0), ``drac_threshold`` (m/s^2, > 0), ``level`` (NHTSA level of
-    the injury curves, "MAIS3+" by default).
+    Fed once per simulation step
+    ([`update_vehicles`][momentum_highway.safety.SafetyAccumulator.update_vehicles],
+    [`update_pairs`][momentum_highway.safety.SafetyAccumulator.update_pairs],
+    [`update_frame`][momentum_highway.safety.SafetyAccumulator.update_frame], or compiled code
+    through [`register`][momentum_highway.safety.SafetyAccumulator.register],
+    [`kernel_arrays`][momentum_highway.safety.SafetyAccumulator.kernel_arrays] and
+    [`conflict_step`][momentum_highway.safety.SafetyAccumulator.conflict_step]); read with
+    [`vehicle_table`][momentum_highway.safety.SafetyAccumulator.vehicle_table],
+    [`events`][momentum_highway.safety.SafetyAccumulator.events],
+    [`totals`][momentum_highway.safety.SafetyAccumulator.totals] and
+    [`ttc_now`][momentum_highway.safety.SafetyAccumulator.ttc_now].
+
+    Parameters
+    ----------
+    zones : Sequence[str]
+        Names of the places a follower can be (index ``zone`` in the updates); distinct, at
+        least one.
+    ttc_threshold : float
+        ``TTC*``, s (> 0): TET, TIT and TTC conflicts.
+    drac_threshold : float
+        DRAC*, m/s^2 (> 0): DRAC conflicts.
+    level : str
+        The NHTSA injury level of the injury curves (``momentum_highway.injury.LEVELS``).
+
+    Raises
+    ------
+    ValueError
+        For repeated or no zones, a threshold not finite and > 0, or an unknown level.
     """
 
     def __init__(self, zones: Sequence[str] = ("all",), ttc_threshold: float = TTC_THRESHOLD,
@@ -363,6 +550,8 @@ class SafetyAccumulator:
         self._sorted_slots = np.zeros(0, np.int64)
         #: (keys, slots) registered but not yet merged into the sorted index (``register``)
         self._pending: list[tuple[np.ndarray, np.ndarray]] = []
+        #: key -> slot of every vehicle, for the lookups of one vehicle
+        self._slot_by_key: dict[int, int] = {}
         self._run = np.zeros(0, np.int64)
         self._id = np.zeros(0, np.int64)
         nz = len(self.zones)
@@ -399,7 +588,9 @@ class SafetyAccumulator:
         # Between entries and exits the vehicles of a step are those of the previous one:
         # reuse their slots (a slot never changes once given).
         last = self._last_lookup
-        if last is not None and last[0].size == keys.size and np.array_equal(last[0], keys):
+        # Both int64: equal bytes are equal keys (and far cheaper to compare than array_equal).
+        if (last is not None and last[0].dtype == keys.dtype and last[0].size == keys.size
+                and last[0].tobytes() == keys.tobytes()):
             return last[1]
         slots = self._lookup(keys, run, ids)
         self._last_lookup = (keys, slots)
@@ -431,6 +622,7 @@ class SafetyAccumulator:
             self._run[slots] = 0 if run is None else run[idx]
             self._id[slots] = ids[idx]
             self._n += new_keys.size
+            self._slot_by_key.update(zip(new_keys.tolist(), slots.tolist(), strict=True))
             all_keys = np.concatenate([self._sorted_keys, new_keys])
             all_slots = np.concatenate([self._sorted_slots, slots])
             order = np.argsort(all_keys, kind="stable")
@@ -443,9 +635,44 @@ class SafetyAccumulator:
                         lane: ArrayLike, x: ArrayLike, v: ArrayLike, mass: ArrayLike,
                         length: ArrayLike, target_lane: ArrayLike | None = None,
                         zone: ArrayLike | None = None, run: ArrayLike | None = None) -> None:
-        """One step from one row per vehicle (1-D, or (runs, vehicles) with ``ids < 0`` padding).
+        """One step from one row per vehicle: its following pairs, then their measures.
 
-        ``ids`` must be unique within a run at each step.
+        Arrays are 1-D (one row per vehicle, with ``run`` for many runs), or (runs, vehicles)
+        with ``run=None`` (the row index is the run) and ``ids < 0`` marking padding; the
+        others broadcast to the shape of ``ids``.
+
+        Parameters
+        ----------
+        t : float
+            Time of the step, s (finite).
+        dt : float
+            Length of the step, s (> 0).
+        ids : array_like
+            Vehicle ids (int), unique within a run at each step.
+        road : array_like
+            Road of each vehicle (any codes); leaders are found within one road.
+        lane : array_like
+            Lane of each vehicle (int).
+        x : array_like
+            Centre position along the lane, m (finite).
+        v : array_like
+            Speed, m/s (finite).
+        mass : array_like
+            Mass, kg (> 0).
+        length : array_like
+            Length, m (finite, > 0).
+        target_lane : array_like or None
+            The lane each vehicle is changing to (equal to ``lane`` or < 0 when it is not).
+        zone : array_like or None
+            Zone index of each vehicle (into ``zones``); None: zone 0.
+        run : array_like or None
+            Run of each row (int); None: run 0, or the row index of 2-D input.
+
+        Raises
+        ------
+        ValueError
+            For a bad t or dt, a value out of its range above, arrays that differ in length,
+            or a zone out of range.
         """
         dt, t = self._check_step(t, dt)
         ids_a, shape, run = _flat_rows(ids, run)
@@ -484,8 +711,8 @@ class SafetyAccumulator:
         with ``run`` and ``zone`` left out (run 0, zone 0), for a caller that builds its arrays
         itself once per frame (the wrappers' layer): no conversion, no broadcasting, and the
         pairs, sums and checks of the values in one compiled pass
-        ([`vehicle_step`][momentum_highway.ssm_kernel.vehicle_step]). The totals and events are
-        the same to the last bit.
+        (``momentum_highway.ssm_kernel.vehicle_step``). The totals and events are the same to
+        the last bit.
 
         Parameters
         ----------
@@ -540,11 +767,43 @@ class SafetyAccumulator:
                      gap: ArrayLike, v_follower: ArrayLike, v_leader: ArrayLike,
                      m_follower: ArrayLike, m_leader: ArrayLike, zone: ArrayLike | None = None,
                      run: ArrayLike | None = None) -> None:
-        """One step from one row per following pair (``leader = -1``: no leader, NaN leader data).
+        """One step from one row per following pair, for an engine that knows its leaders
+        (SUMO's ``getLeader``).
 
         Every vehicle present should have at least one row as a follower (its time on the road
         counts once per step, whatever its number of rows). 2-D (runs, rows) arrays with
         ``run=None`` use the row index as the run; ``follower < 0`` marks padding.
+
+        Parameters
+        ----------
+        t : float
+            Time of the step, s (finite).
+        dt : float
+            Length of the step, s (> 0).
+        follower : array_like
+            The follower's id (int).
+        leader : array_like
+            The leader's id (int); -1: no leader (its other columns are then ignored).
+        gap : array_like
+            Bumper-to-bumper gap, m.
+        v_follower : array_like
+            The follower's speed, m/s (finite).
+        v_leader : array_like
+            The leader's speed, m/s (finite where there is a leader).
+        m_follower : array_like
+            The follower's mass, kg (> 0).
+        m_leader : array_like
+            The leader's mass, kg (> 0 where there is a leader).
+        zone : array_like or None
+            Zone index of the follower; None: zone 0.
+        run : array_like or None
+            Run of each row (int); None: run 0, or the row index of 2-D input.
+
+        Raises
+        ------
+        ValueError
+            For a bad t or dt, a speed that is not finite, a mass not > 0, or a zone out of
+            range.
         """
         dt, t = self._check_step(t, dt)
         fol, shape, run = _flat_rows(follower, run)
@@ -626,10 +885,26 @@ class SafetyAccumulator:
 
     # --- for engines that evaluate the step in their own compiled code ------------------------
     def register(self, run: ArrayLike, ids: ArrayLike) -> np.ndarray:
-        """New rows (slots) for vehicles not seen yet, distinct (run, id) pairs; for an engine
-        that evaluates ``step_rows`` itself on
-        ``kernel_arrays`` and then reports the step's conflicts (``conflict_step``).
-        Appended in O(new): the sorted index is merged at the next lookup."""
+        """New rows (slots) for vehicles not seen yet, for an engine that evaluates the step
+        in its own compiled code (``momentum_highway.ssm_kernel.step_rows``) on
+        [`kernel_arrays`][momentum_highway.safety.SafetyAccumulator.kernel_arrays] and then
+        reports the step's conflicts
+        ([`conflict_step`][momentum_highway.safety.SafetyAccumulator.conflict_step]).
+
+        Appended in O(new): the sorted index is merged at the next lookup.
+
+        Parameters
+        ----------
+        run : array_like
+            Run of each vehicle (int; broadcasts against ``ids``).
+        ids : array_like
+            Their ids (int); every (run, id) pair new and distinct.
+
+        Returns
+        -------
+        numpy.ndarray
+            The vehicles' slots (int64), rows of the ``kernel_arrays`` totals.
+        """
         run_a = np.asarray(run, np.int64).ravel()
         ids_a = np.asarray(ids, np.int64).ravel()
         start, n = self._n, run_a.size
@@ -639,13 +914,23 @@ class SafetyAccumulator:
         self._id[slots] = ids_a
         self._n += n
         if n:
-            self._pending.append((run_a * _ID_SHIFT + ids_a, slots))
+            keys = run_a * _ID_SHIFT + ids_a
+            self._pending.append((keys, slots))
+            self._slot_by_key.update(zip(keys.tolist(), slots.tolist(), strict=True))
         return slots
 
     def kernel_arrays(self) -> tuple[np.ndarray, ...]:
-        """The totals ``step_rows`` adds to, in its argument
-        order (``time_s ... inj_received_s, min_ttc, max_drac, last_ttc``; rows: slots), then
-        the frontal and rear curve coefficients. Valid until the next ``register``."""
+        """The arrays compiled code adds a step to.
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            The totals ``momentum_highway.ssm_kernel.step_rows`` adds to, in its argument order
+            (``time_s, tet_s, tit_s2, inj_self_s, inj_other_s, inj_received_s, min_ttc,
+            max_drac``: (slots, zones); ``last_ttc``: (slots,)), then the frontal and rear
+            injury curves' coefficients (b0, b1 per mph, validity limit in m/s). Valid until
+            the next [`register`][momentum_highway.safety.SafetyAccumulator.register].
+        """
         s = self._stats
         return (s["time_s"], s["tet_s"], s["tit_s2"], s["inj_self_s"], s["inj_other_s"],
                 s["inj_received_s"], self._min_ttc, self._max_drac, self._last_ttc,
@@ -655,12 +940,97 @@ class SafetyAccumulator:
                       leader: np.ndarray, zone: np.ndarray, ttc: np.ndarray, drac: np.ndarray,
                       closing: np.ndarray, m_follower: np.ndarray, m_leader: np.ndarray,
                       dv_follower: np.ndarray, dv_leader: np.ndarray) -> None:
-        """One step whose totals were added by compiled code: its conflict rows (in row
-        order; ids of follower and leader), which open, extend and close the events."""
+        """One step whose totals were added by compiled code: its conflict rows, which open,
+        extend and close the events.
+
+        Parameters
+        ----------
+        t : float
+            Time of the step, s.
+        dt : float
+            Length of the step, s.
+        run : numpy.ndarray
+            Run of each conflict row (int), in row order.
+        follower : numpy.ndarray
+            The follower's id (int).
+        leader : numpy.ndarray
+            The leader's id (int).
+        zone : numpy.ndarray
+            The follower's zone index.
+        ttc : numpy.ndarray
+            TTC of the row, s.
+        drac : numpy.ndarray
+            DRAC of the row, m/s^2.
+        closing : numpy.ndarray
+            Closing speed v_f - v_l, m/s.
+        m_follower : numpy.ndarray
+            The follower's mass, kg.
+        m_leader : numpy.ndarray
+            The leader's mass, kg.
+        dv_follower : numpy.ndarray
+            The follower's collision speed change, m/s.
+        dv_leader : numpy.ndarray
+            The leader's collision speed change, m/s.
+        """
         self.steps += 1
         self.t = t
         self._conflict_rows(t, dt, run, follower, leader, zone, ttc, drac, closing, m_follower,
                             m_leader, dv_follower, dv_leader)
+
+    def conflict_steps(self, t: Sequence[float], dt: Sequence[float], step: np.ndarray,
+                       follower: np.ndarray, leader: np.ndarray, zone: np.ndarray,
+                       ttc: np.ndarray, drac: np.ndarray, closing: np.ndarray,
+                       m_follower: np.ndarray, m_leader: np.ndarray, dv_follower: np.ndarray,
+                       dv_leader: np.ndarray) -> None:
+        """[`conflict_step`][momentum_highway.safety.SafetyAccumulator.conflict_step] of
+        several consecutive steps of run 0, whose totals compiled code has added: the same
+        events as one call per step.
+
+        Parameters
+        ----------
+        t : Sequence[float]
+            Time of each step, s, in order.
+        dt : Sequence[float]
+            Length of each step, s.
+        step : numpy.ndarray
+            Index (into ``t``) of the step of each conflict row (int, non-decreasing).
+        follower : numpy.ndarray
+            The follower's id (int), rows in row order within a step.
+        leader : numpy.ndarray
+            The leader's id (int).
+        zone : numpy.ndarray
+            The follower's zone index.
+        ttc : numpy.ndarray
+            TTC of the row, s.
+        drac : numpy.ndarray
+            DRAC of the row, m/s^2.
+        closing : numpy.ndarray
+            Closing speed v_f - v_l, m/s.
+        m_follower : numpy.ndarray
+            The follower's mass, kg.
+        m_leader : numpy.ndarray
+            The leader's mass, kg.
+        dv_follower : numpy.ndarray
+            The follower's collision speed change, m/s.
+        dv_leader : numpy.ndarray
+            The leader's collision speed change, m/s.
+        """
+        n = len(t)
+        if n == 0:
+            return
+        if step.size == 0 and not self._open:  # no event opens, extends or closes
+            self.steps += n
+            self.t = t[-1]
+            return
+        bounds = np.searchsorted(step, np.arange(n + 1))
+        for k in range(n):
+            a, b = bounds[k], bounds[k + 1]
+            self.steps += 1
+            self.t = t[k]
+            self._conflict_rows(t[k], dt[k], np.zeros(b - a, np.int64), follower[a:b],
+                                leader[a:b], zone[a:b], ttc[a:b], drac[a:b], closing[a:b],
+                                m_follower[a:b], m_leader[a:b], dv_follower[a:b],
+                                dv_leader[a:b])
 
     def _conflict_rows(self, t, dt, run, follower, leader, zone, ttc, dr, closing, mf, ml,
                        dv_f, dv_l) -> None:
@@ -704,13 +1074,23 @@ class SafetyAccumulator:
 
     # --- results ------------------------------------------------------------------------------
     def ttc_now(self, vehicle_id: int, run: int = 0) -> float:
-        """The vehicle's TTC (s) at the last step (inf: not closing/no leader; NaN: unseen)."""
-        self._merge_pending()
-        key = np.int64(run) * _ID_SHIFT + np.int64(vehicle_id)
-        pos = int(np.searchsorted(self._sorted_keys, key))
-        if pos >= self._sorted_keys.size or self._sorted_keys[pos] != key:
-            return float("nan")
-        return float(self._last_ttc[self._sorted_slots[pos]])
+        """A vehicle's TTC at the last step it was in.
+
+        Parameters
+        ----------
+        vehicle_id : int
+            The vehicle's id.
+        run : int
+            Its run.
+
+        Returns
+        -------
+        float
+            TTC, s: inf when it was not closing on a leader or had none, NaN when it
+            overlapped its leader or was never seen.
+        """
+        slot = self._slot_by_key.get(int(run) * _KEY_SHIFT + int(vehicle_id))
+        return float("nan") if slot is None else float(self._last_ttc[slot])
 
     def ttc_of(self, vehicle_ids: ArrayLike, run: int = 0) -> np.ndarray:
         """[`ttc_now`][momentum_highway.safety.SafetyAccumulator.ttc_now] of many vehicles of one
@@ -739,19 +1119,46 @@ class SafetyAccumulator:
         return np.where(found, self._last_ttc[self._sorted_slots[pos]], np.nan)
 
     def totals(self, vehicle_id: int, run: int = 0) -> dict[str, float]:
-        """One vehicle's totals over all zones so far (NaN if never seen)."""
-        self._merge_pending()
-        key = np.int64(run) * _ID_SHIFT + np.int64(vehicle_id)
-        pos = int(np.searchsorted(self._sorted_keys, key))
-        if pos >= self._sorted_keys.size or self._sorted_keys[pos] != key:
+        """One vehicle's totals so far, summed over the zones.
+
+        Parameters
+        ----------
+        vehicle_id : int
+            The vehicle's id.
+        run : int
+            Its run.
+
+        Returns
+        -------
+        dict of float
+            ``time_s``, ``tet_s`` (s), ``tit_s2`` (s^2), ``inj_self_s``, ``inj_other_s``,
+            ``inj_received_s`` (s); every one NaN for a vehicle never seen.
+        """
+        s = self._slot_by_key.get(int(run) * _KEY_SHIFT + int(vehicle_id))
+        if s is None:
             return {k: float("nan") for k in self._stats}
-        s = self._sorted_slots[pos]
+        if len(self.zones) == 1:  # the sum of one zone is its value
+            return {k: float(v[s, 0]) for k, v in self._stats.items()}
         return {k: float(v[s].sum()) for k, v in self._stats.items()}
 
     def events(self, run: int | None = None, *, include_open: bool = True
                ) -> dict[str, np.ndarray]:
-        """Conflict events (``EVENT_KEYS`` columns); events still open are closed as
-        ``open_at_end`` (their duration is censored) unless ``include_open`` is False."""
+        """The conflict events so far.
+
+        Parameters
+        ----------
+        run : int or None
+            Only this run's events; None: every run's.
+        include_open : bool
+            Whether events still open are included, closed as ``open_at_end`` (their duration
+            is censored).
+
+        Returns
+        -------
+        dict of numpy.ndarray
+            One column per ``EVENT_KEYS`` entry, one row per event, sorted by run, start,
+            follower and leader.
+        """
         rows = list(self._closed)
         if include_open:
             rows += [self._finish_event(ev, True) for ev in self._open.values()]
@@ -767,10 +1174,20 @@ class SafetyAccumulator:
         return out
 
     def vehicle_table(self, run: int | None = None) -> dict[str, np.ndarray]:
-        """Per-vehicle totals (``vehicle_keys`` columns), one row per vehicle seen.
+        """Per-vehicle totals, one row per vehicle seen.
 
-        ``min_ttc_s_<zone>`` is inf if the vehicle never closed on a leader there and NaN if
-        it was never there; ``max_drac_<zone>`` is NaN without any leader there.
+        Parameters
+        ----------
+        run : int or None
+            Only this run's vehicles; None: every run's.
+
+        Returns
+        -------
+        dict of numpy.ndarray
+            The [`vehicle_keys`][momentum_highway.safety.vehicle_keys] columns, rows sorted by
+            run and id. ``min_ttc_s_<zone>`` is inf if the vehicle never closed on a leader
+            there and NaN if it was never there; ``max_drac_<zone>`` is NaN without any leader
+            there.
         """
         n = self._n
         sel = np.arange(n) if run is None else np.nonzero(self._run[:n] == run)[0]
@@ -809,14 +1226,34 @@ class SafetyAccumulator:
 def measures_from_trajectories(table: Any, zone_of_road: Mapping[str, str] | None = None,
                                zones: Sequence[str] | None = None, dt: float | None = None,
                                **thresholds: Any) -> SafetyAccumulator:
-    """Run the ``SafetyAccumulator`` over a trajectory table, step by step.
+    """Run a [`SafetyAccumulator`][momentum_highway.safety.SafetyAccumulator] over a
+    trajectory table, step by step (the rows of one time are one update).
 
-    ``table``: a mapping of columns or a pandas DataFrame with the columns of
-    ``momentum_highway.trajectories.TRAJECTORY_KEYS`` (``run`` optional). Rows of one
-    time step are one update. ``zone_of_road`` maps a road name to a zone name (roads not in
-    it go to the zone ``"other"``); without it every row is in the single zone ``"all"``.
-    ``dt``: the step (s); None infers it from the spacing of the recorded times.
-    ``thresholds``: ``ttc_threshold``, ``drac_threshold``, ``level`` of the accumulator.
+    Parameters
+    ----------
+    table : Mapping or pandas.DataFrame
+        Columns of [`TRAJECTORY_KEYS`][momentum_highway.trajectories.TRAJECTORY_KEYS]
+        (``run`` optional).
+    zone_of_road : Mapping[str, str] or None
+        Road name -> zone name (roads not in it go to the zone ``"other"``); None: every row
+        is in the single zone ``"all"``.
+    zones : Sequence[str] or None
+        The zones, in order; None: those of ``zone_of_road`` and ``"other"``.
+    dt : float or None
+        The step, s; None infers it from the spacing of the recorded times.
+    **thresholds : Any
+        ``ttc_threshold``, ``drac_threshold``, ``level`` of the accumulator.
+
+    Returns
+    -------
+    SafetyAccumulator
+        The accumulator after the last step.
+
+    Raises
+    ------
+    ValueError
+        If ``zones`` lacks a zone of ``zone_of_road`` (or ``"other"``, when a road is not in
+        it), or ``dt`` is None for a table of fewer than two times.
     """
     cols = {k: np.asarray(table[k]) for k in ("t", "id", "mass", "length", "road", "lane",
                                               "target_lane", "x", "v")}

@@ -11,6 +11,11 @@ the only place they are evaluated per step.
 Floating-point operations follow the numpy formulation they replace term by term (the same
 products and sums in the same order); the logistic's ``exp`` may differ from numpy's SIMD
 ``exp`` in the last bit.
+
+``vehicle_step`` (and ``vehicle_step_rows`` for compiled callers) is a whole one-run step from
+one row per vehicle: the checks of ``check_vehicle_rows``, the rows and leaders of
+``safety.following_pairs`` (a stable merge sort by road, lane, x and id: lexsort's order) and
+``step_rows``, in one call, for callers that step one run every frame (the wrappers).
 """
 
 from __future__ import annotations
@@ -24,7 +29,8 @@ from momentum_highway.injury import InjuryCurve
 from momentum_highway.units import MPH
 
 __all__ = ["StepRows", "accumulate_step", "check_vehicle_rows", "curve_coefficients",
-           "lane_order", "leaders_in_order", "step_rows", "vehicle_rows", "vehicle_step"]
+           "lane_order", "leaders_in_order", "step_rows", "vehicle_rows", "vehicle_step",
+           "vehicle_step_rows"]
 
 
 def curve_coefficients(curve: InjuryCurve) -> tuple[float, float, float]:
@@ -356,10 +362,12 @@ def _sorted_rows(road, lane, x, ids):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _vehicle_step(ids, road, lane, target_lane, x, v, mass, length, slot, dt, ttc_threshold,
-                  drac_threshold, frontal, rear, time_s, tet_s, tit_s2, inj_self_s,
-                  inj_other_s, inj_received_s, min_ttc, max_drac, last_ttc
-                  ):  # pragma: no cover - compiled
+def vehicle_step_rows(ids, road, lane, target_lane, x, v, mass, length, slot, dt, ttc_threshold,
+                      drac_threshold, frontal, rear, time_s, tet_s, tit_s2, inj_self_s,
+                      inj_other_s, inj_received_s, min_ttc, max_drac, last_ttc
+                      ):  # pragma: no cover - compiled
+    """``vehicle_step`` for compiled callers (the wrappers' frame kernel): the same arguments,
+    with the totals as separate arrays."""
     n = x.size
     bad = _first_bad(x, v, mass, length)
     if bad:
@@ -432,8 +440,8 @@ def vehicle_step(ids: np.ndarray, road: np.ndarray, lane: np.ndarray, target_lan
     leader ids, and an (8, conflicts) array of their ttc, drac, closing speed, follower
     and leader masses, dv_follower, dv_leader and zone).
     """
-    return _vehicle_step(ids, road, lane, target_lane, x, v, mass, length, slot, dt,
-                         ttc_threshold, drac_threshold, frontal, rear, stats["time_s"],
-                         stats["tet_s"], stats["tit_s2"], stats["inj_self_s"],
-                         stats["inj_other_s"], stats["inj_received_s"], min_ttc, max_drac,
-                         last_ttc)
+    return vehicle_step_rows(ids, road, lane, target_lane, x, v, mass, length, slot, dt,
+                             ttc_threshold, drac_threshold, frontal, rear, stats["time_s"],
+                             stats["tet_s"], stats["tit_s2"], stats["inj_self_s"],
+                             stats["inj_other_s"], stats["inj_received_s"], min_ttc, max_drac,
+                             last_ttc)

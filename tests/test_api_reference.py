@@ -47,30 +47,7 @@ def _names(module: str, *names: str) -> list[str]:
 # docstring has no NumPy Parameters section matching the signature. The set may only
 # shrink: each entry must still fail the check (drop it once it passes), and no name may
 # be added.
-PENDING_PARAMETERS: set[str] = {
-    *_names("momentum_highway.envs.wrappers.access",
-            "SpawnGate", "SpawnGate.decided", "SpawnGate.request", "SpawnGate.reseed"),
-    *_names("momentum_highway.envs.wrappers.base",
-            "MomentumWrapper", "MomentumWrapper.reset", "MomentumWrapper.step"),
-    *_names("momentum_highway.envs.wrappers.hooks",
-            "SceneHooks", "SceneHooks.accept", "scene_hooks"),
-    *_names("momentum_highway.envs.wrappers.mass",
-            "AgentKinds", "AgentKinds.check_count", "AgentKinds.of", "KindAssigner",
-            "KindAssigner.assign", "KindAssigner.reseed", "MassAssignment", "resolve_ego_kind"),
-    *_names("momentum_highway.envs.wrappers.speed",
-            "MomentumSpeedControl", "SpeedPolicy", "SpeedPolicy.actuate", "SpeedPolicy.apply",
-            "SpeedPolicy.hold", "SpeedPolicy.reseed", "comfort_limits"),
-    *_names("momentum_highway.envs.wrappers.table",
-            "VehicleTable", "VehicleTable.get", "VehicleTable.row"),
-    *_names("momentum_highway.safety",
-            "SafetyAccumulator", "SafetyAccumulator.conflict_step", "SafetyAccumulator.events",
-            "SafetyAccumulator.register", "SafetyAccumulator.totals",
-            "SafetyAccumulator.ttc_now", "SafetyAccumulator.update_pairs",
-            "SafetyAccumulator.update_vehicles", "SafetyAccumulator.vehicle_table",
-            "closing_delta_v", "drac", "following_pairs", "injury_weighted_exposure",
-            "measures_from_trajectories", "time_exposed_ttc", "time_integrated_ttc",
-            "time_to_collision", "vehicle_keys"),
-}
+PENDING_PARAMETERS: set[str] = set()
 # The main entry points: their docstrings carry Examples, run here.
 DOCTEST_MODULES = ["momentum_highway.physics", "momentum_highway.controllers.speed",
                    "momentum_highway.controllers.access", "momentum_highway.injury",

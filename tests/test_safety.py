@@ -225,6 +225,98 @@ def test_bad_input_is_refused_early():
         following_pairs(["r"], [0, 0], [0.0, 1.0], 5.0)
 
 
+def _random_steps(seed: int, steps: int = 60, n: int = 24):
+    """Random one-run steps with lane changes, ties in x, closing pairs and vehicles coming
+    and going: (t, dt, ids, road, lane, target_lane, x, v, mass, length) per step."""
+    rng = np.random.default_rng(seed)
+    ids = np.arange(n)
+    x = rng.uniform(0.0, 300.0, n)
+    v = rng.uniform(10.0, 35.0, n)
+    mass = rng.choice([250.0, 1500.0, 12000.0, 40000.0], n)
+    length = rng.choice([2.0, 5.0, 12.0], n)
+    road = rng.integers(0, 3, n)
+    lane = rng.integers(0, 3, n)
+    # Two vehicles side by side, at the same x on the same lane: ids break the tie.
+    x[4], v[4], road[4], lane[4] = x[3], v[3], road[3], lane[3]
+    out = []
+    for k in range(steps):
+        x = x + 0.1 * v
+        v = np.clip(v + rng.normal(0.0, 1.0, n), 0.0, 40.0)
+        target = np.where(rng.random(n) < 0.2, rng.integers(0, 3, n), lane)
+        on = rng.random(n) < 0.9  # some vehicles off the road this step
+        out.append((0.1 * k, 0.1, ids[on], road[on], lane[on], target[on], x[on], v[on],
+                    mass[on], length[on]))
+    return out
+
+
+def _same_measures(a: SafetyAccumulator, b: SafetyAccumulator) -> None:
+    ta, tb = a.vehicle_table(), b.vehicle_table()
+    assert ta.keys() == tb.keys()
+    for key in ta:
+        np.testing.assert_array_equal(ta[key], tb[key], err_msg=key)  # bit for bit
+    ea, eb = a.events(), b.events()
+    for key in ea:
+        np.testing.assert_array_equal(ea[key], eb[key], err_msg=key)
+    assert (a.steps, a.t) == (b.steps, b.t)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_update_frame_is_update_vehicles_to_the_bit(seed):
+    """The compiled one-run path (the wrappers' kind of caller) gives the very totals and
+    events of the general one, lane changes, ties and conflicts included."""
+    general, fast = SafetyAccumulator(), SafetyAccumulator()
+    for t, dt, ids, road, lane, target, x, v, mass, length in _random_steps(seed):
+        general.update_vehicles(t, dt, ids, road, lane, x, v, mass, length, target_lane=target)
+        fast.update_frame(t, dt, ids.astype(np.int64), road.astype(np.int64),
+                          lane.astype(np.int64), target.astype(np.int64), x, v, mass, length)
+    assert general.events()["run"].size > 0  # conflicts happened
+    _same_measures(general, fast)
+    ids = np.arange(-2, 30)  # unseen ids too
+    np.testing.assert_array_equal(fast.ttc_of(ids), [fast.ttc_now(int(i)) for i in ids])
+    assert np.isnan(fast.ttc_of([99])).all() and np.isnan(SafetyAccumulator().ttc_of([0])).all()
+    assert fast.totals(3) == general.totals(3)
+    assert all(math.isnan(value) for value in fast.totals(99).values())
+
+
+def test_update_frame_refuses_bad_rows_like_update_vehicles():
+    acc = SafetyAccumulator()
+    i64 = np.array([0, 1], np.int64)
+    good = dict(x=np.array([0.0, 20.0]), v=np.array([20.0, 10.0]),
+                mass=np.array([1000.0, 2000.0]), length=np.array([5.0, 5.0]))
+    for name, message in (("x", "x must be finite"), ("v", "v must be finite"),
+                          ("mass", "mass must be > 0"), ("length", "length must be finite")):
+        bad = dict(good, **{name: np.array([np.nan if name != "mass" else 0.0, 1.0])})
+        with pytest.raises(ValueError, match=message):
+            acc.update_frame(0.0, 0.1, i64, i64 * 0, i64 * 0, i64 * 0, **bad)
+    assert acc.steps == 0  # a refused step is not counted
+
+
+def test_conflict_steps_are_one_conflict_step_per_step():
+    """Compiled callers may report several steps' conflicts at once: the same events."""
+    one, many = SafetyAccumulator(), SafetyAccumulator()
+    rng = np.random.default_rng(5)
+    rows = []
+    for k in range(12):
+        n = int(rng.integers(0, 3))
+        rows.append((0.2 * k, 0.2, rng.integers(0, 3, n), rng.integers(3, 5, n),
+                     rng.uniform(0.5, 2.5, n)))
+    for t, dt, fol, lead, ttc in rows:
+        z = np.zeros(fol.size)
+        one.conflict_step(t, dt, np.zeros(fol.size, np.int64), fol, lead, z, ttc, z + 1.0,
+                          z + 2.0, z + 1000.0, z + 2000.0, z + 0.5, z + 0.7)
+    step = np.concatenate([np.full(r[2].size, k) for k, r in enumerate(rows)])
+    cat = [np.concatenate([r[j] for r in rows]) for j in (2, 3, 4)]
+    z = np.zeros(step.size)
+    many.conflict_steps([r[0] for r in rows], [r[1] for r in rows], step, cat[0], cat[1], z,
+                        cat[2], z + 1.0, z + 2.0, z + 1000.0, z + 2000.0, z + 0.5, z + 0.7)
+    _same_measures(one, many)
+    quiet = SafetyAccumulator()
+    e = np.zeros(0)
+    quiet.conflict_steps([0.0, 0.1], [0.1, 0.1], e.astype(np.int64), e, e, e, e, e, e, e, e,
+                         e, e)
+    assert (quiet.steps, quiet.t) == (2, 0.1)
+
+
 # --- trajectories -------------------------------------------------------------------------------
 
 def test_recorder_round_trip_and_measures_from_the_table(tmp_path):

@@ -419,3 +419,115 @@ def test_every_vehicle_is_drawn_in_its_kinds_colour_in_every_frame():
     kinds = {(r << 16) | (g << 8) | b for r, g, b in
              (k.color for k in env.kinds.fleet.kinds)}
     assert np.isin(counter.last, list(kinds)).any()
+
+
+class _DirectMeasures:
+    """What the layer reports, computed directly from highway-env's vehicles after every
+    frame: one ``SafetyAccumulator.update_vehicles`` per frame on freshly read attributes,
+    road codes numbered in the order edges are first seen. Hooked in after the layer's own
+    hooks, so it sees each frame's road as the layer does."""
+
+    def __init__(self, env) -> None:
+        from momentum_highway.envs.wrappers.hooks import scene_hooks
+
+        self.base, self.layer = env.unwrapped, env.layer
+        hooks = scene_hooks(env)
+        hooks.scene.append(self.begin)
+        hooks.frame.append(self.after_frame)
+        self.acc, self.codes = None, {}
+
+    def code(self, vehicle) -> int:
+        return self.codes.setdefault(vehicle.lane_index[:2], len(self.codes))
+
+    def begin(self) -> None:
+        from momentum_highway.safety import SafetyAccumulator
+
+        self.acc, self.codes = SafetyAccumulator(), {}
+        for v in self.base.road.vehicles:  # the layer's tick at reset numbers these first
+            self.code(v)
+
+    def after_frame(self) -> None:
+        from momentum_highway.envs.momentum_env import lane_positions
+
+        rows = [v for v in self.base.road.vehicles if v.lane_index is not None]
+        lanes = [v.lane_index for v in rows]
+        targets = [getattr(v, "target_lane_index", None) or li
+                   for v, li in zip(rows, lanes, strict=True)]
+        self.acc.update_vehicles(
+            self.layer.time, self.layer.dt, [v.momentum_id for v in rows],
+            [self.code(v) for v in rows], [li[2] for li in lanes], lane_positions(rows),
+            [v.speed for v in rows], [v.mass for v in rows],
+            [getattr(v, "LENGTH", 5.0) for v in rows],
+            target_lane=[t[2] if t[:2] == li[:2] else li[2]
+                         for t, li in zip(targets, lanes, strict=True)])
+
+    def check(self, info: dict) -> None:
+        """The step's ``info["momentum"]`` against the direct computation, bit for bit."""
+        from momentum_highway.envs.momentum_env import lane_positions
+
+        m = info["momentum"]
+        table, vehicles = m["vehicles"], list(self.base.road.vehicles)
+        x = lane_positions(vehicles)
+        road = np.array([self.code(v) for v in vehicles])
+        speed = np.array([v.speed for v in vehicles], dtype=float)
+        mass = np.array([v.mass for v in vehicles], dtype=float)
+        dv_self, dv_other = exposure(x, road, speed, mass, self.layer.controller.radius)
+        np.testing.assert_array_equal(table["id"], [v.momentum_id for v in vehicles])
+        np.testing.assert_array_equal(table["kind"], [v.kind for v in vehicles])
+        for name, want in (("position", x), ("road", road), ("speed", speed), ("mass", mass),
+                           ("dv_self", dv_self), ("dv_other", dv_other),
+                           ("ttc", [self.acc.ttc_now(v.momentum_id) for v in vehicles]),
+                           ("target_speed", [getattr(v, "target_speed", np.nan)
+                                             for v in vehicles]),
+                           ("reference_speed", [getattr(v, "reference_speed", np.nan)
+                                                for v in vehicles])):
+            np.testing.assert_array_equal(table[name], want, err_msg=name)
+        agents = m["agents"]
+        for k, ego in enumerate(self.base.controlled_vehicles):
+            totals = self.acc.totals(ego.momentum_id)
+            assert agents["ttc"][k] == pytest.approx(self.acc.ttc_now(ego.momentum_id),
+                                                     rel=0, abs=0, nan_ok=True)
+            assert agents["injury_self"][k] == pytest.approx(totals["inj_self_s"], rel=0,
+                                                             abs=0, nan_ok=True)
+            assert agents["injury_other"][k] == pytest.approx(totals["inj_other_s"], rel=0,
+                                                              abs=0, nan_ok=True)
+
+    def check_totals(self) -> None:
+        """Every vehicle's totals and every conflict event so far, bit for bit."""
+        layer, direct = self.layer.safety.vehicle_table(), self.acc.vehicle_table()
+        assert layer.keys() == direct.keys()
+        for key in layer:
+            np.testing.assert_array_equal(layer[key], direct[key], err_msg=key)
+        layer, direct = self.layer.safety.events(), self.acc.events()
+        for key in layer:
+            np.testing.assert_array_equal(layer[key], direct[key], err_msg=key)
+
+
+@pytest.mark.parametrize("env_id, config", [
+    ("highway-fast-v0", {"vehicles_count": 30}),  # lane changes, conflicts
+    ("merge-v0", {}),  # sine and curved lanes, several edges
+    ("intersection-v0", {"spawn_probability": 0.9}),  # spawns after the frames, many edges
+    ("highway-fast-v0", {"policy_frequency": 3}),  # ticks between policy steps
+])
+def test_cached_and_batched_frames_give_the_direct_numbers(env_id, config):
+    """The layer caches what is fixed per vehicle and lane, reads each frame's vehicles in
+    one pass and runs the frames' safety steps in one compiled call: every number in info,
+    and every total and event of the measures, is what reading and computing each frame
+    directly gives, to the last bit."""
+    env = MomentumSpeedControl(MassAssignment(gym.make(env_id, config=config), seed=3),
+                               seed=3, compliance=0.8)
+    direct = _DirectMeasures(env)
+    rng = np.random.default_rng(0)
+    for episode in range(2):
+        _, info = env.reset(seed=episode)
+        env.action_space.seed(episode)
+        direct.check(info)
+        for _ in range(8):
+            action = env.action_space.sample() if rng.random() < 0.5 else 1
+            *_, terminated, truncated, info = env.step(action)
+            direct.check(info)
+            if terminated or truncated:
+                break
+        direct.check_totals()
+    assert direct.acc.steps > 0
+    env.close()

@@ -26,6 +26,21 @@ class SpawnGate:
     controller output the next step uses (``current_pi``, unchanged until the step); at the
     period's tick ``step_batch`` advances the controller with those same uniforms, which gives
     the same decisions, and they are checked to agree.
+
+    Parameters
+    ----------
+    access : AccessControlConfig
+        The controller, classes and logistic functions
+        ([`AccessControlConfig`][momentum_highway.scenarios.AccessControlConfig]).
+    seed : int or None
+        Seed of the admission draws (>= 0); None seeds from fresh OS entropy until reset gives
+        one.
+
+    Raises
+    ------
+    ValueError
+        If ``access`` is not an ``AccessControlConfig`` or ``seed`` is not None or an
+        integer >= 0.
     """
 
     def __init__(self, access: AccessControlConfig, seed: int | None) -> None:
@@ -40,9 +55,18 @@ class SpawnGate:
         self.begin_episode()
 
     def reseed(self, seed: int | None) -> None:
+        """Seed the admission draws.
+
+        Parameters
+        ----------
+        seed : int or None
+            Reset's seed (>= 0), on the gate's own stream (``GATE_STREAM``); None: fresh OS
+            entropy.
+        """
         self.rng = part_rng(seed, GATE_STREAM)
 
     def begin_episode(self) -> None:
+        """Reset the controller and the counts since reset (a new episode)."""
         self.controller.reset()
         self._pending: list[tuple[float, float, bool]] = []  # (rho_max, u, admitted)
         n = self.controller.n_classes
@@ -56,10 +80,36 @@ class SpawnGate:
 
     @staticmethod
     def decided(vehicle) -> bool:
+        """Whether the gate has already decided on a vehicle.
+
+        Parameters
+        ----------
+        vehicle : highway_env.vehicle.kinematics.Vehicle
+            Any vehicle.
+
+        Returns
+        -------
+        bool
+            True if it carries an ``admitted`` decision.
+        """
         return hasattr(vehicle, "admitted")
 
     def request(self, vehicle) -> bool:
-        """Classify ``vehicle`` by rho_max = m min(v_max, lane limit); admit it or not."""
+        """Classify a vehicle by its maximum momentum and admit it or not.
+
+        rho_max = m min(v_max, lane limit) (kg m/s) gives its class; it is admitted when its
+        uniform draw u < p_class(pi). The vehicle gets ``momentum_class`` and ``admitted``.
+
+        Parameters
+        ----------
+        vehicle : highway_env.vehicle.kinematics.Vehicle
+            A vehicle with a ``mass`` (kg) and ``v_max`` (m/s), on its lane.
+
+        Returns
+        -------
+        bool
+            Whether it is admitted.
+        """
         limit = vehicle.lane.speed_limit if vehicle.lane.speed_limit is not None else np.inf
         rho = float(max_momentum(vehicle.mass, vehicle.v_max, limit))
         cls = int(self.controller.classes.classify(rho))
@@ -83,6 +133,14 @@ class SpawnGate:
         self._pending = []
 
     def info(self) -> dict:
+        """The gate's entries of ``info["momentum"]``.
+
+        Returns
+        -------
+        dict
+            ``requested``, ``admitted``, ``refused`` (class name -> count since reset) and
+            ``pi`` (the controller output the next decision uses).
+        """
         refused = self.requested - self.admitted
         return {
             "requested": dict(zip(self.names, self.requested.tolist(), strict=True)),

@@ -42,7 +42,14 @@ class SceneHooks:
     ``reset``: ``f(seed: int | None)``; ``scene``: ``f()``; ``spawn``: ``f(vehicle) -> bool``
     (False refuses the vehicle; later spawn hooks are not called for it); ``before_frame``
     and ``frame``: ``f()`` (``before_frame`` only on stock envs). Hooks run in the order they
-    were added.
+    were added. Made by [`scene_hooks`][momentum_highway.envs.wrappers.hooks.scene_hooks],
+    which installs them.
+
+    Parameters
+    ----------
+    env : highway_env.envs.common.abstract.AbstractEnv
+        The unwrapped env; its ``reset``, ``_reset``, ``_spawn_vehicle`` (if any) and road
+        ``step`` are wrapped on this instance.
     """
 
     def __init__(self, env) -> None:
@@ -70,7 +77,8 @@ class SceneHooks:
         self.hook_road()
 
     def hook_road(self) -> None:
-        """Call the frame hooks after each step of the env's current road (stock envs)."""
+        """Run the frame hooks around each step of the env's current road (stock envs; a
+        new road is built at each reset)."""
         env, road = self.env, self.env.road
         if road is None or isinstance(getattr(env, "frame_hooks", None), list):
             return
@@ -80,7 +88,18 @@ class SceneHooks:
 
     # --- dispatch ---------------------------------------------------------------------------
     def accept(self, vehicle) -> bool:
-        """Run the spawn hooks on a vehicle just added to the road; remove it if one refuses."""
+        """Run the spawn hooks on a vehicle just added to the road; remove it if one refuses.
+
+        Parameters
+        ----------
+        vehicle : highway_env.vehicle.kinematics.Vehicle
+            The vehicle the env has just created.
+
+        Returns
+        -------
+        bool
+            False if a hook refused it (it is then off the road).
+        """
         for hook in list(self.spawn):
             if not hook(vehicle):
                 road = self.env.road
@@ -90,10 +109,12 @@ class SceneHooks:
         return True
 
     def run_before_frame(self) -> None:
+        """Run the ``before_frame`` hooks."""
         for hook in list(self.before_frame):
             hook()
 
     def run_frame(self) -> None:
+        """Run the ``frame`` hooks."""
         for hook in list(self.frame):
             hook()
 
@@ -120,13 +141,31 @@ def _hooked_spawn(env, *args, **kwargs):
 
 def _hooked_road_step(road, dt: float) -> None:
     hooks = getattr(road, _ATTRIBUTE)
-    hooks.run_before_frame()
+    if hooks.before_frame:
+        hooks.run_before_frame()
     type(road).step(road, dt)
     hooks.run_frame()
 
 
 def scene_hooks(env: gym.Env) -> SceneHooks:
-    """The [`SceneHooks`][momentum_highway.envs.wrappers.hooks.SceneHooks] of ``env``'s unwrapped highway-env env, installed on first use."""
+    """The [`SceneHooks`][momentum_highway.envs.wrappers.hooks.SceneHooks] of an env,
+    installed on first use.
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        A highway-env env, possibly wrapped.
+
+    Returns
+    -------
+    SceneHooks
+        The hooks of ``env.unwrapped`` (the same object at every call).
+
+    Raises
+    ------
+    ValueError
+        If ``env`` is not a highway-env env.
+    """
     base = env.unwrapped
     hooks = getattr(base, _ATTRIBUTE, None)
     if hooks is None:

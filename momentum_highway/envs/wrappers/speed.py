@@ -11,7 +11,6 @@ from momentum_highway.actuation import (
     DEFAULT_SPEED_ACTUATION,
     actuated_acceleration,
     check_speed_actuation,
-    desired_speed,
 )
 from momentum_highway.controllers.speed import MomentumSpeedController
 from momentum_highway.envs.wrappers.base import MomentumWrapper
@@ -33,10 +32,22 @@ is capped at ``v*``) or ``none``.
 
 
 def comfort_limits(vehicle) -> tuple[float, float]:
-    """(b, a_max) in m/s^2: the magnitude of the vehicle's comfortable deceleration and its
-    comfortable acceleration, read from its behaviour class (``IDMVehicle``'s 5 and 3 for a
-    class without them). Read at each use: ``intersection-v0`` sets its traffic class's
-    ``COMFORT_ACC_MIN`` / ``COMFORT_ACC_MAX`` to -3 / 6 when it builds a scene."""
+    """A vehicle's comfortable deceleration and acceleration.
+
+    Read from its behaviour class at each use (``intersection-v0`` sets its traffic class's
+    ``COMFORT_ACC_MIN`` / ``COMFORT_ACC_MAX`` to -3 / 6 when it builds a scene).
+
+    Parameters
+    ----------
+    vehicle : highway_env.vehicle.kinematics.Vehicle
+        Any vehicle.
+
+    Returns
+    -------
+    tuple of float
+        (b, a_max), m/s^2: the magnitude of its ``COMFORT_ACC_MIN`` and its
+        ``COMFORT_ACC_MAX`` (``IDMVehicle``'s 5 and 3 for a class without them).
+    """
     b = abs(float(getattr(vehicle, "COMFORT_ACC_MIN", IDMVehicle.COMFORT_ACC_MIN)))
     a_max = float(getattr(vehicle, "COMFORT_ACC_MAX", IDMVehicle.COMFORT_ACC_MAX))
     return b, a_max
@@ -53,7 +64,27 @@ class SpeedPolicy:
     for a vehicle that must yield, and the lane's limit once it may go) becomes the vehicle's
     own target, so the momentum cap only ever lowers what the task asks for. Under ``hold``
     the target stays the vehicle's own. Under ``cap`` and ``hold`` the acceleration its
-    behaviour model chose for the frame is then bounded ([`actuate`][momentum_highway.envs.wrappers.speed.SpeedPolicy.actuate]).
+    behaviour model chose for the frame is then bounded
+    ([`actuate`][momentum_highway.envs.wrappers.speed.SpeedPolicy.actuate]).
+
+    Parameters
+    ----------
+    robustness : Robustness
+        Compliance and the robustness options of the speed process
+        ([`Robustness`][momentum_highway.scenarios.Robustness]).
+    ego : str
+        What the policy does to the agents: ``"advice"``, ``"cap"`` or ``"none"``
+        (``EGO_MODES``).
+    seed : int or None
+        Seed of the speed process's draws (>= 0), on the speed control's own stream
+        (``SPEED_STREAM``); None: fresh OS entropy until reset gives one.
+    speed_actuation : str
+        ``"target"``, ``"cap"`` or ``"hold"`` (``momentum_highway.actuation``).
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``ego`` or ``speed_actuation``, or a bad seed.
     """
 
     def __init__(self, robustness: Robustness, ego: str, seed: int | None,
@@ -68,7 +99,20 @@ class SpeedPolicy:
         """The share of the other vehicles that follow ``v*``."""
         return self.robustness.compliance
 
+    @property
+    def bounds_accelerations(self) -> bool:
+        """Whether [`actuate`][momentum_highway.envs.wrappers.speed.SpeedPolicy.actuate] can
+        change any acceleration (``cap`` or ``hold``, or ``ego="cap"``)."""
+        return self.actuation != "target" or self.ego == "cap"
+
     def reseed(self, seed: int | None) -> None:
+        """Seed the speed process's draws; the next episode takes the seed's first stream.
+
+        Parameters
+        ----------
+        seed : int or None
+            Reset's seed (>= 0); None: fresh OS entropy.
+        """
         self._base = np.random.SeedSequence(seed, spawn_key=(SPEED_STREAM,))
         self._episodes = 0
         self.stream = self._base
@@ -79,9 +123,25 @@ class SpeedPolicy:
         self.stream = child_stream(self._base, self._episodes)
         self._episodes += 1
 
-    def apply(self, vehicles: list, is_ego: list[bool], compliant: np.ndarray) -> None:
-        """At a control tick, after ``reference_speed`` (``v*``) was written on every vehicle;
-        ``compliant``: the speed process's draw per vehicle."""
+    def apply(self, vehicles: list, is_ego: list[bool], compliant: np.ndarray,
+              agents: dict[int, int] | None = None) -> None:
+        """At a control tick, after ``reference_speed`` (``v*``) was written on every vehicle:
+        who is compliant (an agent never is; under ``ego="none"`` its ``v*`` is dropped), then
+        [`hold`][momentum_highway.envs.wrappers.speed.SpeedPolicy.hold].
+
+        Parameters
+        ----------
+        vehicles : list
+            The vehicles of the tick.
+        is_ego : list of bool
+            Whether each is a controlled vehicle.
+        compliant : numpy.ndarray
+            The speed process's draw per vehicle (bool): whether it follows ``v*``.
+        agents : dict or None
+            The map ``id(vehicle)`` -> agent index that ``is_ego`` was read from, if any: then
+            [`hold_frame`][momentum_highway.envs.wrappers.speed.SpeedPolicy.hold_frame] holds
+            the same followers until the next tick while the road and this map are the same.
+        """
         for veh, ego, draw in zip(vehicles, is_ego, compliant.tolist(), strict=True):
             if ego:
                 veh.compliant = False
@@ -89,32 +149,72 @@ class SpeedPolicy:
                     veh.reference_speed = np.nan
             else:
                 veh.compliant = bool(draw) and hasattr(veh, "target_speed")
-        self.hold(vehicles, is_ego)
+        followers, capped = self._held(vehicles, is_ego)
+        self._hold(followers, capped)
+        # Until the next tick, what hold reads of these vehicles does not change (v*, who is
+        # compliant, who is an agent): hold_frame keeps to these, while the road keeps them.
+        self._held_since_tick = (list(vehicles), agents, followers, capped)
 
-    def hold(self, vehicles: list, is_ego: list[bool]) -> None:
-        """Every frame: compliant targets per the actuation; under ``ego="cap"`` the agent's."""
-        followers, refs = [], []
+    @staticmethod
+    def _held(vehicles: list, is_ego: list[bool]) -> tuple[list, list]:
+        """(compliant vehicles, agents) that have a ``v*``, each as (vehicle, ``v*``)."""
+        followers, capped = [], []
         for veh, ego in zip(vehicles, is_ego, strict=True):
             ref = getattr(veh, "reference_speed", None)
-            if ref is None or np.isnan(ref):
+            if ref is None or ref != ref:  # no advice yet, or NaN (ego="none")
                 continue
             if ego:
-                if self.ego == "cap":
-                    self._cap_agent(veh, ref)
+                capped.append((veh, ref))
             elif getattr(veh, "compliant", False):
-                followers.append(veh)
-                refs.append(ref)
-        if not followers or self.actuation == "hold":
+                followers.append((veh, ref))
+        return followers, capped
+
+    def _hold(self, followers: list, capped: list) -> None:
+        """hold's targets for these compliant vehicles and (under ``ego="cap"``) agents."""
+        if self.ego == "cap":
+            for veh, ref in capped:
+                self._cap_agent(veh, ref)
+        if self.actuation == "hold":
             return
-        own = []
-        for veh in followers:
+        for veh, ref in followers:
             written = getattr(veh, "momentum_written_target", None)
             if written is None or veh.target_speed != written:
                 veh.own_target_speed = float(veh.target_speed)
-            own.append(veh.own_target_speed)
-        for veh, target in zip(followers, desired_speed(self.actuation, own, refs).tolist(),
-                               strict=True):
+            own = veh.own_target_speed
+            # desired_speed(actuation, own, ref) for a finite ref: np.minimum(own, ref),
+            # which is own when own < ref or own is NaN, else ref (so -0.0 and 0.0 alike).
+            target = own if (own < ref or own != own) else ref
             veh.target_speed = veh.momentum_written_target = target
+
+    def hold(self, vehicles: list, is_ego: list[bool]) -> None:
+        """Every frame: compliant targets per the actuation; under ``ego="cap"`` the agents'.
+
+        Parameters
+        ----------
+        vehicles : list
+            The vehicles on the road.
+        is_ego : list of bool
+            Whether each is a controlled vehicle.
+        """
+        self._hold(*self._held(vehicles, is_ego))
+
+    def hold_frame(self, vehicles: list, agents: dict[int, int]) -> None:
+        """[`hold`][momentum_highway.envs.wrappers.speed.SpeedPolicy.hold] after a frame
+        without a tick: the same targets, from the vehicles the last tick found to follow
+        ``v*`` while the road has the same vehicles and agents, else from every vehicle.
+
+        Parameters
+        ----------
+        vehicles : list
+            The vehicles on the road.
+        agents : dict
+            ``id(vehicle)`` -> index of each controlled vehicle (a new dict when they change).
+        """
+        since = getattr(self, "_held_since_tick", None)
+        if since is None or since[1] is not agents or since[0] != vehicles:
+            self.hold(vehicles, [id(v) in agents for v in vehicles])
+            return
+        self._hold(since[2], since[3])
 
     def actuate(self, vehicles: list, is_ego: list[bool], dt: float) -> None:
         """Before every frame, once the vehicles have chosen their actions: under ``cap`` and
@@ -124,7 +224,17 @@ class SpeedPolicy:
 
         Works on any highway-env vehicle class, since every one stores what it will apply in
         ``action["acceleration"]`` before the road steps it; its own limits (b, a_max) come
-        from [`comfort_limits`][momentum_highway.envs.wrappers.speed.comfort_limits]. One vectorised call per mode and set of limits.
+        from [`comfort_limits`][momentum_highway.envs.wrappers.speed.comfort_limits]. One
+        vectorised call per mode and set of limits.
+
+        Parameters
+        ----------
+        vehicles : list
+            The vehicles on the road.
+        is_ego : list of bool
+            Whether each is a controlled vehicle.
+        dt : float
+            The frame's length, s.
         """
         groups: dict[tuple[str, float, float], list] = {}
         for veh, ego in zip(vehicles, is_ego, strict=True):
@@ -214,8 +324,64 @@ class MomentumSpeedControl(MomentumWrapper):
     it, after ``v*`` dropped at a tick, it brakes at least at b); ``"none"`` leaves the agents
     out.
 
-    Masses come from [`MassAssignment`][momentum_highway.envs.wrappers.mass.MassAssignment], which must wrap the same env (inside or outside
-    this wrapper). Adds ``info["momentum"]`` (see ``momentum_highway.envs.wrappers.layer``).
+    Masses come from [`MassAssignment`][momentum_highway.envs.wrappers.mass.MassAssignment],
+    which must wrap the same env (inside or outside this wrapper). Adds ``info["momentum"]``
+    (see [`layer`][momentum_highway.envs.wrappers.layer]).
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        A stock highway-env task (any id), possibly wrapped, with ``MassAssignment``.
+    dv_self_max : float
+        Largest speed change a vehicle may risk for itself, m/s (> 0).
+    dv_other_max : float
+        Largest speed change it may inflict on the vehicle it would strike, m/s (> 0).
+    radius : float
+        How far ahead S_i reaches, m (> 0).
+    period : float
+        The control period, s of simulated time (> 0).
+    compliance : float
+        The share of the other vehicles that follow ``v*``, in [0, 1].
+    ego : str
+        ``"advice"``, ``"cap"`` or ``"none"`` (``EGO_MODES``).
+    v_min : float
+        The road minimum speed, m/s (>= 0).
+    seed : int or None
+        Seed of the speed process's draws (>= 0) until the first seeded reset; None: fresh
+        OS entropy.
+    speed_actuation : str
+        ``"target"``, ``"cap"`` or ``"hold"``.
+    advice_delay_s : float
+        Delay of the advice, s (>= 0, a multiple of ``period``).
+    message_loss : float
+        Probability that a vehicle's report of a period is lost, in [0, 1).
+    mass_misreport : float
+        Share of the fleet's heaviest kind that declares a lower mass, in [0, 1].
+    mass_misreport_factor : float
+        The declared mass over the true one, in (0, 1].
+    mass_noise : float
+        Relative Gaussian error of the masses the controller sees (>= 0).
+    risk_weight : float
+        Weight (>= 0) of the agents' momentum risk subtracted from the reward, per m/s * s.
+
+    Raises
+    ------
+    ValueError
+        For a value out of its range, an unknown mode, a delay that is not a whole number of
+        periods, a wrapper applied twice, or an env that is not a stock highway-env task.
+
+    Examples
+    --------
+    >>> import gymnasium as gym
+    >>> import highway_env  # noqa: F401
+    >>> from momentum_highway.envs.wrappers import MassAssignment
+    >>> env = MomentumSpeedControl(MassAssignment(gym.make("highway-fast-v0"), seed=0), seed=0)
+    >>> _, info = env.reset(seed=0)
+    >>> *_, info = env.step(1)
+    >>> agent = info["momentum"]["agents"].row(0)
+    >>> agent["reference_speed"] > 0
+    True
+    >>> env.close()
     """
 
     def __init__(self, env: gym.Env, dv_self_max: float = SPEED_DEFAULTS.dv_self_max,
