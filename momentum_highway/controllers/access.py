@@ -761,8 +761,8 @@ class ErgodicAccessController:
         Parameters
         ----------
         rho_max : array_like
-            Shape (*batch_shape, max_arrivals): the vehicles' maximum momenta, kg m/s (finite,
-            >= 0 where ``valid``; anything, even NaN, elsewhere).
+            Shape (*batch_shape, max_arrivals): the vehicles' maximum momenta, kg m/s
+            (finite and at least 0 where ``valid``; anything, even NaN, elsewhere).
         valid : array_like of bool
             The same shape: which entries are vehicles (the rest is padding).
         rng_uniforms : array_like
