@@ -214,7 +214,19 @@ class SpeedPolicy:
         if since is None or since[1] is not agents or since[0] != vehicles:
             self.hold(vehicles, [id(v) in agents for v in vehicles])
             return
-        self._hold(since[2], since[3])
+        # The tick's followers and agents, with the v* each carries now (whoever wrote it
+        # since the tick, the engine or the user, is obeyed, as hold would).
+        self._hold(*(self._current(pairs) for pairs in since[2:4]))
+
+    @staticmethod
+    def _current(pairs: list) -> list:
+        """(vehicle, its ``v*`` now) of the vehicles of ``pairs`` that still have one."""
+        out = []
+        for veh, _ in pairs:
+            ref = getattr(veh, "reference_speed", None)
+            if ref is not None and ref == ref:
+                out.append((veh, ref))
+        return out
 
     def actuate(self, vehicles: list, is_ego: list[bool], dt: float) -> None:
         """Before every frame, once the vehicles have chosen their actions: under ``cap`` and
