@@ -645,7 +645,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("reproduce", help="every study, then report.md beside the paper's claims")
     p.add_argument("--size", default="quick", choices=["quick", "paper"],
                    help="quick: short runs on the highway engine, the robustness sweep on the "
-                        "batch engine (8.5 minutes on 2 cores); paper: the paper's run "
+                        "batch engine (about 2 minutes on 2 idle cores); paper: the paper's run "
                         "counts on the batch engine (prints the expected time first)")
     _add_run_args(p)
     # None: the size's engine (highway for quick, the batch engine for paper).
