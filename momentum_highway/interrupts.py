@@ -14,7 +14,7 @@ import signal
 import threading
 from collections.abc import Iterator
 
-__all__ = ["Terminated", "interrupt_exit_code", "interrupt_signal_name",
+__all__ = ["Terminated", "deferred_interrupts", "interrupt_exit_code", "interrupt_signal_name",
            "termination_as_interrupt"]
 
 
@@ -58,3 +58,34 @@ def interrupt_signal_name(exc: KeyboardInterrupt) -> str:
 def interrupt_exit_code(exc: KeyboardInterrupt) -> int:
     """The shell's convention for a process ended by a signal: 128 + its number."""
     return 128 + int(getattr(exc, "signum", signal.SIGINT))
+
+
+@contextlib.contextmanager
+def deferred_interrupts() -> Iterator[None]:
+    """While inside, SIGINT and SIGTERM wait; on leaving, the first one received acts.
+
+    For code that is not safe to interrupt between two bytecodes: ``zipfile`` raises its own
+    ValueError over a KeyboardInterrupt that lands while it opens a member, and the runner
+    would then record an interrupted run as a failed one and go on. Only Python-level
+    handlers are deferred (signals at their default action or ignored keep it), and only in
+    the main thread, the one Python raises interrupts in. Keep the block short: the user's
+    Ctrl-C waits for it.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    received: list[tuple[int, object]] = []
+    previous = {}
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            handler = signal.getsignal(sig)
+            if callable(handler):
+                previous[sig] = handler
+                signal.signal(sig, lambda signum, frame: received.append((signum, frame)))
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        if received:
+            signum, frame = received[0]
+            previous[signum](signum, frame)  # raises KeyboardInterrupt or Terminated

@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from momentum_highway.interrupts import deferred_interrupts
+
 
 def to_jsonable(obj: Any, _where: str = "$") -> Any:
     """A copy of ``obj`` made of dict/list/str/int/float/bool/None only.
@@ -91,17 +93,20 @@ def atomic_write(path: Path, write: Callable[[io.BufferedWriter], None], *,
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        # os.open inside the cleanup's try: Python acts on a signal as the call returns, so
+        # a Ctrl-C during it would otherwise leave the new temp file behind.
         try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
             with os.fdopen(fd, "wb") as fh:
                 write(fh)
                 fh.flush()
                 if durable:
                     os.fsync(fh.fileno())
             os.replace(tmp, path)
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
+        except BaseException as exc:
+            if not isinstance(exc, FileExistsError):  # that temp name is someone else's
+                with contextlib.suppress(OSError):
+                    os.unlink(tmp)
             raise
     except OSError as exc:
         if isinstance(exc, ResultWriteError):
@@ -138,7 +143,11 @@ def encode_npz(arrays: Mapping[str, Any], *, compress: bool = True) -> bytes:
     """
     mode = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
     buf = io.BytesIO()
-    with zipfile.ZipFile(buf, mode="w", compression=mode, allowZip64=True) as zf:
+    # Interrupts wait for the archive: one landing while zipfile opens a member turns into
+    # zipfile's own ValueError (an open writing handle at close), and the run would be
+    # recorded as failed instead of the experiment stopping.
+    with deferred_interrupts(), zipfile.ZipFile(buf, mode="w", compression=mode,
+                                                allowZip64=True) as zf:
         for key, value in arrays.items():
             arr = np.asarray(value)
             if arr.dtype == object:

@@ -38,3 +38,82 @@ def test_killed_experiment_resumes_to_the_same_result(tmp_path):
         assert (runs / name).stat().st_mtime_ns == mtimes[name]
     reference = json.loads((clean / "summary.json").read_text())
     assert summary["scenarios"] == reference["scenarios"]
+
+
+
+def test_ctrl_c_while_a_run_is_written_stays_a_ctrl_c(tmp_path):
+    """A Ctrl-C that lands while a run's files are written is an interrupt, never an error.
+
+    A real SIGINT, sent by a timer thread at a random moment inside the write, hundreds of
+    times. Before: one landing while zipfile opened a member came out as zipfile's
+    ValueError ("Can't close the ZIP file while there is an open writing handle"), which the
+    runner recorded as a failed run, and the experiment went on; one landing as the temp
+    file was created left it behind.
+    """
+    import os
+    import random
+    import threading
+
+    import numpy as np
+
+    from momentum_highway.resultio import FileDigest, write_json_atomic, write_npz_checked
+
+    rng = np.random.default_rng(0)
+    # Like a run's series: many small members, so many moments inside zipfile's bookkeeping.
+    series = {f"s{i}": rng.normal(size=500) for i in range(80)}
+    t0 = time.perf_counter()
+    write_npz_checked(series, tmp_path / "timing.npz", durable=False)
+    write_s = time.perf_counter() - t0
+    pick = random.Random(1)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    interrupted = 0
+    try:
+        for trial in range(300):
+            folder = tmp_path / f"t{trial}"
+            folder.mkdir()
+            timer = threading.Timer(pick.uniform(0.0, 1.2 * write_s), os.kill,
+                                    (os.getpid(), signal.SIGINT))
+            try:
+                timer.start()
+                digest = write_npz_checked(series, folder / "run.npz", durable=False)
+                write_json_atomic({"npz": digest.to_json()}, folder / "run.json",
+                                  durable=False)
+                timer.join()  # a signal sent after the write still lands in this try
+                time.sleep(0.001)
+            except KeyboardInterrupt:
+                interrupted += 1
+                timer.join()
+            left = sorted(p.name for p in folder.iterdir())
+            assert not [n for n in left if n.endswith(".tmp")], left
+            if "run.json" in left:  # complete: the npz its record describes
+                record = json.loads((folder / "run.json").read_text())
+                assert FileDigest.of_file(folder / "run.npz") == \
+                    FileDigest.from_json(record["npz"])
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert interrupted == 300  # every signal surfaced as the interrupt it is
+
+
+def test_deferred_interrupts_deliver_the_first_signal_on_leaving():
+    import os
+
+    from momentum_highway.interrupts import (
+        Terminated,
+        deferred_interrupts,
+        termination_as_interrupt,
+    )
+
+    with termination_as_interrupt():
+        reached_end = False
+        try:
+            with deferred_interrupts():
+                os.kill(os.getpid(), signal.SIGTERM)
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(0.01)  # both arrive here, and wait
+                reached_end = True
+        except Terminated as exc:  # the first one, SIGTERM, acts on leaving
+            assert exc.signum == signal.SIGTERM
+        else:
+            raise AssertionError("the deferred SIGTERM never acted")
+        assert reached_end
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
