@@ -227,3 +227,15 @@ def test_user_overrides_convert_units_once():
     with pytest.raises(ValueError, match="unknown parameter"):
         user_overrides({"dv_self_max": 10.0})
     assert np.isclose(kmh(1.0), 1 / 3.6)
+
+
+def test_one_scenario_on_two_parameters_wraps_its_panels(tmp_path):
+    # One row of heatmaps per metric would be a strip many times wider than tall; three
+    # panels to a row keep it a figure that reads on a page.
+    doc = run_sweep(tmp_path, "access", GRID, scenarios="B", runs=1, duration=150.0,
+                    engine="gate", progress=False)
+    drawn = len(doc["metrics"])
+    assert drawn > 3
+    image = _png(tmp_path / "sweep.png")
+    height, width = image.shape[:2]
+    assert width / height < 2.0, (drawn, image.shape)  # unwrapped: about 8

@@ -107,11 +107,22 @@ def _heatmaps(doc: Mapping[str, Any], metrics: Sequence[str], path: Path) -> Pat
                          for y in vy])
 
     grids = {(r, m): grid(*r, m) for r in rows for m in metrics}
+    # One row of panels only (one scenario, two parameters): wrapped three to a row, so the
+    # figure reads on a page instead of being one long strip.
+    wrap = len(rows) == 1 and len(metrics) > 3
+    ncols = 3 if wrap else len(metrics)
+    nrows = -(-len(metrics) // 3) if wrap else len(rows)
     # Panels grow with the number of values so every cell keeps room for its number.
-    width = max(3.0, 0.9 * len(vx) + 1.8) * len(metrics)
-    height = max(2.4, 0.45 * len(vy) + 1.6) * len(rows) + 0.6
+    width = max(3.0, 0.9 * len(vx) + 1.8) * ncols
+    height = max(2.4, 0.45 * len(vy) + 1.6) * nrows + 0.6
     fig = new_figure((width, height))
-    axes = fig.subplots(len(rows), len(metrics), squeeze=False)
+    panels = fig.subplots(nrows, ncols, squeeze=False)
+    if wrap:
+        for ax in list(panels.flat)[len(metrics):]:
+            ax.set_visible(False)
+        axes = panels.reshape(-1)[:len(metrics)].reshape(1, -1)
+    else:
+        axes = panels
     for c, metric in enumerate(metrics):
         finite = np.concatenate([g[np.isfinite(g)] for (r, m), g in grids.items()
                                  if m == metric] or [np.empty(0)])
