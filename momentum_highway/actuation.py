@@ -31,11 +31,15 @@ from numpy.typing import ArrayLike
 
 from momentum_highway._validation import as_positive, check_choice
 
-__all__ = ["DEFAULT_SPEED_ACTUATION", "SPEED_ACTUATIONS", "actuated_acceleration",
+__all__ = ["DEFAULT_SPEED_ACTUATION", "EGO_MODES", "SPEED_ACTUATIONS", "actuated_acceleration",
            "check_speed_actuation", "desired_speed"]
 
 SPEED_ACTUATIONS: tuple[str, ...] = ("target", "cap", "hold")
 """The speed actuations, in the order the reports list them."""
+EGO_MODES: tuple[str, ...] = ("advice", "cap", "none")
+"""What the speed control does to an ego vehicle (an agent's): ``advice`` (reported only),
+``cap`` (its speed is capped at ``v*``) or ``none``. Used by
+[`MomentumSpeedControl`][momentum_highway.envs.wrappers.speed.MomentumSpeedControl]."""
 DEFAULT_SPEED_ACTUATION = "target"
 """What the highway and batch engines did before the switch existed: ``v*`` as the IDM target."""
 

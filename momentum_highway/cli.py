@@ -390,9 +390,9 @@ def _add_keep_going_arg(p: argparse.ArgumentParser) -> None:
 
 def _add_env_args(p: argparse.ArgumentParser) -> None:
     """The task and our wrappers on it (evaluate and train)."""
-    from momentum_highway.actuation import SPEED_ACTUATIONS
-    from momentum_highway.envs.wrappers.speed import EGO_MODES
-    from momentum_highway.rl.envs import FLEETS
+    # Light modules only: building the parser must not import highway-env (1 s, 80 MB).
+    from momentum_highway.actuation import EGO_MODES, SPEED_ACTUATIONS
+    from momentum_highway.vehicles import FLEETS
 
     p.add_argument("--env", default="highway-fast-v0",
                    help="a highway-env task id (highway-v0, merge-v0, intersection-v0, "

@@ -281,3 +281,6 @@ COMBINED_FLEET = Fleet(
 km/h ([`SLOW_HGV`][momentum_highway.vehicles.SLOW_HGV]).
 """
 
+FLEETS: dict[str, Fleet] = {"combined": COMBINED_FLEET, "access": ACCESS_FLEET}
+"""Fleets by name (``--fleet`` of ``evaluate`` and ``train``): the combined study's (paper
+Sec. IV) and the access study's (Sec. II-D)."""

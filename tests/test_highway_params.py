@@ -47,3 +47,14 @@ def test_the_batch_engine_does_not_import_highway_env():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout
     assert out.strip().splitlines()[-1] == "[]"
+
+
+def test_the_command_line_parser_does_not_import_highway_env():
+    # Every command builds the whole parser first (evaluate and train's choices included):
+    # highway-env, pygame and pyplot there cost each command about 1 s and 80 MB.
+    code = ("import sys; from momentum_highway.cli import build_parser; build_parser(); "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in "
+            "('highway_env', 'pygame', 'matplotlib')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip().splitlines()[-1] == "[]"

@@ -21,7 +21,7 @@ import gymnasium as gym
 from highway_env.vehicle.behavior import IDMVehicle
 
 from momentum_highway._validation import check_choice, check_in_range
-from momentum_highway.actuation import SPEED_ACTUATIONS
+from momentum_highway.actuation import EGO_MODES, SPEED_ACTUATIONS
 from momentum_highway.envs.wrappers import (
     MassAssignment,
     MomentumAccessGate,
@@ -29,14 +29,9 @@ from momentum_highway.envs.wrappers import (
 )
 from momentum_highway.envs.wrappers.hooks import scene_hooks
 from momentum_highway.envs.wrappers.mass import EGO_FROM_FLEET
-from momentum_highway.envs.wrappers.speed import EGO_MODES
-from momentum_highway.vehicles import ACCESS_FLEET, COMBINED_FLEET, KINDS, Fleet
+from momentum_highway.vehicles import FLEETS, KINDS
 
 __all__ = ["FLEETS", "EnvOptions", "IDMEgo", "is_momentum_env", "make_env"]
-
-FLEETS: dict[str, Fleet] = {"combined": COMBINED_FLEET, "access": ACCESS_FLEET}
-"""Fleets by name: the combined study's (paper Sec. IV) and the access study's (Sec. II-D)."""
-
 
 @dataclass(frozen=True)
 class EnvOptions:
@@ -53,7 +48,7 @@ class EnvOptions:
     config : dict, default {}
         The task's config overrides (highway-env keys).
     fleet : str, default "combined"
-        A name of [`FLEETS`][momentum_highway.rl.envs.FLEETS]: the kinds of the other
+        A name of [`FLEETS`][momentum_highway.vehicles.FLEETS]: the kinds of the other
         vehicles.
     ego_kind : str, default "car"
         The agent's vehicle kind (a key of [`KINDS`][momentum_highway.vehicles.KINDS], or

@@ -9,6 +9,7 @@ from highway_env.vehicle.behavior import IDMVehicle
 from momentum_highway._validation import as_nonnegative, as_scalar, check_choice
 from momentum_highway.actuation import (
     DEFAULT_SPEED_ACTUATION,
+    EGO_MODES,
     actuated_acceleration,
     check_speed_actuation,
 )
@@ -24,11 +25,6 @@ __all__ = ["EGO_MODES", "MomentumSpeedControl", "SpeedPolicy", "comfort_limits"]
 SPEED_STREAM = 2
 """Stream of the episode's seed that the speed process draws from: compliance, lost reports,
 seen masses (see ``layer.part_rng``)."""
-
-EGO_MODES = ("advice", "cap", "none")
-"""What the speed control does to the ego vehicle: ``advice`` (reported only), ``cap`` (its speed
-is capped at ``v*``) or ``none``.
-"""
 
 
 def comfort_limits(vehicle) -> tuple[float, float]:
