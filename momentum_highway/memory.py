@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["GIB", "MEMORY_FRACTION", "available_bytes", "check_memory", "memory_limit"]
+__all__ = ["GIB", "MEMORY_FRACTION", "available_bytes", "check_memory", "memory_limit",
+           "release_free_memory"]
 
 GIB = 2**30
 """Bytes in one GiB (2**30)."""
@@ -73,3 +74,24 @@ def check_memory(nbytes: float, what: str, advice: str) -> None:
     raise ValueError(f"{what} would need about {nbytes / GIB:.3g} GiB of memory, more than "
                      f"the {limit / GIB:.3g} GiB available to it ({MEMORY_FRACTION:.0%} of "
                      f"what is free now); {advice}")
+
+
+def release_free_memory() -> bool:
+    """Hand the heap's free pages back to the system (glibc ``malloc_trim``); True if it could.
+
+    Why: a batch's results are thousands of small arrays (a few kB each, below malloc's
+    mmap threshold), so once they are written or sent the memory is free but stays in the
+    process, fragmented across arenas. The result folder's writer and each worker call this
+    between units, so a study's resident memory is its largest unit, not every unit's
+    leftovers. Elsewhere (macOS, musl, Windows) it does nothing.
+    """
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None)
+        trim = libc.malloc_trim
+    except (OSError, AttributeError):
+        return False
+    trim.argtypes = [ctypes.c_size_t]
+    trim(0)
+    return True

@@ -18,6 +18,7 @@ from typing import Any
 
 from momentum_highway.experiments.records import _error_info, _store, _write_error
 from momentum_highway.experiments.tasks import RunTask
+from momentum_highway.memory import release_free_memory
 from momentum_highway.workers import (
     bind_to_parent,
     stop_local_cluster,
@@ -53,6 +54,7 @@ def _compute_unit(unit: Sequence[RunTask], fn: Any, batched: bool) -> list[_Outc
     run function are returned as `_Failure`; a failure of a whole batch is returned for
     every task in it, and each run's wall time is its share of the batch's.
     """
+    release_free_memory()  # what the unit before left behind (its results are sent)
     t0 = time.perf_counter()
     results: list[Any]
     try:
@@ -271,6 +273,8 @@ def _run_pool(units, fn, batched, root, jobs, bar, mp_context, keep: Keep) -> No
             for fut in cf.as_completed(futures):
                 unit = futures.pop(fut)  # drop the reference: results are not kept in memory
                 keep(_collect(fut.result, unit, root))
+                del fut  # the last reference to the unit's results, written now
+                release_free_memory()
                 pbar.update(len(unit))
     except BaseException:
         # Interrupted, or the folder cannot take files: what is running would be lost anyway.
@@ -317,6 +321,8 @@ def _run_dask(units, fn, batched, root, jobs, bar, scheduler, one_run_per_proces
                     unit = futures.pop(fut)
                     keep(_collect(fut.result, unit, root))
                     fut.release()  # the worker may drop the result now
+                    del fut
+                    release_free_memory()
                     pbar.update(len(unit))
         except BaseException:
             # Interrupted: take the remaining work back off a shared cluster, and stop our

@@ -258,7 +258,7 @@ def run_experiment(
             with bar() as pbar:
                 for unit in units:
                     keep(_store_unit(unit, _compute_unit(unit, fn, batched), root))
-                    pbar.update(len(unit))
+                    pbar.update(len(unit))  # (the next unit trims what this one left)
         else:
             _run_pool(units, fn, batched, root, jobs, bar, mp_context, keep)
 
