@@ -20,9 +20,10 @@ threads: no numba threading layer, fork-safe, one compiled kernel for any batch)
 
 After each frame, the run's surrogate safety measures: the rows of
 ``SafetyAccumulator.update_vehicles`` (each vehicle on its lane, a vehicle changing lanes also
-on its target lane, leaders by x on each road and lane), then ``ssm_kernel.step_rows`` into
-the accumulator's totals; the step's conflict rows go back to Python for the events. When a
-run records trajectories, what the table needs (road, lane, target lane, s, v, acceleration,
+on its target lane, leaders by x on each road and lane), then the arithmetic of
+``ssm_kernel.step_rows`` (written out in the frame, term by term) into the accumulator's
+totals; the step's conflict rows go back to Python for the events. When a run records
+trajectories, what the table needs (road, lane, target lane, s, v, acceleration,
 lateral speed after the frame) is written to ``out`` arrays of (frames, runs, slots).
 """
 
@@ -33,7 +34,7 @@ import math
 import numba
 import numpy as np
 
-from momentum_highway.ssm_kernel import step_rows
+from momentum_highway.ssm_kernel import _probability
 
 __all__ = ["P_NAMES", "SLOT_KEYS", "advance", "approach_clearance", "place_entries",
            "road_counts"]
@@ -65,35 +66,33 @@ def _not_zero(x):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _gap(v_ego, v_front, len_ego, len_front, P, two_sqrt_ab):  # pragma: no cover - compiled
+def _gap(v_ego, v_front, len_ego, len_front, jam, tw, two_sqrt_ab):  # pragma: no cover
     """``batch.desired_gap``."""
-    return (P[_JAM] + 0.5 * (len_ego + len_front) + v_ego * P[_TW]
-            + v_ego * (v_ego - v_front) / two_sqrt_ab)
+    return jam + 0.5 * (len_ego + len_front) + v_ego * tw + v_ego * (v_ego - v_front) / two_sqrt_ab
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _idm(v_ego, v0_ego, distance, v_front, len_ego, len_front, P, two_sqrt_ab
-         ):  # pragma: no cover - compiled
-    """``batch.idm_acceleration`` of one vehicle (``distance`` inf: no front vehicle)."""
+def _free(v_ego, v0_ego, cam, delta):  # pragma: no cover - compiled
+    """The free-road term of ``batch.idm_acceleration`` (the same for any front vehicle: one
+    per vehicle and frame)."""
     ratio = max(v_ego, 0.0) / abs(_not_zero(v0_ego))
-    if P[_DELTA] == 4.0:
+    if delta == 4.0:
         r2 = ratio * ratio
         powered = r2 * r2
     else:
-        powered = ratio ** P[_DELTA]
-    free = P[_CAM] * (1.0 - powered)
-    if not math.isfinite(distance):
-        return free - 0.0
-    g = _gap(v_ego, v_front, len_ego, len_front, P, two_sqrt_ab) / _not_zero(distance)
-    return free - P[_CAM] * (g * g)
+        powered = ratio ** delta
+    return cam * (1.0 - powered)
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _pair_idm(e, ld, s, v, v0c, length, P, two_sqrt_ab):  # pragma: no cover - compiled
-    """IDM of slot ``e`` behind slot ``ld`` (-1: free road)."""
-    if ld < 0:
-        return _idm(v[e], v0c[e], math.inf, 0.0, length[e], 0.0, P, two_sqrt_ab)
-    return _idm(v[e], v0c[e], s[ld] - s[e], v[ld], length[e], length[ld], P, two_sqrt_ab)
+def _idm(free, v_ego, distance, v_front, len_ego, len_front, cam, jam, tw, two_sqrt_ab
+         ):  # pragma: no cover - compiled
+    """``batch.idm_acceleration`` of one vehicle from its free-road term ``free``
+    (``distance`` inf: no front vehicle)."""
+    if not math.isfinite(distance):
+        return free - 0.0
+    g = _gap(v_ego, v_front, len_ego, len_front, jam, tw, two_sqrt_ab) / _not_zero(distance)
+    return free - cam * (g * g)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -124,55 +123,38 @@ def _run_frames(r0, r1, n_frames, dt, P, valid, kind_f, s_a, y_a, v_a, v0_a, lan
     two_sqrt_ab = 2.0 * np.sqrt(-P[_CAM] * P[_CMIN])
     half_w = lane_width / 2
     b_ = -P[_CMIN]
+    cam, jam, tw, delta = P[_CAM], P[_JAM], P[_TW], P[_DELTA]
+    pol = P[_POL]
+    # the loop's constants as scalars (a load from P after a store to any array is redone:
+    # numba's arrays may alias)
+    delay, brake, gain_min, amax, kp = P[_DELAY], P[_BRAKE], P[_GAIN], P[_AMAX], P[_KP]
+    neg_brake, neg_amax = -brake, -amax
     # Scratch, as wide as the batch's slots, allocated once for the range of runs (per run
-    # its forty-odd allocations cost more than a frame of its vehicles).
-    seen = np.zeros(n_slots, np.bool_)
-    kind = np.empty(n_slots, np.int64)
-    length = np.empty(n_slots)
-    width = np.empty(n_slots)
-    road = np.empty(n_slots, np.int64)
-    lane = np.empty(n_slots, np.int64)
-    tlane = np.empty(n_slots, np.int64)
-    second = np.empty(n_slots, np.int64)
-    v0c = np.empty(n_slots)
-    lead = np.empty(n_slots, np.int64)
-    acc = np.empty(n_slots)
-    rank = np.empty(n_slots, np.int64)
-    abort = np.zeros(n_slots, np.bool_)
-    changing = np.zeros(n_slots, np.bool_)
+    # its forty-odd allocations cost more than a frame of its vehicles), as the rows of a
+    # few blocks (an allocation each: for a small batch they were a tenth of the call).
+    ib = np.empty((16, n_slots), np.int64)
+    fb = np.empty((12, n_slots))
+    kind, road, lane, tlane, lead = ib[0], ib[1], ib[2], ib[3], ib[4]
+    pos1 = ib[5]  # index in its own lane's group
+    pos2 = ib[6]  # in its second group (alt chain / target lane), -1
+    g1, g2 = ib[7], ib[8]
+    length, width, v0c, acc, free = fb[0], fb[1], fb[2], fb[3], fb[4]
+    flags = np.zeros((2, n_slots), np.bool_)
+    seen, changing = flags[0], flags[1]
     gm = np.empty((n_groups, n_slots), np.int64)  # each lane group's vehicles, by s
     gc = np.zeros(n_groups, np.int64)
-    pos1 = np.empty(n_slots, np.int64)  # index in its own lane's group
-    pos2 = np.empty(n_slots, np.int64)  # in its second group (alt chain / target lane), -1
-    g1 = np.empty(n_slots, np.int64)
-    g2 = np.empty(n_slots, np.int64)
     # the safety measures' rows: primary rows in slot order, then target-lane rows
-    loc = np.empty(n_slots, np.int64)  # the vehicle's index among the run's, in slot order
-    slot_of = np.empty(n_slots, np.int64)
-    new_road = np.empty(n_slots, np.int64)
+    loc = ib[9]  # the vehicle's index among the run's, in slot order
+    slot_of, new_road, zone_v, slot_v, extra_row, lzone = (ib[10], ib[11], ib[12], ib[13],
+                                                           ib[14], ib[15])
     last_row = np.empty(3 * nl, np.int64)
-    x = np.empty(n_slots)
-    m_v = np.empty(n_slots)
-    zone_v = np.empty(n_slots, np.int64)
-    slot_v = np.empty(n_slots, np.int64)
-    counts_v = np.ones(n_slots, np.bool_)
-    row_f = np.empty(2 * n_slots, np.int64)
-    row_l = np.empty(2 * n_slots, np.int64)
+    x, m_v = fb[5], fb[6]
+    rb = np.empty((2, 2 * n_slots), np.int64)
+    row_f, row_l = rb[0], rb[1]
     row_gap = np.empty(2 * n_slots)
-    row_vf = np.empty(2 * n_slots)
-    row_vl = np.empty(2 * n_slots)
-    row_mf = np.empty(2 * n_slots)
-    row_ml = np.empty(2 * n_slots)
-    row_zone = np.empty(2 * n_slots, np.int64)
-    extra_row = np.empty(n_slots, np.int64)
-    r_ttc = np.empty(2 * n_slots)
-    r_dr = np.empty(2 * n_slots)
-    r_cl = np.empty(2 * n_slots)
-    r_dvf = np.empty(2 * n_slots)
-    r_dvl = np.empty(2 * n_slots)
-    r_conf = np.empty(2 * n_slots, np.int64)
-    work = np.empty((5, n_slots))
-    lzone = np.empty(n_slots, np.int64)
+    ttc_min, dr_max, dvf_max, dvl_max, received = fb[7], fb[8], fb[9], fb[10], fb[11]
+    fr0, fr1, fr2 = frontal[0], frontal[1], frontal[2]
+    re0, re1, re2 = rear[0], rear[1], rear[2]
     (time_s, tet_s, tit_s2, inj_self_s, inj_other_s, inj_received_s, min_ttc, max_drac,
      last_ttc) = ssm
     for r in range(r0, r1):
@@ -211,14 +193,15 @@ def _run_frames(r0, r1, n_frames, dt, P, valid, kind_f, s_a, y_a, v_a, v0_a, lan
             m_v[j] = k_mass[int(kind_f[r, k])]
             slot_v[j] = int(ssm_slot_a[r, k])
         for f in range(n_frames):
-            # --- sort by (s, slot), from the last frame's order
-            _sort_by_s(ordr, s, n)
+            # --- sort by (s, slot), from the last frame's order (after the first frame: the
+            # order the last frame's safety measures sorted by the same s)
+            if f == 0:
+                _sort_by_s(ordr, s, n)
             # --- per vehicle: road, lanes, membership
             for g in range(n_groups):
                 gc[g] = 0
             for i in range(n):
                 k = ordr[i]
-                rank[k] = i
                 rt = int(route_a[r, k])
                 rd = APPROACH if (s[k] < approach_length or rt == 0) else rt
                 road[k] = rd
@@ -228,10 +211,15 @@ def _run_frames(r0, r1, n_frames, dt, P, valid, kind_f, s_a, y_a, v_a, v0_a, lan
                 v0c[k] = min(max(v0_a[r, k], 0.0), limit[rd])
                 n_road = lanes[rd]
                 chain = nl if rd == ALT else 0
-                sin_h = min(max(latv_a[r, k] / _not_zero(v[k]), -1.0), 1.0)
                 offset = y[k] - ln * lane_width
-                reach = (abs(offset) + 0.5 * width[k] * np.sqrt(1.0 - sin_h * sin_h)
-                         + 0.5 * length[k] * abs(sin_h))
+                lv = latv_a[r, k]
+                if lv == 0.0:
+                    # sin_h = +-0: the same sum, exactly (x 1.0 and + 0.0 are exact)
+                    reach = abs(offset) + 0.5 * width[k]
+                else:
+                    sin_h = min(max(lv / _not_zero(v[k]), -1.0), 1.0)
+                    reach = (abs(offset) + 0.5 * width[k] * np.sqrt(1.0 - sin_h * sin_h)
+                             + 0.5 * length[k] * abs(sin_h))
                 st = -1
                 if reach > half_w:
                     st = ln + (1 if offset > 0 else (-1 if offset < 0 else 0))
@@ -243,7 +231,6 @@ def _run_frames(r0, r1, n_frames, dt, P, valid, kind_f, s_a, y_a, v_a, v0_a, lan
                     sec = st
                 else:
                     sec = -1
-                second[k] = sec
                 changing[k] = tl != ln
                 ga = chain + ln
                 g1[k] = ga
@@ -263,9 +250,14 @@ def _run_frames(r0, r1, n_frames, dt, P, valid, kind_f, s_a, y_a, v_a, v0_a, lan
                     gc[gb] += 1
                 else:
                     pos2[k] = -1
-            # --- leaders: own lane; on the approach, the nearer of the two chains
+            # One pass in (s, slot) order for the leaders, the abort, IDM and MOBIL: each
+            # reads of the others only what the passes before it wrote (a vehicle's abort
+            # and MOBIL change only its own target lane; the vehicles ahead, whose target
+            # lanes the abort reads, come later; the followers whose free-road terms MOBIL
+            # reads, earlier), so the same numbers as one pass each.
             for i in range(n):
                 k = ordr[i]
+                # --- leaders: own lane; on the approach, the nearer of the two chains
                 ga = g1[k]
                 ld = gm[ga, pos1[k] + 1] if pos1[k] + 1 < gc[ga] else -1
                 if road[k] == APPROACH:
@@ -276,36 +268,39 @@ def _run_frames(r0, r1, n_frames, dt, P, valid, kind_f, s_a, y_a, v_a, v0_a, lan
                     if d_alt < d_own:
                         ld = la
                 lead[k] = ld
-            # --- abort a lane change when a vehicle ahead changes into the same lane too close
-            for i in range(n):
-                k = ordr[i]
-                abort[k] = False
-                if not changing[k]:
-                    continue
-                for j in range(i + 1, n):
-                    a = ordr[j]
-                    if changing[a] and road[a] == road[k] and tlane[a] == tlane[k]:
-                        dist = s[a] - s[k]
-                        dstar = _gap(v[k], v[a], length[k], length[a], P, two_sqrt_ab)
-                        abort[k] = dist > 0 and dist < dstar
-                        break
-            for i in range(n):
-                k = ordr[i]
-                if abort[k]:
-                    tlane[k] = lane[k]
-            # --- IDM: the own lane, and the target lane during a change
-            for i in range(n):
-                k = ordr[i]
-                a_k = _pair_idm(k, lead[k], s, v, v0c, length, P, two_sqrt_ab)
+                # --- abort a lane change when a vehicle ahead changes into the same lane too
+                # close
+                if changing[k]:
+                    for j in range(i + 1, n):
+                        a = ordr[j]
+                        if changing[a] and road[a] == road[k] and tlane[a] == tlane[k]:
+                            dist = s[a] - s[k]
+                            dstar = _gap(v[k], v[a], length[k], length[a], jam, tw,
+                                         two_sqrt_ab)
+                            if dist > 0 and dist < dstar:
+                                tlane[k] = lane[k]
+                            break
+                # --- IDM: the own lane, and the target lane during a change
+                fk = _free(v[k], v0c[k], cam, delta)
+                free[k] = fk
+                ld = lead[k]
+                if ld < 0:
+                    a_k = fk - 0.0
+                else:
+                    a_k = _idm(fk, v[k], s[ld] - s[k], v[ld], length[k], length[ld], cam, jam,
+                               tw, two_sqrt_ab)
                 if tlane[k] != lane[k]:
                     gb = g2[k]
                     tld = gm[gb, pos2[k] + 1] if pos2[k] + 1 < gc[gb] else -1
-                    a_k = min(a_k, _pair_idm(k, tld, s, v, v0c, length, P, two_sqrt_ab))
+                    if tld < 0:
+                        a_t = fk - 0.0
+                    else:
+                        a_t = _idm(fk, v[k], s[tld] - s[k], v[tld], length[k], length[tld], cam,
+                                   jam, tw, two_sqrt_ab)
+                    a_k = min(a_k, a_t)
                 acc[k] = a_k
-            # --- MOBIL when the timer fires; every vehicle not changing resets it
-            for i in range(n):
-                k = ordr[i]
-                fires = (not changing[k]) and timer_a[r, k] > P[_DELAY]
+                # --- MOBIL when the timer fires; every vehicle not changing resets it
+                fires = (not changing[k]) and timer_a[r, k] > delay
                 if fires:
                     timer_a[r, k] = 0.0
                 if not (fires and road[k] != APPROACH and abs(v[k]) >= 1.0):
@@ -313,12 +308,18 @@ def _run_frames(r0, r1, n_frames, dt, P, valid, kind_f, s_a, y_a, v_a, v0_a, lan
                 self_a = acc[k]
                 new_target = tlane[k]
                 ofg = 0.0
-                if P[_POL] != 0.0:
+                if pol != 0.0:
                     ga = g1[k]
                     of = gm[ga, pos1[k] - 1] if pos1[k] > 0 else -1
                     if of >= 0:
-                        ofg = (_pair_idm(of, lead[k], s, v, v0c, length, P, two_sqrt_ab)
-                               - _pair_idm(of, k, s, v, v0c, length, P, two_sqrt_ab))
+                        ld = lead[k]
+                        if ld < 0:
+                            a_of = free[of] - 0.0
+                        else:
+                            a_of = _idm(free[of], v[of], s[ld] - s[of], v[ld], length[of],
+                                        length[ld], cam, jam, tw, two_sqrt_ab)
+                        ofg = a_of - _idm(free[of], v[of], s[k] - s[of], v[k], length[of],
+                                          length[k], cam, jam, tw, two_sqrt_ab)
                 chain = nl if road[k] == ALT else 0
                 for step in (-1, 1):  # left, then right (the right lane wins if both pass)
                     cand = lane[k] + step
@@ -338,25 +339,41 @@ def _run_frames(r0, r1, n_frames, dt, P, valid, kind_f, s_a, y_a, v_a, v0_a, lan
                                 if n_lead >= 0 else math.inf)
                     gap_follow = (sk - s[n_follow] - 0.5 * (length[k] + length[n_follow])
                                   if n_follow >= 0 else math.inf)
-                    clear = gap_lead >= P[_JAM] and gap_follow >= P[_JAM]
+                    # the checks in turn, each only when the ones before pass (pure
+                    # functions: the same decision)
+                    if not (gap_lead >= jam and gap_follow >= jam):
+                        continue
                     follow_pred = 0.0
                     if n_follow >= 0:
-                        follow_pred = _idm(v[n_follow], v0c[n_follow], sk - s[n_follow], v[k],
-                                           length[n_follow], length[k], P, two_sqrt_ab)
-                    gain = _pair_idm(k, n_lead, s, v, v0c, length, P, two_sqrt_ab) - self_a
-                    if P[_POL] != 0.0:
+                        follow_pred = _idm(free[n_follow], v[n_follow], sk - s[n_follow], v[k],
+                                           length[n_follow], length[k], cam, jam, tw,
+                                           two_sqrt_ab)
+                    if not follow_pred >= neg_brake:
+                        continue
+                    if n_lead < 0:
+                        a_new = free[k] - 0.0
+                    else:
+                        a_new = _idm(free[k], v[k], s[n_lead] - sk, v[n_lead], length[k],
+                                     length[n_lead], cam, jam, tw, two_sqrt_ab)
+                    gain = a_new - self_a
+                    if pol != 0.0:
                         nfn = 0.0
                         if n_follow >= 0:
-                            nfn = _pair_idm(n_follow, n_lead, s, v, v0c, length, P, two_sqrt_ab)
-                        gain = gain + P[_POL] * (follow_pred - nfn + ofg)
-                    if clear and follow_pred >= -P[_BRAKE] and gain >= P[_GAIN]:
+                            if n_lead < 0:
+                                nfn = free[n_follow] - 0.0
+                            else:
+                                nfn = _idm(free[n_follow], v[n_follow], s[n_lead] - s[n_follow],
+                                           v[n_lead], length[n_follow], length[n_lead], cam,
+                                           jam, tw, two_sqrt_ab)
+                        gain = gain + pol * (follow_pred - nfn + ofg)
+                    if gain >= gain_min:
                         new_target = cand
                 tlane[k] = new_target
             # --- kinematics (highway-env's order: no reversing, the vehicle's maximum, Euler)
             t_now = times[f]
             for i in range(n):
                 k = ordr[i]
-                a_k = min(max(acc[k], -P[_AMAX]), P[_AMAX])
+                a_k = min(max(acc[k], neg_amax), amax)
                 vk = v[k]
                 if actuation != 0:
                     ref = vref_a[r, k]
@@ -365,7 +382,7 @@ def _run_frames(r0, r1, n_frames, dt, P, valid, kind_f, s_a, y_a, v_a, v0_a, lan
                         if actuation == 1:
                             bound = max(reach_a, -b_)
                         else:
-                            bound = min(max(reach_a, -b_), P[_CAM])
+                            bound = min(max(reach_a, -b_), cam)
                         a_k = min(a_k, bound)
                 if vk + a_k * dt < 0.0:
                     a_k = -vk / dt
@@ -373,14 +390,19 @@ def _run_frames(r0, r1, n_frames, dt, P, valid, kind_f, s_a, y_a, v_a, v0_a, lan
                 if vk > vmax:
                     a_k = min(a_k, vmax - vk)
                 speed = abs(vk)
-                lat_gain = min(P[_KP], speed / length[k])
-                lat_limit = speed * k_cap_sin[kind[k]]
                 if road[k] == APPROACH:
                     lat = 0.0
                 else:
+                    lat_gain = min(kp, speed / length[k])
+                    lat_limit = speed * k_cap_sin[kind[k]]
                     lat = min(max(-lat_gain * (y[k] - tlane[k] * lane_width), -lat_limit),
                               lat_limit)
-                s_new = s[k] + np.sqrt(max(vk * vk - lat * lat, 0.0)) * dt
+                vv = vk * vk
+                if lat == 0.0 and vv >= 1e-300:
+                    # sqrt(fl(v * v)) == |v| in binary floating point (v * v normal)
+                    s_new = s[k] + speed * dt
+                else:
+                    s_new = s[k] + np.sqrt(max(vv - lat * lat, 0.0)) * dt
                 y_new = y[k] + lat * dt
                 v_new = vk + a_k * dt
                 rt = int(route_a[r, k])
@@ -462,34 +484,90 @@ def _run_frames(r0, r1, n_frames, dt, P, valid, kind_f, s_a, y_a, v_a, v0_a, lan
                         row_l[prev] = j
                         row_gap[prev] = x[j] - x[fj] - 0.5 * (length[slot_of[fj]] + length[k])
                     last_row[g] = row
+            # ``ssm_kernel.step_rows``, inlined (the same arithmetic, term by term): per row,
+            # the TTC, DRAC and dv shares; per vehicle, its minimum / maximum over its rows;
+            # the conflict rows in row order
+            for j in range(n):
+                ttc_min[j] = np.inf
+                dr_max[j] = np.nan
+                dvf_max[j] = 0.0
+                dvl_max[j] = 0.0
+                received[j] = 0.0
+                lzone[j] = 0
             for q in range(rows):
                 fj, lj = row_f[q], row_l[q]
-                row_vf[q], row_mf[q], row_zone[q] = v[slot_of[fj]], m_v[fj], zone_v[fj]
-                if lj >= 0:
-                    row_vl[q], row_ml[q] = v[slot_of[lj]], m_v[lj]
+                vf, mf, rz = v[slot_of[fj]], m_v[fj], zone_v[fj]
+                has = lj >= 0
+                if has:
+                    vl, ml = v[slot_of[lj]], m_v[lj]
                 else:
-                    row_vl[q], row_ml[q] = row_vf[q], 1.0
-            nc = step_rows(rows, n, row_f, row_l, row_gap, row_vf, row_vl, row_mf, row_ml,
-                           row_zone, counts_v, slot_v, zone_v, dt, ttc_threshold,
-                           drac_threshold, frontal, rear, time_s, tet_s, tit_s2, inj_self_s,
-                           inj_other_s, inj_received_s, min_ttc, max_drac, last_ttc, r_ttc,
-                           r_dr, r_cl, r_dvf, r_dvl, r_conf, work, lzone)
-            for c in range(nc):
-                q = r_conf[c]
-                i = n_conf[r]
-                n_conf[r] = i + 1
-                crow = conf[r, i]
-                crow[0] = f
-                crow[1] = vid_a[r, slot_of[row_f[q]]]
-                crow[2] = vid_a[r, slot_of[row_l[q]]]
-                crow[3] = row_zone[q]
-                crow[4] = r_ttc[q]
-                crow[5] = r_dr[q]
-                crow[6] = r_cl[q]
-                crow[7] = row_mf[q]
-                crow[8] = row_ml[q]
-                crow[9] = r_dvf[q]
-                crow[10] = r_dvl[q]
+                    vl, ml = vf, 1.0
+                gq = row_gap[q]
+                ok = has and gq > 0.0
+                c = vf - vl
+                if ok and c > 0.0:
+                    ttc = gq / c
+                elif has and not ok:
+                    ttc = np.nan
+                else:
+                    ttc = np.inf
+                cl = max(c, 0.0)
+                share_f = ml / (mf + ml)
+                if ok:
+                    dr = cl * cl / (2.0 * gq)
+                    dvf = share_f * cl
+                    dvl = (1.0 - share_f) * cl
+                else:
+                    dr = np.nan
+                    dvf = 0.0
+                    dvl = 0.0
+                t_row = np.inf if np.isnan(ttc) else ttc
+                if t_row < ttc_min[fj]:
+                    ttc_min[fj] = t_row
+                if not np.isnan(dr) and (np.isnan(dr_max[fj]) or dr > dr_max[fj]):
+                    dr_max[fj] = dr
+                if dvf > dvf_max[fj]:
+                    dvf_max[fj] = dvf
+                if dvl > dvl_max[fj]:
+                    dvl_max[fj] = dvl
+                if has:
+                    lzone[lj] = rz
+                    if dvl > received[lj]:
+                        received[lj] = dvl
+                    if ttc < ttc_threshold or dr > drac_threshold:
+                        i = n_conf[r]
+                        n_conf[r] = i + 1
+                        crow = conf[r, i]
+                        crow[0] = f
+                        crow[1] = vid_a[r, slot_of[fj]]
+                        crow[2] = vid_a[r, slot_of[lj]]
+                        crow[3] = rz
+                        crow[4] = ttc
+                        crow[5] = dr
+                        crow[6] = c
+                        crow[7] = mf
+                        crow[8] = ml
+                        crow[9] = dvf
+                        crow[10] = dvl
+            for j in range(n):
+                sj, z = slot_v[j], zone_v[j]
+                tm = ttc_min[j]
+                time_s[sj, z] += dt
+                if tm < ttc_threshold:
+                    tet_s[sj, z] += dt
+                    tit_s2[sj, z] += (ttc_threshold - tm) * dt
+                if tm < min_ttc[sj, z]:
+                    min_ttc[sj, z] = tm
+                if not np.isnan(dr_max[j]) and (np.isnan(max_drac[sj, z])
+                                                or dr_max[j] > max_drac[sj, z]):
+                    max_drac[sj, z] = dr_max[j]
+                last_ttc[sj] = tm
+                inj_self_s[sj, z] += _probability(dvf_max[j], fr0, fr1, fr2) * dt
+                inj_other_s[sj, z] += _probability(dvl_max[j], re0, re1, re2) * dt
+            for j in range(n):
+                if received[j] > 0.0:
+                    inj_received_s[slot_v[j], lzone[j]] += _probability(
+                        received[j], re0, re1, re2) * dt
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
