@@ -300,6 +300,7 @@ class GateProcess:
         for r in range(self.n_runs):
             self._order[r, : counts[r]] = np.flatnonzero(self.arrive[r])
         self.n_arrived = np.zeros(self.n_runs, np.int64)
+        self._run_col = np.arange(self.n_runs)[:, None]  # (runs, 1): each row's run
         self.n_entered = np.zeros(self.n_runs, np.int64)
         #: per arrival: -1 not decided yet, 0 refused (alt), 1 admitted (main)
         self.decision = np.full(shape, -1, np.int8)
@@ -410,7 +411,7 @@ class GateProcess:
         offsets = np.arange(int(depth))
         valid = offsets < self.queue_length[:, None]
         cols = np.minimum(self.n_entered[:, None] + offsets, self.n_ticks - 1)
-        return np.where(valid, np.take_along_axis(self._order, cols, axis=1), -1)
+        return np.where(valid, self._order[self._run_col, cols], -1)
 
     def enter_counts(self, counts: np.ndarray) -> None:
         """The engine placed the ``counts[r]`` oldest queued arrivals of each run r.
@@ -481,25 +482,30 @@ class GateProcess:
             raise RuntimeError("decide() was already called at this tick")
         ids = np.asarray(arrivals, dtype=np.int64).reshape(self.n_runs, -1)
         ok = (ids >= 0) if valid is None else np.asarray(valid, bool).reshape(ids.shape)
-        safe = np.where(ok, ids, 0)
-        runs = np.arange(self.n_runs)[:, None]
-        if np.any(ok & (self.decision[runs, safe] >= 0)):
-            raise ValueError("an arrival reached the gate twice")
-        if np.any(ok & ~self.arrive[runs, safe]):
-            raise ValueError("arrivals must be ticks at which a vehicle arrived")
-        cls = np.where(ok, self.arrival_class[runs, safe], 0)
+        # the arrivals only: (run, column) and their ticks
+        r_idx, m_idx = np.nonzero(ok)
+        ticks = ids[r_idx, m_idx]
+        if r_idx.size:
+            if np.any(self.decision[r_idx, ticks] >= 0):
+                raise ValueError("an arrival reached the gate twice")
+            if not self.arrive[r_idx, ticks].all():
+                raise ValueError("arrivals must be ticks at which a vehicle arrived")
         if self.controller is not None:
-            rho = np.where(ok, self.seen_rho[runs, safe], 0.0)
-            u = np.where(ok, self.gate_u[runs, safe], 1.0)
+            rho = np.zeros(ids.shape)
+            u = np.ones(ids.shape)
+            if r_idx.size:
+                rho[r_idx, m_idx] = self.seen_rho[r_idx, ticks]
+                u[r_idx, m_idx] = self.gate_u[r_idx, ticks]
             admitted = self.controller.step_batch(rho, ok, u)
         else:
             admitted = ok.copy()
-        onehot = cls[..., None] == np.arange(self.n_classes)
-        self._requests += np.sum(onehot & ok[..., None], axis=1)
-        self._admitted += np.sum(onehot & admitted[..., None], axis=1)
-        r_idx, m_idx = np.nonzero(ok)
-        self.decision[r_idx, safe[r_idx, m_idx]] = admitted[r_idx, m_idx]
-        self.t_decided[r_idx, safe[r_idx, m_idx]] = self.time
+        if r_idx.size:
+            cls = self.arrival_class[r_idx, ticks]
+            took = admitted[r_idx, m_idx]
+            np.add.at(self._requests, (r_idx, cls), 1)
+            np.add.at(self._admitted, (r_idx[took], cls[took]), 1)
+            self.decision[r_idx, ticks] = took
+            self.t_decided[r_idx, ticks] = self.time
         self._decided_this_tick = True
         return admitted
 
@@ -559,21 +565,27 @@ class GateProcess:
         if not self._decided_this_tick:
             raise RuntimeError("decide() must be called once per tick before end_tick()")
         arrivals = np.zeros((self.n_runs, self.n_classes), np.int64)
-        new = self.arrive[:, self.tick]
-        arrivals[np.flatnonzero(new), self.arrival_class[new, self.tick]] = 1
+        new = np.flatnonzero(self.arrive[:, self.tick])
+        arrivals[new, self.arrival_class[new, self.tick]] = 1
         if self.controller is not None:
             last = self.controller.latest()
             pi, yhat, e, y = last["pi"], last["yhat"], last["e"], last["y"]
         else:
             nan = np.full(self.n_runs, np.nan)
             pi, yhat, e, y = nan, nan, nan, self._admitted.sum(axis=1).astype(float)
-        row = {"t": np.full(self.n_runs, self.time), "arrivals": arrivals,
-               "requests": self._requests.copy(), "admitted": self._admitted.copy(),
-               "queue": self.queue_length.copy(), "pi": pi, "yhat": yhat, "e": e, "y": y}
+        # (no copies: the row is copied into the history below)
+        row = {"t": self.time, "arrivals": arrivals, "requests": self._requests,
+               "admitted": self._admitted, "queue": self.queue_length, "pi": pi,
+               "yhat": yhat, "e": e, "y": y}
+        if not self.history:
+            row["t"] = np.full(self.n_runs, self.time)
         for key, value in engine_columns.items():
             if key in row:
                 raise ValueError(f"history column {key!r} belongs to the gate process")
-            row[key] = np.broadcast_to(np.asarray(value), (self.n_runs, *np.shape(value)[1:]))
+            value = np.asarray(value)
+            if not (value.ndim and value.shape[0] == self.n_runs):
+                value = np.broadcast_to(value, (self.n_runs, *value.shape[1:]))
+            row[key] = value
         if not self.history:
             self.history = {k: np.zeros((self.n_ticks, *np.shape(v)), np.asarray(v).dtype)
                             for k, v in row.items()}

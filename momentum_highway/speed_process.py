@@ -153,17 +153,21 @@ def keyed_uniform(key: ArrayLike, vehicle: ArrayLike, tick: ArrayLike, salt: int
     return (x >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
 
 
-def _check_tick_inputs(x, v, mass, seen_mass, v_max) -> None:
-    """A one-line ValueError naming the first unusable array of a tick (padding filled)."""
+def _check_tick_inputs(valid, x, v, mass, seen_mass, v_max) -> None:
+    """A one-line ValueError naming the first unusable array of a tick (valid slots only)."""
     for name, arr, ok in (
             ("position", x, "finite (m)"), ("speed", v, "finite (m/s)"),
-            ("mass", mass, "finite and > 0 (kg)"), ("seen_mass", seen_mass, "finite and > 0 (kg)"),
+            ("mass", mass, "finite and > 0 (kg)"),
+            ("seen_mass", seen_mass, "finite and > 0 (kg)"),
             ("v_max", v_max, "a speed >= 0 in m/s (finite)")):
-        good = np.isfinite(arr).all()
-        if good and name in ("mass", "seen_mass"):
-            good = (arr > 0).all()
-        elif good and name == "v_max":
-            good = (arr >= 0).all()
+        if arr is None:
+            continue
+        if name in ("mass", "seen_mass"):
+            good = ((arr > 0) & (arr < np.inf)).all(where=valid)
+        elif name == "v_max":
+            good = ((arr >= 0) & (arr < np.inf)).all(where=valid)
+        else:
+            good = np.isfinite(arr).all(where=valid)
         if not good:
             raise ValueError(f"{name} must be {ok} for every valid vehicle")
 
@@ -476,26 +480,28 @@ class SpeedProcess:
             raise ValueError(f"valid must have {self.n_runs} rows (one per run), got shape "
                              f"{shape}")
 
-        def arr(name, a, dtype=float, fill=0.0):
+        def arr(a, dtype=float):
+            # the caller's array in the tick's shape (no copy when it has it); what invalid
+            # slots hold is never read: the checks and the compiled pair pass below take the
+            # valid slots only, and every output is masked
             a = np.asarray(a, dtype=dtype)
-            a = a.reshape(shape) if a.size == valid.size else np.broadcast_to(a, shape)
-            return np.where(valid, a, fill)
+            if a.shape == shape:
+                return a
+            return a.reshape(shape) if a.size == valid.size else np.broadcast_to(a, shape)
 
-        vid = arr("vid", vid, np.int64, 0)
-        x = arr("position", position)
-        road = arr("road", road, np.int64, 0)
-        v = arr("speed", speed)
-        m = arr("mass", mass, fill=1.0)
-        top = arr("v_max", v_max)
-        seen = m if seen_mass is None else arr("seen_mass", seen_mass, fill=1.0)
-        comply = (valid if compliant is None
-                  else arr("compliant", compliant, bool, False))
-        coin_key = vid if key is None else arr("key", key, np.int64, 0)
-        if valid.any() and vid[valid].min() < 0:
+        vid = arr(vid, np.int64)
+        x = arr(position)
+        road = arr(road, np.int64)
+        v = arr(speed)
+        m = arr(mass)
+        top = arr(v_max)
+        seen = m if seen_mass is None else arr(seen_mass)
+        comply = valid if compliant is None else arr(compliant, bool)
+        coin_key = vid if key is None else arr(key, np.int64)
+        if (vid < 0).any(where=valid):
             raise ValueError("vid must be >= 0 for every valid vehicle")
-        # One check of the whole tick's inputs (padding is filled with usable values above);
-        # the compiled pair pass below then takes the arrays as they are.
-        _check_tick_inputs(x, v, m, seen, top)
+        # One check of the whole tick's inputs, on the valid slots.
+        _check_tick_inputs(valid, x, v, m, None if seen_mass is None else seen, top)
         self.tick += 1
         ctrl = self.controller
         lost = np.zeros(shape, bool)

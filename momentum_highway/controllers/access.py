@@ -509,6 +509,8 @@ class _History:
         cap = 256
         n, c = self.n_runs, self.n_classes
         self.count = np.zeros(self.n_runs, dtype=np.int64)
+        #: every run has taken the same number of steps (none advanced alone yet)
+        self.lockstep = True
         self.data = {
             "e": np.zeros((cap, n)), "pi": np.zeros((cap, n)),
             "y": np.zeros((cap, n)), "yhat": np.zeros((cap, n)),
@@ -517,20 +519,36 @@ class _History:
         }
 
     def record(self, active: np.ndarray, **values: np.ndarray) -> None:
-        """Append ``values`` (flattened to (n_runs, ...)) for the runs where ``active``."""
-        idx = np.flatnonzero(active)
+        """Append ``values`` (flattened to (n_runs, ...)) for the runs where ``active``
+        (None: every run)."""
+        cap = next(iter(self.data.values())).shape[0]
+        if active is None and self.lockstep:
+            # every run at the same row: one row of each array
+            row = int(self.count[0]) if self.n_runs else 0
+            if row >= cap:
+                self._grow(cap)
+            for key, val in values.items():
+                self.data[key][row] = val
+            self.count += 1
+            return
+        idx = np.arange(self.n_runs) if active is None else np.flatnonzero(active)
         if idx.size == 0:
             return
-        cap = next(iter(self.data.values())).shape[0]
+        if idx.size < self.n_runs:
+            self.lockstep = False
         if self.count[idx].max() >= cap:
-            for key, arr in self.data.items():
-                grown = np.zeros((2 * cap, *arr.shape[1:]), dtype=arr.dtype)
-                grown[:cap] = arr
-                self.data[key] = grown
+            self._grow(cap)
         rows = self.count[idx]
         for key, val in values.items():
             self.data[key][rows, idx] = val[idx]
         self.count[idx] += 1
+
+    def _grow(self, cap: int) -> None:
+        """Double the rows of every array."""
+        for key, arr in self.data.items():
+            grown = np.zeros((2 * cap, *arr.shape[1:]), dtype=arr.dtype)
+            grown[:cap] = arr
+            self.data[key] = grown
 
     def get(self, key: str, batch_shape: tuple[int, ...]) -> np.ndarray:
         if np.any(self.count != self.count[0]):
@@ -728,19 +746,26 @@ class ErgodicAccessController:
         self, rho: np.ndarray, valid: np.ndarray, u: np.ndarray, active: np.ndarray | None
     ) -> np.ndarray:
         """One control step for all runs; arrays are (*batch_shape, max_arrivals)."""
-        probs = self.probabilities(self._pi_now)  # (*batch, n_classes)
-        cls = np.asarray(self.classes.classify(np.where(valid, rho, 0.0)), dtype=np.int64)
-        p = np.take_along_axis(probs, cls, axis=-1)
-        admitted = valid & (u < p)
-        onehot = cls[..., None] == np.arange(self.n_classes)  # (*batch, m, n_classes)
-        requested_pc = np.sum(onehot & valid[..., None], axis=-2)
-        admitted_pc = np.sum(onehot & admitted[..., None], axis=-2)
-        y = admitted.sum(axis=-1).astype(float)
+        if valid.any():
+            probs = self.probabilities(self._pi_now)  # (*batch, n_classes)
+            cls = np.asarray(self.classes.classify(np.where(valid, rho, 0.0)), dtype=np.int64)
+            p = np.take_along_axis(probs, cls, axis=-1)
+            admitted = valid & (u < p)
+            onehot = cls[..., None] == np.arange(self.n_classes)  # (*batch, m, n_classes)
+            requested_pc = np.sum(onehot & valid[..., None], axis=-2)
+            admitted_pc = np.sum(onehot & admitted[..., None], axis=-2)
+            y = admitted.sum(axis=-1).astype(float)
+        else:  # nobody at the gate: nothing to classify or admit
+            _check_pi(self._pi_now)
+            admitted = np.zeros(valid.shape, bool)
+            requested_pc = np.zeros((*valid.shape[:-1], self.n_classes), np.int64)
+            admitted_pc = requested_pc
+            y = np.zeros(valid.shape[:-1])
         yhat = _drive(self.filter, y, active)
         e = self.reference - yhat
         pi = _drive(self.controller, e, active)
         self._pi_now = pi if active is None else np.where(active, pi, self._pi_now)
-        flat = active.ravel() if active is not None else np.ones(self.n_runs, dtype=bool)
+        flat = active.ravel() if active is not None else None
         n, c = self.n_runs, self.n_classes
         self._history.record(
             flat,
@@ -792,9 +817,11 @@ class ErgodicAccessController:
                     f"{name} must have shape (*batch_shape, max_arrivals) = {want}, all three "
                     f"alike (got {arr.shape})"
                 )
-        if np.any(valid & ~np.isfinite(rho)) or np.any(valid & (rho < 0)):
+        if not valid.any():
+            pass  # nothing to check: only valid entries are read
+        elif np.any(valid & ~np.isfinite(rho)) or np.any(valid & (rho < 0)):
             raise ValueError("rho_max must be finite and >= 0 where valid")
-        if np.any(valid & ~((u >= 0) & (u < 1))):  # NaN would silently refuse every vehicle
+        elif np.any(valid & ~((u >= 0) & (u < 1))):  # NaN would silently refuse every vehicle
             raise ValueError("rng_uniforms must be in [0, 1) where valid")
         return self._advance(rho, valid, u, None)
 
@@ -966,7 +993,8 @@ class ErgodicAccessController:
             Before the first step, or when the runs have taken different numbers of steps.
         """
         h = self._history
-        if not h.count.size or h.count.min() != h.count.max() or h.count[0] == 0:
+        if not h.count.size or h.count[0] == 0 or (
+                not h.lockstep and h.count.min() != h.count.max()):
             raise ValueError("latest() needs every run to have taken the same number (>= 1) "
                              "of steps")
         row = int(h.count[0]) - 1

@@ -104,12 +104,144 @@ ENTRY_HEADWAY_S = 1.0  # s of entry speed the env keeps free ahead of a new vehi
 EXIT_MARGIN = 1.0  # m before the end of main or alt at which a vehicle leaves (envs/gate.py)
 APPROACH, MAIN, ALT = 0, 1, 2  # road codes
 ROAD_NAMES = np.array(["approach", "main", "alt"])  # as the gate envs name them
+_ROUTE, _T_ENTER, _RISK_SELF, _RISK_OTHER, _CRASHED = (
+    SLOT_KEYS.index(k) for k in ("route", "t_enter", "risk_self", "risk_other", "crashed"))
+#: the slot arrays a vehicle's row takes as ints: vid, arrival, kind, route, lane changes
+_ROW_INTS = [SLOT_KEYS.index(k) for k in ("vid", "arrival", "kind", "route", "lane_changes")]
 #: zones of the surrogate safety measures, as the highway engine's (envs/momentum_env.py)
 SAFETY_ZONES = ("main", "other")
 #: at least this many runs per thread of the compiled frame (at most ``NUMBA_NUM_THREADS``
 #: threads; the same results on any number): a thread costs about 0.1 ms per control period,
 #: the frames of a period about 10 us per run
 PARALLEL_MIN_RUNS = 32
+
+
+# ------------------------------------------------------------ the control tick, compiled
+# Who leaves, who is at the gate, who is on main, and the speed tick's outputs: each takes
+# ``valid``, the (keys, runs, slots) ``state`` block and the used width ``w`` of the slots,
+# and replaces a chain of numpy calls over (runs, slots) arrays with one loop, with the same
+# comparisons and additions in the same order (the same numbers to the last bit).
+_KIND = SLOT_KEYS.index("kind")
+_S = SLOT_KEYS.index("s")
+_V = SLOT_KEYS.index("v")
+_V0 = SLOT_KEYS.index("v0")
+_VID = SLOT_KEYS.index("vid")
+_ARRIVAL = SLOT_KEYS.index("arrival")
+_COMPLIANT = SLOT_KEYS.index("compliant")
+_SEEN_MASS = SLOT_KEYS.index("seen_mass")
+_VREF = SLOT_KEYS.index("vref")
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _leaving(valid, state, w, exit_at):  # pragma: no cover - compiled
+    """(runs, w) bool: the vehicles past ``exit_at[route]`` (the end of main or alt less the
+    exit margin) on a decided route, and their number."""
+    runs = valid.shape[0]
+    out = np.zeros((runs, w), np.bool_)
+    n = 0
+    for r in range(runs):
+        for k in range(w):
+            if not valid[r, k]:
+                continue
+            rt = int(state[_ROUTE, r, k])
+            if rt > 0:
+                rt = min(rt, 2)
+                if state[_S, r, k] >= exit_at[rt]:
+                    out[r, k] = True
+                    n += 1
+    return out, n
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _gate_arrivals(valid, state, w, gate_x):  # pragma: no cover - compiled
+    """The undecided vehicles whose centre is past ``gate_x``, per run oldest first: their
+    arrival ticks (runs, m) padded with -1 and their slots; m is the most of any run (>= 1)."""
+    runs = valid.shape[0]
+    count = np.zeros(runs, np.int64)
+    m = 1
+    for r in range(runs):
+        c = 0
+        for k in range(w):
+            if valid[r, k] and state[_ROUTE, r, k] == 0 and state[_S, r, k] >= gate_x:
+                c += 1
+        count[r] = c
+        m = max(m, c)
+    ids = np.full((runs, m), -1, np.int64)
+    slot = np.zeros((runs, m), np.int64)
+    for r in range(runs):
+        c = 0
+        for k in range(w):
+            if valid[r, k] and state[_ROUTE, r, k] == 0 and state[_S, r, k] >= gate_x:
+                tick = np.int64(state[_ARRIVAL, r, k])
+                # insertion by arrival tick (unique within a run)
+                j = c
+                while j > 0 and ids[r, j - 1] > tick:
+                    ids[r, j] = ids[r, j - 1]
+                    slot[r, j] = slot[r, j - 1]
+                    j -= 1
+                ids[r, j] = tick
+                slot[r, j] = k
+                c += 1
+    return ids, slot, count
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _speed_inputs(valid, state, w, approach_length, k_top, k_mass):  # pragma: no cover
+    """The speed process's inputs of the vehicles on main, (runs, w) each: the mask, vid,
+    position along main, speed, true mass, own desired speed (the kind's maximum capped by
+    main's limit), seen mass, compliance and coin key (arrival tick); 0 (1 for masses) off
+    main."""
+    runs = valid.shape[0]
+    on = np.zeros((runs, w), np.bool_)
+    vid = np.zeros((runs, w), np.int64)
+    key = np.zeros((runs, w), np.int64)
+    x = np.zeros((runs, w))
+    v = np.zeros((runs, w))
+    top = np.zeros((runs, w))
+    mass = np.ones((runs, w))
+    seen = np.ones((runs, w))
+    comply = np.zeros((runs, w), np.bool_)
+    for r in range(runs):
+        for k in range(w):
+            s = state[_S, r, k]
+            if not (valid[r, k] and state[_ROUTE, r, k] == MAIN and not s < approach_length):
+                continue
+            kd = int(state[_KIND, r, k])
+            on[r, k] = True
+            vid[r, k] = np.int64(state[_VID, r, k])
+            key[r, k] = np.int64(state[_ARRIVAL, r, k])
+            x[r, k] = s - approach_length
+            v[r, k] = state[_V, r, k]
+            top[r, k] = k_top[kd]
+            mass[r, k] = k_mass[kd]
+            seen[r, k] = state[_SEEN_MASS, r, k]
+            comply[r, k] = state[_COMPLIANT, r, k] > 0
+    return on, vid, x, v, mass, top, seen, comply, key
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _apply_speed(state, on, actuated, desired, risk_self, risk_other, run_risk
+                ):  # pragma: no cover - compiled
+    """The speed tick's outputs into the vehicles on main (v*, desired speed, risks), and
+    each run's risk summed in slot order (``SpeedTick.run_risk``) into ``run_risk``."""
+    runs, w = on.shape
+    for r in range(runs):
+        for k in range(w):
+            if on[r, k]:
+                state[_VREF, r, k] = actuated[r, k]
+                state[_V0, r, k] = desired[r, k]
+                state[_RISK_SELF, r, k] += risk_self[r, k]
+                state[_RISK_OTHER, r, k] += risk_other[r, k]
+        if w:
+            a, b = risk_self[r, 0], risk_other[r, 0]
+            for k in range(1, w):
+                a += risk_self[r, k]
+                b += risk_other[r, k]
+            run_risk[r, 0] = a
+            run_risk[r, 1] = b
+        else:
+            run_risk[r, 0] = 0.0
+            run_risk[r, 1] = 0.0
 
 
 @dataclass(frozen=True)
@@ -245,6 +377,10 @@ class _BatchRun:
         self.k_wid = np.array([k.width for k in kinds])
         self.k_vmax = np.array([k.v_max for k in kinds])
         self.k_mass = np.array([k.mass for k in kinds])
+        #: a kind's own desired speed on main: its maximum capped by main's limit
+        self.k_top = np.minimum(self.k_vmax, self.limit[MAIN])
+        #: where a vehicle leaves, per route code (m along its lane)
+        self.exit_at = self.road_end - EXIT_MARGIN
         self.k_cap_sin = np.sin([max_lane_change_heading(k.length, k.width, LANE_WIDTH / 2)
                                  for k in kinds])
         self.dt = 1.0 / SIMULATION_FREQUENCY
@@ -278,6 +414,10 @@ class _BatchRun:
         self._pool: ThreadPoolExecutor | None = None
         self._threads = 1
         self._n_conf = np.zeros(self.n_runs, np.int64)
+        #: some run records its trajectories (the kernel's per-frame outputs are kept)
+        self._recording = any(rec is not None for rec in self.recorders)
+        self._no_out = ([np.zeros((1, 1, 1), np.int64) for _ in range(3)],
+                        [np.zeros((1, 1, 1)) for _ in range(4)])
 
     # ------------------------------------------------------------------------- slots
     def _grow(self) -> None:
@@ -288,9 +428,6 @@ class _BatchRun:
     def _width(self) -> int:
         used = np.flatnonzero(self.valid.any(axis=0))
         return int(used[-1]) + 1 if used.size else 0
-
-    def _view(self, w: int) -> dict[str, np.ndarray]:
-        return {k: arr[:, :w] for k, arr in self.a.items()}
 
     def road_of(self, s, route) -> np.ndarray:
         """Road code: approach until past the fork with a decision, then main or alt."""
@@ -343,10 +480,13 @@ class _BatchRun:
         cap = n_frames * 2 * slots
         if self._conf.shape[1] < cap:
             self._conf = np.empty((runs, cap, 11))
-        record = any(rec is not None for rec in self.recorders)
-        shape = (n_frames, runs, slots) if record else (1, 1, 1)
-        out_i = [np.zeros(shape, np.int64) for _ in range(3)]
-        out_f = [np.zeros(shape) for _ in range(4)]
+        record = self._recording
+        if record:
+            shape = (n_frames, runs, slots)
+            out_i = [np.zeros(shape, np.int64) for _ in range(3)]
+            out_f = [np.zeros(shape) for _ in range(4)]
+        else:  # placeholders the kernel does not touch
+            out_i, out_f = self._no_out
         *stats, frontal, rear = self.safety.kernel_arrays()
         bad = np.zeros(runs, np.int64)
         args = (n_frames, self.dt, self._P, self.valid, a["kind"], a["s"], a["y"], a["v"],
@@ -429,43 +569,40 @@ class _BatchRun:
             ids = np.where(new, proc.tick, -1)[:, None]
             proc.decide(ids)
         self._insert()
+        w = self._width()  # the gate changes routes, not slots
         if gate_x is not None:
-            self._gate(gate_x)
-        self.tick_risk[:] = 0.0
-        self._speed_control_and_exposure()
+            self._gate(gate_x, w)
+        self._speed_control_and_exposure(w)
         self._end_tick()
 
     def _remove_finished(self) -> None:
         w = self._width()
         if not w:
             return
-        a = self._view(w)
-        valid = self.valid[:, :w]
-        route = a["route"].astype(int)
-        end = self.road_end[np.clip(route, 0, 2)]
-        leave = valid & (route > 0) & (a["s"] >= end - EXIT_MARGIN)
-        if not leave.any():
+        leave, n = _leaving(self.valid, self.state, w, self.exit_at)
+        if not n:
             return
         rows = self._rows(leave, w, exited=True)
         self.done.append(rows)
         self.valid[:, :w][leave] = False
 
     def _rows(self, mask: np.ndarray, w: int, exited: bool) -> dict[str, np.ndarray]:
-        a = self._view(w)
         r, k = np.nonzero(mask)
-        route = a["route"][r, k].astype(int)
-        t_enter = a["t_enter"][r, k]
-        on_main_ever = np.isfinite(t_enter)
-        t_exit = np.where(exited & (route == MAIN) & on_main_ever, self.time, np.nan)
-        return {"run": r, "vid": a["vid"][r, k].astype(np.int64),
-                "arrival": a["arrival"][r, k].astype(np.int64),
-                "kind": a["kind"][r, k].astype(np.int64), "route": route,
+        # one gather of every slot array: (keys, vehicles)
+        g = self.state[:, r, k]
+        ints = g[_ROW_INTS].astype(np.int64)
+        vid, arrival, kind, route, lane_changes = ints
+        t_enter = g[_T_ENTER]
+        if exited:
+            t_exit = np.where((route == MAIN) & np.isfinite(t_enter), self.time, np.nan)
+        else:
+            t_exit = np.full(r.size, np.nan)
+        return {"run": r, "vid": vid, "arrival": arrival, "kind": kind, "route": route,
                 "t_enter_main": t_enter, "t_exit_main": t_exit,
-                "risk_self": a["risk_self"][r, k].copy(),
-                "risk_other": a["risk_other"][r, k].copy(),
-                "lane_changes": a["lane_changes"][r, k].astype(np.int64),
-                "reports_lost": self.speed.reports_lost(a["vid"][r, k].astype(np.int64), r),
-                "crashed": a["crashed"][r, k] > 0}
+                "risk_self": g[_RISK_SELF], "risk_other": g[_RISK_OTHER],
+                "lane_changes": lane_changes,
+                "reports_lost": self.speed.reports_lost(vid, r),
+                "crashed": g[_CRASHED] > 0}
 
     def _insert(self) -> None:
         """The queue's heads onto the approach, as the env's spawn (``place_entries``)."""
@@ -485,44 +622,28 @@ class _BatchRun:
             float(LANE_WIDTH), float(self.p.lane_change_delay))
         proc.enter_counts(placed)
 
-    def _gate(self, gate_x: float) -> None:
-        w = self._width()
-        at_gate = np.zeros((self.n_runs, 0), bool)
-        if w:
-            a = self._view(w)
-            at_gate = self.valid[:, :w] & (a["route"] == 0) & (a["s"] >= gate_x)
-        m = int(at_gate.sum(axis=1).max()) if at_gate.size else 0
-        if m == 0:
-            self.proc.decide(np.full((self.n_runs, 1), -1))
-            return
-        # Arrival ticks at the gate, oldest first, padded with -1.
-        ticks = np.where(at_gate, a["arrival"], np.inf)
-        order = np.argsort(ticks, axis=1, kind="stable")[:, :m]
-        picked = np.take_along_axis(ticks, order, axis=1)
-        ids = np.where(np.isfinite(picked), picked, -1).astype(np.int64)
+    def _gate(self, gate_x: float, w: int | None = None) -> None:
+        # Arrival ticks at the gate, oldest first, padded with -1 (at least one column).
+        w = self._width() if w is None else w
+        ids, slot, count = _gate_arrivals(self.valid, self.state, w, gate_x)
         admitted = self.proc.decide(ids)
+        if not count.any():
+            return
         r, j = np.nonzero(ids >= 0)
-        k = order[r, j]
-        a["route"][r, k] = np.where(admitted[r, j], MAIN, ALT)
+        self.state[_ROUTE, r, slot[r, j]] = np.where(admitted[r, j], MAIN, ALT)
 
-    def _speed_control_and_exposure(self) -> None:
+    def _speed_control_and_exposure(self, w: int | None = None) -> None:
         """The speed process's tick on the vehicles on main (once per tick, even with none),
         given the slots as they are: S_i, v* and the exposure depend on who is on main, not
         on their slot order, and a run's risk is summed sequentially, zeros included."""
-        w = self._width()
-        a = self._view(w)
-        on_main = self.valid[:, :w] & (self.road_of(a["s"], a["route"]) == MAIN)
-        kind = a["kind"].astype(np.int64)
-        top = np.minimum(self.k_vmax[kind], self.limit[MAIN])
-        out = self.speed.step(on_main, a["vid"].astype(np.int64), a["s"] - self.approach_length,
-                              np.zeros_like(kind), a["v"], self.k_mass[kind], top,
-                              seen_mass=a["seen_mass"], compliant=a["compliant"] > 0,
-                              key=a["arrival"].astype(np.int64))
-        a["vref"][on_main] = out.actuated[on_main]
-        a["v0"][on_main] = out.desired[on_main]
-        a["risk_self"][on_main] += out.risk_self[on_main]
-        a["risk_other"][on_main] += out.risk_other[on_main]
-        self.tick_risk[:] = out.run_risk()
+        on_main, vid, x, v, mass, top, seen, comply, key = _speed_inputs(
+            self.valid, self.state, self._width() if w is None else w,
+            float(self.approach_length), self.k_top,
+            self.k_mass)
+        out = self.speed.step(on_main, vid, x, 0, v, mass, top, seen_mass=seen,
+                              compliant=comply, key=key)
+        _apply_speed(self.state, on_main, out.actuated, out.desired, out.risk_self,
+                    out.risk_other, self.tick_risk)
 
     def _end_tick(self) -> None:
         proc = self.proc
@@ -533,8 +654,7 @@ class _BatchRun:
             np.ascontiguousarray(proc.kind_class, np.int64), float(self.approach_length),
             n_classes)
         proc.end_tick(on_main=on_main, on_approach=on_approach, on_alt=on_alt,
-                      risk_self=self.tick_risk[:, 0].copy(),
-                      risk_other=self.tick_risk[:, 1].copy())
+                      risk_self=self.tick_risk[:, 0], risk_other=self.tick_risk[:, 1])
 
     # ------------------------------------------------------------------------ result
     def _episodes(self) -> list[GateEpisode]:
