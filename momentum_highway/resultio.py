@@ -163,6 +163,31 @@ def encode_npz(arrays: Mapping[str, Any], *, compress: bool = True) -> bytes:
 
 
 @dataclasses.dataclass(frozen=True)
+class EncodedNpz:
+    """The bytes of an ``.npz`` (`encode_npz`) and the names of its arrays, ready to write.
+
+    Why: deflating a run's series is most of what storing it costs. A worker encodes the
+    series of the runs it computed, so the one process that writes every file only writes
+    bytes, and what crosses between the processes is the compressed file, not the arrays.
+
+    Parameters
+    ----------
+    data : bytes
+        The file's content.
+    names : tuple of str
+        The arrays it holds, in the order written.
+    """
+
+    data: bytes
+    names: tuple[str, ...]
+
+    @classmethod
+    def of(cls, arrays: Mapping[str, Any], *, compress: bool = True) -> EncodedNpz:
+        """``arrays`` encoded by `encode_npz` (same arguments)."""
+        return cls(encode_npz(arrays, compress=compress), tuple(arrays))
+
+
+@dataclasses.dataclass(frozen=True)
 class FileDigest:
     """Size (bytes) and CRC32 of a file's content: enough to tell a damaged copy.
 
@@ -203,15 +228,17 @@ class FileDigest:
 
 
 def write_npz_checked(
-    arrays: Mapping[str, Any], path: str | os.PathLike[str], *, compress: bool = True,
-    durable: bool = True,
+    arrays: Mapping[str, Any] | EncodedNpz, path: str | os.PathLike[str], *,
+    compress: bool = True, durable: bool = True,
 ) -> FileDigest:
     """Write named arrays to an ``.npz`` atomically; return the digest of the bytes written.
 
+    ``arrays`` may be encoded already (`EncodedNpz`: its bytes are written as they are).
     Store the digest with whatever refers to the file, and check it with `file_damage`
     before trusting the file again.
     """
-    data = encode_npz(arrays, compress=compress)
+    data = (arrays.data if isinstance(arrays, EncodedNpz)
+            else encode_npz(arrays, compress=compress))
     atomic_write(Path(path), lambda fh: fh.write(data), durable=durable)
     return FileDigest.of_bytes(data)
 

@@ -31,6 +31,7 @@ from momentum_highway.experiments import runner as runner_mod
 from momentum_highway.experiments._selftest import (
     bad_result_run,
     failing_run,
+    object_series_run,
     scalars_only_run,
     toy_run,
 )
@@ -128,6 +129,18 @@ def test_same_root_seed_same_numbers_whatever_jobs(tmp_path):
         b = pooled.load_series(t.scenario, t.run)
         assert a.keys() == b.keys() == {"t", "x"}
         np.testing.assert_array_equal(a["x"], b["x"])
+    # The same file to the byte, whether this process encoded it or a worker did.
+    assert [r["npz"] for r in serial.records] == [r["npz"] for r in pooled.records]
+
+
+def test_a_series_that_cannot_be_stored_fails_its_run_in_a_pool_too(tmp_path):
+    tasks = make_tasks("toy", {"A": {"n": 4}}, 2, 0, "e")
+    done = run_experiment(tasks, object_series_run, tmp_path, jobs=2, progress=False)
+    assert done.n_failed == 2
+    for record in done.records:
+        assert record["status"] == "error"
+        assert "has dtype object" in record["error"]["message"]
+    assert not list(tmp_path.rglob("*.npz"))
 
 
 def test_spawned_workers_import_the_run_function(tmp_path):

@@ -49,6 +49,11 @@ def bad_result_run(task: RunTask) -> RunResult:
     return RunResult(scalars={"bad": [1, 2, 3]})
 
 
+def object_series_run(task: RunTask) -> RunResult:
+    """A series no ``.npz`` can hold without pickles (dtype object): the run fails."""
+    return RunResult(scalars={"u": 1.0}, series={"o": np.array([{}, 1], dtype=object)})
+
+
 def sleepy_run(task: RunTask) -> RunResult:
     """Like `toy_run` after ``config["sleep_s"]`` s: a run that is still going when the
     test interrupts the experiment."""

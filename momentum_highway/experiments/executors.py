@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
+import dataclasses
 import multiprocessing
 import os
 import time
@@ -17,8 +18,9 @@ from pathlib import Path
 from typing import Any
 
 from momentum_highway.experiments.records import _error_info, _store, _write_error
-from momentum_highway.experiments.tasks import RunTask
+from momentum_highway.experiments.tasks import RunResult, RunTask
 from momentum_highway.memory import release_free_memory
+from momentum_highway.resultio import EncodedNpz
 from momentum_highway.workers import (
     bind_to_parent,
     stop_local_cluster,
@@ -67,10 +69,27 @@ def _compute_unit(unit: Sequence[RunTask], fn: Any, batched: bool) -> list[_Outc
             results = [fn(unit[0])]
     except Exception as exc:
         results = [_Failure(_error_info(exc))] * len(unit)
-    results = [_Failure(_error_info(r)) if isinstance(r, BaseException) else r
+    results = [_Failure(_error_info(r)) if isinstance(r, BaseException) else _encoded(r)
                for r in results]
     wall = (time.perf_counter() - t0) / max(len(unit), 1)
     return [(r, wall) for r in results]
+
+
+def _encoded(result: Any) -> Any:
+    """A run's series as the bytes of its ``.npz``, encoded where the run was computed.
+
+    Deflate is most of the cost of storing a run: done here, it is spread over the workers
+    instead of queued in the one process that writes the files, and the result sent back is
+    the compressed file. Series that cannot be encoded (an object array) fail their run, as
+    they would when written.
+    """
+    if not isinstance(result, RunResult) or not result.series \
+            or isinstance(result.series, EncodedNpz):
+        return result
+    try:
+        return dataclasses.replace(result, series=EncodedNpz.of(result.series))
+    except Exception as exc:
+        return _Failure(_error_info(exc))
 
 
 def _store_unit(unit: Sequence[RunTask], outcomes: Sequence[_Outcome], root: Path

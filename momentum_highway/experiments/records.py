@@ -30,6 +30,7 @@ from momentum_highway.experiments.runfiles import (
 )
 from momentum_highway.experiments.tasks import RunResult, RunTask, Scalar
 from momentum_highway.resultio import (
+    EncodedNpz,
     ResultWriteError,
     atomic_write,
     to_jsonable,
@@ -130,8 +131,13 @@ def _store(task: RunTask, result: Any, root: Path, wall: float, durable: bool = 
         if not isinstance(result, RunResult):
             raise TypeError(f"run function must return RunResult, got {type(result).__name__}")
         scalars = _clean_scalars(result.scalars)
-        series = dict(result.series or {})
-        if series:
+        series = result.series
+        if isinstance(series, EncodedNpz):  # encoded by the worker (executors)
+            names = sorted(series.names)
+        else:
+            series = dict(series or {})
+            names = sorted(series)
+        if names:
             digest = write_npz_checked(series, npz_path, durable=durable).to_json()
         else:
             digest = None
@@ -148,7 +154,7 @@ def _store(task: RunTask, result: Any, root: Path, wall: float, durable: bool = 
         "finished_utc": _utc_now(),
         "config": task.config,
         "scalars": scalars,
-        "series": sorted(series),
+        "series": names,
         "npz": digest,  # size and CRC32: resume trusts the .npz only if it still matches
         "error": None,
     }
