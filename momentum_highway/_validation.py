@@ -7,6 +7,7 @@ coming out of a simulator fails where it enters, not ten calls later.
 from __future__ import annotations
 
 import difflib
+import math
 import warnings
 from collections.abc import Callable, Iterable, Mapping
 
@@ -24,7 +25,16 @@ def as_float_array(name: str, value: ArrayLike) -> np.ndarray:
         raise ValueError(f"{name} must be a number (got {value!r})") from None
 
 
+_PLAIN_NUMBERS = (float, int)
+"""Python's own numbers (``type`` exactly, so not bool): checked without numpy, since these
+checks run on settings once per control period and numpy's calls cost microseconds each."""
+
+
 def as_finite(name: str, value: ArrayLike) -> np.ndarray:
+    if type(value) in _PLAIN_NUMBERS:
+        if not math.isfinite(value):
+            raise ValueError(f"{name} must be finite (got {value!r})")
+        return np.asarray(value, dtype=float)
     arr = as_float_array(name, value)
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite (got {value!r})")
@@ -33,14 +43,14 @@ def as_finite(name: str, value: ArrayLike) -> np.ndarray:
 
 def as_positive(name: str, value: ArrayLike) -> np.ndarray:
     arr = as_finite(name, value)
-    if np.any(arr <= 0):
+    if (value <= 0) if type(value) in _PLAIN_NUMBERS else np.any(arr <= 0):
         raise ValueError(f"{name} must be > 0 (got {value!r})")
     return arr
 
 
 def as_nonnegative(name: str, value: ArrayLike) -> np.ndarray:
     arr = as_finite(name, value)
-    if np.any(arr < 0):
+    if (value < 0) if type(value) in _PLAIN_NUMBERS else np.any(arr < 0):
         raise ValueError(f"{name} must be >= 0 (got {value!r})")
     return arr
 
