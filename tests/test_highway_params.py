@@ -3,6 +3,7 @@ installed highway-env's, read in a fresh process before any scene can change the
 
 from __future__ import annotations
 
+import ast
 import json
 import subprocess
 import sys
@@ -38,23 +39,25 @@ def test_highway_vehicles_pin_the_same_constants():
         assert getattr(MomentumVehicle, name) == value, name
 
 
+def _heavy_modules_after(statement: str) -> list[str]:
+    """The modules of highway-env, pygame and matplotlib a fresh interpreter holds after
+    ``statement``."""
+    code = (f"import sys; {statement}; print(sorted(m for m in sys.modules if "
+            "m.split('.')[0] in ('highway_env', 'pygame', 'matplotlib')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    return ast.literal_eval(out.strip().splitlines()[-1])
+
+
 def test_the_batch_engine_does_not_import_highway_env():
     # What a Monte Carlo worker imports to run the batch engine: no highway-env (its import
     # brings every environment, pygame and matplotlib's pyplot).
-    code = ("import sys; from momentum_highway.engines.batch import BatchEngine; "
-            "print(sorted(m for m in sys.modules if m.split('.')[0] in "
-            "('highway_env', 'pygame')))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True).stdout
-    assert out.strip().splitlines()[-1] == "[]"
+    heavy = _heavy_modules_after("from momentum_highway.engines.batch import BatchEngine")
+    assert not [m for m in heavy if m.split(".")[0] in ("highway_env", "pygame")], heavy
 
 
 def test_the_command_line_parser_does_not_import_highway_env():
     # Every command builds the whole parser first (evaluate and train's choices included):
     # highway-env, pygame and pyplot there cost each command about 1 s and 80 MB.
-    code = ("import sys; from momentum_highway.cli import build_parser; build_parser(); "
-            "print(sorted(m for m in sys.modules if m.split('.')[0] in "
-            "('highway_env', 'pygame', 'matplotlib')))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True).stdout
-    assert out.strip().splitlines()[-1] == "[]"
+    assert _heavy_modules_after(
+        "from momentum_highway.cli import build_parser; build_parser()") == []
