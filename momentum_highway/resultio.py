@@ -17,10 +17,11 @@ import io
 import json
 import math
 import os
+import struct
 import uuid
 import zipfile
 import zlib
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -140,7 +141,100 @@ def encode_npz(arrays: Mapping[str, Any], *, compress: bool = True) -> bytes:
     several times faster than the default 6 for nearly the same size), fixed member
     timestamps. Object arrays are refused, so the file loads with ``allow_pickle=False`` (no
     code runs when a result folder is opened).
+
+    The archive is laid out as `zipfile` lays it out (the same bytes for the same deflate
+    streams), written directly: a run stores some 70 small arrays, and `zipfile`'s
+    per-member bookkeeping cost as much as deflating them. Deflate is ISA-L's (``isal``,
+    about 3x zlib's speed at level 1, a standard stream any inflater reads) when installed,
+    zlib's otherwise. An archive beyond the classic zip limits (a member or the whole over
+    2 GiB, more than 65535 members) is written by `zipfile` with its zip64 records.
     """
+    members = []
+    for key, value in arrays.items():
+        arr = np.asarray(value)
+        if arr.dtype == object:
+            raise TypeError(f"series {key!r} has dtype object; give a numeric or string "
+                            "array")
+        members.append((f"{key}.npy", _npy_bytes(arr)))
+    if (len(members) > _ZIP_MAX_MEMBERS
+            or sum(len(raw) for _, raw in members) > _ZIP_MAX_SIZE):
+        return _encode_npz_zip64(members, compress)
+    return _zip_archive(members, _deflate if compress else None)
+
+
+def _npy_bytes(arr: np.ndarray) -> bytes | memoryview:
+    """``arr`` in numpy's ``.npy`` format (`numpy.lib.format.write_array`'s bytes)."""
+    if arr.flags.c_contiguous and arr.dtype.names is None and not arr.dtype.hasobject:
+        header = io.BytesIO()
+        np.lib.format.write_array_header_1_0(
+            header, np.lib.format.header_data_from_array_1_0(arr))
+        return header.getvalue() + arr.tobytes()
+    member = io.BytesIO()
+    np.lib.format.write_array(member, arr, allow_pickle=False)
+    return member.getbuffer()
+
+
+try:  # ISA-L's deflate when installed (a dependency of the package; zlib is the fallback)
+    from isal import isal_zlib as _deflate_lib
+except ImportError:  # pragma: no cover - the package depends on isal
+    _deflate_lib = zlib
+
+
+def _deflate(raw: bytes | memoryview) -> bytes:
+    """A raw deflate stream of ``raw`` at level 1 (what `zipfile` stores for a member)."""
+    c = _deflate_lib.compressobj(1, _deflate_lib.DEFLATED, -15)
+    return c.compress(raw) + c.flush()
+
+
+def _zlib_deflate(raw: bytes | memoryview) -> bytes:
+    """zlib's raw deflate at level 1 (`zipfile`'s own, for checking the layout)."""
+    c = zlib.compressobj(1, zlib.DEFLATED, -15)
+    return c.compress(raw) + c.flush()
+
+
+_ZIP_MAX_MEMBERS = 0xFFFF
+_ZIP_MAX_SIZE = (1 << 31) - 1  # zipfile's ZIP64_LIMIT: beyond it, zip64 records
+# 1980-01-01 00:00:00 in MS-DOS time and date, as _ZIP_DATE_TIME
+_DOS_TIME = (_ZIP_DATE_TIME[3] << 11) | (_ZIP_DATE_TIME[4] << 5) | (_ZIP_DATE_TIME[5] // 2)
+_DOS_DATE = ((_ZIP_DATE_TIME[0] - 1980) << 9) | (_ZIP_DATE_TIME[1] << 5) | _ZIP_DATE_TIME[2]
+_ZIP_VERSION = 20  # zipfile's DEFAULT_VERSION, which deflate needs too
+_UNIX = 3  # "made by" system, as zipfile on a POSIX system
+_MEMBER_MODE = 0o600 << 16  # what ZipFile gives a member written by name
+
+
+def _zip_archive(members: Sequence[tuple[str, bytes | memoryview]],
+                 deflate: Callable[[bytes | memoryview], bytes] | None) -> bytes:
+    """A zip archive of ``(name, content)`` members as `zipfile.ZipFile.writestr` writes it
+    to a seekable file (sizes in the local headers, no data descriptors), deflated by
+    ``deflate`` (None: stored)."""
+    method = zipfile.ZIP_DEFLATED if deflate is not None else zipfile.ZIP_STORED
+    parts: list[bytes | memoryview] = []
+    central: list[bytes] = []
+    offset = 0
+    for name, raw in members:
+        try:
+            encoded, flags = name.encode("ascii"), 0
+        except UnicodeEncodeError:
+            encoded, flags = name.encode("utf-8"), 0x800  # zipfile's UTF-8 name flag
+        data = deflate(raw) if deflate is not None else raw
+        crc = zlib.crc32(raw)
+        local = struct.pack("<4s2B4HL2L2H", b"PK\x03\x04", _ZIP_VERSION, 0, flags, method,
+                            _DOS_TIME, _DOS_DATE, crc, len(data), len(raw), len(encoded), 0)
+        central.append(struct.pack(
+            "<4s4B4HL2L5H2L", b"PK\x01\x02", _ZIP_VERSION, _UNIX, _ZIP_VERSION, 0, flags,
+            method, _DOS_TIME, _DOS_DATE, crc, len(data), len(raw), len(encoded), 0, 0, 0, 0,
+            _MEMBER_MODE, offset) + encoded)
+        parts += [local, encoded, data]
+        offset += len(local) + len(encoded) + len(data)
+    directory = b"".join(central)
+    end = struct.pack("<4s4H2LH", b"PK\x05\x06", 0, 0, len(central), len(central),
+                      len(directory), offset, 0)
+    return b"".join([*parts, directory, end])
+
+
+def _encode_npz_zip64(members: Sequence[tuple[str, bytes | memoryview]], compress: bool
+                      ) -> bytes:
+    """`encode_npz`'s archive through `zipfile` (zip64 records where needed)."""
     mode = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
     buf = io.BytesIO()
     # Interrupts wait for the archive: one landing while zipfile opens a member turns into
@@ -148,18 +242,88 @@ def encode_npz(arrays: Mapping[str, Any], *, compress: bool = True) -> bytes:
     # recorded as failed instead of the experiment stopping.
     with deferred_interrupts(), zipfile.ZipFile(buf, mode="w", compression=mode,
                                                 allowZip64=True) as zf:
-        for key, value in arrays.items():
-            arr = np.asarray(value)
-            if arr.dtype == object:
-                raise TypeError(f"series {key!r} has dtype object; give a numeric or string "
-                                "array")
-            member = io.BytesIO()
-            np.lib.format.write_array(member, arr, allow_pickle=False)
-            info = zipfile.ZipInfo(f"{key}.npy", date_time=_ZIP_DATE_TIME)
+        for name, raw in members:
+            info = zipfile.ZipInfo(name, date_time=_ZIP_DATE_TIME)
             info.compress_type = mode
-            info.external_attr = 0o600 << 16  # what ZipFile gives a member written by name
-            zf.writestr(info, member.getbuffer(), compresslevel=1 if compress else None)
+            info.external_attr = _MEMBER_MODE
+            zf.writestr(info, raw, compresslevel=1 if compress else None)
     return buf.getvalue()
+
+
+def decode_npz(data: bytes, keys: Iterable[str] | None = None) -> dict[str, np.ndarray]:
+    """The arrays of an ``.npz`` held in memory, as `numpy.load` gives them, no pickles.
+
+    ``keys``: only these arrays (those the archive holds; None: all). Reading a few of a
+    run's 70 arrays through `numpy.load` costs mostly the parsing of the whole zip
+    directory; this reads the directory with one `struct` call per member, inflates only
+    the members asked for and checks each one's CRC32. Archives it does not lay out
+    itself (zip64 records, members that are not ``.npy``, encryption, other compression)
+    go through `numpy.load`.
+
+    Raises
+    ------
+    ValueError
+        For bytes that are not a readable ``.npz`` (a damaged archive or member).
+    """
+    wanted = None if keys is None else set(keys)
+    members = _npz_directory(data)
+    if members is None:
+        try:
+            with np.load(io.BytesIO(data), allow_pickle=False) as loaded:
+                names = [k for k in loaded.files if wanted is None or k in wanted]
+                return {k: loaded[k] for k in names}
+        except (zipfile.BadZipFile, OSError, EOFError, zlib.error) as exc:
+            raise ValueError(str(exc) or type(exc).__name__) from None
+    out = {}
+    for key, (method, crc, compressed, size, offset) in members.items():
+        if wanted is not None and key not in wanted:
+            continue
+        head = struct.unpack_from("<4s2B4HL2L2H", data, offset)
+        if head[0] != b"PK\x03\x04":
+            raise ValueError(f"member {key!r}: no local header at byte {offset}")
+        start = offset + 30 + head[10] + head[11]
+        chunk = data[start:start + compressed]
+        try:
+            raw = (_deflate_lib.decompress(chunk, -15) if method == zipfile.ZIP_DEFLATED
+                   else chunk)
+        except (zlib.error, _deflate_lib.error) as exc:
+            raise ValueError(f"member {key!r}: {exc}") from None
+        if len(raw) != size or zlib.crc32(raw) != crc:
+            raise ValueError(f"member {key!r}: bad CRC-32 or size")
+        out[key] = np.lib.format.read_array(io.BytesIO(raw), allow_pickle=False)
+    return out
+
+
+def _npz_directory(data: bytes) -> dict[str, tuple[int, int, int, int, int]] | None:
+    """The ``.npy`` members of a classic zip archive: name (without ``.npy``) -> (method,
+    CRC32, compressed size, size, local header offset); None for what `decode_npz` leaves
+    to `numpy.load`."""
+    if len(data) < 22 or data[-22:-18] != b"PK\x05\x06":
+        return None  # an archive comment or not a zip: numpy.load decides
+    _, disk, _, count, total, dir_size, dir_offset, _ = struct.unpack_from(
+        "<4s4H2LH", data, len(data) - 22)
+    if disk or count != total or count == 0xFFFF or dir_offset == 0xFFFFFFFF:
+        return None  # zip64 or multi-disk
+    if dir_offset + dir_size > len(data) - 22:
+        raise ValueError("the zip directory runs past the end of the file")
+    members = {}
+    pos = dir_offset
+    for _ in range(count):
+        (sig, _, _, _, _, flags, method, _, _, crc, compressed, size, n_name, n_extra,
+         n_comment, _, _, _, offset) = struct.unpack_from("<4s4B4HL2L5H2L", data, pos)
+        if sig != b"PK\x01\x02":
+            raise ValueError(f"bad zip directory entry at byte {pos}")
+        raw_name = data[pos + 46:pos + 46 + n_name]
+        try:  # ASCII reads the same in both of zip's encodings, and decodes fastest
+            name = raw_name.decode("ascii")
+        except UnicodeDecodeError:
+            name = raw_name.decode("utf-8" if flags & 0x800 else "cp437")
+        pos += 46 + n_name + n_extra + n_comment
+        if (flags & 0x1 or method not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED)
+                or not name.endswith(".npy") or 0xFFFFFFFF in (compressed, size, offset)):
+            return None
+        members[name[:-4]] = (method, crc, compressed, size, offset)
+    return members
 
 
 @dataclasses.dataclass(frozen=True)
@@ -266,14 +430,29 @@ def file_damage(path: str | os.PathLike[str], expected: FileDigest) -> str | Non
     try:
         size = os.stat(path).st_size
         if size != expected.size:
-            if size < expected.size:
-                return f"truncated ({size} of {expected.size} bytes)"
-            return f"{size} bytes, {expected.size} expected"
+            return _size_damage(size, expected)
         actual = FileDigest.of_file(path)
     except FileNotFoundError:
         return "missing"
     except OSError as exc:
         return f"unreadable ({exc.strerror or exc})"
+    return _crc_damage(actual, expected)
+
+
+def bytes_damage(data: bytes, expected: FileDigest) -> str | None:
+    """`file_damage` for a file's content already read (``data``); None if it matches."""
+    if len(data) != expected.size:
+        return _size_damage(len(data), expected)
+    return _crc_damage(FileDigest.of_bytes(data), expected)
+
+
+def _size_damage(size: int, expected: FileDigest) -> str:
+    if size < expected.size:
+        return f"truncated ({size} of {expected.size} bytes)"
+    return f"{size} bytes, {expected.size} expected"
+
+
+def _crc_damage(actual: FileDigest, expected: FileDigest) -> str | None:
     if actual != expected:
         return f"corrupt (CRC32 {actual.crc32:08x}, {expected.crc32:08x} expected)"
     return None

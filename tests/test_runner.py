@@ -7,9 +7,11 @@ momentum_highway.experiments._selftest so that child processes can import them.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import os
+import zipfile
 import zlib
 
 import numpy as np
@@ -35,7 +37,12 @@ from momentum_highway.experiments._selftest import (
     scalars_only_run,
     toy_run,
 )
-from momentum_highway.resultio import atomic_write
+from momentum_highway.resultio import (
+    atomic_write,
+    decode_npz,
+    encode_npz,
+    write_npz_checked,
+)
 
 SCENARIOS = {"A": {"n": 8, "scale": 1.0}, "B": {"n": 5, "scale": 10.0}}
 VOLATILE = ("wall_time_s", "finished_utc")
@@ -521,6 +528,96 @@ def test_npz_roundtrip(tmp_path):
         assert set(data.files) == {"x", "k"}
         np.testing.assert_array_equal(data["k"], arrays["k"])
         assert data["k"].dtype == np.int16
+
+
+_NPZ_CASES = {
+    "float": np.linspace(0, 1, 1001), "counts": np.arange(3003).reshape(1001, 3) % 7,
+    "scalar": np.float64(3.5), "empty": np.zeros((0, 3)), "bools": np.array([True, False]),
+    "fortran": np.asfortranarray(np.arange(12.0).reshape(3, 4)),
+    "strided": np.arange(10)[::2], "names": np.array(["car", "motorcycle"]),
+    "int16": np.arange(5, dtype=np.int16), "ümlaut": np.arange(3),
+}
+
+
+def test_encoded_npz_is_the_zip_that_zipfile_writes(tmp_path):
+    """encode_npz writes its archive itself (zipfile's per-member cost was as large as the
+    deflate): every member as zipfile would record it, numpy's .npy bytes inside, CRCs that
+    check, the same bytes each time."""
+    data = encode_npz(_NPZ_CASES)
+    assert encode_npz(_NPZ_CASES) == data
+    ref = io.BytesIO()
+    with zipfile.ZipFile(ref, "w", zipfile.ZIP_DEFLATED) as zf:
+        for key, value in _NPZ_CASES.items():
+            npy = io.BytesIO()
+            np.lib.format.write_array(npy, np.asarray(value), allow_pickle=False)
+            info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type, info.external_attr = zipfile.ZIP_DEFLATED, 0o600 << 16
+            zf.writestr(info, npy.getvalue(), compresslevel=1)
+    with zipfile.ZipFile(io.BytesIO(data)) as ours, zipfile.ZipFile(ref) as theirs:
+        assert ours.testzip() is None
+        infos = ours.infolist()
+        assert len(infos) == len(_NPZ_CASES)
+        for mine, want in zip(infos, theirs.infolist(), strict=True):
+            # every field but the sizes and offsets, which follow the deflate stream
+            same = ("filename", "date_time", "compress_type", "external_attr", "flag_bits",
+                    "create_system", "create_version", "extract_version", "CRC",
+                    "file_size")
+            assert [getattr(mine, f) for f in same] == [getattr(want, f) for f in same]
+            assert ours.read(mine) == theirs.read(want)  # numpy's .npy bytes
+    path = tmp_path / "cases.npz"
+    write_npz_checked(_NPZ_CASES, path)
+    with np.load(path, allow_pickle=False) as loaded:
+        assert loaded.files == list(_NPZ_CASES)
+        for key, value in _NPZ_CASES.items():
+            got = loaded[key]
+            assert got.dtype == np.asarray(value).dtype and got.shape == np.shape(value), key
+            np.testing.assert_array_equal(got, value, err_msg=key)
+    stored = encode_npz(_NPZ_CASES, compress=False)
+    with zipfile.ZipFile(io.BytesIO(stored)) as zf:
+        assert {i.compress_type for i in zf.infolist()} == {zipfile.ZIP_STORED}
+        assert zf.testzip() is None
+
+
+def test_an_archive_past_the_classic_zip_limits_gets_zip64_records():
+    """More than 65535 members (the classic end record's count) goes through zipfile's
+    zip64 records, and loads (decode_npz hands it to numpy.load)."""
+    many = {f"a{i}": np.int8(i % 100) for i in range(0x10000 + 1)}
+    data = encode_npz(many, compress=False)
+    with np.load(io.BytesIO(data), allow_pickle=False) as loaded:
+        assert len(loaded.files) == len(many)
+        assert int(loaded["a65536"]) == 65536 % 100
+    assert int(decode_npz(data, ["a65536", "nope"])["a65536"]) == 65536 % 100
+
+
+def _same_arrays(got, want):
+    assert list(got) == list(want)
+    for key, value in want.items():
+        assert got[key].dtype == value.dtype and got[key].shape == value.shape, key
+        np.testing.assert_array_equal(got[key], value, err_msg=key)
+
+
+def test_decode_npz_gives_what_numpy_load_gives(tmp_path):
+    """Our archives and numpy's own (savez_compressed: zipfile with zip64 extras in the
+    local headers) decode to numpy.load's arrays, all or only the keys asked for."""
+    ours = encode_npz(_NPZ_CASES)
+    np.savez_compressed(tmp_path / "numpy.npz", **_NPZ_CASES)
+    for data in (ours, (tmp_path / "numpy.npz").read_bytes(),
+                 encode_npz(_NPZ_CASES, compress=False)):
+        with np.load(io.BytesIO(data), allow_pickle=False) as loaded:
+            want = {k: loaded[k] for k in loaded.files}
+        _same_arrays(decode_npz(data), want)
+        _same_arrays(decode_npz(data, ["names", "counts", "absent"]),
+                     {k: want[k] for k in ("counts", "names")})
+
+
+def test_decode_npz_refuses_a_damaged_member():
+    data = bytearray(encode_npz({"x": np.linspace(0, 1, 5000), "k": np.arange(3)}))
+    data[200] ^= 0xFF  # inside x's deflate stream
+    with pytest.raises(ValueError, match="member 'x'"):
+        decode_npz(bytes(data), ["x"])
+    assert decode_npz(bytes(data), ["k"])["k"].tolist() == [0, 1, 2]  # k is intact
+    with pytest.raises(ValueError):
+        decode_npz(bytes(data[:-30]))  # the directory cut
 
 
 # ---------------------------------------------------------------- arguments

@@ -37,7 +37,14 @@ from typing import Any
 import numpy as np
 
 from momentum_highway.experiments.tasks import RunTask, check_scenario_name
-from momentum_highway.resultio import FileDigest, file_damage, npz_damage, to_jsonable
+from momentum_highway.resultio import (
+    FileDigest,
+    bytes_damage,
+    decode_npz,
+    file_damage,
+    npz_damage,
+    to_jsonable,
+)
 
 __all__ = ["MAX_MAGNITUDE", "DamagedRunError", "RunCheck", "check_run", "check_scenario_name",
            "read_record", "read_series", "record_damage", "run_files", "value_problem"]
@@ -241,15 +248,18 @@ def read_series(out_dir: str | os.PathLike[str], record: Mapping[str, Any],
         return {}
     _, npz_path = run_files(out_dir, record["scenario"], int(record["run"]))
     digest = FileDigest.from_json(record.get("npz"))
-    damage = file_damage(npz_path, digest) if digest is not None else None
-    if damage is None:
-        try:
-            with np.load(npz_path, allow_pickle=False) as data:
-                names = data.files if keys is None else [k for k in keys if k in data.files]
-                return {key: data[key] for key in names}
-        except FileNotFoundError:
-            damage = "missing"
-        except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
-            damage = f"not a readable .npz ({exc})"
+    try:
+        data = npz_path.read_bytes()  # once: checked against the digest, then decoded
+    except FileNotFoundError:
+        damage = "missing"
+    except OSError as exc:
+        damage = f"unreadable ({exc.strerror or exc})"
+    else:
+        damage = bytes_damage(data, digest) if digest is not None else None
+        if damage is None:
+            try:
+                return decode_npz(data, keys)
+            except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+                damage = f"not a readable .npz ({exc})"
     raise DamagedRunError(f"{npz_path}: {damage}; rerun the command that wrote "
                           f"{Path(out_dir)} to do that run again")
