@@ -40,7 +40,7 @@ def curve_coefficients(curve: InjuryCurve) -> tuple[float, float, float]:
 
 
 @numba.njit(cache=True, inline="always")
-def _probability(dv: float, b0: float, b1: float, limit: float) -> float:
+def injury_probability(dv: float, b0: float, b1: float, limit: float) -> float:
     """``InjuryCurve.probability`` for dv > 0 (0 otherwise: no collision course)."""
     if not dv > 0.0:
         return 0.0
@@ -135,11 +135,11 @@ def step_rows(rows, n, f, ld, gap, vf, vl, mf, ml, row_zone, counts_time, slot, 
         if not np.isnan(dr_max[j]) and (np.isnan(max_drac[s, z]) or dr_max[j] > max_drac[s, z]):
             max_drac[s, z] = dr_max[j]
         last_ttc[s] = tm
-        inj_self_s[s, z] += _probability(dvf_max[j], frontal[0], frontal[1], frontal[2]) * dt
-        inj_other_s[s, z] += _probability(dvl_max[j], rear[0], rear[1], rear[2]) * dt
+        inj_self_s[s, z] += injury_probability(dvf_max[j], frontal[0], frontal[1], frontal[2]) * dt
+        inj_other_s[s, z] += injury_probability(dvl_max[j], rear[0], rear[1], rear[2]) * dt
     for j in range(n):
         if received[j] > 0.0:
-            inj_received_s[slot[j], leader_zone[j]] += _probability(
+            inj_received_s[slot[j], leader_zone[j]] += injury_probability(
                 received[j], rear[0], rear[1], rear[2]) * dt
     n_conflicts = 0
     for k in range(rows):

@@ -91,14 +91,14 @@ def test_an_edited_record_is_damaged_redone_and_never_summarised(tmp_path, capsy
 
 
 def test_a_run_returning_an_untrustworthy_number_is_a_failed_run(tmp_path):
-    from momentum_highway.experiments.records import _store
+    from momentum_highway.experiments.records import store_run
     from momentum_highway.experiments.runner import RunResult
 
     task = gate_tasks("access", ["A"], 1, 200.0, 0, "gate")[0]
-    record = _store(task, RunResult(scalars={"risk_self": 1e308}), tmp_path, 0.1)
+    record = store_run(task, RunResult(scalars={"risk_self": 1e308}), tmp_path, 0.1)
     assert record["status"] == "error"
     assert record["error"]["message"] == ("the run returned risk_self = 1e+308 is out of range "
                                           "(|value| <= 1e+12)")
-    record = _store(task, RunResult(scalars={"risk_self": float("nan"), "mean": -3.0}),
+    record = store_run(task, RunResult(scalars={"risk_self": float("nan"), "mean": -3.0}),
                     tmp_path, 0.1)
     assert record["status"] == "ok" and record["scalars"]["risk_self"] is None  # NaN is null

@@ -650,7 +650,7 @@ def test_progress_bar_does_not_change_results(tmp_path, capsys):
 
 
 def test_default_jobs_is_the_available_cores():
-    jobs = runner_mod._default_jobs()
+    jobs = runner_mod.default_jobs()
     assert 1 <= jobs <= (os.cpu_count() or 1)
 
 

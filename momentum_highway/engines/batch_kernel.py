@@ -34,7 +34,7 @@ import math
 import numba
 import numpy as np
 
-from momentum_highway.ssm_kernel import _probability
+from momentum_highway.ssm_kernel import injury_probability
 
 __all__ = ["P_NAMES", "SLOT_KEYS", "advance", "approach_clearance", "place_entries",
            "road_counts"]
@@ -562,11 +562,11 @@ def _run_frames(r0, r1, n_frames, dt, P, valid, kind_f, s_a, y_a, v_a, v0_a, lan
                                                 or dr_max[j] > max_drac[sj, z]):
                     max_drac[sj, z] = dr_max[j]
                 last_ttc[sj] = tm
-                inj_self_s[sj, z] += _probability(dvf_max[j], fr0, fr1, fr2) * dt
-                inj_other_s[sj, z] += _probability(dvl_max[j], re0, re1, re2) * dt
+                inj_self_s[sj, z] += injury_probability(dvf_max[j], fr0, fr1, fr2) * dt
+                inj_other_s[sj, z] += injury_probability(dvl_max[j], re0, re1, re2) * dt
             for j in range(n):
                 if received[j] > 0.0:
-                    inj_received_s[slot_v[j], lzone[j]] += _probability(
+                    inj_received_s[slot_v[j], lzone[j]] += injury_probability(
                         received[j], re0, re1, re2) * dt
 
 

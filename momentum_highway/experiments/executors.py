@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from momentum_highway.experiments.records import _error_info, _store, _write_error
+from momentum_highway.experiments.records import error_info, store_run, write_error_record
 from momentum_highway.experiments.tasks import RunResult, RunTask
 from momentum_highway.memory import release_free_memory
 from momentum_highway.resultio import EncodedNpz
@@ -48,7 +48,7 @@ _Outcome = tuple[Any, float]
 """One run's outcome as computed by a worker: (result or failure, wall seconds)."""
 
 
-def _compute_unit(unit: Sequence[RunTask], fn: Any, batched: bool) -> list[_Outcome]:
+def compute_unit(unit: Sequence[RunTask], fn: Any, batched: bool) -> list[_Outcome]:
     """Run one unit (a task, or a batch of one scenario) and return its outcomes; no files.
 
     Runs in the worker (a local process, a Dask worker, or this process with ``jobs=1``); the
@@ -68,8 +68,8 @@ def _compute_unit(unit: Sequence[RunTask], fn: Any, batched: bool) -> list[_Outc
         else:
             results = [fn(unit[0])]
     except Exception as exc:
-        results = [_Failure(_error_info(exc))] * len(unit)
-    results = [_Failure(_error_info(r)) if isinstance(r, BaseException) else _encoded(r)
+        results = [_Failure(error_info(exc))] * len(unit)
+    results = [_Failure(error_info(r)) if isinstance(r, BaseException) else _encoded(r)
                for r in results]
     wall = (time.perf_counter() - t0) / max(len(unit), 1)
     return [(r, wall) for r in results]
@@ -89,10 +89,10 @@ def _encoded(result: Any) -> Any:
     try:
         return dataclasses.replace(result, series=EncodedNpz.of(result.series))
     except Exception as exc:
-        return _Failure(_error_info(exc))
+        return _Failure(error_info(exc))
 
 
-def _store_unit(unit: Sequence[RunTask], outcomes: Sequence[_Outcome], root: Path
+def store_unit(unit: Sequence[RunTask], outcomes: Sequence[_Outcome], root: Path
                 ) -> list[dict[str, Any]]:
     """Write the files of every run of a unit (the one place results are written); return
     the records written.
@@ -105,9 +105,9 @@ def _store_unit(unit: Sequence[RunTask], outcomes: Sequence[_Outcome], root: Pat
     records = []
     for task, (result, wall) in zip(unit, outcomes, strict=True):
         if isinstance(result, _Failure):
-            records.append(_write_error(task, root, result.error, wall))
+            records.append(write_error_record(task, root, result.error, wall))
         else:
-            records.append(_store(task, result, root, wall, durable=durable))
+            records.append(store_run(task, result, root, wall, durable=durable))
     if not durable:
         os.sync()
     return records
@@ -117,7 +117,7 @@ Keep = Callable[[list[dict[str, Any]]], None]
 """Takes the records of a unit just written (the runner keeps them: no file is read back)."""
 
 
-def _batches(tasks: Sequence[RunTask], size: int) -> list[list[RunTask]]:
+def batches(tasks: Sequence[RunTask], size: int) -> list[list[RunTask]]:
     """Consecutive tasks of one (study, scenario, engine), at most ``size`` per batch."""
     out: list[list[RunTask]] = []
     for task in tasks:
@@ -130,7 +130,7 @@ def _batches(tasks: Sequence[RunTask], size: int) -> list[list[RunTask]]:
     return out
 
 
-def _default_jobs() -> int:
+def default_jobs() -> int:
     # The cores this process may use (respects taskset / cgroup cpusets), else all cores.
     try:
         return max(1, len(os.sched_getaffinity(0)))
@@ -138,7 +138,7 @@ def _default_jobs() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _progress_bar(total: int, initial: int, desc: str | None, enabled: bool):
+def progress_bar(total: int, initial: int, desc: str | None, enabled: bool):
     from tqdm.auto import tqdm
 
     return tqdm(total=total, initial=initial, desc=desc, unit="run", disable=not enabled)
@@ -280,14 +280,14 @@ def connect_scheduler(address: str, timeout: float | None = None,
     return client
 
 
-def _run_pool(units, fn, batched, root, jobs, bar, mp_context, keep: Keep) -> None:
+def run_pool(units, fn, batched, root, jobs, bar, mp_context, keep: Keep) -> None:
     ctx = multiprocessing.get_context(mp_context) if mp_context else None
     pool = cf.ProcessPoolExecutor(max_workers=min(jobs, len(units)), mp_context=ctx,
                                   initializer=bind_to_parent, initargs=(os.getpid(),))
     try:
         # Submit before creating the bar: with the fork start method the workers then start
         # before tqdm's refresh thread (when this is the process's first bar).
-        futures = {pool.submit(_compute_unit, u, fn, batched): u for u in units}
+        futures = {pool.submit(compute_unit, u, fn, batched): u for u in units}
         with bar() as pbar:
             for fut in cf.as_completed(futures):
                 unit = futures.pop(fut)  # drop the reference: results are not kept in memory
@@ -313,11 +313,11 @@ def _collect(get_result: Callable[[], Any], unit: list[RunTask], root: Path
     try:
         outcomes = get_result()
     except Exception as exc:
-        return [_write_error(task, root, _error_info(exc), float("nan")) for task in unit]
-    return _store_unit(unit, outcomes, root)
+        return [write_error_record(task, root, error_info(exc), float("nan")) for task in unit]
+    return store_unit(unit, outcomes, root)
 
 
-def _run_dask(units, fn, batched, root, jobs, bar, scheduler, one_run_per_process,
+def run_dask(units, fn, batched, root, jobs, bar, scheduler, one_run_per_process,
               keep: Keep) -> None:
     distributed = _import_distributed()
     with contextlib.ExitStack() as stack:
@@ -333,7 +333,7 @@ def _run_dask(units, fn, batched, root, jobs, bar, scheduler, one_run_per_proces
                 connect_scheduler(scheduler, one_run_per_process=one_run_per_process))
         # pure=False: two units with equal arguments (a rerun from another client) must not
         # be merged by the scheduler into one task.
-        futures = {client.submit(_compute_unit, u, fn, batched, pure=False): u for u in units}
+        futures = {client.submit(compute_unit, u, fn, batched, pure=False): u for u in units}
         try:
             with bar() as pbar:
                 for fut in distributed.as_completed(list(futures), loop=client.loop):

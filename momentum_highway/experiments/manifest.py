@@ -11,7 +11,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from momentum_highway.experiments.records import _utc_now
+from momentum_highway.experiments.records import utc_now
 from momentum_highway.experiments.tasks import RunTask
 from momentum_highway.resultio import write_json_atomic
 
@@ -134,7 +134,7 @@ def write_manifest(
         "packages": packages,
         "git_commit": _git_commit(),
         "command": list(sys.argv),
-        "created_utc": _utc_now(),
+        "created_utc": utc_now(),
     }
     for key, value in (extra or {}).items():
         if key in manifest:

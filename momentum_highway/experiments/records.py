@@ -2,7 +2,7 @@
 
 Every result file is written here, from the client process only (workers compute, the client
 writes): the ``.npz`` first, the JSON record last (its presence marks a complete run), each
-atomically. `_store` returns the record it wrote, so a study never reads a run's JSON
+atomically. `store_run` returns the record it wrote, so a study never reads a run's JSON
 straight back after writing it.
 """
 
@@ -47,11 +47,11 @@ _CSV_TAIL_COLUMNS: tuple[str, ...] = ("error",)
 _RESERVED_SCALARS = frozenset(CSV_BASE_COLUMNS + _CSV_TAIL_COLUMNS)
 
 
-def _utc_now() -> str:
+def utc_now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
-def _task_fields(task: RunTask) -> dict[str, Any]:
+def task_fields(task: RunTask) -> dict[str, Any]:
     return {
         "study": task.study,
         "scenario": task.scenario,
@@ -80,7 +80,7 @@ def _clean_scalars(scalars: Mapping[str, Any]) -> dict[str, Scalar]:
     return out
 
 
-def _error_info(exc: BaseException, tb: str | None = None) -> dict[str, str]:
+def error_info(exc: BaseException, tb: str | None = None) -> dict[str, str]:
     return {
         "type": type(exc).__qualname__,
         "message": str(exc),
@@ -95,16 +95,16 @@ def _unlink(path: Path) -> None:
         raise ResultWriteError(exc.errno, exc.strerror or str(exc), str(path)) from exc
 
 
-def _write_error(task: RunTask, out_dir: Path, error: dict[str, str], wall: float
+def write_error_record(task: RunTask, out_dir: Path, error: dict[str, str], wall: float
                  ) -> dict[str, Any]:
     """Record a failed run; return its record as written."""
     json_path, npz_path = run_files(out_dir, task.scenario, task.run)
     _unlink(npz_path)  # a stale .npz from an earlier run must not be mistaken
     record = {
-        **_task_fields(task),
+        **task_fields(task),
         "status": "error",
         "wall_time_s": wall,
-        "finished_utc": _utc_now(),
+        "finished_utc": utc_now(),
         "config": task.config,
         "scalars": {},
         "series": [],
@@ -115,7 +115,7 @@ def _write_error(task: RunTask, out_dir: Path, error: dict[str, str], wall: floa
     return record
 
 
-def _store(task: RunTask, result: Any, root: Path, wall: float, durable: bool = True
+def store_run(task: RunTask, result: Any, root: Path, wall: float, durable: bool = True
            ) -> dict[str, Any]:
     """Write one run's files (npz first, JSON last); a bad result is recorded as an error.
 
@@ -146,12 +146,12 @@ def _store(task: RunTask, result: Any, root: Path, wall: float, durable: bool = 
         raise  # the folder cannot take files: no other run can be stored either
     except Exception as exc:
         tb = "".join(traceback.format_exception(exc))
-        return _write_error(task, root, _error_info(exc, tb), wall)
+        return write_error_record(task, root, error_info(exc, tb), wall)
     record = {
-        **_task_fields(task),
+        **task_fields(task),
         "status": "ok",
         "wall_time_s": wall,
-        "finished_utc": _utc_now(),
+        "finished_utc": utc_now(),
         "config": task.config,
         "scalars": scalars,
         "series": names,
@@ -162,7 +162,7 @@ def _store(task: RunTask, result: Any, root: Path, wall: float, durable: bool = 
     problem = record_damage(record)  # what a reader would refuse is not written as a result
     if problem is not None:
         _unlink(npz_path)
-        return _write_error(task, root, _error_info(ValueError(
+        return write_error_record(task, root, error_info(ValueError(
             f"the run returned {problem}")), wall)
     write_json_atomic(record, json_path, durable=durable)  # last: marks the run complete
     return record

@@ -61,22 +61,22 @@ from momentum_highway.experiments.executors import (
     EXECUTORS,
     SCHEDULER_TIMEOUT_S,
     ExecutorUnavailable,
-    _batches,
-    _compute_unit,
-    _default_jobs,
-    _progress_bar,
-    _run_dask,
-    _run_pool,
-    _store_unit,
+    batches,
+    compute_unit,
     connect_scheduler,
+    default_jobs,
+    progress_bar,
+    run_dask,
+    run_pool,
+    store_unit,
 )
 from momentum_highway.experiments.manifest import write_manifest
 from momentum_highway.experiments.records import (
     CSV_BASE_COLUMNS,
     ExperimentResult,
-    _task_fields,
     flatten_record,
     load_records,
+    task_fields,
     write_runs_csv,
 )
 from momentum_highway.experiments.runfiles import (
@@ -212,7 +212,7 @@ def run_experiment(
     if executor not in EXECUTORS:
         raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
     if jobs is None:
-        jobs = _default_jobs()
+        jobs = default_jobs()
     if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
         raise ValueError(f"jobs must be an int >= 1 or None, got {jobs!r}")
     jobs = int(jobs)
@@ -241,7 +241,7 @@ def run_experiment(
             or batch_size < 1:
         raise ValueError(f"batch_size must be an int >= 1, got {batch_size!r}")
     batched = batch_fn is not None and batch_size > 1
-    units = _batches(pending, int(batch_size)) if batched else [[t] for t in pending]
+    units = batches(pending, int(batch_size)) if batched else [[t] for t in pending]
     fn: Any = batch_fn if batched else run_fn
 
     # The records written by this call, kept as written: a run's JSON is not read back.
@@ -251,16 +251,16 @@ def run_experiment(
         written.update(((r["scenario"], r["run"]), r) for r in records)
 
     if units:
-        bar = lambda: _progress_bar(len(tasks), n_skipped, desc, progress)  # noqa: E731
+        bar = lambda: progress_bar(len(tasks), n_skipped, desc, progress)  # noqa: E731
         if scheduler is not None or executor == "dask":
-            _run_dask(units, fn, batched, root, jobs, bar, scheduler, one_run_per_process, keep)
+            run_dask(units, fn, batched, root, jobs, bar, scheduler, one_run_per_process, keep)
         elif jobs == 1 or len(units) == 1:
             with bar() as pbar:
                 for unit in units:
-                    keep(_store_unit(unit, _compute_unit(unit, fn, batched), root))
+                    keep(store_unit(unit, compute_unit(unit, fn, batched), root))
                     pbar.update(len(unit))  # (the next unit trims what this one left)
         else:
-            _run_pool(units, fn, batched, root, jobs, bar, mp_context, keep)
+            run_pool(units, fn, batched, root, jobs, bar, mp_context, keep)
 
     records = []
     for task in tasks:
@@ -268,7 +268,7 @@ def run_experiment(
         record = written.get(key) or done.get(key)
         if record is None:  # should not happen: every task ends with a record
             record = {
-                **_task_fields(task),
+                **task_fields(task),
                 "status": "error",
                 "wall_time_s": None,
                 "config": task.config,
