@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import enum
+import functools
 import io
 import json
 import math
@@ -290,8 +291,31 @@ def decode_npz(data: bytes, keys: Iterable[str] | None = None) -> dict[str, np.n
             raise ValueError(f"member {key!r}: {exc}") from None
         if len(raw) != size or zlib.crc32(raw) != crc:
             raise ValueError(f"member {key!r}: bad CRC-32 or size")
-        out[key] = np.lib.format.read_array(io.BytesIO(raw), allow_pickle=False)
+        out[key] = _npy_array(raw)
     return out
+
+
+def _npy_array(raw: bytes) -> np.ndarray:
+    """The array of ``.npy`` bytes, as `numpy.lib.format.read_array` reads it (a writable
+    copy). The header is parsed once per distinct header: a run's arrays repeat a few
+    headers, and numpy parses each with `ast.literal_eval`."""
+    if raw[:8] == b"\x93NUMPY\x01\x00" and len(raw) >= 10:
+        end = 10 + int.from_bytes(raw[8:10], "little")
+        dtype, shape, fortran = _npy_header(raw[:end])
+        count = math.prod(shape)
+        if not dtype.hasobject and count and dtype.itemsize \
+                and len(raw) - end == count * dtype.itemsize:
+            flat = np.frombuffer(raw, dtype=dtype, count=count, offset=end)
+            if fortran:  # as read_array: the reversed shape, transposed
+                return flat.reshape(shape[::-1]).transpose().copy(order="F")
+            return flat.reshape(shape).copy()
+    return np.lib.format.read_array(io.BytesIO(raw), allow_pickle=False)
+
+
+@functools.lru_cache(maxsize=256)
+def _npy_header(header: bytes) -> tuple[np.dtype, tuple[int, ...], bool]:
+    shape, fortran, dtype = np.lib.format.read_array_header_1_0(io.BytesIO(header[8:]))
+    return dtype, shape, fortran
 
 
 def _npz_directory(data: bytes) -> dict[str, tuple[int, int, int, int, int]] | None:

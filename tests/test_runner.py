@@ -593,6 +593,9 @@ def _same_arrays(got, want):
     assert list(got) == list(want)
     for key, value in want.items():
         assert got[key].dtype == value.dtype and got[key].shape == value.shape, key
+        # writable, and laid out as numpy.load lays it out (Fortran order kept)
+        assert got[key].flags.writeable, key
+        assert got[key].flags.f_contiguous == value.flags.f_contiguous, key
         np.testing.assert_array_equal(got[key], value, err_msg=key)
 
 
