@@ -19,6 +19,7 @@ import json
 import math
 import os
 import struct
+import sys
 import uuid
 import zipfile
 import zlib
@@ -115,6 +116,40 @@ def atomic_write(path: Path, write: Callable[[io.BufferedWriter], None], *,
             raise
         # Name the file the caller meant; the temp name would only confuse.
         raise ResultWriteError(exc.errno, exc.strerror or str(exc), str(path)) from exc
+
+
+def sync_filesystem(path: str | os.PathLike[str]) -> None:
+    """Flush to disk what was written to the filesystem that holds ``path``.
+
+    A batch of result files is written without a fsync each and made durable at once here:
+    Linux's ``syncfs`` on that one filesystem (``os.sync``, which flushes every filesystem of
+    the machine and can block for seconds on a busy shared disk, elsewhere or when
+    ``syncfs`` is not available).
+    """
+    syncfs = _libc_syncfs()
+    if syncfs is not None:
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            if syncfs(fd) == 0:
+                return
+        finally:
+            os.close(fd)
+    os.sync()
+
+
+@functools.cache
+def _libc_syncfs() -> Callable[[int], int] | None:
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        syncfs = libc.syncfs
+    except (OSError, AttributeError):
+        return None
+    syncfs.argtypes, syncfs.restype = [ctypes.c_int], ctypes.c_int
+    return syncfs
 
 
 def write_json_atomic(obj: Any, path: str | os.PathLike[str], *, indent: int | None = 2,

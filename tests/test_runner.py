@@ -11,6 +11,7 @@ import io
 import json
 import math
 import os
+import sys
 import zipfile
 import zlib
 
@@ -41,6 +42,7 @@ from momentum_highway.resultio import (
     atomic_write,
     decode_npz,
     encode_npz,
+    sync_filesystem,
     write_npz_checked,
 )
 
@@ -679,3 +681,16 @@ def test_dask_local_cluster_gives_the_same_numbers(tmp_path):
     )
     assert (again.n_ok, again.n_skipped) == (6, 5)
     assert math.isfinite(again.wall_time)
+
+
+def test_a_batch_is_made_durable_on_its_own_filesystem(tmp_path):
+    """sync_filesystem flushes the folder's filesystem (syncfs on Linux, not os.sync of the
+    whole machine); a folder that is not there is an error, not a silent no-op."""
+    (tmp_path / "run.json").write_text("{}")
+    sync_filesystem(tmp_path)
+    if sys.platform.startswith("linux"):
+        import momentum_highway.resultio as resultio
+
+        assert resultio._libc_syncfs() is not None
+    with pytest.raises(FileNotFoundError):
+        sync_filesystem(tmp_path / "missing")

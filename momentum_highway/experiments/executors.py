@@ -20,7 +20,7 @@ from typing import Any
 from momentum_highway.experiments.records import error_info, store_run, write_error_record
 from momentum_highway.experiments.tasks import RunResult, RunTask
 from momentum_highway.memory import release_free_memory
-from momentum_highway.resultio import EncodedNpz
+from momentum_highway.resultio import EncodedNpz, sync_filesystem
 from momentum_highway.workers import (
     bind_to_parent,
     stop_local_cluster,
@@ -109,7 +109,7 @@ def store_unit(unit: Sequence[RunTask], outcomes: Sequence[_Outcome], root: Path
         else:
             records.append(store_run(task, result, root, wall, durable=durable))
     if not durable:
-        os.sync()
+        sync_filesystem(root)
     return records
 
 
