@@ -35,6 +35,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import NamedTuple
 
+import numba
 import numpy as np
 
 from momentum_highway.controllers.access import ErgodicAccessController
@@ -194,6 +195,87 @@ def check_gate_memory(setup: GateSetup, n_runs: int = 1) -> None:
                        f"control ticks, {runs}): the gate process's per-tick arrays", most)
 
 
+# ------------------------------------------------------------------ the tick's bookkeeping
+# Compiled loops over a batch's queues and arrivals: each replaces a chain of numpy calls over
+# (runs, ...) arrays (a few microseconds each, most of the process's cost per tick at a batch
+# of hundreds of runs) with one pass that reads and writes the same entries.
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _queue_heads(order, n_entered, n_arrived, depth):  # pragma: no cover - compiled
+    """(runs, depth): each run's ``depth`` oldest queued arrival ticks, -1 past its queue."""
+    runs = order.shape[0]
+    out = np.full((runs, depth), -1, np.int64)
+    for r in range(runs):
+        first = n_entered[r]
+        for j in range(min(depth, n_arrived[r] - first)):
+            out[r, j] = order[r, first + j]
+    return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _enter(order, n_entered, n_arrived, counts, t_entered, time):  # pragma: no cover
+    """The ``counts[r]`` oldest queued arrivals of each run r enter at ``time``; False (and
+    nothing written) when a count is below 0 or above its run's queue."""
+    runs = order.shape[0]
+    for r in range(runs):
+        if counts[r] < 0 or counts[r] > n_arrived[r] - n_entered[r]:
+            return False
+    for r in range(runs):
+        first = n_entered[r]
+        for j in range(counts[r]):
+            t_entered[r, order[r, first + j]] = time
+        n_entered[r] = first + counts[r]
+    return True
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _gate_inputs(ids, ok, decision, arrive, seen_rho, gate_u):  # pragma: no cover
+    """The seen rho_max and the coin of each arrival at the gate ((runs, m); 0 and 1 where
+    not ``ok``), and what is wrong with them: 0 nothing, 1 an arrival decided before, 2 a
+    tick at which no vehicle arrived (or outside the run)."""
+    runs, m = ids.shape
+    n_ticks = decision.shape[1]
+    rho = np.zeros((runs, m))
+    u = np.ones((runs, m))
+    twice = False
+    no_arrival = False
+    for r in range(runs):
+        for j in range(m):
+            if not ok[r, j]:
+                continue
+            t = ids[r, j]
+            if t < 0 or t >= n_ticks:
+                no_arrival = True
+                continue
+            if decision[r, t] >= 0:
+                twice = True
+            if not arrive[r, t]:
+                no_arrival = True
+            rho[r, j] = seen_rho[r, t]
+            u[r, j] = gate_u[r, t]
+    return (1 if twice else 2 if no_arrival else 0), rho, u
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _record_decisions(ids, ok, admitted, arrival_class, decision, t_decided, time, requests,
+                      admissions):  # pragma: no cover - compiled
+    """Each arrival's decision and its time, and the tick's requests and admissions per (true)
+    class."""
+    runs, m = ids.shape
+    for r in range(runs):
+        for j in range(m):
+            if not ok[r, j]:
+                continue
+            t = ids[r, j]
+            c = arrival_class[r, t]
+            requests[r, c] += 1
+            if admitted[r, j]:
+                admissions[r, c] += 1
+            decision[r, t] = 1 if admitted[r, j] else 0
+            t_decided[r, t] = time
+
+
 class GateProcess:
     """Level 1 of ``setup`` for ``len(seeds)`` runs in lockstep.
 
@@ -300,7 +382,6 @@ class GateProcess:
         for r in range(self.n_runs):
             self._order[r, : counts[r]] = np.flatnonzero(self.arrive[r])
         self.n_arrived = np.zeros(self.n_runs, np.int64)
-        self._run_col = np.arange(self.n_runs)[:, None]  # (runs, 1): each row's run
         self.n_entered = np.zeros(self.n_runs, np.int64)
         #: per arrival: -1 not decided yet, 0 refused (alt), 1 admitted (main)
         self.decision = np.full(shape, -1, np.int8)
@@ -408,10 +489,7 @@ class GateProcess:
         numpy.ndarray
             Int64, shape (runs, depth): arrival ticks, oldest first; -1 past a run's queue.
         """
-        offsets = np.arange(int(depth))
-        valid = offsets < self.queue_length[:, None]
-        cols = np.minimum(self.n_entered[:, None] + offsets, self.n_ticks - 1)
-        return np.where(valid, self._order[self._run_col, cols], -1)
+        return _queue_heads(self._order, self.n_entered, self.n_arrived, max(int(depth), 0))
 
     def enter_counts(self, counts: np.ndarray) -> None:
         """The engine placed the ``counts[r]`` oldest queued arrivals of each run r.
@@ -429,14 +507,9 @@ class GateProcess:
             For a count below 0 or above the run's queue length.
         """
         counts = np.asarray(counts, np.int64).reshape(self.n_runs)
-        if np.any(counts < 0) or np.any(counts > self.queue_length):
+        if not _enter(self._order, self.n_entered, self.n_arrived, counts, self.t_entered,
+                      float(self.time)):
             raise ValueError("counts must be in [0, queue length] per run")
-        if not counts.any():
-            return
-        heads = self.queue_heads(int(counts.max()))
-        placed = np.arange(heads.shape[1]) < counts[:, None]
-        self.t_entered[np.nonzero(placed)[0], heads[placed]] = self.time
-        self.n_entered += counts
 
     def enter_all(self) -> None:
         """Every queued arrival enters at once (engines without an entry bottleneck)."""
@@ -476,36 +549,26 @@ class GateProcess:
         RuntimeError
             When it was already called at this tick.
         ValueError
-            For an arrival decided before, or a tick at which no vehicle arrived.
+            For an arrival decided before, or a tick at which no vehicle arrived (or one
+            outside the run).
         """
         if self._decided_this_tick:
             raise RuntimeError("decide() was already called at this tick")
         ids = np.asarray(arrivals, dtype=np.int64).reshape(self.n_runs, -1)
         ok = (ids >= 0) if valid is None else np.asarray(valid, bool).reshape(ids.shape)
-        # the arrivals only: (run, column) and their ticks
-        r_idx, m_idx = np.nonzero(ok)
-        ticks = ids[r_idx, m_idx]
-        if r_idx.size:
-            if np.any(self.decision[r_idx, ticks] >= 0):
-                raise ValueError("an arrival reached the gate twice")
-            if not self.arrive[r_idx, ticks].all():
-                raise ValueError("arrivals must be ticks at which a vehicle arrived")
+        # every arrival's seen rho_max and coin (0 and 1 on padding), all checked first
+        wrong, rho, u = _gate_inputs(ids, ok, self.decision, self.arrive, self.seen_rho,
+                                     self.gate_u)
+        if wrong == 1:
+            raise ValueError("an arrival reached the gate twice")
+        if wrong == 2:
+            raise ValueError("arrivals must be ticks at which a vehicle arrived")
         if self.controller is not None:
-            rho = np.zeros(ids.shape)
-            u = np.ones(ids.shape)
-            if r_idx.size:
-                rho[r_idx, m_idx] = self.seen_rho[r_idx, ticks]
-                u[r_idx, m_idx] = self.gate_u[r_idx, ticks]
             admitted = self.controller.step_batch(rho, ok, u)
         else:
             admitted = ok.copy()
-        if r_idx.size:
-            cls = self.arrival_class[r_idx, ticks]
-            took = admitted[r_idx, m_idx]
-            np.add.at(self._requests, (r_idx, cls), 1)
-            np.add.at(self._admitted, (r_idx[took], cls[took]), 1)
-            self.decision[r_idx, ticks] = took
-            self.t_decided[r_idx, ticks] = self.time
+        _record_decisions(ids, ok, admitted, self.arrival_class, self.decision, self.t_decided,
+                          float(self.time), self._requests, self._admitted)
         self._decided_this_tick = True
         return admitted
 

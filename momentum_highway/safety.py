@@ -105,7 +105,7 @@ from numpy.typing import ArrayLike
 from momentum_highway._validation import as_float_array, as_positive, check_choice
 from momentum_highway.injury import LEVELS, NHTSA_FRONTAL, NHTSA_REAR
 from momentum_highway.ssm_kernel import (
-    _BAD_ROWS,
+    BAD_ROWS,
     accumulate_step,
     check_vehicle_rows,
     curve_coefficients,
@@ -561,6 +561,8 @@ class SafetyAccumulator:
         self._max_drac = np.zeros((0, nz))
         self._last_ttc = np.zeros(0)
         self._last_lookup: tuple[np.ndarray, np.ndarray] | None = None
+        #: (slots registered, their order by run and id, the run of each), for the tables
+        self._order_cache: tuple[int, np.ndarray, np.ndarray] | None = None
         self._open: dict[tuple[int, int, int], dict[str, Any]] = {}
         self._closed: list[dict[str, Any]] = []
         self.steps = 0
@@ -755,7 +757,7 @@ class SafetyAccumulator:
             self.drac_threshold, self._frontal_array, self._rear_array, self._stats,
             self._min_ttc, self._max_drac, self._last_ttc)
         if code:
-            raise ValueError(_BAD_ROWS[code])
+            raise ValueError(BAD_ROWS[code])
         self.steps += 1
         self.t = t
         if follower.size or self._open:
@@ -1173,6 +1175,31 @@ class SafetyAccumulator:
             out[k] = np.array([r[k] for r in rows], dtype=dtype)
         return out
 
+    def _table_order(self, run: int | None) -> np.ndarray:
+        """The slots of ``run``'s vehicles (None: every run's), sorted by run and id.
+
+        One sort of every slot serves the tables of all runs: slots keep their run and id
+        once given, so the order holds until a vehicle is registered."""
+        n = self._n
+        if self._order_cache is None or self._order_cache[0] != n:
+            order = np.lexsort((self._id[:n], self._run[:n]))
+            self._order_cache = (n, order, self._run[order])
+        _, order, runs = self._order_cache
+        if run is None:
+            return order
+        return order[np.searchsorted(runs, run, "left"):np.searchsorted(runs, run, "right")]
+
+    @staticmethod
+    def _rows_in(order: np.ndarray, slots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Where ``slots`` are in ``order`` (a table's slots): the rows of those that are
+        there, and the mask of them."""
+        by_slot = np.argsort(order)
+        sorted_slots = order[by_slot]
+        pos = np.searchsorted(sorted_slots, slots)
+        found = pos < order.size
+        found[found] = sorted_slots[pos[found]] == slots[found]
+        return by_slot[pos[found]], found
+
     def vehicle_table(self, run: int | None = None) -> dict[str, np.ndarray]:
         """Per-vehicle totals, one row per vehicle seen.
 
@@ -1189,31 +1216,37 @@ class SafetyAccumulator:
             there and NaN if it was never there; ``max_drac_<zone>`` is NaN without any leader
             there.
         """
-        n = self._n
-        sel = np.arange(n) if run is None else np.nonzero(self._run[:n] == run)[0]
-        order = sel[np.lexsort((self._id[sel], self._run[sel]))]
+        order = self._table_order(run)
         ev = self.events(run)
         fslot = self._slots(ev["run"], ev["follower"])
         lslot = self._slots(ev["run"], ev["leader"])
         nz = len(self.zones)
-        counts = {k: np.zeros((self._n, nz)) for k in ("conflicts", "drac_conflicts",
-                                                       "conflicts_as_leader")}
+        # The conflict counts of the table's rows only: a batch holds every run's vehicles, and
+        # counts over all of them for each run's table cost more than the rest of it.
+        counts = {k: np.zeros((order.size, nz)) for k in ("conflicts", "drac_conflicts",
+                                                          "conflicts_as_leader")}
         if ev["run"].size:
-            np.add.at(counts["conflicts"], (fslot, ev["zone"]), ev["ttc_conflict"])
-            np.add.at(counts["drac_conflicts"], (fslot, ev["zone"]), ev["drac_conflict"])
-            np.add.at(counts["conflicts_as_leader"], (lslot, ev["zone"]), ev["ttc_conflict"])
-        out: dict[str, np.ndarray] = {"run": self._run[order].copy(), "id": self._id[order].copy()}
+            frow, fin = self._rows_in(order, fslot)
+            lrow, lin = self._rows_in(order, lslot)
+            zone = ev["zone"]
+            np.add.at(counts["conflicts"], (frow, zone[fin]), ev["ttc_conflict"][fin])
+            np.add.at(counts["drac_conflicts"], (frow, zone[fin]), ev["drac_conflict"][fin])
+            np.add.at(counts["conflicts_as_leader"], (lrow, zone[lin]), ev["ttc_conflict"][lin])
+        # one gather of each array's rows (every zone), then a column per zone
+        rows = {s: a[order] for s, a in self._stats.items()}
+        min_ttc, max_drac = self._min_ttc[order], self._max_drac[order]
+        out: dict[str, np.ndarray] = {"run": self._run[order], "id": self._id[order]}
         for zi, zname in enumerate(self.zones):
-            seen = self._stats["time_s"][order, zi] > 0
+            seen = rows["time_s"][:, zi] > 0
             for s in _VEHICLE_STATS:
                 if s == "min_ttc_s":
-                    col = np.where(seen, self._min_ttc[order, zi], np.nan)
+                    col = np.where(seen, min_ttc[:, zi], np.nan)
                 elif s == "max_drac":
-                    col = self._max_drac[order, zi].copy()
+                    col = max_drac[:, zi].copy()
                 elif s in counts:
-                    col = counts[s][order, zi].astype(np.int64)
+                    col = counts[s][:, zi].astype(np.int64)
                 else:
-                    col = self._stats[s][order, zi].copy()
+                    col = rows[s][:, zi].copy()
                 out[f"{s}_{zname}"] = col
         return out
 

@@ -40,6 +40,7 @@ from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -153,23 +154,55 @@ def keyed_uniform(key: ArrayLike, vehicle: ArrayLike, tick: ArrayLike, salt: int
     return (x >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
 
 
-def _check_tick_inputs(valid, x, v, mass, seen_mass, v_max) -> None:
-    """A one-line ValueError naming the first unusable array of a tick (valid slots only)."""
-    for name, arr, ok in (
-            ("position", x, "finite (m)"), ("speed", v, "finite (m/s)"),
-            ("mass", mass, "finite and > 0 (kg)"),
-            ("seen_mass", seen_mass, "finite and > 0 (kg)"),
-            ("v_max", v_max, "a speed >= 0 in m/s (finite)")):
-        if arr is None:
-            continue
-        if name in ("mass", "seen_mass"):
-            good = ((arr > 0) & (arr < np.inf)).all(where=valid)
-        elif name == "v_max":
-            good = ((arr >= 0) & (arr < np.inf)).all(where=valid)
-        else:
-            good = np.isfinite(arr).all(where=valid)
-        if not good:
-            raise ValueError(f"{name} must be {ok} for every valid vehicle")
+#: The inputs of a tick that are checked on the valid slots, in the order they are checked,
+#: and what each must be (the ValueError's words).
+_TICK_INPUTS = (("vid", ">= 0"), ("position", "finite (m)"), ("speed", "finite (m/s)"),
+                ("mass", "finite and > 0 (kg)"), ("seen_mass", "finite and > 0 (kg)"),
+                ("v_max", "a speed >= 0 in m/s (finite)"))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _first_bad_input(valid, vid, x, v, mass, seen_mass, v_max, check_seen
+                     ):  # pragma: no cover - compiled
+    """The index in ``_TICK_INPUTS`` of the first input out of range on some valid slot
+    (``seen_mass`` only where ``check_seen``), -1 when all are fine: one pass over the slots,
+    where numpy takes one per input (a tenth of the tick's cost at 250 runs)."""
+    bad = 0  # bit i: input i is out of range somewhere
+    runs, n = valid.shape
+    for r in range(runs):
+        for k in range(n):
+            if not valid[r, k]:
+                continue
+            if vid[r, k] < 0:
+                bad |= 1
+            if not np.isfinite(x[r, k]):
+                bad |= 2
+            if not np.isfinite(v[r, k]):
+                bad |= 4
+            m = mass[r, k]
+            if not (m > 0.0 and m < np.inf):
+                bad |= 8
+            if check_seen:
+                m = seen_mass[r, k]
+                if not (m > 0.0 and m < np.inf):
+                    bad |= 16
+            top = v_max[r, k]
+            if not (top >= 0.0 and top < np.inf):
+                bad |= 32
+    for i in range(6):
+        if (bad >> i) & 1:
+            return i
+    return -1
+
+
+def _check_tick_inputs(valid, vid, x, v, mass, seen_mass, v_max) -> None:
+    """A one-line ValueError naming the first unusable array of a tick (valid slots only;
+    ``seen_mass`` None: not given, nothing to check)."""
+    bad = _first_bad_input(valid, vid, x, v, mass, mass if seen_mass is None else seen_mass,
+                           v_max, seen_mass is not None)
+    if bad >= 0:
+        name, ok = _TICK_INPUTS[bad]
+        raise ValueError(f"{name} must be {ok} for every valid vehicle")
 
 
 @dataclass(frozen=True)
@@ -411,12 +444,13 @@ class SpeedProcess:
         numpy.ndarray of int64
             The number of lost reports, of the broadcast shape.
         """
-        vids, run = np.broadcast_arrays(np.asarray(vids, dtype=np.int64),
-                                        np.asarray(run, dtype=np.int64))
+        vids, run = np.asarray(vids, dtype=np.int64), np.asarray(run, dtype=np.int64)
+        if "n_lost" not in self._state:  # none lost yet (nor any state: no loss drawn)
+            return np.zeros(np.broadcast_shapes(vids.shape, run.shape), np.int64)
+        vids, run = np.broadcast_arrays(vids, run)
         out = np.zeros(vids.shape, np.int64)
-        if "n_lost" in self._state:
-            inside = (vids >= 0) & (vids < self._capacity)
-            out[inside] = self._state["n_lost"][run[inside], vids[inside]]
+        inside = (vids >= 0) & (vids < self._capacity)
+        out[inside] = self._state["n_lost"][run[inside], vids[inside]]
         return out
 
     # --------------------------------------------------------------------------- tick
@@ -498,10 +532,8 @@ class SpeedProcess:
         seen = m if seen_mass is None else arr(seen_mass)
         comply = valid if compliant is None else arr(compliant, bool)
         coin_key = vid if key is None else arr(key, np.int64)
-        if (vid < 0).any(where=valid):
-            raise ValueError("vid must be >= 0 for every valid vehicle")
         # One check of the whole tick's inputs, on the valid slots.
-        _check_tick_inputs(valid, x, v, m, None if seen_mass is None else seen, top)
+        _check_tick_inputs(valid, vid, x, v, m, None if seen_mass is None else seen, top)
         self.tick += 1
         ctrl = self.controller
         lost = np.zeros(shape, bool)
@@ -510,15 +542,17 @@ class SpeedProcess:
             v_star, dv_self, dv_other = self._pairs(x, road, v, seen, m, top, valid, True, True)
             reference = np.where(valid, v_star, np.nan)
             follows = valid.copy()
+            actuated = reference.copy()  # every vehicle follows v* (NaN off the valid slots)
         else:
             if not self.enabled:
                 reference = np.where(valid, top, np.nan)
                 follows = np.zeros(shape, bool)
+                actuated = np.full(shape, np.nan)  # nobody follows
             else:
                 reference, follows, lost = self._robust(valid, vid, x, road, v, seen, top,
                                                         comply, coin_key)
+                actuated = np.where(follows, reference, np.nan)
             _, dv_self, dv_other = self._pairs(x, road, v, m, m, top, valid, False, True)
-        actuated = np.where(follows, reference, np.nan)
         desired = np.where(valid, desired_speed(self.actuation, top, actuated), np.nan)
         # (an invalid slot has an empty S_i: exposure 0, risk 0)
         risk_self = exceedance(dv_self, ctrl.dv_self_max, ctrl.period)
@@ -536,7 +570,9 @@ class SpeedProcess:
         to a vehicle's ``v_max`` where that is below) and of ``exposure`` (with ``mass``) on
         checked (runs, slots) arrays."""
         ctrl = self.controller
-        return pair_pass(x, road, v, seen, mass, valid, np.minimum(self.v_min, top), top,
+        # (v_min is read only for v*)
+        v_min = np.minimum(self.v_min, top) if want_references else top
+        return pair_pass(x, road, v, seen, mass, valid, v_min, top,
                          float(ctrl.radius), float(ctrl.dv_self_max), float(ctrl.dv_other_max),
                          NO_SET, False, want_references, want_exposure)
 

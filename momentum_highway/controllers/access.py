@@ -103,7 +103,12 @@ class _DiscreteLTI:
         self._b = np.pad(b, (0, n - b.size)) / a[0]
         self._a = np.pad(a, (0, n - a.size)) / a[0]
         self.batch_shape = _batch_shape(batch_shape)
-        self._z = np.zeros((*self.batch_shape, n - 1))
+        # The state is (order, *batch_shape): each delay's values of every run contiguous, so
+        # the step's shift and products run over whole rows (a third of its cost in a batch).
+        self._z = np.zeros((n - 1, *self.batch_shape))
+        # b[1:] and a[1:] as columns against that state
+        self._b_rest = self._b[1:].reshape(-1, *(1,) * len(self.batch_shape))
+        self._a_rest = self._a[1:].reshape(-1, *(1,) * len(self.batch_shape))
 
     @property
     def b(self) -> np.ndarray:
@@ -117,7 +122,7 @@ class _DiscreteLTI:
 
     @property
     def order(self) -> int:
-        return self._z.shape[-1]
+        return self._z.shape[0]
 
     def reset(self) -> None:
         """Back to zero initial conditions (every run of the batch)."""
@@ -138,15 +143,16 @@ class _DiscreteLTI:
         ``where`` lets one run of a batch advance on its own (see
         [`ErgodicAccessController.step`][momentum_highway.controllers.access.ErgodicAccessController.step] with ``run_index``).
         """
-        b, a, z = self._b, self._a, self._z
-        y = np.asarray(b[0] * u + (z[..., 0] if self.order else 0.0), dtype=float)
-        if self.order:
-            new = u[..., None] * b[1:] - y[..., None] * a[1:]
-            new[..., :-1] += z[..., 1:]
+        b, z = self._b, self._z
+        order = z.shape[0]
+        y = np.asarray(b[0] * u + (z[0] if order else 0.0), dtype=float)
+        if order:
+            new = self._b_rest * u - self._a_rest * y
+            new[:-1] += z[1:]
             if where is None:
                 self._z = new
             else:
-                self._z = np.where(np.asarray(where)[..., None], new, z)
+                self._z = np.where(where, new, z)
         return y
 
 
@@ -388,7 +394,8 @@ def _sigmoid(z: np.ndarray) -> np.ndarray:
     """1 / (1 + exp(-z)) without overflow: exp only ever sees -|z| <= 0."""
     with np.errstate(under="ignore"):  # exp(-800) -> 0 is the right answer, not an error
         ez = np.exp(-np.abs(z))
-    return np.where(z >= 0, 1.0 / (1.0 + ez), ez / (1.0 + ez))
+    denominator = 1.0 + ez
+    return np.where(z >= 0, 1.0 / denominator, ez / denominator)
 
 
 class LogisticAdmission:
@@ -664,6 +671,12 @@ class ErgodicAccessController:
                             self.batch_shape)
         self._history = _History(self.n_runs, classes.n_classes)
         self._pi_now = np.zeros(self.batch_shape)
+        #: the admissions whose logistic parameters ``_params`` holds (``_logistic_params``)
+        self._params_of: tuple | None = None
+        self._params: tuple[np.ndarray, ...] = ()
+        #: (n_runs, 1): each run's index, and its first bin of the flat per-class counts
+        self._run_col = np.arange(self.n_runs)[:, None]
+        self._class_base = self._run_col * classes.n_classes
 
     @classmethod
     def from_config(
@@ -729,10 +742,17 @@ class ErgodicAccessController:
         """
         # Every class at once: the logistic of each class's parameters, elementwise as each
         # LogisticAdmission.probability evaluates it.
+        return _logistic(_check_pi(pi)[..., None], *self._logistic_params())
+
+    def _logistic_params(self) -> tuple[np.ndarray, ...]:
+        """delta_l, delta_u, lam and pi0 of every class, one array each: gathered once for
+        the admissions (not at every step: their gathering cost as much as the logistic)."""
         adm = self.admissions
-        params = [np.array([getattr(a, k) for a in adm], dtype=float)
-                  for k in ("delta_l", "delta_u", "lam", "pi0")]
-        return _logistic(_check_pi(pi)[..., None], *params)
+        if self._params_of is not adm:
+            self._params = tuple(np.array([getattr(a, k) for a in adm], dtype=float)
+                                 for k in ("delta_l", "delta_u", "lam", "pi0"))
+            self._params_of = adm
+        return self._params
 
     def reset(self) -> None:
         """Zero the controller, filter, pi and the history (the paper's initial condition)."""
@@ -746,14 +766,18 @@ class ErgodicAccessController:
         self, rho: np.ndarray, valid: np.ndarray, u: np.ndarray, active: np.ndarray | None
     ) -> np.ndarray:
         """One control step for all runs; arrays are (*batch_shape, max_arrivals)."""
+        n, c = self.n_runs, self.n_classes
         if valid.any():
-            probs = self.probabilities(self._pi_now)  # (*batch, n_classes)
+            probs = self.probabilities(self._pi_now).reshape(n, c)
             cls = np.asarray(self.classes.classify(np.where(valid, rho, 0.0)), dtype=np.int64)
-            p = np.take_along_axis(probs, cls, axis=-1)
+            # each vehicle's bin (run, class) of the flat (runs x classes) counts
+            bins = self._class_base + cls.reshape(n, -1)
+            p = probs[self._run_col, cls.reshape(n, -1)].reshape(cls.shape)
             admitted = valid & (u < p)
-            onehot = cls[..., None] == np.arange(self.n_classes)  # (*batch, m, n_classes)
-            requested_pc = np.sum(onehot & valid[..., None], axis=-2)
-            admitted_pc = np.sum(onehot & admitted[..., None], axis=-2)
+            requested_pc = np.bincount(bins[valid.reshape(bins.shape)], minlength=n * c
+                                       ).reshape(*valid.shape[:-1], c)
+            admitted_pc = np.bincount(bins[admitted.reshape(bins.shape)], minlength=n * c
+                                      ).reshape(*valid.shape[:-1], c)
             y = admitted.sum(axis=-1).astype(float)
         else:  # nobody at the gate: nothing to classify or admit
             _check_pi(self._pi_now)
@@ -766,7 +790,6 @@ class ErgodicAccessController:
         pi = _drive(self.controller, e, active)
         self._pi_now = pi if active is None else np.where(active, pi, self._pi_now)
         flat = active.ravel() if active is not None else None
-        n, c = self.n_runs, self.n_classes
         self._history.record(
             flat,
             e=e.reshape(n), pi=pi.reshape(n), y=y.reshape(n), yhat=yhat.reshape(n),
@@ -817,11 +840,11 @@ class ErgodicAccessController:
                     f"{name} must have shape (*batch_shape, max_arrivals) = {want}, all three "
                     f"alike (got {arr.shape})"
                 )
-        if not valid.any():
-            pass  # nothing to check: only valid entries are read
-        elif np.any(valid & ~np.isfinite(rho)) or np.any(valid & (rho < 0)):
+        # Only valid entries are read, so only they are checked (a few of a batch's entries).
+        rho_v, u_v = rho[valid], u[valid]
+        if not ((rho_v >= 0) & (rho_v < np.inf)).all():  # NaN fails both
             raise ValueError("rho_max must be finite and >= 0 where valid")
-        elif np.any(valid & ~((u >= 0) & (u < 1))):  # NaN would silently refuse every vehicle
+        if not ((u_v >= 0) & (u_v < 1)).all():  # NaN would silently refuse every vehicle
             raise ValueError("rng_uniforms must be in [0, 1) where valid")
         return self._advance(rho, valid, u, None)
 

@@ -70,6 +70,32 @@ def ahead_matrix(x, road, v, valid, radius):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _pair_terms(b, i, j, v, ref_mass, mass, dv_self_max, dv_other_max, want_references,
+                want_exposure, cap, worst_self, worst_other):  # pragma: no cover - compiled
+    """``cap``, ``worst_self`` and ``worst_other`` of vehicle i of run b updated with one
+    member j of S_i (``pair_pass``)."""
+    if want_references:
+        m_i, m_j = ref_mass[b, i], ref_mass[b, j]
+        total = m_i + m_j
+        self_share = m_j / total
+        other_share = m_i / total
+        bound = v[b, j] + min(dv_self_max / self_share, dv_other_max / other_share)
+        if bound < cap:
+            cap = bound
+    if want_exposure:
+        m_i, m_j = mass[b, i], mass[b, j]
+        total = m_i + m_j
+        closing = max(0.0, v[b, i] - v[b, j])
+        d_self = m_j / total * closing
+        d_other = m_i / total * closing
+        if d_self > worst_self:
+            worst_self = d_self
+        if d_other > worst_other:
+            worst_other = d_other
+    return cap, worst_self, worst_other
+
+
+@numba.njit(cache=True, error_model="numpy")
 def pair_pass(x, road, v, ref_mass, mass, valid, v_min, v_max, radius, dv_self_max,
               dv_other_max, in_set, has_set, want_references, want_exposure
               ):  # pragma: no cover - compiled
@@ -116,42 +142,49 @@ def pair_pass(x, road, v, ref_mass, mass, valid, v_min, v_max, radius, dv_self_m
     dv_other = np.empty((runs, n))
     idx = np.empty(n, np.int64)
     for b in range(runs):
-        # the run's valid vehicles (or all, with given sets: they decide membership)
+        if has_set:
+            # every slot, the given sets deciding membership
+            for i in range(n):
+                cap, worst_self, worst_other = np.inf, 0.0, 0.0
+                for j in range(n):
+                    if in_set[b, i, j]:
+                        cap, worst_self, worst_other = _pair_terms(
+                            b, i, j, v, ref_mass, mass, dv_self_max, dv_other_max,
+                            want_references, want_exposure, cap, worst_self, worst_other)
+                v_star[b, i] = max(v_min[b, i], min(v_max[b, i], cap))
+                dv_self[b, i] = worst_self
+                dv_other[b, i] = worst_other
+            continue
+        # The run's valid vehicles by position (a stable insertion sort): S_i holds vehicles
+        # ahead of i within the radius only, so i's candidates are those after it, up to the
+        # first one beyond the radius (the gap grows along the order). The minimum and
+        # maxima below do not depend on the order of the members.
         m = 0
         for i in range(n):
-            if has_set or valid[b, i]:
-                idx[m] = i
+            if valid[b, i]:
+                t = i
+                q = m
+                while q > 0 and x[b, idx[q - 1]] > x[b, t]:
+                    idx[q] = idx[q - 1]
+                    q -= 1
+                idx[q] = t
                 m += 1
-        for i in range(n):
-            cap = np.inf
-            worst_self, worst_other = 0.0, 0.0
-            for jj in range(m if has_set or valid[b, i] else 0):
-                j = idx[jj]
-                if has_set:
-                    member = in_set[b, i, j]
-                else:
-                    member = _ahead(x[b, i], x[b, j], road[b, i], road[b, j], v[b, i],
-                                    v[b, j], radius)
-                if not member:
-                    continue
-                if want_references:
-                    m_i, m_j = ref_mass[b, i], ref_mass[b, j]
-                    total = m_i + m_j
-                    self_share = m_j / total
-                    other_share = m_i / total
-                    bound = v[b, j] + min(dv_self_max / self_share, dv_other_max / other_share)
-                    if bound < cap:
-                        cap = bound
-                if want_exposure:
-                    m_i, m_j = mass[b, i], mass[b, j]
-                    total = m_i + m_j
-                    closing = max(0.0, v[b, i] - v[b, j])
-                    d_self = m_j / total * closing
-                    d_other = m_i / total * closing
-                    if d_self > worst_self:
-                        worst_self = d_self
-                    if d_other > worst_other:
-                        worst_other = d_other
+            else:  # an empty S_i
+                v_star[b, i] = max(v_min[b, i], min(v_max[b, i], np.inf))
+                dv_self[b, i] = 0.0
+                dv_other[b, i] = 0.0
+        for p in range(m):
+            i = idx[p]
+            cap, worst_self, worst_other = np.inf, 0.0, 0.0
+            for q in range(p + 1, m):
+                j = idx[q]
+                if x[b, j] - x[b, i] > radius:
+                    break
+                if _ahead(x[b, i], x[b, j], road[b, i], road[b, j], v[b, i], v[b, j],
+                          radius):
+                    cap, worst_self, worst_other = _pair_terms(
+                        b, i, j, v, ref_mass, mass, dv_self_max, dv_other_max,
+                        want_references, want_exposure, cap, worst_self, worst_other)
             v_star[b, i] = max(v_min[b, i], min(v_max[b, i], cap))
             dv_self[b, i] = worst_self
             dv_other[b, i] = worst_other

@@ -118,9 +118,10 @@ PARALLEL_MIN_RUNS = 32
 
 # ------------------------------------------------------------ the control tick, compiled
 # Who leaves, who is at the gate, who is on main, and the speed tick's outputs: each takes
-# ``valid``, the (keys, runs, slots) ``state`` block and the used width ``w`` of the slots,
-# and replaces a chain of numpy calls over (runs, slots) arrays with one loop, with the same
-# comparisons and additions in the same order (the same numbers to the last bit).
+# ``valid`` and the (keys, runs, slots) ``state`` block (and the used width ``w`` of the
+# slots, where it reads only those), and replaces a chain of numpy calls over (runs, slots)
+# arrays with one loop, with the same comparisons and additions in the same order (the same
+# numbers to the last bit).
 _KIND = SLOT_KEYS.index("kind")
 _S = SLOT_KEYS.index("s")
 _V = SLOT_KEYS.index("v")
@@ -133,14 +134,15 @@ _VREF = SLOT_KEYS.index("vref")
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _leaving(valid, state, w, exit_at):  # pragma: no cover - compiled
-    """(runs, w) bool: the vehicles past ``exit_at[route]`` (the end of main or alt less the
-    exit margin) on a decided route, and their number."""
-    runs = valid.shape[0]
-    out = np.zeros((runs, w), np.bool_)
+def _leaving(valid, state, exit_at):  # pragma: no cover - compiled
+    """The vehicles past ``exit_at[route]`` (the end of main or alt less the exit margin) on
+    a decided route, in (run, slot) order: their runs and their slot arrays (keys, vehicles);
+    their slots are freed."""
+    runs, slots = valid.shape
+    out = np.zeros((runs, slots), np.bool_)
     n = 0
     for r in range(runs):
-        for k in range(w):
+        for k in range(slots):
             if not valid[r, k]:
                 continue
             rt = int(state[_ROUTE, r, k])
@@ -149,7 +151,31 @@ def _leaving(valid, state, w, exit_at):  # pragma: no cover - compiled
                 if state[_S, r, k] >= exit_at[rt]:
                     out[r, k] = True
                     n += 1
-    return out, n
+    run = np.empty(n, np.int64)
+    rows = np.empty((state.shape[0], n))
+    i = 0
+    for r in range(runs):
+        for k in range(slots):
+            if out[r, k]:
+                run[i] = r
+                rows[:, i] = state[:, r, k]
+                valid[r, k] = False
+                i += 1
+    return run, rows
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _fewest_free(valid):  # pragma: no cover - compiled
+    """The fewest free slots of any run."""
+    runs, slots = valid.shape
+    fewest = slots
+    for r in range(runs):
+        free = 0
+        for k in range(slots):
+            if not valid[r, k]:
+                free += 1
+        fewest = min(fewest, free)
+    return fewest
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -182,61 +208,91 @@ def _gate_arrivals(valid, state, w, gate_x):  # pragma: no cover - compiled
                 ids[r, j] = tick
                 slot[r, j] = k
                 c += 1
-    return ids, slot, count
+    return ids, slot
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _set_routes(state, ids, slot, admitted):  # pragma: no cover - compiled
+    """The gate's decisions (``admitted``, aligned with ``_gate_arrivals``' ``ids`` and
+    ``slot``) as the vehicles' routes: main or alt."""
+    runs, m = ids.shape
+    for r in range(runs):
+        for j in range(m):
+            if ids[r, j] >= 0:
+                state[_ROUTE, r, slot[r, j]] = MAIN if admitted[r, j] else ALT
 
 
 @numba.njit(cache=True, error_model="numpy")
 def _speed_inputs(valid, state, w, approach_length, k_top, k_mass):  # pragma: no cover
-    """The speed process's inputs of the vehicles on main, (runs, w) each: the mask, vid,
-    position along main, speed, true mass, own desired speed (the kind's maximum capped by
-    main's limit), seen mass, compliance and coin key (arrival tick); 0 (1 for masses) off
-    main."""
+    """The speed process's inputs of the vehicles on main, packed to the left in slot order,
+    (runs, m) each with m the most of any run: the mask, vid, position along main, speed, true
+    mass, own desired speed (the kind's maximum capped by main's limit), seen mass, compliance,
+    coin key (arrival tick) and the vehicle's slot; 0 (1 for masses) past a run's vehicles.
+
+    Packed, the process's arrays are about half as wide as the slots (a vehicle's v*, exposure
+    and risks depend on who is on main, not on slots; a run's risk is summed in slot order
+    either way: the slots left out add exact zeros)."""
     runs = valid.shape[0]
-    on = np.zeros((runs, w), np.bool_)
-    vid = np.zeros((runs, w), np.int64)
-    key = np.zeros((runs, w), np.int64)
-    x = np.zeros((runs, w))
-    v = np.zeros((runs, w))
-    top = np.zeros((runs, w))
-    mass = np.ones((runs, w))
-    seen = np.ones((runs, w))
-    comply = np.zeros((runs, w), np.bool_)
+    count = np.zeros(runs, np.int64)
+    m = 0
     for r in range(runs):
+        c = 0
+        for k in range(w):
+            if valid[r, k] and state[_ROUTE, r, k] == MAIN and not state[_S, r, k] < approach_length:
+                c += 1
+        count[r] = c
+        m = max(m, c)
+    on = np.zeros((runs, m), np.bool_)
+    vid = np.zeros((runs, m), np.int64)
+    key = np.zeros((runs, m), np.int64)
+    slot = np.zeros((runs, m), np.int64)
+    x = np.zeros((runs, m))
+    v = np.zeros((runs, m))
+    top = np.zeros((runs, m))
+    mass = np.ones((runs, m))
+    seen = np.ones((runs, m))
+    comply = np.zeros((runs, m), np.bool_)
+    for r in range(runs):
+        j = 0
         for k in range(w):
             s = state[_S, r, k]
             if not (valid[r, k] and state[_ROUTE, r, k] == MAIN and not s < approach_length):
                 continue
             kd = int(state[_KIND, r, k])
-            on[r, k] = True
-            vid[r, k] = np.int64(state[_VID, r, k])
-            key[r, k] = np.int64(state[_ARRIVAL, r, k])
-            x[r, k] = s - approach_length
-            v[r, k] = state[_V, r, k]
-            top[r, k] = k_top[kd]
-            mass[r, k] = k_mass[kd]
-            seen[r, k] = state[_SEEN_MASS, r, k]
-            comply[r, k] = state[_COMPLIANT, r, k] > 0
-    return on, vid, x, v, mass, top, seen, comply, key
+            on[r, j] = True
+            slot[r, j] = k
+            vid[r, j] = np.int64(state[_VID, r, k])
+            key[r, j] = np.int64(state[_ARRIVAL, r, k])
+            x[r, j] = s - approach_length
+            v[r, j] = state[_V, r, k]
+            top[r, j] = k_top[kd]
+            mass[r, j] = k_mass[kd]
+            seen[r, j] = state[_SEEN_MASS, r, k]
+            comply[r, j] = state[_COMPLIANT, r, k] > 0
+            j += 1
+    return on, vid, x, v, mass, top, seen, comply, key, slot
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _apply_speed(state, on, actuated, desired, risk_self, risk_other, run_risk
-                ):  # pragma: no cover - compiled
-    """The speed tick's outputs into the vehicles on main (v*, desired speed, risks), and
-    each run's risk summed in slot order (``SpeedTick.run_risk``) into ``run_risk``."""
-    runs, w = on.shape
+def _apply_speed(state, on, slot, actuated, desired, risk_self, risk_other, run_risk
+                 ):  # pragma: no cover - compiled
+    """The speed tick's outputs (packed as ``_speed_inputs`` packs) into the vehicles' slots
+    (v*, desired speed, risks), and each run's risk summed in slot order
+    (``SpeedTick.run_risk``) into ``run_risk``."""
+    runs, m = on.shape
     for r in range(runs):
-        for k in range(w):
-            if on[r, k]:
-                state[_VREF, r, k] = actuated[r, k]
-                state[_V0, r, k] = desired[r, k]
-                state[_RISK_SELF, r, k] += risk_self[r, k]
-                state[_RISK_OTHER, r, k] += risk_other[r, k]
-        if w:
+        for j in range(m):
+            if on[r, j]:
+                k = slot[r, j]
+                state[_VREF, r, k] = actuated[r, j]
+                state[_V0, r, k] = desired[r, j]
+                state[_RISK_SELF, r, k] += risk_self[r, j]
+                state[_RISK_OTHER, r, k] += risk_other[r, j]
+        if m:
             a, b = risk_self[r, 0], risk_other[r, 0]
-            for k in range(1, w):
-                a += risk_self[r, k]
-                b += risk_other[r, k]
+            for j in range(1, m):
+                a += risk_self[r, j]
+                b += risk_other[r, j]
             run_risk[r, 0] = a
             run_risk[r, 1] = b
         else:
@@ -576,27 +632,24 @@ class _BatchRun:
         self._end_tick()
 
     def _remove_finished(self) -> None:
-        w = self._width()
-        if not w:
-            return
-        leave, n = _leaving(self.valid, self.state, w, self.exit_at)
-        if not n:
-            return
-        rows = self._rows(leave, w, exited=True)
-        self.done.append(rows)
-        self.valid[:, :w][leave] = False
+        run, g = _leaving(self.valid, self.state, self.exit_at)
+        if run.size:
+            # Their slot arrays as they leave; the table's rows are made once, at the end
+            # (``_episodes``), for every vehicle at once.
+            self.done.append({"run": run, "slots": g, "time": np.full(run.size, self.time)})
 
-    def _rows(self, mask: np.ndarray, w: int, exited: bool) -> dict[str, np.ndarray]:
-        r, k = np.nonzero(mask)
-        # one gather of every slot array: (keys, vehicles)
-        g = self.state[:, r, k]
+    def _rows(self, r: np.ndarray, g: np.ndarray, t: np.ndarray | None
+              ) -> dict[str, np.ndarray]:
+        """The vehicle table's rows of vehicles of runs ``r`` whose slot arrays are ``g``
+        (keys, vehicles), and who left at times ``t`` (None: still on the road)."""
         ints = g[_ROW_INTS].astype(np.int64)
         vid, arrival, kind, route, lane_changes = ints
         t_enter = g[_T_ENTER]
-        if exited:
-            t_exit = np.where((route == MAIN) & np.isfinite(t_enter), self.time, np.nan)
+        if t is not None:
+            t_exit = np.where((route == MAIN) & np.isfinite(t_enter), t, np.nan)
         else:
             t_exit = np.full(r.size, np.nan)
+        # (a vehicle's reports stop with it: its count of lost ones is final when it leaves)
         return {"run": r, "vid": vid, "arrival": arrival, "kind": kind, "route": route,
                 "t_enter_main": t_enter, "t_exit_main": t_exit,
                 "risk_self": g[_RISK_SELF], "risk_other": g[_RISK_OTHER],
@@ -613,7 +666,7 @@ class _BatchRun:
             return
         # Room for a full tick of entries in every run (a run's slot choice does not depend
         # on the batch's width: the first free slot).
-        if (self.valid.shape[1] - self.valid.sum(axis=1)).min() < n_lanes:
+        if _fewest_free(self.valid) < n_lanes:
             self._grow()
         placed = place_entries(
             heads, proc.kind, proc.decision, proc.compliant, proc.seen_mass, self.valid,
@@ -625,25 +678,21 @@ class _BatchRun:
     def _gate(self, gate_x: float, w: int | None = None) -> None:
         # Arrival ticks at the gate, oldest first, padded with -1 (at least one column).
         w = self._width() if w is None else w
-        ids, slot, count = _gate_arrivals(self.valid, self.state, w, gate_x)
-        admitted = self.proc.decide(ids)
-        if not count.any():
-            return
-        r, j = np.nonzero(ids >= 0)
-        self.state[_ROUTE, r, slot[r, j]] = np.where(admitted[r, j], MAIN, ALT)
+        ids, slot = _gate_arrivals(self.valid, self.state, w, gate_x)
+        _set_routes(self.state, ids, slot, self.proc.decide(ids))
 
     def _speed_control_and_exposure(self, w: int | None = None) -> None:
         """The speed process's tick on the vehicles on main (once per tick, even with none),
-        given the slots as they are: S_i, v* and the exposure depend on who is on main, not
-        on their slot order, and a run's risk is summed sequentially, zeros included."""
-        on_main, vid, x, v, mass, top, seen, comply, key = _speed_inputs(
+        packed in slot order (``_speed_inputs``): S_i, v* and the exposure depend on who is
+        on main, not on their slots, and a run's risk is summed sequentially in slot order."""
+        on_main, vid, x, v, mass, top, seen, comply, key, slot = _speed_inputs(
             self.valid, self.state, self._width() if w is None else w,
             float(self.approach_length), self.k_top,
             self.k_mass)
         out = self.speed.step(on_main, vid, x, 0, v, mass, top, seen_mass=seen,
                               compliant=comply, key=key)
-        _apply_speed(self.state, on_main, out.actuated, out.desired, out.risk_self,
-                    out.risk_other, self.tick_risk)
+        _apply_speed(self.state, on_main, slot, out.actuated, out.desired, out.risk_self,
+                     out.risk_other, self.tick_risk)
 
     def _end_tick(self) -> None:
         proc = self.proc
@@ -658,14 +707,24 @@ class _BatchRun:
 
     # ------------------------------------------------------------------------ result
     def _episodes(self) -> list[GateEpisode]:
-        w = self._width()
-        parts = [*self.done, self._rows(self.valid[:, :w], w, exited=False)]
+        run_of, slot_of = np.nonzero(self.valid)  # the vehicles still on the road
+        parts = [self._rows(run_of, self.state[:, run_of, slot_of], None)]
+        if self.done:
+            left = {key: np.concatenate([d[key] for d in self.done], axis=-1)
+                    for key in self.done[0]}
+            parts.append(self._rows(left["run"], left["slots"], left["time"]))
         rows = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
         order = np.lexsort((rows["vid"], rows["run"]))
         rows = {k: v[order] for k, v in rows.items()}
         bounds = np.searchsorted(rows["run"], np.arange(self.n_runs + 1))
         names = np.array([k.name for k in self.setup.fleet.kinds], dtype=str)
         route_names = np.array(["approach", "main", "alt"], dtype=str)
+        # The safety tables of every run at once, sorted by run (a run's rows are those of
+        # its own table): one pass over the batch's vehicles, not one per run.
+        veh = self.safety.vehicle_table()
+        events = self.safety.events()
+        veh_bounds = np.searchsorted(veh["run"], np.arange(self.n_runs + 1))
+        event_bounds = np.searchsorted(events["run"], np.arange(self.n_runs + 1))
         episodes = []
         for run in range(self.n_runs):
             part = {k: v[bounds[run]: bounds[run + 1]] for k, v in rows.items()}
@@ -680,8 +739,10 @@ class _BatchRun:
                 "crashed": part["crashed"], "lane_changes": part["lane_changes"],
                 "reports_lost": part["reports_lost"],
             }
-            safety = {f"veh_{k}": v for k, v in self.safety.vehicle_table(run).items()}
-            safety.update({f"event_{k}": v for k, v in self.safety.events(run).items()})
+            vlo, vhi = veh_bounds[run], veh_bounds[run + 1]
+            elo, ehi = event_bounds[run], event_bounds[run + 1]
+            safety = {f"veh_{k}": v[vlo:vhi] for k, v in veh.items()}
+            safety.update({f"event_{k}": v[elo:ehi] for k, v in events.items()})
             # A run's rows are its own, numbered 0 as in every engine, whatever its slot in
             # the batch (so a run gives the same series in any batch).
             safety["veh_run"] = np.zeros_like(safety["veh_run"])
