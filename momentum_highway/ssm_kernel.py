@@ -302,7 +302,7 @@ def _first_bad(x, v, mass, length):  # pragma: no cover - compiled
 
 
 #: What ``check_vehicle_rows`` reports, by the code of ``_first_bad``.
-_BAD_ROWS = {1: "x must be finite", 2: "v must be finite", 3: "mass must be > 0",
+BAD_ROWS = {1: "x must be finite", 2: "v must be finite", 3: "mass must be > 0",
              4: "length must be finite and > 0"}
 
 
@@ -312,7 +312,7 @@ def check_vehicle_rows(x: np.ndarray, v: np.ndarray, mass: np.ndarray,
     f64 = lambda a: np.ascontiguousarray(a, np.float64)  # noqa: E731
     code = _first_bad(f64(x), f64(v), f64(mass), f64(length))
     if code:
-        raise ValueError(_BAD_ROWS[code])
+        raise ValueError(BAD_ROWS[code])
 
 
 @numba.njit(cache=True, inline="always")
@@ -436,7 +436,7 @@ def vehicle_step(ids: np.ndarray, road: np.ndarray, lane: np.ndarray, target_lan
     The arrays must already have their kernel types (C-contiguous int64 ``ids``, ``road``,
     ``lane``, ``target_lane`` (< 0 or equal to ``lane``: not changing lanes) and ``slot``;
     float64 ``x``, ``v``, ``mass``, ``length``, ``frontal``, ``rear``); ids unique. Returns
-    (0, or the ``_BAD_ROWS`` code of the first bad input; the conflict rows' follower ids,
+    (0, or the ``BAD_ROWS`` code of the first bad input; the conflict rows' follower ids,
     leader ids, and an (8, conflicts) array of their ttc, drac, closing speed, follower
     and leader masses, dv_follower, dv_leader and zone).
     """

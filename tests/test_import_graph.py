@@ -147,3 +147,34 @@ def test_ground_floor_imports_nothing_from_the_package(module):
     tops = {(a.name if isinstance(n, ast.Import) else n.module or "").split(".")[0]
             for n in _imports(tree, True) for a in n.names}
     assert tops <= set(sys.stdlib_module_names) | {"numpy", "scipy", "__future__"}, tops
+
+
+def private_imports() -> list[str]:
+    """``from momentum_highway.x import _name`` across modules: each as "module: x._name".
+
+    A name with a leading underscore is its module's own business; another module that
+    needs it needs a public name (a submodule named with an underscore is a module, not a
+    private name of its package, and may be imported)."""
+    modules = _modules()
+    found = []
+    for name, path in modules.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        for node in _imports(ast.parse(path.read_text(encoding="utf-8")), True):
+            if not isinstance(node, ast.ImportFrom):
+                continue
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                module = ".".join(base + ([node.module] if node.module else []))
+            else:
+                module = node.module or ""
+            if module != PACKAGE and not module.startswith(PACKAGE + "."):
+                continue
+            for alias in node.names:
+                if (alias.name.startswith("_") and not alias.name.startswith("__")
+                        and f"{module}.{alias.name}" not in modules):
+                    found.append(f"{name}: {module}.{alias.name}")
+    return found
+
+
+def test_no_module_imports_another_modules_private_names():
+    assert private_imports() == []

@@ -79,7 +79,7 @@ from momentum_highway.metrics import ExposureTracker, exposure
 from momentum_highway.safety import SafetyAccumulator
 from momentum_highway.scenarios import SpeedControlConfig
 from momentum_highway.speed_process import SpeedProcess
-from momentum_highway.ssm_kernel import _BAD_ROWS, vehicle_step_rows
+from momentum_highway.ssm_kernel import BAD_ROWS, vehicle_step_rows
 
 __all__ = ["ControlClock", "LayerPart", "MomentumLayer", "check_seed", "momentum_layer",
            "part_rng", "task_name"]
@@ -717,7 +717,7 @@ class MomentumLayer:
                            rows[7], rows[0], rows[1], rows[2], rows[3], rows[4], rows[5],
                            rows[6])
         if code:
-            raise ValueError(_BAD_ROWS[code])
+            raise ValueError(BAD_ROWS[code])
         last = pending[-1]
         a = total - sizes[-1]
         last.frame = _Frame(last.vehicles, last.complete, last.id_list, ids[a:], road[a:],
