@@ -83,6 +83,10 @@ def gate_engine_rate(engine: str, scenario: str, duration: float, runs: int, see
 
     setup = resolve_gate_setup(study, scenario, overrides, duration, 0.0)
     eng = get_engine(engine)
+    if engine == "batch":
+        # Its compiled code loads from the disk cache on first use in a process (about
+        # 0.4 s, reported apart as the cached first call): not a cost per vehicle-step.
+        eng.run_gate(resolve_gate_setup(study, scenario, overrides, 10.0, 0.0), seed)
     t0 = time.perf_counter()
     episodes = (eng.run_gate_batch([setup] * runs, list(range(seed, seed + runs)))
                 if runs > 1 else [eng.run_gate(setup, seed)])
