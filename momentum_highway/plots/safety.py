@@ -22,15 +22,28 @@ SAFETY_PANELS: tuple[tuple[str, str], ...] = tuple(
 """(measure, axis label) of each panel; the labels are the catalogue's."""
 
 
-def _bar(ax, x: float, width: float, stat: Mapping[str, Any] | None, color: str,
-         label: str | None) -> None:
-    mean = None if stat is None else stat.get("mean")
-    if mean is None:  # undefined: a hollow marker, never a zero bar
-        ax.plot([x], [0.0], marker="x", color=color, linestyle="none")
-        return
-    ci = stat.get("ci95")
-    err = None if ci is None else np.array([[mean - ci[0]], [ci[1] - mean]]).clip(0)
-    ax.bar([x], [mean], width, yerr=err, capsize=2, color=color, label=label)
+def _bars(ax, xs: list[float], width: float, stats: list[Mapping[str, Any] | None],
+          color: str, label: str) -> None:
+    """One group's bars (one call for all scenarios: a call per bar with its error bar was
+    most of the figure's cost); an undefined measure gets a hollow marker, never a zero
+    bar."""
+    defined = [(x, st) for x, st in zip(xs, stats, strict=True)
+               if st is not None and st.get("mean") is not None]
+    missing = [x for x, st in zip(xs, stats, strict=True)
+               if st is None or st.get("mean") is None]
+    if defined:
+        means = np.array([st["mean"] for _, st in defined], float)
+        # no interval (a single run): no error bar, as NaN draws none
+        lo = np.array([np.nan if st.get("ci95") is None else st["ci95"][0]
+                       for _, st in defined], float)
+        hi = np.array([np.nan if st.get("ci95") is None else st["ci95"][1]
+                       for _, st in defined], float)
+        err = np.vstack([means - lo, hi - means]).clip(0)
+        ax.bar([x for x, _ in defined], means, width, yerr=err, capsize=2, color=color,
+               label=label)
+    if missing:
+        ax.plot(missing, [0.0] * len(missing), marker="x", color=color, linestyle="none",
+                label=None if defined else label)
 
 
 def plot_safety(summary: Mapping[str, Mapping[str, Any]], path: str | os.PathLike) -> Path:
@@ -62,11 +75,12 @@ def plot_safety(summary: Mapping[str, Mapping[str, Any]], path: str | os.PathLik
     colors = ["#999999", *CLASS_COLORS]
     for ax, (measure, label) in zip(axes.ravel(), SAFETY_PANELS, strict=True):
         for gi, group in enumerate(groups):
-            for si, name in enumerate(names):
-                s = summary[name]["safety"]
-                stat = s.get(measure) if group == "all" else s["per_class"][group].get(measure)
-                _bar(ax, si + (gi - (len(groups) - 1) / 2) * width, width, stat, colors[gi],
-                     (group if group == "all" else f"class {group}") if si == 0 else None)
+            stats = [summary[name]["safety"].get(measure) if group == "all"
+                     else summary[name]["safety"]["per_class"][group].get(measure)
+                     for name in names]
+            xs = [si + (gi - (len(groups) - 1) / 2) * width for si in range(len(names))]
+            _bars(ax, xs, width, stats, colors[gi],
+                  group if group == "all" else f"class {group}")
         ax.set_xticks(np.arange(len(names)), names)
         ax.set_ylabel(label, fontsize=8)
         ax.set_ylim(bottom=0.0)
