@@ -201,13 +201,20 @@ def encode_npz(arrays: Mapping[str, Any], *, compress: bool = True) -> bytes:
 def _npy_bytes(arr: np.ndarray) -> bytes | memoryview:
     """``arr`` in numpy's ``.npy`` format (`numpy.lib.format.write_array`'s bytes)."""
     if arr.flags.c_contiguous and arr.dtype.names is None and not arr.dtype.hasobject:
-        header = io.BytesIO()
-        np.lib.format.write_array_header_1_0(
-            header, np.lib.format.header_data_from_array_1_0(arr))
-        return header.getvalue() + arr.tobytes()
+        return _npy_header_bytes(arr.dtype, arr.shape) + arr.tobytes()
     member = io.BytesIO()
     np.lib.format.write_array(member, arr, allow_pickle=False)
     return member.getbuffer()
+
+
+@functools.lru_cache(maxsize=1024)
+def _npy_header_bytes(dtype: np.dtype, shape: tuple[int, ...]) -> bytes:
+    """The ``.npy`` header of a C-ordered array (a run's arrays repeat a few shapes)."""
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {
+        "descr": np.lib.format.dtype_to_descr(dtype), "fortran_order": False,
+        "shape": shape})
+    return header.getvalue()
 
 
 try:  # ISA-L's deflate when installed (a dependency of the package; zlib is the fallback)
