@@ -40,6 +40,22 @@ def to_jsonable(obj: Any, _where: str = "$") -> Any:
     become their string/value, and non-finite floats (NaN, +-inf) become ``null`` (JSON has no
     NaN). Anything else raises TypeError naming where it was found.
     """
+    return _jsonable(obj, (_where,))
+
+
+def _location(where: tuple) -> str:
+    """``$.a[0].b`` from the chain of (parent, key) pairs `_jsonable` passes down (an int
+    key is a list index)."""
+    parts = []
+    while len(where) == 2:
+        where, key = where
+        parts.append(f"[{key}]" if type(key) is int else f".{key}")
+    return where[0] + "".join(reversed(parts))
+
+
+def _jsonable(obj: Any, where: tuple) -> Any:
+    # ``where`` is the path as a chain of tuples, formatted only for an error message: a
+    # record's hundreds of values would otherwise each format their path.
     if obj is None or isinstance(obj, (bool, str)):
         return obj
     if isinstance(obj, np.bool_):
@@ -50,28 +66,26 @@ def to_jsonable(obj: Any, _where: str = "$") -> Any:
         value = float(obj)
         return value if math.isfinite(value) else None
     if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist(), _where)
+        return _jsonable(obj.tolist(), where)
     if isinstance(obj, np.generic):  # complex, datetime64, ... : make them explicit
-        raise TypeError(f"{_where}: numpy {obj.dtype} is not JSON-serialisable")
+        raise TypeError(f"{_location(where)}: numpy {obj.dtype} is not JSON-serialisable")
     if isinstance(obj, enum.Enum):
-        return to_jsonable(obj.value, _where)
+        return _jsonable(obj.value, where)
     if isinstance(obj, os.PathLike):
         return os.fspath(obj)
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {
-            f.name: to_jsonable(getattr(obj, f.name), f"{_where}.{f.name}")
-            for f in dataclasses.fields(obj)
-        }
+        return {f.name: _jsonable(getattr(obj, f.name), (where, f.name))
+                for f in dataclasses.fields(obj)}
     if isinstance(obj, Mapping):
         out = {}
         for key, value in obj.items():
             if isinstance(key, (bool, np.bool_)) or not isinstance(key, (str, int, np.integer)):
-                raise TypeError(f"{_where}: mapping key {key!r} must be a str or int")
-            out[str(key)] = to_jsonable(value, f"{_where}.{key}")
+                raise TypeError(f"{_location(where)}: mapping key {key!r} must be a str or int")
+            out[str(key)] = _jsonable(value, (where, str(key)))
         return out
     if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v, f"{_where}[{i}]") for i, v in enumerate(obj)]
-    raise TypeError(f"{_where}: {type(obj).__name__} is not JSON-serialisable")
+        return [_jsonable(v, (where, i)) for i, v in enumerate(obj)]
+    raise TypeError(f"{_location(where)}: {type(obj).__name__} is not JSON-serialisable")
 
 
 class ResultWriteError(OSError):

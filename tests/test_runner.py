@@ -43,6 +43,7 @@ from momentum_highway.resultio import (
     decode_npz,
     encode_npz,
     sync_filesystem,
+    to_jsonable,
     write_npz_checked,
 )
 
@@ -694,3 +695,32 @@ def test_a_batch_is_made_durable_on_its_own_filesystem(tmp_path):
         assert resultio._libc_syncfs() is not None
     with pytest.raises(FileNotFoundError):
         sync_filesystem(tmp_path / "missing")
+
+
+def test_to_jsonable_makes_plain_json_and_names_where_it_cannot():
+    from dataclasses import dataclass
+    from enum import Enum
+    from pathlib import PurePosixPath
+
+    class Mode(Enum):
+        CAP = "cap"
+
+    @dataclass
+    class Point:
+        x: float
+        tags: tuple
+
+    obj = {"a": np.float32(1.5), "n": np.int64(3), "ok": np.bool_(True), "nan": float("nan"),
+           "arr": np.array([[1, 2], [3, 4]]), "inf": np.array([np.inf, 2.0]),
+           "mode": Mode.CAP, "path": PurePosixPath("out/x"), 7: Point(2.0, (1, "b"))}
+    plain = to_jsonable(obj)
+    assert plain == {"a": 1.5, "n": 3, "ok": True, "nan": None, "arr": [[1, 2], [3, 4]],
+                     "inf": [None, 2.0], "mode": "cap", "path": "out/x",
+                     "7": {"x": 2.0, "tags": [1, "b"]}}
+    assert json.loads(json.dumps(plain, allow_nan=False)) == plain
+    for bad, where in (({"a": [1, {"b": object()}]}, r"\$\.a\[1\]\.b: object"),
+                       ({"x": {(1, 2): 3}}, r"\$\.x: mapping key \(1, 2\)"),
+                       ({"c": np.complex128(1)}, r"\$\.c: numpy complex128"),
+                       ([Point(1.0, ({1},))], r"\$\[0\]\.tags\[0\]: set")):
+        with pytest.raises(TypeError, match=where):
+            to_jsonable(bad)
