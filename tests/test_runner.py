@@ -724,3 +724,17 @@ def test_to_jsonable_makes_plain_json_and_names_where_it_cannot():
                        ([Point(1.0, ({1},))], r"\$\[0\]\.tags\[0\]: set")):
         with pytest.raises(TypeError, match=where):
             to_jsonable(bad)
+
+
+def test_on_started_runs_once_when_workers_have_the_units(tmp_path):
+    """A pool (or cluster) calls on_started once, after every unit went to the workers, so
+    the caller can prepare what follows the runs while they compute; runs computed in this
+    process have nothing to overlap with, and it is not called."""
+    calls: list[int] = []
+    tasks = _tasks(runs=3)
+    res = run_experiment(tasks, toy_run, tmp_path / "pool", jobs=2, progress=False,
+                         on_started=lambda: calls.append("pool"))
+    assert calls == ["pool"] and res.n_ok == len(tasks)
+    run_experiment(tasks, toy_run, tmp_path / "serial", jobs=1, progress=False,
+                   on_started=lambda: calls.append("serial"))
+    assert calls == ["pool"]

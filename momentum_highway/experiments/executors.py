@@ -280,7 +280,8 @@ def connect_scheduler(address: str, timeout: float | None = None,
     return client
 
 
-def run_pool(units, fn, batched, root, jobs, bar, mp_context, keep: Keep) -> None:
+def run_pool(units, fn, batched, root, jobs, bar, mp_context, keep: Keep,
+             started: Callable[[], None] | None = None) -> None:
     ctx = multiprocessing.get_context(mp_context) if mp_context else None
     pool = cf.ProcessPoolExecutor(max_workers=min(jobs, len(units)), mp_context=ctx,
                                   initializer=bind_to_parent, initargs=(os.getpid(),))
@@ -288,6 +289,8 @@ def run_pool(units, fn, batched, root, jobs, bar, mp_context, keep: Keep) -> Non
         # Submit before creating the bar: with the fork start method the workers then start
         # before tqdm's refresh thread (when this is the process's first bar).
         futures = {pool.submit(compute_unit, u, fn, batched): u for u in units}
+        if started is not None:  # after the submits: the workers are forked by now
+            started()
         with bar() as pbar:
             for fut in cf.as_completed(futures):
                 unit = futures.pop(fut)  # drop the reference: results are not kept in memory
@@ -318,7 +321,7 @@ def _collect(get_result: Callable[[], Any], unit: list[RunTask], root: Path
 
 
 def run_dask(units, fn, batched, root, jobs, bar, scheduler, one_run_per_process,
-              keep: Keep) -> None:
+             keep: Keep, started: Callable[[], None] | None = None) -> None:
     distributed = _import_distributed()
     with contextlib.ExitStack() as stack:
         cluster = None
@@ -334,6 +337,8 @@ def run_dask(units, fn, batched, root, jobs, bar, scheduler, one_run_per_process
         # pure=False: two units with equal arguments (a rerun from another client) must not
         # be merged by the scheduler into one task.
         futures = {client.submit(compute_unit, u, fn, batched, pure=False): u for u in units}
+        if started is not None:
+            started()
         try:
             with bar() as pbar:
                 for fut in distributed.as_completed(list(futures), loop=client.loop):

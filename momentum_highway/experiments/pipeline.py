@@ -24,6 +24,8 @@ same for all of them:
 
 from __future__ import annotations
 
+import importlib
+import threading
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -125,6 +127,13 @@ def check_folder_settings(out: Path, tasks: Sequence[RunTask], *, study: str, ro
     return settings
 
 
+def _load_plotting_code() -> None:
+    """Import the figures' code (matplotlib: about a second) on a background thread while the
+    workers compute, instead of after the runs, when the figures are all that is left."""
+    threading.Thread(target=importlib.import_module, args=("momentum_highway.plots",),
+                     name="load-plotting-code", daemon=True).start()
+
+
 class StudyPipeline:
     """Run a study's tasks into ``out`` and write its tables, summary, figures and manifest.
 
@@ -158,7 +167,8 @@ class StudyPipeline:
                                                root_seed=self.root_seed,
                                                settings_of=self.settings_of)
         self._t0 = time.perf_counter()
-        result = run_experiment(self.tasks, self.run_fn, self.out, **self.run_options)
+        options = {"on_started": _load_plotting_code, **self.run_options}
+        result = run_experiment(self.tasks, self.run_fn, self.out, **options)
         write_runs_csv(result.records, self.out / "runs.csv")
         return StudyRuns(self.out, self.tasks, result)
 

@@ -49,7 +49,7 @@ from __future__ import annotations
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -143,6 +143,7 @@ def run_experiment(
     batch_size: int = 1,
     scheduler: str | None = None,
     one_run_per_process: bool = False,
+    on_started: Callable[[], None] | None = None,
 ) -> ExperimentResult:
     """Run every task not already done, writing each run's files as soon as it finishes.
 
@@ -191,6 +192,10 @@ def run_experiment(
     one_run_per_process : bool, default False
         The engine holds one simulation per process (SUMO): refuse cluster workers with more
         than one thread.
+    on_started : callable, optional
+        Called once in this process when workers (a pool or a cluster) have every unit, to
+        prepare, while they compute, what comes after the runs (a study loads its plotting
+        code). Not called when the runs are computed in this process.
 
     Returns
     -------
@@ -253,14 +258,15 @@ def run_experiment(
     if units:
         bar = lambda: progress_bar(len(tasks), n_skipped, desc, progress)  # noqa: E731
         if scheduler is not None or executor == "dask":
-            run_dask(units, fn, batched, root, jobs, bar, scheduler, one_run_per_process, keep)
+            run_dask(units, fn, batched, root, jobs, bar, scheduler, one_run_per_process, keep,
+                     on_started)
         elif jobs == 1 or len(units) == 1:
             with bar() as pbar:
                 for unit in units:
                     keep(store_unit(unit, compute_unit(unit, fn, batched), root))
                     pbar.update(len(unit))  # (the next unit trims what this one left)
         else:
-            run_pool(units, fn, batched, root, jobs, bar, mp_context, keep)
+            run_pool(units, fn, batched, root, jobs, bar, mp_context, keep, on_started)
 
     records = []
     for task in tasks:
