@@ -674,6 +674,28 @@ class GateProcess:
         """
         return {k: v[: self._rows, run].copy() for k, v in self.history.items()}
 
+    def take_histories(self) -> dict[str, np.ndarray]:
+        """Every run's history at once, moved out of the process: what `run_history` gives
+        run ``r`` is ``out[key][r]``.
+
+        For an engine done with the process: each column becomes a (runs, ticks, ...) array
+        and the process's own (ticks, runs, ...) one is released before the next column, so
+        the histories of a batch never exist twice (a copy per run did, at the end of every
+        batch). The process keeps no history afterwards.
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            Every history column, (runs, ticks, ...), C-ordered.
+        """
+        out = {}
+        for key in list(self.history):
+            column = self.history.pop(key)[: self._rows]
+            out[key] = np.ascontiguousarray(np.swapaxes(column, 0, 1))
+            del column
+        self._rows = 0
+        return out
+
     def last(self, key: str, run: int = 0):
         """The newest value of a history column of ``run``.
 

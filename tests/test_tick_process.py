@@ -167,3 +167,22 @@ def test_decide_counts_each_arrival_in_its_class_and_refuses_bad_ticks():
     with pytest.raises(ValueError, match="arrivals must be ticks at which a vehicle"):
         proc.decide(np.array([[-2], [-1], [-1]]), valid=np.array([[True], [False], [False]]))
     assert proc.decide(np.full((3, 1), -1)).tolist() == [[False]] * 3
+
+
+def test_take_histories_gives_each_run_its_history_and_keeps_none():
+    """What take_histories moves out of the process is, run by run, what run_history gave,
+    contiguous per run; the process holds no history afterwards."""
+    proc = _process(runs=4)
+    for _ in range(12):
+        proc.begin_tick()
+        proc.decide(np.full((4, 1), -1))
+        proc.end_tick(on_main=np.arange(4 * 3).reshape(4, 3))
+    want = [proc.run_history(r) for r in range(4)]
+    taken = proc.take_histories()
+    assert proc.history == {}
+    for r in range(4):
+        assert sorted(taken) == sorted(want[r])
+        for key, column in want[r].items():
+            got = taken[key][r]
+            assert got.dtype == column.dtype and got.flags.c_contiguous, key
+            np.testing.assert_array_equal(got, column, err_msg=key)

@@ -712,7 +712,9 @@ class _BatchRun:
         if self.done:
             left = {key: np.concatenate([d[key] for d in self.done], axis=-1)
                     for key in self.done[0]}
+            self.done = []  # the run is over: its per-tick pieces go as they are joined
             parts.append(self._rows(left["run"], left["slots"], left["time"]))
+            del left
         rows = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
         order = np.lexsort((rows["vid"], rows["run"]))
         rows = {k: v[order] for k, v in rows.items()}
@@ -723,6 +725,10 @@ class _BatchRun:
         # its own table): one pass over the batch's vehicles, not one per run.
         veh = self.safety.vehicle_table()
         events = self.safety.events()
+        # Its measures are in the tables now: the run's accumulator (per-vehicle totals and
+        # the index of every vehicle of the batch) goes before the episodes are built.
+        self.safety = SafetyAccumulator(SAFETY_ZONES)
+        histories = self.proc.take_histories()
         veh_bounds = np.searchsorted(veh["run"], np.arange(self.n_runs + 1))
         event_bounds = np.searchsorted(events["run"], np.arange(self.n_runs + 1))
         episodes = []
@@ -748,7 +754,7 @@ class _BatchRun:
             safety["veh_run"] = np.zeros_like(safety["veh_run"])
             safety["event_run"] = np.zeros_like(safety["event_run"])
             episodes.append(GateEpisode(
-                history=self.proc.run_history(run), vehicles=vehicles,
+                history={k: v[run] for k, v in histories.items()}, vehicles=vehicles,
                 crashes=int(self.crashes[run]), crashes_on_main=int(self.crashes_on_main[run]),
                 period=self.setup.period, engine=BatchEngine.name, safety=safety))
         return episodes
