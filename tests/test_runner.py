@@ -727,14 +727,17 @@ def test_to_jsonable_makes_plain_json_and_names_where_it_cannot():
 
 
 def test_on_started_runs_once_when_workers_have_the_units(tmp_path):
-    """A pool (or cluster) calls on_started once, after every unit went to the workers, so
-    the caller can prepare what follows the runs while they compute; runs computed in this
-    process have nothing to overlap with, and it is not called."""
-    calls: list[int] = []
+    """on_started comes once, when the workers have every unit (or before this process
+    computes them), so the caller can prepare what follows the runs meanwhile; a rerun with
+    nothing left to do does not call it."""
+    calls: list[str] = []
     tasks = _tasks(runs=3)
     res = run_experiment(tasks, toy_run, tmp_path / "pool", jobs=2, progress=False,
                          on_started=lambda: calls.append("pool"))
     assert calls == ["pool"] and res.n_ok == len(tasks)
     run_experiment(tasks, toy_run, tmp_path / "serial", jobs=1, progress=False,
                    on_started=lambda: calls.append("serial"))
-    assert calls == ["pool"]
+    assert calls == ["pool", "serial"]
+    run_experiment(tasks, toy_run, tmp_path / "serial", jobs=1, progress=False,
+                   on_started=lambda: calls.append("resumed"))
+    assert calls == ["pool", "serial"]

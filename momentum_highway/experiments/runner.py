@@ -193,9 +193,10 @@ def run_experiment(
         The engine holds one simulation per process (SUMO): refuse cluster workers with more
         than one thread.
     on_started : callable, optional
-        Called once in this process when workers (a pool or a cluster) have every unit, to
-        prepare, while they compute, what comes after the runs (a study loads its plotting
-        code). Not called when the runs are computed in this process.
+        Called once in this process when the workers (a pool or a cluster) have every unit,
+        or before the first unit when this process computes them, to prepare what comes
+        after the runs meanwhile (a study loads its plotting code on a thread). Not called
+        when no run is left to do.
 
     Returns
     -------
@@ -261,6 +262,8 @@ def run_experiment(
             run_dask(units, fn, batched, root, jobs, bar, scheduler, one_run_per_process, keep,
                      on_started)
         elif jobs == 1 or len(units) == 1:
+            if on_started is not None:  # the kernels release the GIL part of the time
+                on_started()
             with bar() as pbar:
                 for unit in units:
                     keep(store_unit(unit, compute_unit(unit, fn, batched), root))
