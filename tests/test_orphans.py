@@ -117,10 +117,11 @@ def _check_interrupt_message(name: str, rc: int, err: str, out: Path) -> None:
 def test_no_pool_worker_outlives_the_main_process(name, tmp_path):
     out = tmp_path / "study"
     err = tmp_path / "stderr.txt"
-    # Three scenarios of 200 gate-level runs each, two workers: long enough that the signal
-    # lands mid-study (20 runs of 600 s could all finish before it once the engine sped up).
+    # Three scenarios of 1000 gate-level runs each, two workers: long enough (about 12 s
+    # whole) that the signal lands mid-study even on a loaded machine. 200 runs took 5 s once
+    # storing a run got cheaper, and a starved poll could then see the study end first.
     cmd = [sys.executable, "-m", "momentum_highway.cli", "access", "--engine", "gate",
-           "--scenarios", "A,B,C", "--runs", "200", "--duration", "1000", "--jobs", "2",
+           "--scenarios", "A,B,C", "--runs", "1000", "--duration", "1000", "--jobs", "2",
            "--no-frame", "--out", str(out)]
     proc = _start(cmd, err)
     main = psutil.Process(proc.pid)
