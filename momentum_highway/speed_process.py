@@ -542,17 +542,15 @@ class SpeedProcess:
             v_star, dv_self, dv_other = self._pairs(x, road, v, seen, m, top, valid, True, True)
             reference = np.where(valid, v_star, np.nan)
             follows = valid.copy()
-            actuated = reference.copy()  # every vehicle follows v* (NaN off the valid slots)
         else:
             if not self.enabled:
                 reference = np.where(valid, top, np.nan)
                 follows = np.zeros(shape, bool)
-                actuated = np.full(shape, np.nan)  # nobody follows
             else:
                 reference, follows, lost = self._robust(valid, vid, x, road, v, seen, top,
                                                         comply, coin_key)
-                actuated = np.where(follows, reference, np.nan)
             _, dv_self, dv_other = self._pairs(x, road, v, m, m, top, valid, False, True)
+        actuated = np.where(follows, reference, np.nan)
         desired = np.where(valid, desired_speed(self.actuation, top, actuated), np.nan)
         # (an invalid slot has an empty S_i: exposure 0, risk 0)
         risk_self = exceedance(dv_self, ctrl.dv_self_max, ctrl.period)

@@ -96,6 +96,16 @@ def _pair_terms(b, i, j, v, ref_mass, mass, dv_self_max, dv_other_max, want_refe
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _write_vehicle(b, i, cap, worst_self, worst_other, v_min, v_max, v_star, dv_self, dv_other
+                   ):  # pragma: no cover - compiled
+    """Vehicle i of run b's results from its pairs: v* (``cap`` between its bounds) and its
+    worst exposures."""
+    v_star[b, i] = max(v_min[b, i], min(v_max[b, i], cap))
+    dv_self[b, i] = worst_self
+    dv_other[b, i] = worst_other
+
+
+@numba.njit(cache=True, error_model="numpy")
 def pair_pass(x, road, v, ref_mass, mass, valid, v_min, v_max, radius, dv_self_max,
               dv_other_max, in_set, has_set, want_references, want_exposure
               ):  # pragma: no cover - compiled
@@ -151,9 +161,8 @@ def pair_pass(x, road, v, ref_mass, mass, valid, v_min, v_max, radius, dv_self_m
                         cap, worst_self, worst_other = _pair_terms(
                             b, i, j, v, ref_mass, mass, dv_self_max, dv_other_max,
                             want_references, want_exposure, cap, worst_self, worst_other)
-                v_star[b, i] = max(v_min[b, i], min(v_max[b, i], cap))
-                dv_self[b, i] = worst_self
-                dv_other[b, i] = worst_other
+                _write_vehicle(b, i, cap, worst_self, worst_other, v_min, v_max, v_star,
+                               dv_self, dv_other)
             continue
         # The run's valid vehicles by position (a stable insertion sort): S_i holds vehicles
         # ahead of i within the radius only, so i's candidates are those after it, up to the
@@ -170,9 +179,7 @@ def pair_pass(x, road, v, ref_mass, mass, valid, v_min, v_max, radius, dv_self_m
                 idx[q] = t
                 m += 1
             else:  # an empty S_i
-                v_star[b, i] = max(v_min[b, i], min(v_max[b, i], np.inf))
-                dv_self[b, i] = 0.0
-                dv_other[b, i] = 0.0
+                _write_vehicle(b, i, np.inf, 0.0, 0.0, v_min, v_max, v_star, dv_self, dv_other)
         for p in range(m):
             i = idx[p]
             cap, worst_self, worst_other = np.inf, 0.0, 0.0
@@ -185,7 +192,6 @@ def pair_pass(x, road, v, ref_mass, mass, valid, v_min, v_max, radius, dv_self_m
                     cap, worst_self, worst_other = _pair_terms(
                         b, i, j, v, ref_mass, mass, dv_self_max, dv_other_max,
                         want_references, want_exposure, cap, worst_self, worst_other)
-            v_star[b, i] = max(v_min[b, i], min(v_max[b, i], cap))
-            dv_self[b, i] = worst_self
-            dv_other[b, i] = worst_other
+            _write_vehicle(b, i, cap, worst_self, worst_other, v_min, v_max, v_star, dv_self,
+                           dv_other)
     return v_star, dv_self, dv_other
