@@ -179,25 +179,36 @@ def _fewest_free(valid):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _at_gate(valid, state, r, k, gate_x):  # pragma: no cover - compiled
+    """Slot k of run r holds an undecided vehicle whose centre is past the gate."""
+    return valid[r, k] and state[_ROUTE, r, k] == 0 and state[_S, r, k] >= gate_x
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _on_main(valid, state, r, k, approach_length):  # pragma: no cover - compiled
+    """Slot k of run r holds a vehicle routed to main and past the approach."""
+    return (valid[r, k] and state[_ROUTE, r, k] == MAIN
+            and not state[_S, r, k] < approach_length)
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _gate_arrivals(valid, state, w, gate_x):  # pragma: no cover - compiled
     """The undecided vehicles whose centre is past ``gate_x``, per run oldest first: their
     arrival ticks (runs, m) padded with -1 and their slots; m is the most of any run (>= 1)."""
     runs = valid.shape[0]
-    count = np.zeros(runs, np.int64)
     m = 1
     for r in range(runs):
         c = 0
         for k in range(w):
-            if valid[r, k] and state[_ROUTE, r, k] == 0 and state[_S, r, k] >= gate_x:
+            if _at_gate(valid, state, r, k, gate_x):
                 c += 1
-        count[r] = c
         m = max(m, c)
     ids = np.full((runs, m), -1, np.int64)
     slot = np.zeros((runs, m), np.int64)
     for r in range(runs):
         c = 0
         for k in range(w):
-            if valid[r, k] and state[_ROUTE, r, k] == 0 and state[_S, r, k] >= gate_x:
+            if _at_gate(valid, state, r, k, gate_x):
                 tick = np.int64(state[_ARRIVAL, r, k])
                 # insertion by arrival tick (unique within a run)
                 j = c
@@ -233,14 +244,12 @@ def _speed_inputs(valid, state, w, approach_length, k_top, k_mass):  # pragma: n
     and risks depend on who is on main, not on slots; a run's risk is summed in slot order
     either way: the slots left out add exact zeros)."""
     runs = valid.shape[0]
-    count = np.zeros(runs, np.int64)
     m = 0
     for r in range(runs):
         c = 0
         for k in range(w):
-            if valid[r, k] and state[_ROUTE, r, k] == MAIN and not state[_S, r, k] < approach_length:
+            if _on_main(valid, state, r, k, approach_length):
                 c += 1
-        count[r] = c
         m = max(m, c)
     on = np.zeros((runs, m), np.bool_)
     vid = np.zeros((runs, m), np.int64)
@@ -255,9 +264,9 @@ def _speed_inputs(valid, state, w, approach_length, k_top, k_mass):  # pragma: n
     for r in range(runs):
         j = 0
         for k in range(w):
-            s = state[_S, r, k]
-            if not (valid[r, k] and state[_ROUTE, r, k] == MAIN and not s < approach_length):
+            if not _on_main(valid, state, r, k, approach_length):
                 continue
+            s = state[_S, r, k]
             kd = int(state[_KIND, r, k])
             on[r, j] = True
             slot[r, j] = k
