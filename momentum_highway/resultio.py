@@ -243,12 +243,6 @@ def _deflate(raw: bytes | memoryview) -> bytes:
     return c.compress(raw) + c.flush()
 
 
-def _zlib_deflate(raw: bytes | memoryview) -> bytes:
-    """zlib's raw deflate at level 1 (`zipfile`'s own, for checking the layout)."""
-    c = zlib.compressobj(1, zlib.DEFLATED, -15)
-    return c.compress(raw) + c.flush()
-
-
 _ZIP_MAX_MEMBERS = 0xFFFF
 _ZIP_MAX_SIZE = (1 << 31) - 1  # zipfile's ZIP64_LIMIT: beyond it, zip64 records
 # 1980-01-01 00:00:00 in MS-DOS time and date, as _ZIP_DATE_TIME
